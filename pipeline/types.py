@@ -216,6 +216,7 @@ def normalise_skin(indices: np.ndarray, weights: np.ndarray, num_joints: int,
     if (indices[used] < 0).any() or (indices[used] >= num_joints).any():
         raise InputError(code, "skin joint index out of range")
     indices = np.where(used, indices, 0)
+    indices, weights = _merge_duplicate_influences(indices, weights)
     if indices.shape[1] > 4:  # keep the four largest influences
         order = np.argsort(-weights, axis=1, kind="stable")[:, :4]
         indices = np.take_along_axis(indices, order, 1)
@@ -228,6 +229,26 @@ def normalise_skin(indices: np.ndarray, weights: np.ndarray, num_joints: int,
     if (total <= 1e-8).any():
         raise InputError(code, f"{int((total <= 1e-8).sum())} vertices have no skinning weight")
     return np.ascontiguousarray(indices), (weights / total).astype(np.float32)
+
+
+def _merge_duplicate_influences(indices: np.ndarray, weights: np.ndarray
+                                ) -> tuple[np.ndarray, np.ndarray]:
+    """Sum the weights of a joint listed twice in one row; the spare slot gets weight 0.
+
+    indices, weights: (V, N). Rows are sorted by joint index first so duplicates are adjacent.
+    """
+    order = np.argsort(indices, axis=1, kind="stable")
+    indices = np.take_along_axis(indices, order, 1).copy()
+    weights = np.take_along_axis(weights, order, 1).copy()
+    for k in range(1, indices.shape[1]):
+        dup = (indices[:, k] == indices[:, k - 1]) & (weights[:, k - 1] > 0) & (weights[:, k] > 0)
+        weights[dup, k - 1] += weights[dup, k]
+        weights[dup, k] = 0.0
+        # carry the merged weight forward so a triple is merged into one slot as well
+        swap = dup
+        weights[swap, k], weights[swap, k - 1] = weights[swap, k - 1], 0.0
+    indices = np.where(weights > 0, indices, 0)
+    return indices, weights
 
 
 @dataclass

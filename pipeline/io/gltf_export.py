@@ -1,0 +1,281 @@
+"""Animated, skinned glTF 2.0 binary (GLB) export.
+
+Layout of the written file:
+  nodes 0..J-1   the joints, in skeleton order, each with its rest offset o_j as translation
+  node J         the skinned mesh (no transform, as the spec recommends for skinned meshes)
+  skin 0         joints 0..J-1 with inverse bind matrices
+  animation 0    per joint: rotation (unit quaternions, LINEAR); the root's translation
+                 (t_root + o_root + δ_root); translation of any other joint whose offsets δ are
+                 non-zero (o_j + δ_j); morph-target weights of the mesh node when secondary
+                 motion is present.
+Secondary motion (per-frame residuals of dynamic vertices) is compressed by PCA to at most K
+morph targets; the reconstruction error is returned so callers can report it.
+
+Writing is deterministic: the same inputs give the same bytes.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import struct
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image
+
+from pipeline.errors import ExportError
+from pipeline.kinematics import axis_angle_to_quaternion
+from pipeline.types import Animation, Rig, SecondaryMotion
+
+_FLOAT, _UINT, _USHORT, _UBYTE = 5126, 5125, 5123, 5121
+_ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
+_TYPES = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
+
+
+@dataclass
+class MorphCompression:
+    """PCA of secondary-motion residuals: residuals (T, D, 3) ≈ Σ_k weights[t, k] · targets[k].
+
+    targets: (K, D, 3) float32; weights: (T, K) float32; errors in metres.
+    """
+
+    targets: np.ndarray
+    weights: np.ndarray
+    max_error: float
+    rms_error: float
+
+
+@dataclass
+class ExportReport:
+    path: Path
+    bytes: int
+    morph_targets: int
+    morph_max_error: float
+    morph_rms_error: float
+
+
+def compress_residuals(secondary: SecondaryMotion, max_targets: int) -> MorphCompression:
+    """Best rank-K approximation (SVD) of the (T, D·3) residual matrix, K ≤ max_targets.
+
+    No mean is subtracted: a morph target adds to the rest shape, so zero weights must mean zero
+    residual. Each weight column is scaled to peak at ±1 and its target scaled inversely, which
+    keeps the stored weights readable without changing the product.
+    """
+    R = secondary.residuals.astype(np.float64)                  # (T, D, 3)
+    T, D = R.shape[:2]
+    flat = R.reshape(T, D * 3)
+    if D == 0 or not np.any(flat):
+        return MorphCompression(np.zeros((0, D, 3), np.float32), np.zeros((T, 0), np.float32), 0.0, 0.0)
+    U, S, Vt = np.linalg.svd(flat, full_matrices=False)         # (T, r), (r,), (r, 3D)
+    keep = S > S[0] * 1e-6
+    K = int(min(max_targets, keep.sum()))
+    U, S, Vt = U[:, :K], S[:K], Vt[:K]
+    # Fix the sign of each component so the output is deterministic across LAPACK builds.
+    sign = np.sign(Vt[np.arange(K), np.abs(Vt).argmax(1)])
+    U, Vt = U * sign, Vt * sign[:, None]
+    peak = np.abs(U).max(0)
+    peak[peak == 0] = 1.0
+    weights = U / peak                                          # (T, K), |w| ≤ 1
+    targets = (S * peak)[:, None] * Vt                          # (K, 3D)
+    approx = weights @ targets
+    err = np.linalg.norm((approx - flat).reshape(T, D, 3), axis=-1)
+    return MorphCompression(targets.reshape(K, D, 3).astype(np.float32), weights.astype(np.float32),
+                            float(err.max()), float(np.sqrt((err**2).mean())))
+
+
+class _GltfBuilder:
+    """Accumulates buffer views and accessors into one binary buffer (4-byte aligned)."""
+
+    def __init__(self) -> None:
+        self.blob = bytearray()
+        self.views: list[dict] = []
+        self.accessors: list[dict] = []
+
+    def view(self, data: bytes, target: int | None = None) -> int:
+        while len(self.blob) % 4:
+            self.blob.append(0)
+        v = {"buffer": 0, "byteOffset": len(self.blob), "byteLength": len(data)}
+        if target is not None:
+            v["target"] = target
+        self.blob.extend(data)
+        self.views.append(v)
+        return len(self.views) - 1
+
+    def accessor(self, array: np.ndarray, component: int, target: int | None = None,
+                 minmax: bool = False, normalized: bool = False) -> int:
+        array = np.ascontiguousarray(array)
+        count = array.shape[0]
+        width = int(np.prod(array.shape[1:])) if array.ndim > 1 else 1
+        dtype = {_FLOAT: "<f4", _UINT: "<u4", _USHORT: "<u2", _UBYTE: "u1"}[component]
+        data = array.astype(dtype).tobytes()
+        acc = {"bufferView": self.view(data, target), "componentType": component, "count": count,
+               "type": _TYPES[width]}
+        if normalized:
+            acc["normalized"] = True
+        if minmax:
+            flat = array.reshape(count, width).astype(np.float64 if component == _FLOAT else np.int64)
+            cast = (lambda x: float(np.float32(x))) if component == _FLOAT else int
+            acc["min"] = [cast(x) for x in flat.min(0)]
+            acc["max"] = [cast(x) for x in flat.max(0)]
+        self.accessors.append(acc)
+        return len(self.accessors) - 1
+
+
+def _png_bytes(image: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(image).save(buf, format="PNG", optimize=False, compress_level=6)
+    return buf.getvalue()
+
+
+def _continuous_quaternions(rot: np.ndarray) -> np.ndarray:
+    """(T, J, 3) axis-angle → (T, J, 4) unit quaternions (x, y, z, w), sign-continuous over time
+    so LINEAR (slerp) interpolation takes the short arc between keys."""
+    q = axis_angle_to_quaternion(torch.from_numpy(rot.astype(np.float64))).numpy()
+    for t in range(1, len(q)):
+        flip = (q[t] * q[t - 1]).sum(-1) < 0
+        q[t][flip] *= -1
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def _mesh_primitive(b: _GltfBuilder, rig: Rig, morph: MorphCompression | None,
+                    dynamic_ids: np.ndarray) -> dict:
+    mesh = rig.mesh
+    attrs = {
+        "POSITION": b.accessor(mesh.vertices, _FLOAT, _ARRAY_BUFFER, minmax=True),
+        "NORMAL": b.accessor(mesh.vertex_normals(), _FLOAT, _ARRAY_BUFFER),
+    }
+    if mesh.uv is not None:
+        attrs["TEXCOORD_0"] = b.accessor(mesh.uv, _FLOAT, _ARRAY_BUFFER)
+    if mesh.colors is not None:
+        attrs["COLOR_0"] = b.accessor(np.clip(mesh.colors, 0, 1), _FLOAT, _ARRAY_BUFFER)
+    J = rig.skeleton.num_joints
+    joints = np.where(rig.skin_weights > 0, rig.skin_indices, 0)
+    attrs["JOINTS_0"] = b.accessor(joints, _UBYTE if J <= 256 else _USHORT, _ARRAY_BUFFER)
+    attrs["WEIGHTS_0"] = b.accessor(rig.skin_weights, _FLOAT, _ARRAY_BUFFER)
+    prim = {"attributes": attrs, "mode": 4, "material": 0,
+            "indices": b.accessor(mesh.faces.reshape(-1), _UINT, _ELEMENT_ARRAY_BUFFER)}
+    if morph is not None and len(morph.targets):
+        V = len(mesh.vertices)
+        prim["targets"] = []
+        for target in morph.targets:                         # (D, 3) → dense (V, 3)
+            dense = np.zeros((V, 3), np.float32)
+            dense[dynamic_ids] = target
+            prim["targets"].append({"POSITION": b.accessor(dense, _FLOAT, _ARRAY_BUFFER, minmax=True)})
+    return prim
+
+
+def _material(b: _GltfBuilder, rig: Rig, doc: dict) -> None:
+    pbr: dict = {"metallicFactor": 0.0, "roughnessFactor": 0.9}
+    tex = rig.mesh.texture
+    if tex is not None and rig.mesh.uv is not None:
+        doc["images"] = [{"bufferView": b.view(_png_bytes(tex)), "mimeType": "image/png"}]
+        doc["samplers"] = [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}]
+        doc["textures"] = [{"sampler": 0, "source": 0}]
+        pbr["baseColorTexture"] = {"index": 0}
+    doc["materials"] = [{"name": "drawing", "pbrMetallicRoughness": pbr, "doubleSided": False}]
+
+
+def _animation(b: _GltfBuilder, anim: Animation, morph: MorphCompression | None, mesh_node: int) -> dict:
+    motion, skel = anim.motion, anim.rig.skeleton
+    T = motion.num_frames
+    times = (np.arange(T, dtype=np.float64) / anim.fps).astype(np.float32)
+    t_acc = b.accessor(times, _FLOAT, minmax=True)
+    samplers, channels = [], []
+
+    def channel(node: int, path: str, values: np.ndarray) -> None:
+        samplers.append({"input": t_acc, "output": b.accessor(values, _FLOAT), "interpolation": "LINEAR"})
+        channels.append({"sampler": len(samplers) - 1, "target": {"node": node, "path": path}})
+
+    quats = _continuous_quaternions(motion.rot)                  # (T, J, 4)
+    rest = skel.rest_offsets
+    for j in range(skel.num_joints):
+        channel(j, "rotation", quats[:, j])
+        if j == 0:
+            channel(0, "translation", rest[0] + motion.offsets[:, 0] + motion.root)
+        elif np.any(motion.offsets[:, j] != 0):
+            channel(j, "translation", rest[j] + motion.offsets[:, j])
+    if morph is not None and len(morph.targets):
+        channel(mesh_node, "weights", morph.weights.reshape(-1))
+    return {"name": anim.name, "samplers": samplers, "channels": channels}
+
+
+def build_glb(obj: Animation | Rig, morph_targets: int = 8) -> tuple[bytes, MorphCompression | None]:
+    """Serialise a rig (rest pose) or an animation into GLB bytes."""
+    anim = obj if isinstance(obj, Animation) else None
+    rig = anim.rig if anim else obj
+    skel = rig.skeleton
+    J = skel.num_joints
+    b = _GltfBuilder()
+    doc: dict = {"asset": {"version": "2.0", "generator": "sketch2motion"}, "scene": 0}
+    morph, dyn = None, np.zeros(0, np.int64)
+    if anim is not None and anim.secondary is not None and len(anim.secondary.vertex_ids):
+        morph = compress_residuals(anim.secondary, morph_targets)
+        dyn = anim.secondary.vertex_ids
+    prim = _mesh_primitive(b, rig, morph, dyn)
+    _material(b, rig, doc)
+    nodes = []
+    rest = skel.rest_offsets
+    for j in range(J):
+        node = {"name": skel.names[j], "translation": [float(x) for x in rest[j]]}
+        kids = skel.children(j)
+        if kids:
+            node["children"] = kids
+        node["extras"] = {"label": skel.labels[j], "side": skel.sides[j]}
+        nodes.append(node)
+    mesh_node = J
+    nodes.append({"name": "character", "mesh": 0, "skin": 0})
+    mesh_doc: dict = {"name": "character", "primitives": [prim]}
+    if "targets" in prim:
+        mesh_doc["weights"] = [0.0] * len(prim["targets"])
+        mesh_doc["extras"] = {"targetNames": [f"secondary_{k}" for k in range(len(prim["targets"]))]}
+    doc["nodes"] = nodes
+    doc["meshes"] = [mesh_doc]
+    ibm = np.transpose(rig.inverse_bind, (0, 2, 1)).reshape(J, 16)   # glTF matrices are column-major
+    doc["skins"] = [{"joints": list(range(J)), "skeleton": 0, "inverseBindMatrices": b.accessor(ibm, _FLOAT)}]
+    doc["scenes"] = [{"nodes": [0, mesh_node]}]
+    if anim is not None:
+        doc["animations"] = [_animation(b, anim, morph, mesh_node)]
+    doc["extras"] = {"morphology": rig.morphology,
+                     "morphology_confidence": float(rig.morphology_confidence)}
+    doc["bufferViews"], doc["accessors"] = b.views, b.accessors
+    while len(b.blob) % 4:
+        b.blob.append(0)
+    doc["buffers"] = [{"byteLength": len(b.blob)}]
+    js = json.dumps(doc, separators=(",", ":"), sort_keys=True).encode()
+    js += b" " * (-len(js) % 4)
+    total = 12 + 8 + len(js) + 8 + len(b.blob)
+    out = struct.pack("<4sII", b"glTF", 2, total)
+    out += struct.pack("<I4s", len(js), b"JSON") + js
+    out += struct.pack("<I4s", len(b.blob), b"BIN\x00") + bytes(b.blob)
+    return out, morph
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write bytes to ``path`` through a temporary file in the same folder and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def export_glb(obj: Animation | Rig, path: str | Path, morph_targets: int = 8) -> ExportReport:
+    """Write ``obj`` as a GLB at ``path`` atomically; returns sizes and morph error."""
+    try:
+        data, morph = build_glb(obj, morph_targets)
+        write_atomic(Path(path), data)
+    except OSError as exc:
+        raise ExportError(f"cannot write {path}: {exc}") from exc
+    return ExportReport(Path(path), len(data), 0 if morph is None else len(morph.targets),
+                        0.0 if morph is None else morph.max_error,
+                        0.0 if morph is None else morph.rms_error)
