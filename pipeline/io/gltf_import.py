@@ -28,7 +28,7 @@ from PIL import Image
 
 from pipeline.errors import InputError
 from pipeline.kinematics import matrix_to_axis_angle, quaternion_to_axis_angle
-from pipeline.types import Mesh, MotionParams, Rig, SecondaryMotion, Skeleton
+from pipeline.types import MORPHOLOGIES, Mesh, MotionParams, Rig, SecondaryMotion, Skeleton
 
 DEFAULT_MAX_VERTICES = 200_000
 DEFAULT_MAX_FACES = 400_000
@@ -551,7 +551,12 @@ class _GltfReader:
             remap[k] = order.index(n) + shift
         labels, sides = _labels_from_file(nodes, order, names, synthetic_root)
         skel = Skeleton(names, np.array(par), np.array(pos), labels=labels, sides=sides)
-        rig = Rig(mesh, skel, remap[jidx], jw)
+        extras = self.doc.get("extras") if isinstance(self.doc.get("extras"), dict) else {}
+        morphology = extras.get("morphology")
+        rig = Rig(mesh, skel, remap[jidx], jw,
+                  morphology=morphology if morphology in MORPHOLOGIES else "biped",
+                  morphology_confidence=float(extras.get("morphology_confidence", 0.0))
+                  if morphology in MORPHOLOGIES else 0.0)
         return rig, order
 
     def _animation(self, world, parent, joints_nodes, order, rig: Rig, prims

@@ -1,0 +1,163 @@
+"""The job report: report.json (numbers) and report.html (the same, for a person to look at)."""
+
+from __future__ import annotations
+
+import html
+import json
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.config import AnimateOptions
+from pipeline.types import Animation
+
+
+def _stage_seconds(workdir: Path) -> dict[str, float]:
+    out = {}
+    for stage in ("init", "optimize", "secondary", "render"):
+        m = workdir / ".stages" / f"{stage}.json"
+        if m.exists():
+            out[stage] = float(json.loads(m.read_text())["seconds"])
+    return out
+
+
+def _loss_plot(workdir: Path, history: dict[str, list[float]]) -> str | None:
+    """Save loss_curves.png (log-scale curves of every loss term); returns its name."""
+    curves = {k: v for k, v in history.items() if v and np.any(np.asarray(v) > 0)}
+    if not curves:
+        return None
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)
+    for name, values in sorted(curves.items()):
+        v = np.maximum(np.asarray(values, dtype=float), 1e-12)
+        ax.plot(v, label=name, lw=2 if name == "total" else 1)
+    ax.set_yscale("log")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("loss")
+    ax.legend(fontsize=7, ncol=3)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(workdir / "loss_curves.png")
+    plt.close(fig)
+    return "loss_curves.png"
+
+
+def build_report(workdir: Path, job: dict, options: AnimateOptions, anim: Animation, export,
+                 render_seconds: float | None = None) -> dict:
+    """Everything a client or a person wants to know about a finished job."""
+    from pipeline.metrics import physics_metrics  # noqa: PLC0415
+    from pipeline.motion import MotionInit  # noqa: PLC0415
+
+    workdir = Path(workdir)
+    init_info = json.loads((workdir / "init.json").read_text())
+    opt = json.loads((workdir / "optimize.json").read_text())
+    init = MotionInit.load(workdir / "init.npz")
+    metrics = physics_metrics(anim.rig, anim.motion, anim.fps, contacts=init.contacts,
+                              cyclic=init.cyclic)
+    timings = _stage_seconds(workdir)
+    if render_seconds is not None:
+        timings["render"] = render_seconds
+    plot = _loss_plot(workdir, opt.get("history", {}))
+    history = opt.get("history", {})
+    return {
+        "prompt": job["prompt"],
+        "input_kind": job["kind"],
+        "morphology": init_info["morphology"],
+        "morphology_confidence": init_info["morphology_confidence"],
+        "action": init_info["action"],
+        "confidence": init_info["confidence"],
+        "action_detail": {k: init_info.get(k) for k in ("speed", "intensity", "direction", "evidence",
+                                                        "cyclic")},
+        "notes": init_info.get("notes", []),
+        "frames": anim.num_frames,
+        "fps": anim.fps,
+        "duration_s": anim.duration,
+        "joints": anim.rig.skeleton.num_joints,
+        "vertices": int(len(anim.rig.mesh.vertices)),
+        "faces": int(len(anim.rig.mesh.faces)),
+        "guidance": options.guidance.backend,
+        "ablation": {"no_motion_init": options.no_motion_init, "no_physics": options.no_physics,
+                     "no_secondary": options.no_secondary},
+        "seed": options.seed,
+        "timings": timings,
+        "optimize": {"iterations": opt.get("iterations"),
+                     "final_losses": {k: v[-1] for k, v in history.items() if v}},
+        "metrics": metrics,
+        "export": {"bytes": export.bytes, "morph_targets": export.morph_targets,
+                   "morph_max_error_m": export.morph_max_error,
+                   "morph_rms_error_m": export.morph_rms_error,
+                   "dynamic_vertices": int(len(anim.secondary.vertex_ids)) if anim.secondary else 0},
+        "files": {"glb": "animation.glb", "video": "preview.mp4", "thumbnail": "thumbnail.png",
+                  "contact_sheet": "contact_sheet.png", "overlay": "overlay.png",
+                  "loss_curves": plot},
+    }
+
+
+def _table(rows: dict) -> str:
+    cells = "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(_fmt(v))}</td></tr>"
+                    for k, v in rows.items())
+    return f"<table>{cells}</table>"
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, dict):
+        return ", ".join(f"{k}={_fmt(x)}" for k, x in v.items())
+    return str(v)
+
+
+def write_report_html(workdir: Path, report: dict) -> Path:
+    """report.html beside the artifacts; every picture and the video are relative links, so the
+    folder can be moved or served as it is."""
+    from pipeline.io.gltf_export import write_atomic  # noqa: PLC0415
+
+    workdir = Path(workdir)
+    files = report["files"]
+    drawing = next(iter(sorted((workdir / "input").glob("upload.img"))), None)
+    pics = []
+    if drawing is not None and report["input_kind"] == "sketch":
+        pics.append(("drawing", "input/upload.img"))
+    pics.append(("mask and skeleton", files["overlay"]))
+    if files.get("loss_curves"):
+        pics.append(("loss curves", files["loss_curves"]))
+    figures = "".join(f'<figure><img src="{html.escape(src)}" alt="{html.escape(cap)}">'
+                      f"<figcaption>{html.escape(cap)}</figcaption></figure>" for cap, src in pics)
+    classification = {"morphology": f"{report['morphology']} ({report['morphology_confidence']:.2f})",
+                      "action": f"{report['action']} ({report['confidence']:.2f})",
+                      **report["action_detail"], "notes": "; ".join(report["notes"]) or "—"}
+    page = f"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>Sketch2Motion report</title>
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<style>
+body{{font:15px/1.45 system-ui,sans-serif;margin:0 auto;max-width:1100px;padding:1rem;color:#222}}
+h1{{font-size:1.4rem}} h2{{font-size:1.1rem;margin-top:1.6rem}}
+.row{{display:flex;flex-wrap:wrap;gap:1rem;align-items:flex-start}}
+figure{{margin:0}} img,video{{max-width:100%;border:1px solid #ddd;border-radius:6px}}
+figure img{{max-height:320px}} figcaption{{font-size:.85rem;color:#666}}
+table{{border-collapse:collapse;font-size:.9rem}} th,td{{border-bottom:1px solid #eee;padding:.2rem .6rem;text-align:left}}
+th{{font-weight:600;color:#444}}
+</style></head><body>
+<h1>“{html.escape(report['prompt'])}”</h1>
+<div class="row">
+<video src="{files['video']}" controls autoplay loop muted playsinline width="512"></video>
+<div>{_table(classification)}<p><a href="{files['glb']}" download>animation.glb</a> ·
+<a href="report.json">report.json</a></p></div></div>
+<h2>Input and rig</h2><div class="row">{figures}</div>
+<h2>Frames</h2><img src="{files['contact_sheet']}" alt="contact sheet">
+<h2>Metrics</h2>{_table(report['metrics'])}
+<h2>Timings (seconds)</h2>{_table(report['timings'])}
+<h2>Run</h2>{_table({'frames': report['frames'], 'fps': report['fps'], 'joints': report['joints'],
+                     'vertices': report['vertices'], 'faces': report['faces'],
+                     'guidance': report['guidance'], 'seed': report['seed'],
+                     'iterations': report['optimize']['iterations'], **report['ablation'],
+                     **{f'export {k}': v for k, v in report['export'].items()}})}
+</body></html>
+"""
+    out = workdir / "report.html"
+    write_atomic(out, page.encode())
+    return out

@@ -1,0 +1,299 @@
+"""The four stages of a job — init, optimize, secondary, render — as artifact-in, artifact-out
+functions over one job directory. Used by the CLI (in-process) and the Celery tasks (one task
+per stage).
+
+Job directory layout:
+  job.json            prompt, options, input kind and checksums (written by `prepare_job_dir`)
+  input/upload.<ext>  the user's drawing or mesh; input/mask.png when given
+  <artifacts>         see `STAGE_OUTPUTS`
+  .stages/<s>.json    completion marker: input fingerprint, seconds, artifact names
+
+A stage is done when its marker exists with the fingerprint of its current inputs; running a
+done stage is a no-op, so a retried or redelivered task is harmless. Every artifact is written
+to a temporary name and renamed, and the marker is written last, so a worker killed mid-stage
+leaves either nothing or whole files, never a marker for partial outputs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.config import AnimateOptions
+from pipeline.errors import InputError
+from pipeline.io.gltf_export import export_glb, write_atomic
+from pipeline.progress import Progress, null_progress, sub_progress
+
+STAGES = ("init", "optimize", "secondary", "render")
+STAGE_OUTPUTS: dict[str, tuple[str, ...]] = {
+    "init": ("rig.glb", "init.npz", "init.json", "overlay.png"),
+    "optimize": ("motion.npz", "optimize.json"),
+    "secondary": ("secondary.npz",),
+    "render": ("animation.glb", "preview.mp4", "thumbnail.png", "contact_sheet.png", "report.json",
+               "report.html"),
+}
+# What each stage reads besides job.json and the input files.
+STAGE_INPUTS: dict[str, tuple[str, ...]] = {
+    "init": (),
+    "optimize": ("rig.glb", "init.npz"),
+    "secondary": ("rig.glb", "motion.npz"),
+    "render": ("rig.glb", "init.json", "motion.npz", "secondary.npz", "optimize.json"),
+}
+MEDIA_TYPES = {
+    ".glb": "model/gltf-binary", ".mp4": "video/mp4", ".png": "image/png",
+    ".json": "application/json", ".npz": "application/octet-stream", ".html": "text/html",
+}
+
+
+# ----------------------------------------------------------------------------- job directory
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _write_json(path: Path, data: dict) -> None:
+    write_atomic(path, json.dumps(data, indent=2, sort_keys=True, default=_json_default).encode())
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def validate_upload(path: Path, kind: str, options: AnimateOptions) -> None:
+    """Fast checks of an upload that raise `InputError` (used by the API before storing)."""
+    path = Path(path)
+    if kind == "sketch":
+        from pipeline.shape.image_io import load_image  # noqa: PLC0415 (heavy imports, lazily)
+
+        load_image(path, max_pixels=options.rig.max_image_pixels)
+    elif kind == "mesh":
+        from pipeline.io.gltf_import import load_asset  # noqa: PLC0415
+
+        load_asset(path)
+    else:
+        raise InputError("unsupported_format", f"unknown upload kind {kind!r}", field="kind")
+
+
+def _upload_suffix(path: Path, kind: str) -> str:
+    if kind == "mesh":
+        from pipeline.io.gltf_import import sniff_format  # noqa: PLC0415
+
+        with open(path, "rb") as f:
+            return "." + sniff_format(f.read(1 << 20))
+    return ".img"
+
+
+def prepare_job_dir(workdir: Path, upload: Path, kind: str, prompt: str, options: AnimateOptions,
+                    mask: Path | None = None) -> None:
+    """Copy the inputs into ``workdir`` and write job.json (idempotent for the same inputs)."""
+    workdir = Path(workdir)
+    (workdir / "input").mkdir(parents=True, exist_ok=True)
+    target = workdir / "input" / f"upload{_upload_suffix(Path(upload), kind)}"
+    if Path(upload).resolve() != target.resolve():
+        write_atomic(target, Path(upload).read_bytes())
+    job = {"prompt": prompt, "kind": kind, "options": options.model_dump(mode="json"),
+           "upload": target.name, "upload_sha256": _sha256(target), "mask": None}
+    if mask is not None:
+        mtarget = workdir / "input" / "mask.img"
+        if Path(mask).resolve() != mtarget.resolve():
+            write_atomic(mtarget, Path(mask).read_bytes())
+        job["mask"], job["mask_sha256"] = mtarget.name, _sha256(mtarget)
+    _write_json(workdir / "job.json", job)
+
+
+def load_job(workdir: Path) -> tuple[dict, AnimateOptions]:
+    job = json.loads((Path(workdir) / "job.json").read_text())
+    return job, AnimateOptions.parse(job["options"])
+
+
+def _fingerprint(stage: str, workdir: Path) -> str:
+    """Hash of job.json and the stage's input artifacts."""
+    h = hashlib.sha256((Path(workdir) / "job.json").read_bytes())
+    for name in STAGE_INPUTS[stage]:
+        p = Path(workdir) / name
+        h.update(name.encode() + (_sha256(p).encode() if p.exists() else b"-"))
+    return h.hexdigest()
+
+
+def _marker(stage: str, workdir: Path) -> Path:
+    return Path(workdir) / ".stages" / f"{stage}.json"
+
+
+def stage_is_done(stage: str, workdir: Path) -> bool:
+    """True when the stage's marker matches its current inputs and every output exists."""
+    m = _marker(stage, workdir)
+    if not m.exists():
+        return False
+    try:
+        rec = json.loads(m.read_text())
+    except (json.JSONDecodeError, OSError):
+        return False
+    return rec.get("fingerprint") == _fingerprint(stage, workdir) and all(
+        (Path(workdir) / n).exists() for n in rec.get("artifacts", []))
+
+
+def stage_record(stage: str, workdir: Path) -> dict | None:
+    m = _marker(stage, workdir)
+    return json.loads(m.read_text()) if m.exists() else None
+
+
+def run_stage(stage: str, workdir: Path, progress: Progress = null_progress) -> list[str]:
+    """Run one stage in ``workdir`` unless it is already done; returns its artifact names."""
+    if stage not in STAGES:
+        raise ValueError(f"unknown stage {stage!r}")
+    workdir = Path(workdir)
+    if stage_is_done(stage, workdir):
+        progress(1.0, "already done")
+        return list(stage_record(stage, workdir)["artifacts"])
+    for name in STAGE_INPUTS[stage]:
+        if not (workdir / name).exists():
+            raise FileNotFoundError(f"stage {stage} needs {name}; run the earlier stages first")
+    fingerprint = _fingerprint(stage, workdir)
+    t0 = time.perf_counter()
+    artifacts = _RUNNERS[stage](workdir, progress)
+    seconds = time.perf_counter() - t0
+    _write_json(_marker(stage, workdir), {"stage": stage, "fingerprint": fingerprint,
+                                          "seconds": seconds, "artifacts": artifacts})
+    progress(1.0, "done")
+    return artifacts
+
+
+def run_all(workdir: Path, progress_for=lambda stage: null_progress) -> dict[str, list[str]]:
+    """All stages in order; ``progress_for(stage)`` gives each stage's callback."""
+    return {s: run_stage(s, workdir, progress_for(s)) for s in STAGES}
+
+
+# ----------------------------------------------------------------------------- stages
+
+
+def _load_rig(workdir: Path):
+    from pipeline.io.gltf_import import load_asset  # noqa: PLC0415
+
+    asset = load_asset(Path(workdir) / "rig.glb")
+    return asset.rig
+
+
+def _save_png(path: Path, image: np.ndarray) -> None:
+    import io as _io  # noqa: PLC0415
+
+    from PIL import Image  # noqa: PLC0415
+
+    buf = _io.BytesIO()
+    Image.fromarray(np.asarray(image, dtype=np.uint8)).save(buf, format="PNG")
+    write_atomic(path, buf.getvalue())
+
+
+def _run_init(workdir: Path, progress: Progress) -> list[str]:
+    from pipeline.motion import init_motion  # noqa: PLC0415
+    from pipeline.rigging import rig_from_upload, skeleton_overlay  # noqa: PLC0415
+
+    job, options = load_job(workdir)
+    upload = workdir / "input" / job["upload"]
+    mask = workdir / "input" / job["mask"] if job.get("mask") else None
+    result = rig_from_upload(upload, options, mask_path=mask, progress=sub_progress(progress, 0, 0.8))
+    progress(0.8, "reading the prompt")
+    init = init_motion(result.rig, job["prompt"], options)
+    progress(0.95, "writing the rig")
+    export_glb(result.rig, workdir / "rig.glb")
+    tmp = workdir / ".init.tmp.npz"
+    init.save(tmp)
+    tmp.replace(workdir / "init.npz")
+    _save_png(workdir / "overlay.png", skeleton_overlay(result))
+    a = init.action
+    _write_json(workdir / "init.json", {
+        "morphology": result.rig.morphology,
+        "morphology_confidence": float(result.rig.morphology_confidence),
+        "action": a.action, "speed": a.speed, "intensity": a.intensity, "direction": a.direction,
+        "confidence": float(a.confidence), "evidence": a.evidence, "cyclic": bool(init.cyclic),
+        "notes": list(init.notes), "joints": result.rig.skeleton.num_joints,
+        "vertices": int(len(result.rig.mesh.vertices)), "faces": int(len(result.rig.mesh.faces)),
+        "rig_timings": result.timings,
+    })
+    return list(STAGE_OUTPUTS["init"])
+
+
+def _run_optimize(workdir: Path, progress: Progress) -> list[str]:
+    from pipeline.motion import MotionInit  # noqa: PLC0415
+    from pipeline.optimize import optimize_motion  # noqa: PLC0415
+
+    job, options = load_job(workdir)
+    rig = _load_rig(workdir)
+    init = MotionInit.load(workdir / "init.npz")
+    res = optimize_motion(rig, init, options, progress=progress, prompt=job["prompt"])
+    tmp = workdir / ".motion.tmp.npz"
+    res.motion.save_npz(tmp)
+    tmp.replace(workdir / "motion.npz")
+    _write_json(workdir / "optimize.json", {"iterations": res.iterations, "seconds": res.seconds,
+                                            "history": res.history})
+    return list(STAGE_OUTPUTS["optimize"])
+
+
+def _run_secondary(workdir: Path, progress: Progress) -> list[str]:
+    from pipeline.types import MotionParams, SecondaryMotion  # noqa: PLC0415
+
+    _, options = load_job(workdir)
+    motion = MotionParams.load_npz(workdir / "motion.npz")
+    if options.no_secondary:
+        sec = SecondaryMotion.empty(motion.num_frames)
+    else:
+        from pipeline.physics.secondary import simulate_secondary  # noqa: PLC0415
+
+        sec = simulate_secondary(_load_rig(workdir), motion, options, progress=progress)
+    tmp = workdir / ".secondary.tmp.npz"
+    np.savez(tmp, vertex_ids=sec.vertex_ids, residuals=sec.residuals)
+    tmp.replace(workdir / "secondary.npz")
+    return list(STAGE_OUTPUTS["secondary"])
+
+
+def load_animation(workdir: Path):
+    """The job's final Animation (rig + optimised motion + secondary motion)."""
+    from pipeline.types import Animation, MotionParams, SecondaryMotion  # noqa: PLC0415
+
+    _, options = load_job(workdir)
+    motion = MotionParams.load_npz(workdir / "motion.npz")
+    with np.load(workdir / "secondary.npz") as z:
+        sec = SecondaryMotion(z["vertex_ids"], z["residuals"])
+    return Animation(_load_rig(workdir), motion, float(options.fps), sec)
+
+
+def _run_render(workdir: Path, progress: Progress) -> list[str]:
+    from pipeline.render import write_preview  # noqa: PLC0415
+    from pipeline.report import build_report, write_report_html  # noqa: PLC0415
+
+    t0 = time.perf_counter()
+    job, options = load_job(workdir)
+    anim = load_animation(workdir)
+    progress(0.02, "writing the GLB")
+    export = export_glb(anim, workdir / "animation.glb", morph_targets=options.secondary.morph_targets)
+    write_preview(anim, workdir, options.render, progress=sub_progress(progress, 0.05, 0.85))
+    progress(0.9, "measuring")
+    report = build_report(workdir, job, options, anim, export,
+                          render_seconds=time.perf_counter() - t0)
+    _write_json(workdir / "report.json", report)
+    write_report_html(workdir, report)
+    return list(STAGE_OUTPUTS["render"])
+
+
+_RUNNERS = {"init": _run_init, "optimize": _run_optimize, "secondary": _run_secondary,
+            "render": _run_render}
+
+
+def clear_job_dir(workdir: Path) -> None:
+    """Remove a job directory and everything in it."""
+    shutil.rmtree(workdir, ignore_errors=True)
