@@ -1,0 +1,39 @@
+"""Shared test fixtures."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+
+REPO = Path(__file__).resolve().parents[1]
+ARTIFACTS = REPO / "test-artifacts"
+
+
+@pytest.fixture(scope="session")
+def artifacts_dir() -> Path:
+    """Where tests leave pictures and files for a person to look at (git-ignored)."""
+    ARTIFACTS.mkdir(exist_ok=True)
+    return ARTIFACTS
+
+
+@pytest.fixture(scope="session")
+def gltf_validator():
+    """Validate GLB files with the Khronos glTF-Validator; asserts zero errors and returns the report."""
+    from pipeline.io.validate import error_messages, validate_files, validator_available
+
+    if not validator_available():
+        pytest.fail("the Khronos glTF-Validator is not installed: run scripts/setup.sh (npm install)")
+
+    def check(*paths):
+        reports = validate_files(list(paths))
+        for rep in reports:
+            errors = error_messages(rep)
+            assert not errors, f"{rep.get('file')}: {errors[:5]}"
+        return reports[0] if len(reports) == 1 else reports
+
+    return check

@@ -1,0 +1,153 @@
+"""FK and LBS against an independent slow reference, gradient checks, numerical safety."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from pipeline.errors import ShapeError
+from pipeline.kinematics import (
+    RigTensors, axis_angle_to_matrix, axis_angle_to_quaternion, dense_skin_weights,
+    forward_kinematics, linear_blend_skinning, matrix_to_axis_angle, quaternion_to_axis_angle,
+    skinning_transforms,
+)
+from pipeline.synthetic import random_rig
+
+
+def reference_fk(rot, root, offsets, rest_offsets, parents):
+    """Loops over frames and joints in float64 with SciPy's rotations: G_j = G_p · [R | o + δ]."""
+    T, J = rot.shape[:2]
+    G = np.zeros((T, J, 4, 4))
+    for t in range(T):
+        for j in range(J):
+            L = np.eye(4)
+            L[:3, :3] = Rotation.from_rotvec(rot[t, j]).as_matrix()
+            L[:3, 3] = rest_offsets[j] + offsets[t, j]
+            if parents[j] == -1:
+                Troot = np.eye(4)
+                Troot[:3, 3] = root[t]
+                G[t, j] = Troot @ L
+            else:
+                G[t, j] = G[t, parents[j]] @ L
+    return G
+
+
+def reference_lbs(verts, idx, w, G, inverse_bind):
+    T, V = G.shape[0], len(verts)
+    out = np.zeros((T, V, 3))
+    vh = np.c_[verts, np.ones(V)]
+    for t in range(T):
+        for k in range(idx.shape[1]):
+            A = G[t][idx[:, k]] @ inverse_bind[idx[:, k]]          # (V, 4, 4)
+            out[t] += w[:, k:k + 1] * np.einsum("vij,vj->vi", A, vh)[:, :3]
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fk_lbs_match_slow_reference(seed):
+    rig = random_rig(num_joints=12, num_vertices=300, seed=seed)
+    rng = np.random.default_rng(seed)
+    T, J = 5, rig.skeleton.num_joints
+    rot = rng.normal(0, 1.0, (T, J, 3))
+    root = rng.normal(0, 0.5, (T, 3))
+    offsets = rng.normal(0, 0.05, (T, J, 3))
+    rt = RigTensors.from_rig(rig)
+    verts, G = rt.pose(torch.tensor(rot, dtype=torch.float32), torch.tensor(root, dtype=torch.float32),
+                       torch.tensor(offsets, dtype=torch.float32))
+    G_ref = reference_fk(rot, root, offsets, rig.skeleton.rest_offsets.astype(np.float64), rig.skeleton.parents)
+    V_ref = reference_lbs(rig.mesh.vertices.astype(np.float64), rig.skin_indices,
+                          rig.skin_weights.astype(np.float64), G_ref, rig.inverse_bind.astype(np.float64))
+    scale = np.abs(V_ref).max()
+    assert np.abs(G.numpy() - G_ref).max() / np.abs(G_ref).max() <= 1e-5
+    assert np.abs(verts.numpy() - V_ref).max() / scale <= 1e-5
+
+
+def test_hand_computed_three_joint_chain():
+    # root at (0,1,0); child 1 m up; grandchild 1 m further. Rotate the root 90° about +Z:
+    # the chain then points along −X, and the root translation adds (2, 0, 0).
+    rest_offsets = torch.tensor([[0.0, 1.0, 0.0], [0.0, 1.0, 0.0], [0.0, 1.0, 0.0]])
+    rot = torch.zeros(1, 3, 3)
+    rot[0, 0] = torch.tensor([0.0, 0.0, np.pi / 2])
+    root = torch.tensor([[2.0, 0.0, 0.0]])
+    G = forward_kinematics(rot, root, torch.zeros(1, 3, 3), rest_offsets, [-1, 0, 1])
+    joints = G[0, :, :3, 3]
+    expected = torch.tensor([[2.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]])
+    assert torch.allclose(joints, expected, atol=1e-6)
+    # A vertex on the last bone, skinned to the middle joint, follows it rigidly.
+    inv_bind = torch.linalg.inv(forward_kinematics(torch.zeros(1, 3, 3), torch.zeros(1, 3),
+                                                   torch.zeros(1, 3, 3), rest_offsets, [-1, 0, 1])[0])
+    W = torch.tensor([[0.0, 1.0, 0.0]])
+    v = linear_blend_skinning(torch.tensor([[0.0, 2.5, 0.0]]), W, skinning_transforms(G, inv_bind))
+    assert torch.allclose(v[0, 0], torch.tensor([0.5, 1.0, 0.0]), atol=1e-6)
+
+
+def test_identity_pose_returns_rest_vertices():
+    rig = random_rig(num_joints=20, num_vertices=500, seed=3)
+    rt = RigTensors.from_rig(rig)
+    v, _ = rt.pose(torch.zeros(2, 20, 3), torch.zeros(2, 3), torch.zeros(2, 20, 3))
+    assert torch.allclose(v, rt.vertices.expand(2, -1, -1), atol=1e-5)
+
+
+def test_gradcheck_float64():
+    rig = random_rig(num_joints=5, num_vertices=12, seed=4)
+    rt = RigTensors.from_rig(rig, dtype=torch.float64)
+    gen = torch.Generator().manual_seed(0)
+    rot = torch.randn(2, 5, 3, dtype=torch.float64, generator=gen, requires_grad=True)
+    root = torch.randn(2, 3, dtype=torch.float64, generator=gen, requires_grad=True)
+    off = (0.1 * torch.randn(2, 5, 3, dtype=torch.float64, generator=gen)).requires_grad_()
+    assert torch.autograd.gradcheck(lambda r, t, o: rt.pose(r, t, o)[0], (rot, root, off))
+
+
+def test_zero_rotation_gradients_are_finite_and_correct():
+    # d/dr of R(r)·x at r = 0 is −[x]ₓ: for x = e_y and a rotation about z, x moves along −x.
+    r = torch.zeros(3, dtype=torch.float64, requires_grad=True)
+    x = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)
+    (axis_angle_to_matrix(r) @ x)[0].backward()
+    assert torch.allclose(r.grad, torch.tensor([0.0, 0.0, -1.0], dtype=torch.float64))
+    rig = random_rig(num_joints=6, num_vertices=30, seed=5)
+    rt = RigTensors.from_rig(rig)
+    rot = torch.zeros(3, 6, 3, requires_grad=True)
+    v, _ = rt.pose(rot, torch.zeros(3, 3), torch.zeros(3, 6, 3))
+    (v ** 2).sum().backward()
+    assert torch.isfinite(rot.grad).all()
+
+
+def test_rotation_conversions_round_trip():
+    gen = torch.Generator().manual_seed(1)
+    axis = torch.nn.functional.normalize(torch.randn(200, 3, dtype=torch.float64, generator=gen), dim=-1)
+    angle = torch.rand(200, 1, dtype=torch.float64, generator=gen) * (np.pi - 1e-3)
+    r = axis * angle
+    R = axis_angle_to_matrix(r)
+    ref = Rotation.from_rotvec(r.numpy()).as_matrix()
+    assert np.abs(R.numpy() - ref).max() < 1e-12
+    assert torch.allclose(matrix_to_axis_angle(R), r, atol=1e-9)
+    q = axis_angle_to_quaternion(r)
+    assert np.abs(q.numpy() - Rotation.from_rotvec(r.numpy()).as_quat()).max() < 1e-12
+    assert torch.allclose(quaternion_to_axis_angle(q), r, atol=1e-9)
+
+
+def test_float32_default_and_float64_on_request():
+    rig = random_rig(num_joints=4, num_vertices=10, seed=6)
+    assert RigTensors.from_rig(rig).vertices.dtype == torch.float32
+    rt = RigTensors.from_rig(rig, dtype=torch.float64)
+    v, G = rt.pose(torch.zeros(1, 4, 3, dtype=torch.float64), torch.zeros(1, 3, dtype=torch.float64),
+                   torch.zeros(1, 4, 3, dtype=torch.float64))
+    assert v.dtype == G.dtype == torch.float64
+
+
+def test_shape_errors_and_parent_order():
+    with pytest.raises(ShapeError):
+        forward_kinematics(torch.zeros(2, 3, 3), torch.zeros(2, 3), torch.zeros(2, 3, 3),
+                           torch.zeros(3, 3), [-1, 2, 0])
+    with pytest.raises(ShapeError):
+        forward_kinematics(torch.zeros(2, 3, 3), torch.zeros(3, 3), torch.zeros(2, 3, 3),
+                           torch.zeros(3, 3), [-1, 0, 1])
+
+
+def test_dense_weights_match_sparse():
+    rig = random_rig(num_joints=9, num_vertices=40, seed=7)
+    W = dense_skin_weights(torch.from_numpy(rig.skin_indices), torch.from_numpy(rig.skin_weights), 9)
+    assert np.allclose(W.numpy(), rig.dense_weights())
+    assert np.allclose(W.sum(1).numpy(), 1.0, atol=1e-6)
