@@ -1,0 +1,203 @@
+"""Perspective look-at cameras, view presets and automatic framing of a whole motion.
+
+Camera space is OpenGL's: the camera looks down −Z, +X is right, +Y is up. Pixels: x right,
+y down, pixel (i, j) covers [j, j+1) × [i, i+1) with its centre at (j + ½, i + ½).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from pipeline.errors import InputError
+
+VIEWS = ("front", "three_quarter", "side", "orbit")
+
+# (azimuth, elevation) in degrees; azimuth 0 looks at the character's front (camera on +Z),
+# 90 at its left side (camera on +X). A slight elevation keeps the ground plane in view.
+VIEW_ANGLES = {"front": (0.0, 12.0), "three_quarter": (35.0, 16.0), "side": (90.0, 10.0)}
+
+
+@dataclass(frozen=True)
+class Cameras:
+    """A batch of pinhole cameras.
+
+    world_to_view: (N, K, 4, 4) with N = 1 (the same K views at every frame) or N = T (one set
+    of K views per frame, e.g. an orbit); eye: (N, K, 3) camera centres; fov_y: vertical field
+    of view in radians; aspect = width / height.
+    """
+
+    world_to_view: torch.Tensor
+    eye: torch.Tensor
+    fov_y: float
+    aspect: float = 1.0
+    near: float = 1e-3
+
+    @property
+    def num_views(self) -> int:
+        return self.world_to_view.shape[1]
+
+    @property
+    def focal(self) -> tuple[float, float]:
+        """NDC focal lengths (f_x, f_y): ndc = f · x_view / −z_view."""
+        fy = 1.0 / math.tan(self.fov_y / 2)
+        return fy / self.aspect, fy
+
+    def to(self, device: torch.device | str, dtype: torch.dtype = torch.float32) -> "Cameras":
+        return Cameras(self.world_to_view.to(device, dtype), self.eye.to(device, dtype),
+                       self.fov_y, self.aspect, self.near)
+
+    def for_frames(self, frames: int) -> torch.Tensor:
+        """(T, K, 4, 4) view matrices, broadcasting a single set over T frames."""
+        if self.world_to_view.shape[0] not in (1, frames):
+            raise ValueError(f"cameras hold {self.world_to_view.shape[0]} frames, need 1 or {frames}")
+        return self.world_to_view.expand(frames, -1, -1, -1)
+
+    def eyes_for_frames(self, frames: int) -> torch.Tensor:
+        """(T, K, 3) camera centres."""
+        return self.eye.expand(frames, -1, -1)
+
+
+def look_at(eye: torch.Tensor, target: torch.Tensor, up: torch.Tensor | None = None) -> torch.Tensor:
+    """World→view matrices. eye, target: (..., 3); up: (3,) default +Y. Returns (..., 4, 4)."""
+    if up is None:
+        up = torch.tensor([0.0, 1.0, 0.0], dtype=eye.dtype, device=eye.device)
+    forward = torch.nn.functional.normalize(target - eye, dim=-1)
+    right = torch.linalg.cross(forward, up.expand_as(forward), dim=-1)
+    # Looking straight up or down: any horizontal right vector will do.
+    degenerate = right.norm(dim=-1, keepdim=True) < 1e-6
+    right = torch.where(degenerate, torch.tensor([1.0, 0.0, 0.0], dtype=eye.dtype, device=eye.device), right)
+    right = torch.nn.functional.normalize(right, dim=-1)
+    true_up = torch.linalg.cross(right, forward, dim=-1)
+    R = torch.stack([right, true_up, -forward], dim=-2)               # (..., 3, 3) rows = axes
+    M = torch.zeros(eye.shape[:-1] + (4, 4), dtype=eye.dtype, device=eye.device)
+    M[..., :3, :3] = R
+    M[..., :3, 3] = -(R @ eye.unsqueeze(-1)).squeeze(-1)
+    M[..., 3, 3] = 1.0
+    return M
+
+
+def direction(azimuth_deg: torch.Tensor, elevation_deg: torch.Tensor) -> torch.Tensor:
+    """Unit vectors from the target towards the camera. (...) degrees → (..., 3)."""
+    az, el = torch.deg2rad(azimuth_deg), torch.deg2rad(elevation_deg)
+    return torch.stack([torch.sin(az) * torch.cos(el), torch.sin(el), torch.cos(az) * torch.cos(el)], -1)
+
+
+def preset_angles(view: str, frames: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(azimuth, elevation) in degrees, each (N, 1): N = 1 for fixed views, N = T for the orbit.
+
+    The orbit turns once around over the clip and ends where it began (frame T−1 = frame 0), so a
+    looping video loops the camera too.
+    """
+    if view == "orbit":
+        s = torch.arange(frames, dtype=torch.float64) / max(frames - 1, 1)
+        az = VIEW_ANGLES["three_quarter"][0] + 360.0 * s
+        return az[:, None], torch.full((frames, 1), 18.0, dtype=torch.float64)
+    if view not in VIEW_ANGLES:
+        raise InputError("invalid_options", f"unknown view {view!r}; valid: {', '.join(VIEWS)}",
+                         field="render.view")
+    az, el = VIEW_ANGLES[view]
+    return torch.tensor([[az]], dtype=torch.float64), torch.tensor([[el]], dtype=torch.float64)
+
+
+def motion_bounds(vertices: torch.Tensor, include_ground: bool = True) -> torch.Tensor:
+    """Axis-aligned box around every vertex of every frame. vertices: (T, V, 3) → (2, 3) [min, max].
+
+    With ``include_ground`` the box reaches down to y = 0 so the ground contact is framed too.
+    """
+    pts = vertices.detach().reshape(-1, 3)
+    lo, hi = pts.amin(0), pts.amax(0)
+    if include_ground:
+        lo = lo.clone()
+        lo[1] = torch.minimum(lo[1], torch.zeros((), dtype=lo.dtype, device=lo.device))
+    return torch.stack([lo, hi])
+
+
+def fit_distance(bounds: torch.Tensor, target: torch.Tensor, dirs: torch.Tensor, fov_y: float,
+                 aspect: float = 1.0, fill: float = 0.85) -> torch.Tensor:
+    """Smallest camera distance so all 8 box corners project within ``fill`` of the half-frame.
+
+    bounds: (2, 3); target: (3,); dirs: (..., 3) unit target→camera. Returns (...,) distances.
+    For a corner q (relative to the target) at lateral offset x, y and depth offset z (along the
+    viewing direction), |x|·f_x ≤ fill·(dist + z) gives dist ≥ |x|·f_x/fill − z; same for y.
+    """
+    fy = 1.0 / math.tan(fov_y / 2)
+    fx = fy / aspect
+    idx = torch.tensor([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], device=bounds.device)
+    corners = torch.gather(bounds, 0, idx) - target                     # (8, 3)
+    fwd = -dirs
+    up = torch.tensor([0.0, 1.0, 0.0], dtype=dirs.dtype, device=dirs.device).expand_as(fwd)
+    right = torch.nn.functional.normalize(torch.linalg.cross(fwd, up, dim=-1), dim=-1)
+    cam_up = torch.linalg.cross(right, fwd, dim=-1)
+    q = corners.to(dirs.dtype)
+    x = torch.einsum("cd,...d->...c", q, right)
+    y = torch.einsum("cd,...d->...c", q, cam_up)
+    z = torch.einsum("cd,...d->...c", q, fwd)
+    need = torch.maximum(x.abs() * fx / fill - z, y.abs() * fy / fill - z)
+    radius = (q.norm(dim=-1).amax())
+    return torch.maximum(need.amax(-1), radius * 1.05 + 1e-3)
+
+
+def frame_cameras(vertices: torch.Tensor, view: str = "three_quarter", *, fov_y_deg: float = 35.0,
+                  aspect: float = 1.0, fill: float = 0.85) -> Cameras:
+    """One preset view framed on the whole motion. vertices: (T, V, 3) → Cameras (N, 1).
+
+    The distance is fixed over the clip (computed for the worst frame/azimuth), so the camera
+    never zooms and the character never leaves the frame.
+    """
+    T = vertices.shape[0]
+    az, el = preset_angles(view, T)
+    return orbit_cameras(vertices, az, el, fov_y_deg=fov_y_deg, aspect=aspect, fill=fill)
+
+
+def orbit_cameras(vertices: torch.Tensor, azimuth_deg: torch.Tensor, elevation_deg: torch.Tensor,
+                  *, fov_y_deg: float = 35.0, aspect: float = 1.0, fill: float = 0.85) -> Cameras:
+    """K batched views (e.g. the K views a metric needs) framed on the whole motion.
+
+    vertices: (T, V, 3); azimuth_deg, elevation_deg: (N, K) or (K,) degrees → Cameras (N, K).
+    """
+    az = torch.as_tensor(azimuth_deg, dtype=torch.float64)
+    el = torch.as_tensor(elevation_deg, dtype=torch.float64)
+    if az.dim() == 1:
+        az, el = az[None], el[None]
+    bounds = motion_bounds(vertices).to(torch.float64).cpu()
+    target = bounds.mean(0)
+    dirs = direction(az, el)                                            # (N, K, 3)
+    fov = math.radians(fov_y_deg)
+    dist = fit_distance(bounds, target, dirs, fov, aspect, fill).amax()
+    eye = target + dirs * dist
+    M = look_at(eye, target.expand_as(eye))
+    dev, dt = vertices.device, vertices.dtype if vertices.dtype.is_floating_point else torch.float32
+    return Cameras(M.to(dev, dt), eye.to(dev, dt), fov, aspect)
+
+
+def project(points: torch.Tensor, world_to_view: torch.Tensor, cameras: Cameras,
+            height: int, width: int) -> torch.Tensor:
+    """World points to pixel coordinates and view depth.
+
+    points: (T, V, 3); world_to_view: (T, K, 4, 4). Returns (T, K, V, 3) = (x_pix, y_pix, w)
+    with w = −z_view > 0 in front of the camera. Differentiable.
+    """
+    R, t = world_to_view[..., :3, :3], world_to_view[..., :3, 3]
+    pv = torch.einsum("tkij,tvj->tkvi", R, points) + t[:, :, None, :]
+    w = -pv[..., 2]
+    fx, fy = cameras.focal
+    safe = torch.where(w.abs() < 1e-9, torch.full_like(w, 1e-9), w)
+    x = (fx * pv[..., 0] / safe + 1.0) * (0.5 * width)
+    y = (1.0 - fy * pv[..., 1] / safe) * (0.5 * height)
+    return torch.stack([x, y, w], dim=-1)
+
+
+def pixel_rays(world_to_view: torch.Tensor, cameras: Cameras, height: int, width: int) -> torch.Tensor:
+    """World-space unit ray directions through pixel centres. (N, K, 4, 4) → (N, K, H, W, 3)."""
+    fx, fy = cameras.focal
+    dev, dt = world_to_view.device, world_to_view.dtype
+    xs = ((torch.arange(width, device=dev, dtype=dt) + 0.5) / width * 2 - 1) / fx
+    ys = (1 - (torch.arange(height, device=dev, dtype=dt) + 0.5) / height * 2) / fy
+    d_view = torch.stack(torch.broadcast_tensors(xs[None, :], ys[:, None],
+                                                 -torch.ones((), device=dev, dtype=dt)), -1)  # (H, W, 3)
+    R = world_to_view[..., :3, :3]
+    d = torch.einsum("nkji,hwj->nkhwi", R, d_view)                      # R^T · d_view
+    return torch.nn.functional.normalize(d, dim=-1)

@@ -1,0 +1,265 @@
+"""The preview: the lit, textured character on a soft studio floor with a contact shadow.
+
+`write_preview` renders every frame (supersampled for anti-aliasing), streams the frames into an
+H.264 MP4, and keeps a thumbnail (the frame with the most extended pose) and a contact sheet
+(a grid of evenly spaced frames) for the report. The floor is drawn analytically per pixel (ray ∩
+y = 0); the shadow is a blurred top-down coverage map of the character, darker where the body is
+close to the ground.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as Fn
+from PIL import Image, ImageDraw
+
+from pipeline.config import RenderOptions
+from pipeline.io.video import write_mp4
+from pipeline.kinematics import RigTensors
+from pipeline.progress import ProgressFn, null_progress
+from pipeline.render.camera import Cameras, frame_cameras, pixel_rays
+from pipeline.render.frames import render_layers
+from pipeline.render.raster import rasterize
+from pipeline.render.shading import Lighting, Material
+from pipeline.types import Animation
+
+PREVIEW_LIGHTING = Lighting(ambient=0.42, diffuse=0.68, direction=(-0.45, 0.6, 0.66), sky=0.45)
+SHEET_FRAMES = 8
+SHEET_COLUMNS = 4
+SHEET_TILE = 256
+SHADOW_CELLS = 160
+
+
+@dataclass
+class Stage:
+    """Everything that stays fixed over the clip: cameras, floor, shadow map placement.
+
+    floor: (N, H, W, 3) floor/background colour; floor_xz: (N, H, W, 2) shadow-map coordinates
+    of each floor pixel in [−1, 1] (outside = no floor); N = 1 or T (orbit).
+    """
+
+    cameras: Cameras
+    floor: torch.Tensor
+    floor_xz: torch.Tensor
+    region: tuple[float, float, float, float]       # x0, z0, x1, z1 of the shadow map
+
+
+def posed_vertices(animation: Animation, device: str | torch.device = "cpu") -> torch.Tensor:
+    """Skinned vertices plus secondary residuals. Returns (T, V, 3) float32, no gradient."""
+    rt = RigTensors.from_rig(animation.rig, device=device)
+    m = animation.motion
+    with torch.no_grad():
+        verts, _ = rt.pose(torch.from_numpy(m.rot).to(device), torch.from_numpy(m.root).to(device),
+                           torch.from_numpy(m.offsets).to(device))
+        sec = animation.secondary
+        if sec is not None and len(sec.vertex_ids) and sec.residuals.shape[0] == verts.shape[0]:
+            ids = torch.from_numpy(sec.vertex_ids).to(device)
+            verts = verts.index_add(1, ids, torch.from_numpy(sec.residuals).to(device))
+    return verts
+
+
+def is_closed_and_oriented(faces: np.ndarray) -> bool:
+    """True when every edge is shared by exactly two faces with opposite directions, so back
+    faces can never be seen and culling them is safe."""
+    a = faces[:, [0, 1, 2]].reshape(-1)
+    b = faces[:, [1, 2, 0]].reshape(-1)
+    n = int(faces.max()) + 1
+    directed = a.astype(np.int64) * n + b
+    if len(np.unique(directed)) != len(directed):
+        return False
+    return bool(np.isin(b.astype(np.int64) * n + a, directed).all())
+
+
+def build_stage(vertices: torch.Tensor, size: int, options: RenderOptions) -> Stage:
+    """Cameras framed on the motion and the floor image as seen by them."""
+    T = vertices.shape[0]
+    cams = frame_cameras(vertices, options.view)
+    pts = vertices.reshape(-1, 3)
+    lo, hi = pts.amin(0), pts.amax(0)
+    h = float(hi[1].clamp(min=1e-3))
+    margin = 0.35 * h
+    region = (float(lo[0]) - margin, float(lo[2]) - margin, float(hi[0]) + margin, float(hi[2]) + margin)
+    centre = torch.tensor([(region[0] + region[2]) / 2, (region[1] + region[3]) / 2])
+    reach = 0.5 * math.hypot(region[2] - region[0], region[3] - region[1])
+    rays = pixel_rays(cams.world_to_view[:, :1], cams, size, size)[:, 0]   # (N, H, W, 3)
+    eye = cams.eye[:, 0][:, None, None, :]
+    down = rays[..., 1] < -1e-4
+    t = torch.where(down, -eye[..., 1] / rays[..., 1].clamp(max=-1e-4), torch.zeros_like(rays[..., 1]))
+    hit = eye + t[..., None] * rays                                     # (N, H, W, 3) on y = 0
+    xz = hit[..., [0, 2]]
+    bg = torch.tensor(options.background, dtype=torch.float32)
+    floor_rgb = bg * 0.94
+    lines = _grid_lines(xz, spacing=_nice_spacing(h / 2), width=0.012 * h)
+    floor = floor_rgb * (1 - 0.10 * lines[..., None])
+    # Fade the floor into the background away from the character: a studio cyclorama look.
+    dist = (xz - centre).norm(dim=-1)
+    fade = ((dist - reach) / (2.5 * h)).clamp(0, 1)
+    fade = fade * fade * (3 - 2 * fade)
+    fade = torch.where(down, fade, torch.ones_like(fade))
+    floor = floor * (1 - fade[..., None]) + bg * fade[..., None]
+    x0, z0, x1, z1 = region
+    uv = torch.stack([(xz[..., 0] - x0) / (x1 - x0) * 2 - 1, (xz[..., 1] - z0) / (z1 - z0) * 2 - 1], -1)
+    uv = torch.where(down[..., None], uv, torch.full_like(uv, 9.0))
+    return Stage(cams, floor, uv, region)
+
+
+def _nice_spacing(x: float) -> float:
+    """Round to 1, 2 or 5 × 10^k."""
+    k = 10 ** math.floor(math.log10(max(x, 1e-6)))
+    return min((1, 2, 5, 10), key=lambda m: abs(m * k - x)) * k
+
+
+def _grid_lines(xz: torch.Tensor, spacing: float, width: float) -> torch.Tensor:
+    """Anti-aliased grid line coverage (N, H, W): each line's distance is compared with the
+    pixel's footprint on the floor (a finite-difference 'fwidth')."""
+    cover = torch.zeros(xz.shape[:-1])
+    for axis in range(2):
+        u = xz[..., axis]
+        du_y, du_x = torch.gradient(u, dim=(1, 2))
+        foot = (du_x.abs() + du_y.abs()).clamp(min=1e-6)
+        d = (u / spacing - torch.round(u / spacing)).abs() * spacing
+        line = (0.5 + (0.5 * width - d) / foot).clamp(0, 1)
+        # Far away the lines get thinner than a pixel: fade them rather than let them alias.
+        line = line * (width / foot).clamp(max=1.0)
+        cover = torch.maximum(cover, line)
+    return cover
+
+
+def shadow_maps(vertices: torch.Tensor, faces: torch.Tensor, region, height: float) -> torch.Tensor:
+    """Soft contact shadow per frame. vertices: (T, V, 3) → (T, 1, G, G') in [0, 1].
+
+    The character is rasterized from below (orthographic, nearest = lowest point), each cell is
+    weighted by how close that lowest point is to the ground, then blurred twice (a tight
+    contact core plus a wide penumbra)."""
+    x0, z0, x1, z1 = region
+    cell = max(x1 - x0, z1 - z0) / SHADOW_CELLS
+    gw, gh = max(8, math.ceil((x1 - x0) / cell)), max(8, math.ceil((z1 - z0) / cell))
+    ymin = float(vertices[..., 1].min())
+    screen = torch.stack([(vertices[..., 0] - x0) / cell, (vertices[..., 2] - z0) / cell,
+                          vertices[..., 1] - ymin + 1.0], -1)
+    r = rasterize(screen, faces, gh, gw)
+    lowest = torch.where(r.covered, 1.0 / r.inv_depth.clamp(min=1e-6) - 1.0 + ymin, torch.zeros(()))
+    weight = r.covered.float() * torch.exp(-lowest.clamp(min=0) / (0.25 * height))
+    w = weight[:, None]
+    core = _blur(w, 0.03 * height / cell)
+    wide = _blur(w, 0.10 * height / cell)
+    return (0.55 * core + 0.45 * wide).clamp(0, 1)
+
+
+def _blur(img: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Separable Gaussian blur of (N, 1, H, W)."""
+    radius = max(1, int(3 * sigma))
+    x = torch.arange(-radius, radius + 1, dtype=img.dtype)
+    k = torch.exp(-0.5 * (x / max(sigma, 1e-3)) ** 2)
+    k = k / k.sum()
+    img = Fn.conv2d(Fn.pad(img, (radius, radius, 0, 0), mode="replicate"), k.view(1, 1, 1, -1))
+    return Fn.conv2d(Fn.pad(img, (0, 0, radius, radius), mode="replicate"), k.view(1, 1, -1, 1))
+
+
+def render_preview_frames(animation: Animation, options: RenderOptions, *, chunk: int = 4,
+                          device: str | torch.device = "cpu", progress: ProgressFn = null_progress):
+    """Yield (frame index, (H, W, 3) uint8 RGB, character alpha (H, W) float) for every frame."""
+    size = options.size + options.size % 2                              # yuv420p needs even sizes
+    verts = posed_vertices(animation, device)
+    T = verts.shape[0]
+    faces = torch.from_numpy(animation.rig.mesh.faces).to(device)
+    stage = build_stage(verts.cpu(), size, options)
+    material = Material.from_mesh(animation.rig.mesh, device)
+    cull = is_closed_and_oriented(animation.rig.mesh.faces)
+    height = max(float(verts[..., 1].max()), 1e-3)
+    shadows = shadow_maps(verts.cpu(), faces.cpu(), stage.region, height)
+    for t0 in range(0, T, chunk):
+        t1 = min(T, t0 + chunk)
+        cams = stage.cameras
+        if cams.world_to_view.shape[0] > 1:                             # orbit: per-frame views
+            cams = Cameras(cams.world_to_view[t0:t1], cams.eye[t0:t1], cams.fov_y, cams.aspect)
+        with torch.no_grad():
+            layers = render_layers(verts[t0:t1], faces, cams, size, material=material,
+                                   lighting=PREVIEW_LIGHTING, supersample=options.supersample,
+                                   soft_edges=False, cull_backfaces=cull, device=device)
+        rgb, alpha = layers.rgb[:, 0].cpu(), layers.alpha[:, 0].cpu()
+        n = stage.floor.shape[0]
+        floor = stage.floor[t0:t1] if n > 1 else stage.floor.expand(t1 - t0, -1, -1, -1)
+        grid = stage.floor_xz[t0:t1] if n > 1 else stage.floor_xz.expand(t1 - t0, -1, -1, -1)
+        shade = Fn.grid_sample(shadows[t0:t1], grid, mode="bilinear", padding_mode="zeros",
+                               align_corners=False)[:, 0]
+        ground = floor * (1 - 0.5 * shade[..., None])
+        out = rgb + (1 - alpha[..., None]) * ground
+        frames = (out.clamp(0, 1) * 255 + 0.5).to(torch.uint8).numpy()
+        for i in range(t1 - t0):
+            yield t0 + i, frames[i], alpha[i].numpy()
+        progress(0.9 * t1 / T, f"rendered frame {t1}/{T}")
+
+
+def write_preview(animation: Animation, out_dir: Path | str, options: RenderOptions | None = None,
+                  progress: ProgressFn = null_progress, *, device: str | torch.device = "cpu"
+                  ) -> dict[str, Path]:
+    """Write preview.mp4, thumbnail.png and contact_sheet.png into ``out_dir``.
+
+    The MP4 is H.264/yuv420p/+faststart at the animation's fps with exactly T frames; frame size
+    is ``options.size`` (rounded up to even). Returns {artifact name: path}.
+    """
+    options = options or RenderOptions()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    T = animation.num_frames
+    sheet_ids = sorted({round(i * (T - 1) / SHEET_FRAMES) for i in range(SHEET_FRAMES)})
+    kept: dict[int, np.ndarray] = {}
+    best = {"score": -1.0, "frame": None}
+
+    def frames():
+        for t, frame, alpha in render_preview_frames(animation, options, device=device, progress=progress):
+            if t in sheet_ids:
+                kept[t] = frame
+            score = _extent(alpha)
+            if score > best["score"]:
+                best.update(score=score, frame=frame)
+            yield frame
+
+    paths = {"preview.mp4": write_mp4(frames(), out_dir / "preview.mp4", animation.fps)}
+    progress(0.95, "writing thumbnail and contact sheet")
+    paths["thumbnail.png"] = _save_png(best["frame"], out_dir / "thumbnail.png")
+    sheet = contact_sheet([kept[t] for t in sheet_ids], [t / animation.fps for t in sheet_ids],
+                          options.background)
+    paths["contact_sheet.png"] = _save_png(sheet, out_dir / "contact_sheet.png")
+    progress(1.0, "preview written")
+    return paths
+
+
+def _extent(alpha: np.ndarray) -> float:
+    """Area of the silhouette's bounding box: large for open, extended poses."""
+    ys, xs = np.nonzero(alpha > 0.5)
+    if len(xs) == 0:
+        return 0.0
+    return float((xs.max() - xs.min() + 1) * (ys.max() - ys.min() + 1))
+
+
+def contact_sheet(frames: list[np.ndarray], times: list[float],
+                  background: tuple[float, float, float]) -> np.ndarray:
+    """A grid of frames, each labelled with its time. frames: (H, W, 3) uint8 → (H', W', 3)."""
+    cols = min(SHEET_COLUMNS, len(frames))
+    rows = math.ceil(len(frames) / cols)
+    gap = 6
+    bg = tuple(int(c * 255 * 0.85) for c in background)
+    sheet = Image.new("RGB", (cols * SHEET_TILE + (cols + 1) * gap, rows * SHEET_TILE + (rows + 1) * gap), bg)
+    draw = ImageDraw.Draw(sheet)
+    for i, (frame, t) in enumerate(zip(frames, times)):
+        r, c = divmod(i, cols)
+        x, y = gap + c * (SHEET_TILE + gap), gap + r * (SHEET_TILE + gap)
+        tile = Image.fromarray(frame).resize((SHEET_TILE, SHEET_TILE), Image.LANCZOS)
+        sheet.paste(tile, (x, y))
+        draw.text((x + 6, y + 4), f"t = {t:.2f} s", fill=(60, 60, 70))
+    return np.asarray(sheet)
+
+
+def _save_png(image: np.ndarray, path: Path) -> Path:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    Image.fromarray(image).save(tmp, format="PNG")
+    os.replace(tmp, path)
+    return path

@@ -1,0 +1,270 @@
+"""Differentiable deferred shading on top of `raster.rasterize`.
+
+Visibility comes from the z-buffer (no gradient); barycentrics are then recomputed from the
+projected vertices (as nvdiffrast does), so colours are differentiable w.r.t. vertex positions.
+Attributes: UV → texture via `grid_sample`, vertex colours, or a clay base colour; normals →
+Lambert + ambient. Silhouettes get a soft, differentiable coverage: pixels in a one-pixel band
+around the silhouette take alpha = sigmoid(signed distance / σ) to the nearest silhouette edge, so
+gradients also flow where the outline moves.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+import torch.nn.functional as Fn
+
+from pipeline.render.camera import Cameras, project
+from pipeline.render.raster import EDGE_A, EDGE_B, rasterize, signed_area2
+from pipeline.types import Mesh
+
+CLAY = (0.80, 0.72, 0.64)
+
+# The 8 neighbour offsets (dy, dx) of a pixel.
+NEIGHBOURS = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
+
+
+@dataclass
+class Material:
+    """Surface colour source, in priority order: texture (with uv), vertex colours, base colour.
+
+    uv: (V, 2) glTF convention (origin top-left); texture: (3, Ht, Wt) float in [0, 1];
+    colors: (V, 3) float in [0, 1]; base_color: RGB used when neither is given.
+    """
+
+    uv: torch.Tensor | None = None
+    texture: torch.Tensor | None = None
+    colors: torch.Tensor | None = None
+    base_color: tuple[float, float, float] = CLAY
+
+    @classmethod
+    def from_mesh(cls, mesh: Mesh, device: str | torch.device = "cpu",
+                  dtype: torch.dtype = torch.float32) -> "Material":
+        uv = tex = col = None
+        if mesh.uv is not None and mesh.texture is not None:
+            uv = torch.from_numpy(mesh.uv).to(device, dtype)
+            tex = torch.from_numpy(np.ascontiguousarray(mesh.texture[..., :3].transpose(2, 0, 1)))
+            tex = tex.to(device, dtype) / 255.0
+        elif mesh.colors is not None:
+            col = torch.from_numpy(mesh.colors[:, :3]).to(device, dtype)
+        return cls(uv, tex, col)
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """Lambert + ambient. ``direction`` points towards the light in camera space (+Z towards the
+    viewer), so every view is lit alike; ``sky`` blends in a hemisphere term on the world normal."""
+
+    ambient: float = 0.35
+    diffuse: float = 0.70
+    direction: tuple[float, float, float] = (-0.45, 0.6, 0.66)
+    sky: float = 0.0
+
+
+@dataclass
+class Layers:
+    """Shaded layers before compositing. rgb: (T, K, H, W, 3); alpha: (T, K, H, W) coverage;
+    face: (T, K, H, W) int64 visible face (−1 background)."""
+
+    rgb: torch.Tensor
+    alpha: torch.Tensor
+    face: torch.Tensor
+
+
+def vertex_normals(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """Area-weighted unit vertex normals, differentiable. vertices: (T, V, 3); faces: (F, 3)."""
+    tri = vertices[:, faces]                                           # (T, F, 3, 3)
+    fn = torch.linalg.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0], dim=-1)
+    n = torch.zeros_like(vertices)
+    for k in range(3):
+        n = n.index_add(1, faces[:, k], fn)
+    return Fn.normalize(n, dim=-1, eps=1e-12)
+
+
+def face_adjacency(faces: torch.Tensor) -> torch.Tensor:
+    """(F, 3) index of the face across edge k (EDGE_A[k]–EDGE_B[k]); −1 on open or non-manifold
+    edges (those are always treated as silhouette edges)."""
+    F = faces.shape[0]
+    a = faces[:, list(EDGE_A)].reshape(-1)
+    b = faces[:, list(EDGE_B)].reshape(-1)
+    n = int(faces.max()) + 1
+    key = torch.minimum(a, b) * n + torch.maximum(a, b)
+    order = torch.argsort(key, stable=True)
+    skey = key[order]
+    _, inverse, counts = torch.unique_consecutive(skey, return_inverse=True, return_counts=True)
+    first = torch.cumsum(counts, 0) - counts                            # sorted position of each group
+    pos = torch.arange(len(skey), device=faces.device)
+    pair = torch.where(pos == first[inverse], pos + 1, pos - 1).clamp(0, len(skey) - 1)
+    other = torch.full_like(key, -1)
+    ok = counts[inverse] == 2
+    other[order[ok]] = order[pair[ok]] // 3
+    return other.view(F, 3)
+
+
+def _edge_terms(p: torch.Tensor, tri: torch.Tensor):
+    """Edge functions of pixel points against triangles.
+
+    p: (N, 2) pixel points; tri: (N, 3, 2|3) screen corners. Returns (E (N, 3) with E[:, k] the
+    edge function of edge k, area2 (N,), edge lengths (N, 3)); barycentric b_k = −E_k / area2.
+    """
+    pa = tri[:, list(EDGE_A), :2]
+    pb = tri[:, list(EDGE_B), :2]
+    e = pb - pa
+    E = (p[:, None, 0] - pa[..., 0]) * e[..., 1] - (p[:, None, 1] - pa[..., 1]) * e[..., 0]
+    return E, signed_area2(tri), e.norm(dim=-1).clamp(min=1e-12)
+
+
+def _signed_distance(E, area2, length, mask=None):
+    """Pixels' signed distance to a triangle (positive inside), min over the (masked) edges."""
+    d = -torch.sign(area2)[:, None] * E / length
+    if mask is not None:
+        d = torch.where(mask, d, torch.full_like(d, float("inf")))
+    return d.amin(-1)
+
+
+def _shifted(face: torch.Tensor) -> torch.Tensor:
+    """(B, H, W) → (8, B, H, W) face ids of the 8 neighbours (−1 beyond the border)."""
+    H, W = face.shape[1:]
+    pad = Fn.pad(face, (1, 1, 1, 1), value=-1)
+    return torch.stack([pad[:, 1 + dy:1 + dy + H, 1 + dx:1 + dx + W] for dy, dx in NEIGHBOURS])
+
+
+def shade_layers(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, height: int,
+                 width: int, material: Material | None = None, lighting: Lighting = Lighting(), *,
+                 soft_edges: bool = True, sigma: float = 0.4, cull_backfaces: bool = False,
+                 max_pixels: int = 1 << 21) -> Layers:
+    """Rasterize and shade every frame × view, differentiable w.r.t. ``vertices``.
+
+    vertices: (T, V, 3) world positions; faces: (F, 3); cameras: (1|T, K) views; sigma: softness
+    of the silhouette in pixels. Images are processed in chunks of ≤ max_pixels pixels.
+    Returns `Layers` with (T, K, H, W, ·) tensors.
+    """
+    material = material or Material()
+    T, K = vertices.shape[0], cameras.num_views
+    M = cameras.for_frames(T)
+    screen = project(vertices, M, cameras, height, width).reshape(T * K, -1, 3)
+    normals = vertex_normals(vertices, faces)
+    adjacency = face_adjacency(faces) if soft_edges else None
+    light = Fn.normalize(torch.tensor(lighting.direction, dtype=vertices.dtype, device=vertices.device), dim=0)
+    per_chunk = max(1, max_pixels // (height * width))
+    rgbs, alphas, face_ids = [], [], []
+    for b0 in range(0, T * K, per_chunk):
+        b1 = min(T * K, b0 + per_chunk)
+        frame = torch.arange(b0, b1, device=vertices.device) // K
+        rgb, alpha, face = _shade_chunk(
+            screen[b0:b1], faces, normals, frame, M.reshape(T * K, 4, 4)[b0:b1], material, lighting,
+            light, adjacency, height, width, soft_edges, sigma, cull_backfaces)
+        rgbs.append(rgb); alphas.append(alpha); face_ids.append(face)
+    shape = (T, K, height, width)
+    return Layers(torch.cat(rgbs).view(*shape, 3), torch.cat(alphas).view(shape),
+                  torch.cat(face_ids).view(shape))
+
+
+def _shade_chunk(screen, faces, normals, frame, M, material, lighting, light, adjacency, H, W,
+                 soft_edges, sigma, cull):
+    B = screen.shape[0]
+    raster = rasterize(screen, faces, H, W, cull_backfaces=cull)
+    face = raster.face
+    with torch.no_grad():
+        flat_face = face.reshape(-1)
+        inside = torch.nonzero(flat_face >= 0).squeeze(1)
+        pix, pface, outer = inside, flat_face[inside], None
+        if soft_edges:
+            nb = _shifted(face).reshape(8, -1)
+            outer = torch.nonzero((flat_face < 0) & (nb >= 0).any(0)).squeeze(1)
+            inner = (nb[:, inside] < 0).any(0)
+    img = pix // (H * W)
+    p = _pixel_centres(pix, H, W, screen.dtype)
+    alpha = torch.ones(len(pix), dtype=screen.dtype, device=screen.device)
+    if soft_edges:
+        alpha = _inner_band(screen, faces, adjacency, pix, pface, inner, H, W, sigma)
+        if outer.numel():
+            out_face, out_alpha = _outer_band(screen, faces, outer, nb[:, outer], H, W, sigma)
+            alpha = torch.cat([alpha, out_alpha])
+            pix, pface = torch.cat([pix, outer]), torch.cat([pface, out_face])
+            img = pix // (H * W)
+            p = _pixel_centres(pix, H, W, screen.dtype)
+    color = _surface_color(screen, faces, normals, frame, M, material, lighting, light, img, pface, p)
+    out_rgb = torch.zeros(B * H * W, 3, dtype=screen.dtype, device=screen.device).index_copy(0, pix, color)
+    out_alpha = torch.zeros(B * H * W, dtype=screen.dtype, device=screen.device).index_copy(0, pix, alpha)
+    return out_rgb.view(B, H, W, 3), out_alpha.view(B, H, W), face
+
+
+def _pixel_centres(pix, H, W, dtype):
+    rem = pix % (H * W)
+    return torch.stack([(rem % W).to(dtype) + 0.5, (rem // W).to(dtype) + 0.5], -1)
+
+
+def _outer_band(screen, faces, outer, cand, H, W, sigma):
+    """Background pixels next to the silhouette: alpha = 1 − Π(1 − sigmoid(d_k/σ)) over the
+    distinct neighbouring faces k; colour from the nearest of them. cand: (8, M) face ids."""
+    img = outer // (H * W)
+    p = _pixel_centres(outer, H, W, screen.dtype)
+    with torch.no_grad():
+        dup = torch.zeros_like(cand, dtype=torch.bool)
+        for i in range(1, 8):
+            dup[i] = (cand[:i] == cand[i]).any(0)
+        valid = (cand >= 0) & ~dup
+    safe = cand.clamp(min=0)
+    d = torch.stack([_signed_distance(*_edge_terms(p, screen[img[:, None], faces[safe[i]]]))
+                     for i in range(8)])                               # (8, M)
+    keep = 1 - torch.sigmoid(d / sigma)
+    keep = torch.where(valid, keep, torch.ones_like(keep))
+    with torch.no_grad():
+        best = torch.where(valid, d, torch.full_like(d, -float("inf"))).argmax(0)
+    return cand.gather(0, best[None]).squeeze(0), 1 - keep.prod(0)
+
+
+def _inner_band(screen, faces, adjacency, pix, pface, inner, H, W, sigma):
+    """Covered pixels: alpha 1, except next to the background, where alpha = sigmoid(d/σ) with d
+    the distance to the face's silhouette edges (open edges, or edges to a face turned the other
+    way). Interior edges never soften."""
+    alpha = torch.ones(len(pix), dtype=screen.dtype, device=screen.device)
+    sel = torch.nonzero(inner).squeeze(1)
+    if sel.numel() == 0:
+        return alpha
+    img = pix[sel] // (H * W)
+    f = pface[sel]
+    tri = screen[img[:, None], faces[f]]                               # (n, 3, 3)
+    E, area2, length = _edge_terms(_pixel_centres(pix[sel], H, W, screen.dtype), tri)
+    with torch.no_grad():
+        nbr = adjacency[f]                                             # (n, 3)
+        nbr_area = signed_area2(screen[img[:, None, None], faces[nbr.clamp(min=0)]])
+        silhouette = (nbr < 0) | (torch.sign(nbr_area) != torch.sign(area2)[:, None])
+    d = _signed_distance(E, area2, length, silhouette)
+    return alpha.index_put((sel,), torch.sigmoid(d / sigma))
+
+
+def _surface_color(screen, faces, normals, frame, M, material, lighting, light, img, pface, p):
+    """Shade N pixel samples of faces ``pface`` in images ``img`` at pixel points p (N, 2)."""
+    corners = faces[pface]                                             # (N, 3)
+    tri = screen[img[:, None], corners]                                # (N, 3, 3)
+    E, area2, _ = _edge_terms(p, tri)
+    b = -E / area2[:, None]                                            # screen-space barycentrics
+    c = b / tri[..., 2]
+    bary = c / c.sum(-1, keepdim=True)                                 # perspective-correct
+    albedo = _albedo(material, corners, bary)
+    n_world = Fn.normalize((normals[frame[img][:, None], corners] * bary[..., None]).sum(1), dim=-1, eps=1e-12)
+    n_cam = torch.einsum("nij,nj->ni", M[img, :3, :3], n_world)
+    # Two-sided: back faces (positive screen area) are lit from the side we see.
+    flip = torch.where(area2 > 0, -1.0, 1.0).to(n_cam.dtype)[:, None]
+    n_cam, n_world = n_cam * flip, n_world * flip
+    ambient = lighting.ambient * (1 - lighting.sky + lighting.sky * (0.5 + 0.5 * n_world[:, 1]))
+    lambert = (n_cam @ light).clamp(min=0)
+    return albedo * (ambient + lighting.diffuse * lambert)[:, None]
+
+
+def _albedo(material, corners, bary):
+    """(N, 3) base colour: texture lookup, vertex colours, or the constant base colour."""
+    if material.texture is not None and material.uv is not None:
+        uv = (material.uv[corners] * bary[..., None]).sum(1)
+        uv = uv - torch.floor(uv.detach())                             # glTF REPEAT wrapping
+        grid = (uv * 2 - 1).view(1, 1, -1, 2)                          # origin top-left, as glTF
+        tex = Fn.grid_sample(material.texture[None], grid, mode="bilinear", padding_mode="border",
+                             align_corners=False)
+        return tex[0, :, 0].T
+    if material.colors is not None:
+        return (material.colors[corners] * bary[..., None]).sum(1)
+    return torch.tensor(material.base_color, dtype=bary.dtype, device=bary.device).expand(len(bary), 3)
