@@ -1,0 +1,49 @@
+"""API settings: the worker's `Settings` plus the limits only the HTTP side enforces (``S2M_``)."""
+
+from __future__ import annotations
+
+import functools
+
+from pydantic import Field
+
+from api.uploads import UploadLimits
+from worker.settings import Settings
+
+
+class ApiSettings(Settings):
+    max_upload_bytes: int = Field(25 * 1024 * 1024, ge=1024, description="whole request body")
+    max_prompt_chars: int = Field(500, ge=1)
+    max_image_pixels: int = Field(40_000_000, ge=64)
+    max_vertices: int = Field(200_000, ge=3)
+    max_faces: int = Field(400_000, ge=1)
+    # 0 switches a limit off. Reads are cheap and polled; writes start work.
+    rate_limit_reads_per_minute: int = Field(1200, ge=0)
+    rate_limit_writes_per_minute: int = Field(60, ge=0)
+    rate_limit_window_s: float = Field(60.0, gt=0)
+    max_active_jobs: int = Field(4, ge=0, description="queued + running jobs per key")
+    idempotency_ttl_s: float = Field(24 * 3600.0, gt=0)
+    cors_origins: list[str] = Field(default_factory=list, description='JSON list, e.g. ["https://app.example"]')
+    events_poll_s: float = Field(0.1, gt=0, description="how often an SSE stream re-reads its job")
+    events_heartbeat_s: float = Field(15.0, gt=0)
+    ready_timeout_s: float = Field(2.0, gt=0)
+    migrate_on_start: bool = Field(True, description="run `alembic upgrade head` when the app starts")
+
+    def upload_limits(self) -> UploadLimits:
+        return UploadLimits(max_upload_bytes=self.max_upload_bytes,
+                            max_prompt_chars=self.max_prompt_chars,
+                            max_image_pixels=self.max_image_pixels,
+                            max_vertices=self.max_vertices, max_faces=self.max_faces)
+
+
+def as_api_settings(settings: Settings | None) -> ApiSettings:
+    """Accept the worker's settings too (the API fields then come from the environment)."""
+    if settings is None:
+        return get_api_settings()
+    if isinstance(settings, ApiSettings):
+        return settings
+    return ApiSettings(**settings.model_dump())
+
+
+@functools.lru_cache(maxsize=1)
+def get_api_settings() -> ApiSettings:
+    return ApiSettings()

@@ -1,0 +1,106 @@
+"""One error shape for every failure: ``{"code", "message", "field"}``.
+
+Every exception that can escape a route is mapped here, so a client never sees a traceback, a
+framework-specific body or a 500 for something it sent. `ApiError` is what the API itself raises;
+`pipeline.errors.InputError` (raised by validation in the pipeline and the worker) becomes a 422.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from pipeline.errors import InputError
+
+log = logging.getLogger(__name__)
+
+# Codes a framework HTTPException (routing, method checks) is reported under.
+_STATUS_CODES = {
+    400: "bad_request",
+    401: "unauthorized",
+    403: "forbidden",
+    404: "not_found",
+    405: "method_not_allowed",
+    406: "not_acceptable",
+    409: "conflict",
+    413: "upload_too_large",
+    415: "unsupported_media_type",
+    416: "range_not_satisfiable",
+    422: "invalid_request",
+    429: "rate_limited",
+    503: "service_unavailable",
+}
+
+
+class ApiError(Exception):
+    """An error answered as ``status`` with body ``{code, message, field}`` and optional headers."""
+
+    def __init__(self, status: int, code: str, message: str, field: str | None = None,
+                 headers: dict[str, str] | None = None):
+        super().__init__(f"{status} {code}: {message}")
+        self.status = status
+        self.code = code
+        self.message = message
+        self.field = field
+        self.headers = headers or {}
+
+
+def not_found(what: str = "job") -> ApiError:
+    """The same answer for "does not exist" and "belongs to someone else", so ids do not leak."""
+    return ApiError(404, "not_found", f"{what} not found")
+
+
+def error_body(code: str, message: str, field: str | None = None) -> dict:
+    return {"code": code, "message": message, "field": field}
+
+
+def error_response(status: int, code: str, message: str, field: str | None = None,
+                   headers: dict[str, str] | None = None) -> JSONResponse:
+    return JSONResponse(error_body(code, message, field), status_code=status, headers=headers)
+
+
+def _validation_field(loc: tuple) -> str | None:
+    # FastAPI locations look like ("query", "limit") or ("header", "idempotency-key").
+    parts = [str(p) for p in loc if p not in ("body", "query", "path", "header", "cookie")]
+    return ".".join(parts) or None
+
+
+async def _api_error(request: Request, exc: ApiError) -> JSONResponse:
+    return error_response(exc.status, exc.code, exc.message, exc.field, exc.headers)
+
+
+async def _input_error(request: Request, exc: InputError) -> JSONResponse:
+    return error_response(422, exc.code, exc.message, exc.field)
+
+
+async def _request_validation(request: Request, exc: RequestValidationError) -> JSONResponse:
+    errors = exc.errors()
+    first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
+    field = _validation_field(tuple(first.get("loc", ())))
+    message = str(first.get("msg", "invalid request"))
+    return error_response(422, "invalid_request", f"{field}: {message}" if field else message, field)
+
+
+async def _http_exception(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+    code = _STATUS_CODES.get(exc.status_code, "http_error")
+    message = exc.detail if isinstance(exc.detail, str) else code.replace("_", " ")
+    headers = dict(exc.headers) if exc.headers else None
+    return error_response(exc.status_code, code, message, None, headers)
+
+
+async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
+    # Reached only by server faults (a bug or a dead dependency): log it, keep the body generic.
+    log.exception("unhandled error on %s %s", request.method, request.url.path)
+    return error_response(500, "internal_error", "internal server error")
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    app.add_exception_handler(ApiError, _api_error)
+    app.add_exception_handler(InputError, _input_error)
+    app.add_exception_handler(RequestValidationError, _request_validation)
+    app.add_exception_handler(StarletteHTTPException, _http_exception)
+    app.add_exception_handler(Exception, _unexpected)

@@ -1,0 +1,69 @@
+"""``/healthz`` (the process answers), ``/readyz`` (database and broker answer), ``/metrics``."""
+
+from __future__ import annotations
+
+import asyncio
+
+from fastapi import APIRouter, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse, Response
+from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+
+from api.schemas import Health, Readiness
+from worker import repository
+from worker.db import session_scope
+
+router = APIRouter(tags=["operations"])
+
+
+@router.get("/healthz", response_model=Health, summary="Liveness: the process is up")
+async def healthz() -> Health:
+    return Health()
+
+
+def _database_ok(url: str) -> tuple[bool, str]:
+    try:
+        with session_scope(url) as session:
+            repository.ping(session)
+        return True, ""
+    except Exception as exc:  # any failure means "not ready"; say which
+        return False, type(exc).__name__
+
+
+async def _broker_ok(redis) -> tuple[bool, str]:
+    try:
+        await redis.ping()
+        return True, ""
+    except Exception as exc:  # connection refused, timeout, auth...
+        return False, type(exc).__name__
+
+
+@router.get("/readyz", response_model=Readiness, summary="Readiness: database and broker reachable",
+            responses={503: {"model": Readiness, "description": "a dependency is unreachable"}})
+async def readyz(request: Request):
+    settings = request.app.state.settings
+    timeout = settings.ready_timeout_s
+
+    async def bounded(coro):
+        try:
+            return await asyncio.wait_for(coro, timeout)
+        except asyncio.TimeoutError:
+            return False, "timeout"
+
+    database, broker = await asyncio.gather(
+        bounded(run_in_threadpool(_database_ok, settings.database_url)),
+        bounded(_broker_ok(request.app.state.redis)))
+    checks = {"database": {"ok": database[0], "detail": database[1]},
+              "broker": {"ok": broker[0], "detail": broker[1]}}
+    ready = database[0] and broker[0]
+    body = Readiness(status="ready" if ready else "not_ready", checks=checks)
+    return JSONResponse(body.model_dump(), status_code=200 if ready else 503,
+                        headers=None if ready else {"Retry-After": "5"})
+
+
+@router.get("/metrics", summary="Prometheus metrics", response_class=Response,
+            responses={200: {"content": {CONTENT_TYPE_LATEST: {"schema": {"type": "string"}}},
+                             "description": "text exposition format"}})
+def metrics(request: Request) -> Response:
+    data = generate_latest(request.app.state.metrics.registry)
+    return Response(data, media_type=CONTENT_TYPE_LATEST)

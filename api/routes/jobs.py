@@ -1,0 +1,123 @@
+"""``/v1/jobs``: submit, list, read, cancel, follow (server-sent events)."""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Annotated
+
+from fastapi import APIRouter, Header, Query, Request, Response
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import StreamingResponse
+
+from api.deps import CurrentKey, OwnedJob, SessionDep, SettingsDep
+from api.errors import ApiError
+from api.schemas import (AUTH_ERRORS, CREATE_JOB_BODY, JobList, JobOut, JobStatusName,
+                         error_responses)
+from api.serialize import job_out, job_snapshot, job_url
+from api.sse import job_events
+from api.submit import submit
+from api.uploads import check_contents, check_form, read_job_form
+from worker import jobs, repository
+from worker.db import session_scope
+
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
+
+_IDEMPOTENCY_PATTERN = r"^[\x21-\x7e]{1,200}$"
+
+
+@router.post(
+    "", status_code=202, response_model=JobOut, summary="Submit a drawing or a mesh",
+    openapi_extra={"requestBody": CREATE_JOB_BODY},
+    responses={202: {"description": "Accepted; poll the Location header",
+                     "headers": {"Location": {"description": "the job's URL",
+                                              "schema": {"type": "string"}}}},
+               **error_responses(400, 409, 413, 415, 422, *AUTH_ERRORS)})
+async def create_job(
+    request: Request, response: Response, key: CurrentKey, settings: SettingsDep,
+    idempotency_key: Annotated[str | None, Header(
+        alias="Idempotency-Key", pattern=_IDEMPOTENCY_PATTERN,
+        description="retry-safe submission: the same key and body return the original job")] = None,
+) -> JobOut:
+    """Multipart form with `sketch` (PNG/JPEG/WebP) **or** `mesh` (GLB/glTF/OBJ/PLY), optional
+    `mask`, a `prompt` and optional JSON `options`. Everything is checked before anything is
+    stored; the job then runs init → optimize → secondary → render on the workers."""
+    limits = settings.upload_limits()
+    tmpdir = Path(tempfile.mkdtemp(prefix="s2m-upload-"))
+    try:
+        form = await read_job_form(request, tmpdir, limits)
+        checked = check_form(form, limits)
+        await run_in_threadpool(check_contents, checked, limits)
+        state = request.app.state
+        result = await submit(settings, state.submit_lock, state.enqueue, key, checked,
+                              idempotency_key)
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)
+    body = await run_in_threadpool(_read_job_out, settings.database_url, result.job_id)
+    response.headers["Location"] = job_url(result.job_id)
+    if not result.created:
+        response.headers["Idempotent-Replayed"] = "true"
+    return body
+
+
+def _read_job_out(database_url: str, job_id) -> JobOut:
+    with session_scope(database_url) as session:
+        return job_out(session, repository.get_job(session, job_id=job_id))
+
+
+@router.get("", response_model=JobList, summary="List this key's jobs, newest first",
+            responses=error_responses(422, *AUTH_ERRORS))
+def list_jobs(
+    key: CurrentKey, session: SessionDep,
+    status: Annotated[list[JobStatusName] | None, Query(description="only these statuses")] = None,
+    limit: Annotated[int, Query(ge=1, le=100)] = 20,
+    cursor: Annotated[str | None, Query(max_length=512, description="`next_cursor` of the "
+                                        "previous page")] = None,
+) -> JobList:
+    try:
+        page = repository.list_jobs(session, owner_id=key.id, status=status, limit=limit,
+                                    cursor=cursor)
+    except ValueError:
+        raise ApiError(422, "invalid_cursor", "the cursor is not one this API returned",
+                       field="cursor") from None
+    return JobList(data=[job_out(session, job, with_history=False) for job in page.jobs],
+                   next_cursor=page.next_cursor)
+
+
+@router.get("/{job_id}", response_model=JobOut, summary="Status, progress, timings, artifacts",
+            responses=error_responses(404, 422, *AUTH_ERRORS))
+def get_job(job: OwnedJob, session: SessionDep) -> JobOut:
+    return job_out(session, job)
+
+
+@router.delete("/{job_id}", response_model=JobOut, summary="Cancel a job",
+               responses=error_responses(404, 422, *AUTH_ERRORS))
+def cancel_job(job: OwnedJob, key: CurrentKey, settings: SettingsDep) -> JobOut:
+    """A queued job never starts; a running one stops at its next progress report. Canceling a
+    finished job changes nothing and answers its current state."""
+    jobs.cancel(job_id=job.id, owner_id=key.id, settings=settings)
+    return _read_job_out(settings.database_url, job.id)
+
+
+@router.get("/{job_id}/events", summary="Server-sent events of progress until the job ends",
+            response_class=StreamingResponse,
+            responses={200: {"description": "`progress` events while the job changes, then one "
+                             "`status` event with the final state",
+                             "content": {"text/event-stream": {
+                                 "schema": {"type": "string"},
+                                 "example": 'event: progress\nid: 1\ndata: {"status":"running",'
+                                            '"stage":"optimize","progress":0.42}\n\n'}}},
+                       **error_responses(404, 422, *AUTH_ERRORS)})
+async def job_events_stream(job: OwnedJob, request: Request, settings: SettingsDep):
+    job_id = job.id
+
+    def read() -> dict | None:
+        with session_scope(settings.database_url) as session:
+            row = repository.get_job(session, job_id=job_id)
+            return None if row is None else job_snapshot(session, row)
+
+    stream = job_events(lambda: run_in_threadpool(read), request.is_disconnected,
+                        poll_s=settings.events_poll_s, heartbeat_s=settings.events_heartbeat_s)
+    return StreamingResponse(stream, media_type="text/event-stream",
+                             headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
