@@ -179,7 +179,8 @@ def linear_blend_skinning(rest_vertices: torch.Tensor, weights: torch.Tensor,
     check_shape("weights", weights.shape, (V, J))
     A = transforms[:, :, :3, :].reshape(T, J, 12)
     blended = torch.matmul(weights, A).reshape(T, V, 3, 4)    # (V, J) × (T, J, 12) → (T, V, 3, 4)
-    return (blended[..., :3] @ rest_vertices[None, :, :, None])[..., 0] + blended[..., 3]
+    # einsum, not a batched (3×3)·(3×1) matmul: the latter is ~10× slower on CPU, backward included
+    return torch.einsum("tvij,vj->tvi", blended[..., :3], rest_vertices) + blended[..., 3]
 
 
 @dataclass
