@@ -1,0 +1,104 @@
+"""`sketch2motion animate INPUT --prompt TEXT --out DIR`: the whole pipeline in-process."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import click
+from tqdm import tqdm
+
+from pipeline.config import AnimateOptions
+from pipeline.errors import InputError
+from pipeline.stages import STAGES, prepare_job_dir, run_stage
+
+_IMAGE_MAGIC = (b"\x89PNG", b"\xff\xd8\xff", b"RIFF", b"GIF8", b"BM", b"II*\x00", b"MM\x00*")
+
+
+def upload_kind(path: Path) -> str:
+    """'sketch' for an image, 'mesh' for anything else (decided by content)."""
+    with open(path, "rb") as f:
+        head = f.read(16)
+    return "sketch" if head.startswith(_IMAGE_MAGIC) else "mesh"
+
+
+def build_options(options_file: Path | None, **overrides) -> AnimateOptions:
+    """Options from a JSON file, then the command-line flags that were given."""
+    data = json.loads(options_file.read_text()) if options_file else {}
+    guidance = overrides.pop("guidance", None)
+    iterations = overrides.pop("iterations", None)
+    for key, value in overrides.items():
+        if value is not None and value is not False:
+            data[key] = value
+    if guidance is not None:
+        data.setdefault("guidance", {})["backend"] = guidance
+    if iterations is not None:
+        data.setdefault("optimize", {})["iterations"] = iterations
+    return AnimateOptions.parse(data)
+
+
+class _Bar:
+    """A tqdm bar driven by a stage's progress(fraction, message) callback."""
+
+    def __init__(self, stage: str, index: int):
+        self.bar = tqdm(total=1000, desc=f"[{index}/{len(STAGES)}] {stage:<9}", unit="‰",
+                        bar_format="{desc} {bar} {percentage:3.0f}% {elapsed} {postfix}",
+                        file=sys.stderr, dynamic_ncols=True)
+
+    def __call__(self, fraction: float, message: str = "") -> None:
+        target = int(1000 * min(max(fraction, 0.0), 1.0))
+        if target > self.bar.n:
+            self.bar.update(target - self.bar.n)
+        if message:
+            self.bar.set_postfix_str(message[:40], refresh=False)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+@click.command("animate")
+@click.argument("input_path", metavar="INPUT", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("--prompt", required=True, help='what the character does, e.g. "a dog running happily"')
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="folder for the results")
+@click.option("--mask", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="silhouette image overriding the automatic one (white inside)")
+@click.option("--frames", type=int, help="number of frames (8–240, default 48)")
+@click.option("--fps", type=int, help="frames per second (8–60, default 24)")
+@click.option("--seed", type=int, help="random seed (same inputs + seed → same GLB)")
+@click.option("--iterations", type=int, help="optimisation iterations")
+@click.option("--guidance", type=click.Choice(["none", "mosds"]), help="diffusion guidance backend")
+@click.option("--morphology", type=click.Choice(["biped", "quadruped", "flying", "aquatic", "non-living"]),
+              help="override the body classification")
+@click.option("--options", "options_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="JSON file with any AnimateOptions fields")
+@click.option("--no-motion-init", is_flag=True, help="ablation: start from the rest pose")
+@click.option("--no-physics", is_flag=True, help="ablation: no physics regularisation")
+@click.option("--no-secondary", is_flag=True, help="ablation: no secondary motion")
+@click.option("--quiet", is_flag=True, help="no progress bars")
+def command(input_path: Path, prompt: str, out_dir: Path, mask: Path | None, options_file: Path | None,
+            quiet: bool, **flags) -> None:
+    """Turn a drawing or a mesh (INPUT) and a prompt into animation.glb, preview.mp4 and a report."""
+    try:
+        options = build_options(options_file, **flags)
+        kind = upload_kind(input_path)
+        prepare_job_dir(out_dir, input_path, kind, prompt, options, mask=mask)
+        t0 = time.perf_counter()
+        for i, stage in enumerate(STAGES, start=1):
+            bar = None if quiet else _Bar(stage, i)
+            try:
+                run_stage(stage, out_dir, bar or (lambda f, m="": None))
+            finally:
+                if bar:
+                    bar.close()
+    except InputError as exc:
+        click.echo(f"error [{exc.code}]: {exc.message}", err=True)
+        sys.exit(2)
+    report = json.loads((out_dir / "report.json").read_text())
+    click.echo(f"{report['morphology']} ({report['morphology_confidence']:.2f}) · "
+               f"{report['action']} ({report['confidence']:.2f}) · {report['frames']} frames at "
+               f"{report['fps']} fps · {time.perf_counter() - t0:.1f} s")
+    for name in ("animation.glb", "preview.mp4", "report.html"):
+        click.echo(f"  {out_dir / name}")
