@@ -1,0 +1,93 @@
+"""`sketch2motion animate` end to end: every artifact present and valid, deterministic bytes."""
+
+from __future__ import annotations
+
+import json
+
+import av
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from PIL import Image, ImageDraw
+
+from pipeline.cli.animate import command
+from pipeline.io.gltf_export import export_glb
+from pipeline.io.gltf_import import load_asset
+from pipeline.synthetic import make_rig
+
+SMALL = {"frames": 12, "optimize": {"iterations": 8}, "render": {"size": 128, "supersample": 1}}
+
+
+def _stick_figure(path):
+    """A person drawn as strokes on off-white paper with a light gradient."""
+    w, h = 480, 640
+    y, x = np.mgrid[0:h, 0:w]
+    paper = (235 - 25 * x / w - 10 * y / h).astype(np.uint8)
+    im = Image.fromarray(np.stack([paper, paper, (paper * 0.95).astype(np.uint8)], -1))
+    d = ImageDraw.Draw(im)
+    ink = (40, 40, 50)
+    d.ellipse((190, 60, 290, 160), outline=ink, width=6)               # head
+    d.rounded_rectangle((175, 165, 305, 380), radius=30, outline=ink, width=6)   # body
+    d.line((175, 200, 90, 330), fill=ink, width=26); d.line((305, 200, 390, 330), fill=ink, width=26)
+    d.line((205, 380, 185, 590), fill=ink, width=30); d.line((275, 380, 295, 590), fill=ink, width=30)
+    im.save(path)
+    return path
+
+
+def _run(tmp_path, input_path, prompt, name, extra=()):
+    opts = tmp_path / "opts.json"
+    opts.write_text(json.dumps(SMALL))
+    out = tmp_path / name
+    res = CliRunner().invoke(command, [str(input_path), "--prompt", prompt, "--out", str(out),
+                                       "--options", str(opts), "--quiet", *extra])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    return out
+
+
+def _check_outputs(out, gltf_validator, frames=12):
+    for name in ("rig.glb", "init.npz", "init.json", "motion.npz", "optimize.json", "secondary.npz",
+                 "animation.glb", "preview.mp4", "thumbnail.png", "contact_sheet.png",
+                 "report.json", "report.html"):
+        assert (out / name).stat().st_size > 0, name
+    gltf_validator(out / "rig.glb", out / "animation.glb")
+    report = json.loads((out / "report.json").read_text())
+    for key in ("morphology", "action", "confidence", "frames", "fps", "timings", "metrics"):
+        assert key in report
+    assert report["frames"] == frames and set(report["timings"]) == {"init", "optimize", "secondary", "render"}
+    asset = load_asset(out / "animation.glb")
+    assert asset.motion.num_frames == frames
+    with av.open(str(out / "preview.mp4")) as c:
+        s = c.streams.video[0]
+        assert s.codec_context.name == "h264" and s.codec_context.pix_fmt == "yuv420p"
+        assert sum(1 for _ in c.decode(s)) == frames
+    return report
+
+
+@pytest.mark.slow
+def test_animate_drawing(tmp_path, gltf_validator):
+    out = _run(tmp_path, _stick_figure(tmp_path / "kid.png"), "a child walking happily", "kid")
+    report = _check_outputs(out, gltf_validator)
+    assert report["action"] == "walk"
+    assert report["input_kind"] == "sketch"
+
+
+@pytest.mark.slow
+def test_animate_rigged_glb_is_deterministic(tmp_path, gltf_validator):
+    glb = tmp_path / "dog.glb"
+    export_glb(make_rig("quadruped"), glb)
+    a = _run(tmp_path, glb, "a dog running", "a")
+    report = _check_outputs(a, gltf_validator)
+    assert report["morphology"] == "quadruped" and report["action"] == "run"
+    b = _run(tmp_path, glb, "a dog running", "b")
+    assert (a / "animation.glb").read_bytes() == (b / "animation.glb").read_bytes()
+
+
+def test_animate_reports_input_errors(tmp_path):
+    blank = tmp_path / "blank.png"
+    Image.new("RGB", (300, 300), (250, 250, 250)).save(blank)
+    res = CliRunner().invoke(command, [str(blank), "--prompt", "a cat jumping", "--out",
+                                       str(tmp_path / "o"), "--quiet"])
+    assert res.exit_code == 2 and "no_shape_found" in res.output
+    res = CliRunner().invoke(command, [str(blank), "--prompt", "x", "--frames", "3", "--out",
+                                       str(tmp_path / "o2"), "--quiet"])
+    assert res.exit_code == 2 and "invalid_options" in res.output
