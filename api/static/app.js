@@ -1,0 +1,794 @@
+// The Sketch2Motion web page: upload a drawing or a mesh with a prompt, follow the job's stages
+// live, and play the animated result. Talks only to the service's own /v1 API (same origin).
+
+import { Viewer, webglAvailable } from './viewer.js';
+
+const STAGES = ['init', 'optimize', 'secondary', 'render'];
+const STAGE_WEIGHTS = { init: 0.25, optimize: 0.45, secondary: 0.10, render: 0.20 };
+const STAGE_LABELS = { init: 'Rig', optimize: 'Motion', secondary: 'Secondary', render: 'Render' };
+const TERMINAL = new Set(['succeeded', 'failed', 'canceled']);
+const KEY_STORAGE = 'sketch2motion.apiKey';
+const POLL_MS = 1500;
+const IMAGE_EXTENSIONS = ['png', 'jpg', 'jpeg', 'webp'];
+const MESH_EXTENSIONS = ['glb', 'gltf', 'obj', 'ply'];
+
+const $ = (selector, root = document) => root.querySelector(selector);
+
+// ---------------------------------------------------------------------------------------------
+// API client
+
+/** An error answer of the API, carrying its `{code, message, field}` body. */
+class ApiProblem extends Error {
+  constructor(status, body, retryAfter) {
+    super(body.message || `HTTP ${status}`);
+    this.status = status;
+    this.code = body.code || 'http_error';
+    this.field = body.field || null;
+    this.retryAfter = retryAfter;
+  }
+}
+
+function storedKey() {
+  try {
+    return localStorage.getItem(KEY_STORAGE) || '';
+  } catch {
+    return '';
+  }
+}
+
+async function problemFrom(response) {
+  let body = {};
+  try {
+    body = await response.json();
+  } catch {
+    body = { message: response.statusText };
+  }
+  if (typeof body !== 'object' || body === null) body = { message: String(body) };
+  // FastAPI's own shape, in case a proxy in front answers it.
+  if (!body.message && typeof body.detail === 'string') body.message = body.detail;
+  return new ApiProblem(response.status, body, response.headers.get('Retry-After'));
+}
+
+async function api(path, { method = 'GET', body, headers = {}, signal } = {}) {
+  const key = storedKey();
+  const allHeaders = { Accept: 'application/json', ...headers };
+  if (key) allHeaders.Authorization = `Bearer ${key}`;
+  const response = await fetch(path, { method, body, headers: allHeaders, signal });
+  if (!response.ok) throw await problemFrom(response);
+  return response;
+}
+
+async function apiJson(path, options) {
+  const response = await api(path, options);
+  return response.status === 204 ? null : response.json();
+}
+
+function jobId(job) {
+  return String(job.id ?? job.job_id);
+}
+
+/** The URL of a job's artifact: the link the API gave, else the documented route. */
+function artifactUrl(job, name) {
+  const links = job.artifacts || job.links || {};
+  let link = null;
+  if (Array.isArray(links)) {
+    const entry = links.find((item) => (typeof item === 'string' ? item === name : item.name === name));
+    link = entry && typeof entry === 'object' ? entry.url || entry.href : null;
+  } else if (links[name]) {
+    link = typeof links[name] === 'string' ? links[name] : links[name].url || links[name].href;
+  }
+  return link || `/v1/jobs/${encodeURIComponent(jobId(job))}/artifacts/${encodeURIComponent(name)}`;
+}
+
+function listItems(page) {
+  if (Array.isArray(page)) return { items: page, next: null };
+  const items = page.items || page.jobs || page.data || [];
+  return { items, next: page.next_cursor || page.next || page.cursor || null };
+}
+
+/** Parse a `text/event-stream` body; yields `{event, data, id}` per dispatched event. */
+async function* serverSentEvents(response) {
+  const reader = response.body.pipeThrough(new TextDecoderStream()).getReader();
+  let buffer = '';
+  let event = { event: 'message', data: [], id: null };
+  for (;;) {
+    const { value, done } = await reader.read();
+    if (done) return;
+    buffer += value;
+    const lines = buffer.split(/\r\n|\n|\r/);
+    // A trailing '\r' may be half of a '\r\n' split across chunks: keep it for the next round.
+    buffer = lines.pop();
+    for (const line of lines) {
+      if (line === '') {
+        if (event.data.length) yield { event: event.event, data: event.data.join('\n'), id: event.id };
+        event = { event: 'message', data: [], id: null };
+      } else if (!line.startsWith(':')) {
+        const colon = line.indexOf(':');
+        const name = colon < 0 ? line : line.slice(0, colon);
+        const text = colon < 0 ? '' : line.slice(colon + 1).replace(/^ /, '');
+        if (name === 'data') event.data.push(text);
+        else if (name === 'event') event.event = text;
+        else if (name === 'id') event.id = text;
+      }
+    }
+  }
+}
+
+function newIdempotencyKey() {
+  if (crypto.randomUUID) return crypto.randomUUID();
+  const bytes = crypto.getRandomValues(new Uint8Array(16));
+  return Array.from(bytes, (b) => b.toString(16).padStart(2, '0')).join('');
+}
+
+// ---------------------------------------------------------------------------------------------
+// Field errors: an API error's `field` ("sketch", "prompt", "options.frames", ...) is shown next to
+// the element whose data-field lists it, or its nearest listed parent path.
+
+function clearErrors(root = document) {
+  root.querySelectorAll('.field-error').forEach((el) => { el.textContent = ''; });
+  root.querySelectorAll('[aria-invalid="true"]').forEach((el) => el.removeAttribute('aria-invalid'));
+}
+
+function fieldContainer(field) {
+  let path = field;
+  while (path) {
+    const match = document.querySelector(`[data-field~="${CSS.escape(path)}"]`);
+    if (match) return match;
+    path = path.includes('.') ? path.slice(0, path.lastIndexOf('.')) : '';
+  }
+  return null;
+}
+
+function errorText(problem) {
+  let text = problem.message;
+  if (problem.status === 429 && problem.retryAfter) text += ` (try again in ${problem.retryAfter} s)`;
+  return text;
+}
+
+/** Show an error next to its field (or at the form's foot) and move focus there. */
+function showProblem(problem, fallback) {
+  let container = null;
+  if (problem.status === 401) container = fieldContainer('authorization');
+  else if (problem.field) container = fieldContainer(problem.field);
+  const slot = container
+    ? [...container.querySelectorAll('.field-error')].pop()
+    : fallback;
+  slot.textContent = errorText(problem);
+  slot.dataset.code = problem.code || '';
+  if (container) {
+    const details = container.closest('details');
+    if (details) details.open = true;
+    const input = container.querySelector('input, textarea, select');
+    if (input) {
+      input.setAttribute('aria-invalid', 'true');
+      input.focus({ preventScroll: false });
+    }
+  }
+}
+
+// ---------------------------------------------------------------------------------------------
+// API key
+
+function setupKeyForm(onChange) {
+  const form = $('#key-form');
+  const input = $('#api-key');
+  const state = $('#api-key-state');
+  const show = () => {
+    const key = storedKey();
+    state.textContent = key ? `Saved in this browser (…${key.slice(-4)}).` : 'Needed to create and see jobs.';
+    document.body.dataset.hasKey = key ? 'true' : 'false';
+  };
+  input.value = storedKey();
+  form.addEventListener('submit', (event) => {
+    event.preventDefault();
+    clearErrors(form);
+    const key = input.value.trim();
+    if (!key) {
+      $('#api-key-error').textContent = 'Paste the API key you were given.';
+      input.setAttribute('aria-invalid', 'true');
+      input.focus();
+      return;
+    }
+    localStorage.setItem(KEY_STORAGE, key);
+    show();
+    onChange();
+  });
+  $('#key-forget').addEventListener('click', () => {
+    localStorage.removeItem(KEY_STORAGE);
+    input.value = '';
+    show();
+    onChange();
+  });
+  show();
+}
+
+// ---------------------------------------------------------------------------------------------
+// Upload and preview
+
+function extensionOf(name) {
+  const dot = name.lastIndexOf('.');
+  return dot < 0 ? '' : name.slice(dot + 1).toLowerCase();
+}
+
+/** `sketch` for images, `mesh` for 3D files, by extension then by MIME type. */
+function uploadKind(file) {
+  const ext = extensionOf(file.name);
+  if (IMAGE_EXTENSIONS.includes(ext)) return 'sketch';
+  if (MESH_EXTENSIONS.includes(ext)) return 'mesh';
+  return file.type.startsWith('image/') ? 'sketch' : 'mesh';
+}
+
+class UploadField {
+  constructor() {
+    this.input = $('#upload');
+    this.zone = $('#dropzone');
+    this.previewUrl = null;
+    this.meshViewer = null;
+    this.input.addEventListener('change', () => this.update());
+    for (const type of ['dragenter', 'dragover']) {
+      this.zone.addEventListener(type, (event) => {
+        event.preventDefault();
+        this.zone.classList.add('dragging');
+      });
+    }
+    for (const type of ['dragleave', 'drop']) {
+      this.zone.addEventListener(type, () => this.zone.classList.remove('dragging'));
+    }
+    this.zone.addEventListener('drop', (event) => {
+      event.preventDefault();
+      const file = event.dataTransfer.files[0];
+      if (!file) return;
+      const transfer = new DataTransfer();
+      transfer.items.add(file);
+      this.input.files = transfer.files;
+      this.update();
+    });
+  }
+
+  get file() {
+    return this.input.files[0] || null;
+  }
+
+  async update() {
+    const file = this.file;
+    const image = $('#preview-image');
+    const meshBox = $('#preview-mesh');
+    $('#upload-error').textContent = '';
+    this.input.removeAttribute('aria-invalid');
+    if (this.previewUrl) URL.revokeObjectURL(this.previewUrl);
+    this.previewUrl = null;
+    image.hidden = true;
+    meshBox.hidden = true;
+    if (this.meshViewer) this.meshViewer.clear();
+    $('#upload-preview').hidden = !file;
+    if (!file) return;
+
+    const kind = uploadKind(file);
+    $('#mask-field').hidden = kind !== 'sketch';
+    $('#upload-name').textContent = `${file.name} — ${(file.size / 1024).toFixed(0)} KB, ${kind === 'sketch' ? 'drawing' : 'mesh'}`;
+    if (kind === 'sketch') {
+      this.previewUrl = URL.createObjectURL(file);
+      image.src = this.previewUrl;
+      image.hidden = false;
+      return;
+    }
+    await this.previewMesh(file, meshBox);
+  }
+
+  async previewMesh(file, meshBox) {
+    const note = $('#upload-name');
+    if (!webglAvailable()) {
+      note.textContent += ' (no 3D preview: WebGL is unavailable)';
+      return;
+    }
+    meshBox.hidden = false;
+    this.meshViewer ||= new Viewer(meshBox);
+    try {
+      const ext = extensionOf(file.name);
+      if (ext === 'obj') this.meshViewer.loadObj(await file.text());
+      else if (ext === 'ply') this.meshViewer.loadPly(await file.arrayBuffer());
+      else if (ext === 'gltf') {
+        const text = await file.text();
+        // The service rejects external references, and the browser could not resolve them anyway.
+        if (/"uri"\s*:\s*"(?!data:)/.test(text)) throw new Error('it refers to external files');
+        await this.meshViewer.loadGltf(text);
+      } else await this.meshViewer.loadGltf(await file.arrayBuffer());
+    } catch (error) {
+      meshBox.hidden = true;
+      note.textContent += ` (no preview: ${error.message})`;
+    }
+  }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Options
+
+/** The advanced options the user filled in, as the nested object `AnimateOptions` expects. */
+function collectOptions(form) {
+  const options = {};
+  for (const input of form.querySelectorAll('[data-option]')) {
+    let value;
+    if (input.dataset.type === 'bool') {
+      if (!input.checked) continue;
+      value = true;
+    } else {
+      const raw = input.value.trim();
+      if (raw === '') continue;
+      value = input.dataset.type === 'int' ? Number(raw) : raw;
+      if (input.dataset.type === 'int' && !Number.isFinite(value)) value = raw;
+    }
+    const path = input.dataset.option.split('.');
+    let node = options;
+    for (const part of path.slice(0, -1)) node = node[part] ||= {};
+    node[path[path.length - 1]] = value;
+  }
+  return options;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Jobs: list, live progress, cancel
+
+function formatSeconds(seconds) {
+  if (seconds == null || !Number.isFinite(Number(seconds))) return '';
+  const s = Number(seconds);
+  return s < 60 ? `${s.toFixed(1)} s` : `${Math.floor(s / 60)} min ${Math.round(s % 60)} s`;
+}
+
+/** Per-stage state `{name, state, fraction, seconds}` from a job record.
+ *
+ * A stage is done once its last attempt succeeded (or was skipped because its artifacts
+ * existed); the stage named by `job.stage` shows the live progress while the job runs. */
+function stageStates(job) {
+  const timings = job.timings || {};
+  const attempts = Array.isArray(job.stages) ? job.stages : [];
+  const current = STAGES.indexOf(job.stage);
+  return STAGES.map((name, index) => {
+    const last = attempts.filter((run) => run.stage === name).pop();
+    const seconds = timings[name] ?? (last ? last.seconds : null);
+    const outcome = last ? last.outcome : null;
+    let state = 'pending';
+    let fraction = 0;
+    if (job.status === 'succeeded' || outcome === 'succeeded' || outcome === 'skipped'
+        || (index < current && outcome !== 'failed')) {
+      state = 'done';
+      fraction = 1;
+    } else if (index === current && job.status === 'running') {
+      state = 'running';
+      fraction = stageFraction(job, index);
+    } else if (index === current && (job.status === 'failed' || job.status === 'canceled')) {
+      state = job.status;
+      fraction = 1;   // a full red (or grey) bar marks where the job stopped
+    }
+    return { name, state, fraction, seconds };
+  });
+}
+
+/** Progress within stage `index`. The API's `progress` is the whole job's, each stage filling a
+ * fixed share of it (the worker's STAGE_WEIGHTS in worker/execution.py, mirrored here). */
+function stageFraction(job, index) {
+  const before = STAGES.slice(0, index).reduce((sum, name) => sum + STAGE_WEIGHTS[name], 0);
+  const fraction = ((Number(job.progress) || 0) - before) / STAGE_WEIGHTS[STAGES[index]];
+  return Math.min(Math.max(fraction, 0), 1);
+}
+
+function stageNote(stage) {
+  if (stage.state === 'done') return formatSeconds(stage.seconds) || 'done';
+  if (stage.state === 'running') return `${Math.round(stage.fraction * 100)}%`;
+  if (stage.state === 'failed' || stage.state === 'canceled') return stage.state;
+  return '';
+}
+
+class JobList {
+  constructor({ onOpen }) {
+    this.list = $('#jobs');
+    this.jobs = new Map();       // id -> job record
+    this.watchers = new Map();   // id -> AbortController
+    this.onOpen = onOpen;
+    this.followed = null;        // the job whose result opens when it succeeds
+    this.nextCursor = null;
+    $('#jobs-refresh').addEventListener('click', () => this.refresh());
+  }
+
+  stopAll() {
+    for (const controller of this.watchers.values()) controller.abort();
+    this.watchers.clear();
+  }
+
+  async refresh() {
+    $('#jobs-error').textContent = '';
+    if (!storedKey()) {
+      this.stopAll();
+      this.jobs.clear();
+      this.list.replaceChildren();
+      this.updateEmpty();
+      return;
+    }
+    try {
+      const page = listItems(await apiJson('/v1/jobs?limit=20'));
+      this.stopAll();
+      this.jobs.clear();
+      this.list.replaceChildren();
+      for (const job of page.items) this.upsert(job, { append: true });
+      for (const job of page.items) if (!TERMINAL.has(job.status)) this.watch(jobId(job));
+    } catch (problem) {
+      this.showListProblem(problem);
+    }
+    this.updateEmpty();
+  }
+
+  showListProblem(problem) {
+    if (problem instanceof ApiProblem) showProblem(problem, $('#jobs-error'));
+    else $('#jobs-error').textContent = `Could not reach the service: ${problem.message}`;
+  }
+
+  updateEmpty() {
+    $('#jobs-empty').hidden = this.jobs.size > 0;
+  }
+
+  /** Add or update a job card; `patch` may be a partial record (an event's payload). */
+  upsert(patch, { append = false } = {}) {
+    const id = jobId(patch);
+    const job = { ...(this.jobs.get(id) || {}), ...patch };
+    this.jobs.set(id, job);
+    let card = this.list.querySelector(`[data-job-id="${CSS.escape(id)}"]`);
+    if (!card) {
+      card = this.createCard(id);
+      if (append) this.list.append(card);
+      else this.list.prepend(card);
+    }
+    this.render(card, job);
+    this.updateEmpty();
+    return job;
+  }
+
+  createCard(id) {
+    const card = $('#job-template').content.firstElementChild.cloneNode(true);
+    card.dataset.jobId = id;
+    const stages = $('.stages', card);
+    for (const name of STAGES) {
+      const item = document.createElement('li');
+      item.className = 'stage';
+      item.dataset.stage = name;
+      item.innerHTML = '<span class="stage-name"></span><progress max="1" value="0"></progress><span class="stage-time"></span>';
+      $('.stage-name', item).textContent = STAGE_LABELS[name];
+      $('progress', item).setAttribute('aria-label', `${STAGE_LABELS[name]} stage`);
+      stages.append(item);
+    }
+    $('.job-open', card).addEventListener('click', () => this.onOpen(this.jobs.get(id)));
+    $('.job-cancel', card).addEventListener('click', () => this.cancel(id));
+    return card;
+  }
+
+  render(card, job) {
+    card.dataset.status = job.status || '';
+    card.dataset.stage = job.stage || '';
+    $('.job-prompt', card).textContent = job.prompt || '(no prompt)';
+    const created = job.created_at ? new Date(job.created_at) : null;
+    const meta = [created && !Number.isNaN(created.getTime()) ? created.toLocaleString() : '',
+      job.input_kind || job.kind || '', `id ${jobId(job).slice(0, 8)}`].filter(Boolean);
+    $('.job-meta', card).textContent = meta.join(' · ');
+    const badge = $('.badge', card);
+    badge.textContent = job.status === 'running'
+      ? `running ${Math.round((Number(job.progress) || 0) * 100)}%`
+      : job.status || 'unknown';
+    badge.className = `badge badge-${job.status || 'unknown'}`;
+
+    for (const stage of stageStates(job)) {
+      const item = $(`[data-stage="${stage.name}"]`, card);
+      item.dataset.state = stage.state;
+      const bar = $('progress', item);
+      bar.value = stage.fraction;
+      bar.setAttribute('aria-valuetext', `${STAGE_LABELS[stage.name]}: ${stage.state}, ${Math.round(stage.fraction * 100)}%`);
+      $('.stage-time', item).textContent = stageNote(stage);
+    }
+    let message = job.status === 'failed' ? '' : job.message || '';   // the error says it better
+    if (job.status === 'queued' && job.queue_position != null) message = `Queued — position ${job.queue_position}`;
+    $('.job-message', card).textContent = message;
+    const error = job.error && (job.error.message || job.error.code)
+      ? `${job.error.message || ''}${job.error.code ? ` (${job.error.code})` : ''}`
+      : job.error_message || '';
+    $('.job-error', card).textContent = job.status === 'failed' ? error || 'The job failed.' : '';
+    $('.job-open', card).hidden = job.status !== 'succeeded';
+    $('.job-cancel', card).hidden = TERMINAL.has(job.status);
+    this.showThumbnail(card, job);
+  }
+
+  async showThumbnail(card, job) {
+    const img = $('.job-thumb', card);
+    if (job.status !== 'succeeded' || img.dataset.loaded) return;
+    img.dataset.loaded = 'pending';
+    try {
+      const blob = await (await api(artifactUrl(job, 'thumbnail.png'))).blob();
+      img.src = URL.createObjectURL(blob);
+      img.hidden = false;
+    } catch {
+      img.hidden = true;   // a thumbnail is decoration; the job card still says everything
+    }
+  }
+
+  /** Follow a job until it ends: server-sent events first, polling when they are unavailable. */
+  watch(id) {
+    if (this.watchers.has(id)) return;
+    const controller = new AbortController();
+    this.watchers.set(id, controller);
+    this.follow(id, controller.signal)
+      .catch((error) => {
+        if (!controller.signal.aborted) $('#jobs-error').textContent = `Lost track of job ${id.slice(0, 8)}: ${error.message}`;
+      })
+      .finally(() => {
+        if (this.watchers.get(id) === controller) this.watchers.delete(id);
+      });
+  }
+
+  async follow(id, signal) {
+    const card = () => this.list.querySelector(`[data-job-id="${CSS.escape(id)}"]`);
+    try {
+      const response = await api(`/v1/jobs/${encodeURIComponent(id)}/events`, {
+        headers: { Accept: 'text/event-stream' }, signal,
+      });
+      if (card()) card().dataset.transport = 'sse';
+      for await (const message of serverSentEvents(response)) {
+        this.applyEvent(id, message);
+        if (TERMINAL.has(this.jobs.get(id)?.status)) break;
+      }
+    } catch (error) {
+      if (signal.aborted) return;
+      // No event stream (a proxy that buffers, an older server): poll instead.
+    }
+    if (TERMINAL.has(this.jobs.get(id)?.status) || signal.aborted) return this.finished(id);
+    if (card()) card().dataset.transport = 'polling';
+    while (!signal.aborted) {
+      const job = await apiJson(`/v1/jobs/${encodeURIComponent(id)}`, { signal });
+      this.upsert(job);
+      if (TERMINAL.has(job.status)) break;
+      await new Promise((resolve) => setTimeout(resolve, POLL_MS));
+    }
+    if (!signal.aborted) this.finished(id);
+  }
+
+  applyEvent(id, message) {
+    let data;
+    try {
+      data = JSON.parse(message.data);
+    } catch {
+      return;   // keep-alive text or a comment-like payload
+    }
+    if (typeof data !== 'object' || data === null) return;
+    const record = data.job && typeof data.job === 'object' ? data.job : data;
+    this.upsert({ ...record, id });
+  }
+
+  async finished(id) {
+    // The final event may omit fields (timings, artifact links): read the whole record once.
+    let job = this.jobs.get(id);
+    try {
+      job = this.upsert(await apiJson(`/v1/jobs/${encodeURIComponent(id)}`));
+    } catch (problem) {
+      this.showListProblem(problem);
+    }
+    if (this.followed === id && job && job.status === 'succeeded') {
+      this.followed = null;
+      this.onOpen(job);
+    }
+  }
+
+  async cancel(id) {
+    try {
+      const response = await api(`/v1/jobs/${encodeURIComponent(id)}`, { method: 'DELETE' });
+      if (response.status !== 204) {
+        const body = await response.json().catch(() => null);
+        if (body && (body.id || body.job_id)) this.upsert(body);
+      }
+    } catch (problem) {
+      this.showListProblem(problem);
+    }
+  }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Result: the 3D viewer, the video and the downloads
+
+class ResultPanel {
+  constructor() {
+    this.viewerBox = $('#viewer');
+    this.viewer = null;
+    this.urls = [];
+    this.current = null;
+    this.playButton = $('#play-toggle');
+    this.scrub = $('#scrub');
+    this.playButton.addEventListener('click', () => this.togglePlay());
+    this.scrub.addEventListener('input', () => {
+      if (!this.viewer) return;
+      this.viewer.seek(Number(this.scrub.value) * this.viewer.duration);
+      this.showPlaying();
+    });
+    $('#reset-view').addEventListener('click', () => this.viewer && this.viewer.resetView());
+  }
+
+  togglePlay() {
+    if (!this.viewer) return;
+    if (this.viewer.playing) this.viewer.pause();
+    else this.viewer.play();
+    this.showPlaying();
+  }
+
+  showPlaying() {
+    const playing = Boolean(this.viewer && this.viewer.playing);
+    this.playButton.textContent = playing ? 'Pause' : 'Play';
+    this.playButton.setAttribute('aria-pressed', String(playing));
+  }
+
+  onTime(time, duration) {
+    $('#clock').textContent = `${time.toFixed(2)} / ${duration.toFixed(2)} s`;
+    if (document.activeElement !== this.scrub) this.scrub.value = duration ? String(time / duration) : '0';
+  }
+
+  reset() {
+    for (const url of this.urls) URL.revokeObjectURL(url);
+    this.urls = [];
+    $('#result-error').textContent = '';
+    $('#report-summary').replaceChildren();
+    for (const id of ['download-glb', 'download-mp4', 'download-report']) {
+      const link = $(`#${id}`);
+      link.removeAttribute('href');
+      link.setAttribute('aria-disabled', 'true');
+    }
+    const video = $('#preview-video');
+    video.removeAttribute('src');
+    video.load();
+    if (this.viewer) this.viewer.clear();
+    Object.assign(this.viewerBox.dataset, { state: 'idle', jobId: '', jointCount: '', animationDuration: '' });
+  }
+
+  async show(job) {
+    const id = jobId(job);
+    this.current = id;
+    this.reset();
+    $('#result-empty').hidden = true;
+    $('#result-body').hidden = false;
+    $('#result-caption').textContent = `“${job.prompt || ''}” — job ${id.slice(0, 8)}`;
+    this.viewerBox.dataset.jobId = id;
+    $('#result').scrollIntoView({ behavior: 'smooth', block: 'start' });
+    const results = await Promise.allSettled([this.showGlb(job), this.showVideo(job), this.showReport(job)]);
+    if (this.current !== id) return;
+    const failures = results.filter((r) => r.status === 'rejected').map((r) => r.reason.message);
+    $('#result-error').textContent = failures.join(' ');
+  }
+
+  async fetchArtifact(job, name, linkId) {
+    const blob = await (await api(artifactUrl(job, name))).blob();
+    const url = URL.createObjectURL(blob);
+    this.urls.push(url);
+    const link = $(`#${linkId}`);
+    link.href = url;
+    link.removeAttribute('aria-disabled');
+    return { blob, url };
+  }
+
+  async showGlb(job) {
+    const id = jobId(job);
+    this.viewerBox.dataset.state = 'loading';
+    try {
+      const { blob } = await this.fetchArtifact(job, 'animation.glb', 'download-glb');
+      if (this.current !== id) return;
+      if (!webglAvailable()) throw new Error('This browser cannot show 3D (WebGL is unavailable); the video and downloads still work.');
+      this.viewer ||= new Viewer(this.viewerBox, { onTime: (t, d) => this.onTime(t, d) });
+      const facts = await this.viewer.loadGltf(await blob.arrayBuffer());
+      if (this.current !== id) return;
+      Object.assign(this.viewerBox.dataset, {
+        state: 'ready',
+        jointCount: String(facts.jointCount),
+        animationDuration: facts.duration.toFixed(6),
+        clipCount: String(facts.clipCount),
+        vertexCount: String(facts.vertexCount),
+      });
+      this.showPlaying();
+    } catch (error) {
+      this.viewerBox.dataset.state = 'error';
+      throw new Error(`3D viewer: ${error.message}`);
+    }
+  }
+
+  async showVideo(job) {
+    const { url } = await this.fetchArtifact(job, 'preview.mp4', 'download-mp4');
+    const video = $('#preview-video');
+    video.src = url;
+    video.play().catch(() => {});   // autoplay may be refused; the controls remain
+  }
+
+  async showReport(job) {
+    const { blob } = await this.fetchArtifact(job, 'report.json', 'download-report');
+    let report;
+    try {
+      report = JSON.parse(await blob.text());
+    } catch {
+      return;
+    }
+    const summary = $('#report-summary');
+    const rows = [];
+    for (const [key, value] of Object.entries(report)) {
+      if (['string', 'number', 'boolean'].includes(typeof value)) rows.push([key, value]);
+      if (rows.length >= 8) break;
+    }
+    for (const [key, value] of rows) {
+      const term = document.createElement('dt');
+      term.textContent = key.replace(/_/g, ' ');
+      const detail = document.createElement('dd');
+      detail.textContent = typeof value === 'number' && !Number.isInteger(value) ? value.toFixed(3) : String(value);
+      summary.append(term, detail);
+    }
+  }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The form
+
+function setupJobForm(upload, jobs) {
+  const form = $('#job-form');
+  const submit = $('#submit');
+  let idempotencyKey = null;   // kept across retries of a request that got no answer
+  form.addEventListener('input', () => { idempotencyKey = null; });
+  for (const chip of document.querySelectorAll('.chip')) {
+    chip.addEventListener('click', () => {
+      $('#prompt').value = chip.dataset.prompt;
+      idempotencyKey = null;
+      $('#prompt').focus();
+    });
+  }
+
+  form.addEventListener('submit', async (event) => {
+    event.preventDefault();
+    clearErrors(form);
+    if (!storedKey()) {
+      showProblem(new ApiProblem(401, { code: 'unauthorized', message: 'Save your API key first.' }), $('#form-error'));
+      return;
+    }
+    const file = upload.file;
+    if (!file) {
+      showProblem(new ApiProblem(0, { code: 'missing_upload', message: 'Choose a drawing or a mesh first.', field: 'sketch' }), $('#form-error'));
+      return;
+    }
+    const kind = uploadKind(file);
+    const body = new FormData();
+    body.append(kind, file, file.name);
+    const mask = $('#mask').files[0];
+    if (mask && kind === 'sketch') body.append('mask', mask, mask.name);
+    body.append('prompt', $('#prompt').value.trim());
+    const options = collectOptions(form);
+    if (Object.keys(options).length) body.append('options', JSON.stringify(options));
+
+    idempotencyKey ||= newIdempotencyKey();
+    submit.disabled = true;
+    submit.textContent = 'Uploading…';
+    try {
+      const job = await apiJson('/v1/jobs', { method: 'POST', body, headers: { 'Idempotency-Key': idempotencyKey } });
+      idempotencyKey = null;
+      jobs.upsert(job);
+      jobs.followed = jobId(job);
+      if (TERMINAL.has(job.status)) jobs.finished(jobId(job));
+      else jobs.watch(jobId(job));
+    } catch (problem) {
+      if (problem instanceof ApiProblem) {
+        idempotencyKey = null;
+        showProblem(problem, $('#form-error'));
+      } else {
+        $('#form-error').textContent = `Could not reach the service (${problem.message}). Press Animate to retry.`;
+      }
+    } finally {
+      submit.disabled = false;
+      submit.textContent = 'Animate';
+    }
+  });
+}
+
+function main() {
+  const result = new ResultPanel();
+  const jobs = new JobList({ onOpen: (job) => result.show(job) });
+  const upload = new UploadField();
+  setupKeyForm(() => jobs.refresh());
+  setupJobForm(upload, jobs);
+  jobs.refresh();
+  document.body.dataset.ready = 'true';
+}
+
+main();

@@ -1,0 +1,251 @@
+// The 3D viewer: a three.js scene with orbit controls that shows a GLB (playing its first
+// animation clip through an AnimationMixer), an OBJ or a PLY mesh.
+//
+// It renders only when something changed (a frame of a playing clip, an orbit move, a resize), so
+// an idle page costs no CPU, which matters on machines that rasterize WebGL in software.
+
+import * as THREE from 'three';
+import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
+import { OBJLoader } from 'three/addons/loaders/OBJLoader.js';
+import { PLYLoader } from 'three/addons/loaders/PLYLoader.js';
+import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+
+const BACKGROUND = 0xeef0f4;
+// Direction from the model's centre to the camera: a three-quarter view from slightly above,
+// in front (+Z is the character's front in glTF).
+const VIEW_DIRECTION = new THREE.Vector3(0.55, 0.35, 1).normalize();
+
+/** Whether this browser can create a WebGL context (checked without logging errors). */
+export function webglAvailable() {
+  try {
+    const canvas = document.createElement('canvas');
+    return Boolean(canvas.getContext('webgl2') || canvas.getContext('webgl'));
+  } catch {
+    return false;
+  }
+}
+
+export class Viewer {
+  /**
+   * @param {HTMLElement} container  the element the canvas goes into (sized by CSS)
+   * @param {{onTime?: (time: number, duration: number) => void}} hooks
+   */
+  constructor(container, hooks = {}) {
+    this.container = container;
+    this.onTime = hooks.onTime || (() => {});
+    this.renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+    this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+    this.renderer.domElement.tabIndex = 0;
+    this.renderer.domElement.setAttribute('aria-label', container.getAttribute('aria-label') || '3D view');
+    container.append(this.renderer.domElement);
+
+    this.scene = new THREE.Scene();
+    this.scene.background = new THREE.Color(BACKGROUND);
+    this.scene.add(new THREE.HemisphereLight(0xffffff, 0x8d8f99, 2.2));
+    const sun = new THREE.DirectionalLight(0xffffff, 1.6);
+    sun.position.set(2, 4, 3);
+    this.scene.add(sun);
+
+    this.camera = new THREE.PerspectiveCamera(35, 1, 0.01, 1000);
+    this.controls = new OrbitControls(this.camera, this.renderer.domElement);
+    this.controls.listenToKeyEvents(this.renderer.domElement);
+    this.controls.addEventListener('change', () => this.requestRender());
+
+    this.model = null;
+    this.helpers = [];
+    this.mixer = null;
+    this.action = null;
+    this.duration = 0;
+    this.playing = false;
+    this.lastFrameTime = null;   // ms timestamp of the previous animation frame while playing
+    this.pendingFrame = 0;
+
+    this.resizeObserver = new ResizeObserver(() => this.resize());
+    this.resizeObserver.observe(container);
+    this.resize();
+  }
+
+  /** Parse a GLB/glTF (ArrayBuffer or JSON text) and show it; resolves to facts about the scene. */
+  async loadGltf(data) {
+    const gltf = await new GLTFLoader().parseAsync(data, '');
+    const root = gltf.scene;
+    const bones = new Set();
+    let vertices = 0;
+    root.traverse((node) => {
+      if (node.isSkinnedMesh) {
+        node.skeleton.bones.forEach((bone) => bones.add(bone));
+        // Bounds of the bind pose are wrong once the clip moves the character: never cull it.
+        node.frustumCulled = false;
+      }
+      if (node.isMesh) vertices += node.geometry.attributes.position.count;
+    });
+    const clips = gltf.animations || [];
+    this.setModel(root);
+    if (clips.length) {
+      this.mixer = new THREE.AnimationMixer(root);
+      this.action = this.mixer.clipAction(clips[0]);
+      this.action.play();
+      this.duration = clips[0].duration;
+    }
+    this.frame(root, clips[0]);
+    this.play();
+    return { jointCount: bones.size, duration: this.duration, clipCount: clips.length, vertexCount: vertices };
+  }
+
+  /** Show an OBJ mesh given its text. */
+  loadObj(text) {
+    const root = new OBJLoader().parse(text);
+    root.traverse((node) => {
+      if (node.isMesh) node.material = new THREE.MeshStandardMaterial({ color: 0xc9a77c, roughness: 0.8 });
+    });
+    return this.showStatic(root);
+  }
+
+  /** Show a PLY mesh given its bytes. */
+  loadPly(buffer) {
+    const geometry = new PLYLoader().parse(buffer);
+    if (!geometry.attributes.normal) geometry.computeVertexNormals();
+    const material = new THREE.MeshStandardMaterial({
+      color: geometry.attributes.color ? 0xffffff : 0xc9a77c,
+      vertexColors: Boolean(geometry.attributes.color),
+      roughness: 0.8,
+    });
+    return this.showStatic(new THREE.Mesh(geometry, material));
+  }
+
+  showStatic(root) {
+    this.setModel(root);
+    this.frame(root, null);
+    let vertices = 0;
+    root.traverse((node) => { if (node.isMesh) vertices += node.geometry.attributes.position.count; });
+    this.requestRender();
+    return { jointCount: 0, duration: 0, clipCount: 0, vertexCount: vertices };
+  }
+
+  setModel(root) {
+    this.clear();
+    this.model = root;
+    this.scene.add(root);
+  }
+
+  /** Remove the current model and free its GPU resources. */
+  clear() {
+    this.pause();
+    if (this.mixer) this.mixer.stopAllAction();
+    this.mixer = null;
+    this.action = null;
+    this.duration = 0;
+    for (const object of [this.model, ...this.helpers]) {
+      if (!object) continue;
+      this.scene.remove(object);
+      object.traverse((node) => {
+        if (node.geometry) node.geometry.dispose();
+        const materials = Array.isArray(node.material) ? node.material : [node.material];
+        for (const material of materials) {
+          if (!material) continue;
+          for (const value of Object.values(material)) if (value && value.isTexture) value.dispose();
+          material.dispose();
+        }
+      });
+    }
+    this.model = null;
+    this.helpers = [];
+    this.requestRender();
+  }
+
+  /** Aim the camera at the whole clip: the union of the model's bounds at a few sampled times. */
+  frame(root, clip) {
+    const box = new THREE.Box3();
+    const samples = clip && this.mixer ? 6 : 1;
+    for (let i = 0; i < samples; i++) {
+      if (this.mixer) this.mixer.setTime((clip.duration * i) / Math.max(samples - 1, 1));
+      root.updateMatrixWorld(true);
+      box.union(new THREE.Box3().setFromObject(root, true));
+    }
+    if (this.mixer) this.mixer.setTime(0);
+    if (box.isEmpty()) box.set(new THREE.Vector3(-0.5, 0, -0.5), new THREE.Vector3(0.5, 1, 0.5));
+    const size = box.getSize(new THREE.Vector3());
+    const radius = Math.max(size.length() / 2, 1e-3);
+    this.home = { target: box.getCenter(new THREE.Vector3()), radius };
+
+    const ground = new THREE.GridHelper(radius * 4, 16, 0xb5b9c4, 0xd3d6de);
+    ground.position.y = Math.min(box.min.y, 0);
+    this.scene.add(ground);
+    this.helpers.push(ground);
+    this.camera.near = radius / 100;
+    this.camera.far = radius * 100;
+    this.controls.minDistance = radius * 0.2;
+    this.controls.maxDistance = radius * 20;
+    this.resetView();
+  }
+
+  resetView() {
+    if (!this.home) return;
+    const fov = THREE.MathUtils.degToRad(this.camera.fov);
+    const distance = (this.home.radius / Math.sin(fov / 2)) * 1.05;
+    this.camera.position.copy(this.home.target).addScaledVector(VIEW_DIRECTION, distance);
+    this.camera.updateProjectionMatrix();
+    this.controls.target.copy(this.home.target);
+    this.controls.update();
+    this.requestRender();
+  }
+
+  play() {
+    if (!this.mixer || this.playing) return;
+    this.playing = true;
+    this.lastFrameTime = null;
+    this.requestRender();
+  }
+
+  pause() {
+    this.playing = false;
+    this.lastFrameTime = null;
+  }
+
+  /** Jump to `time` seconds into the clip (pauses playback). */
+  seek(time) {
+    if (!this.mixer) return;
+    this.pause();
+    this.mixer.setTime(Math.min(Math.max(time, 0), this.duration));
+    this.requestRender();
+  }
+
+  get time() {
+    return this.action ? this.action.time : 0;
+  }
+
+  resize() {
+    const width = Math.max(this.container.clientWidth, 1);
+    const height = Math.max(this.container.clientHeight, 1);
+    this.renderer.setSize(width, height, false);
+    this.camera.aspect = width / height;
+    this.camera.updateProjectionMatrix();
+    this.requestRender();
+  }
+
+  requestRender() {
+    if (!this.pendingFrame) this.pendingFrame = requestAnimationFrame((now) => this.renderFrame(now));
+  }
+
+  renderFrame(now) {
+    this.pendingFrame = 0;
+    if (this.playing && this.mixer) {
+      // A long gap (a background tab, a slow frame) must not make the clip jump ahead.
+      const delta = this.lastFrameTime === null ? 0 : Math.min((now - this.lastFrameTime) / 1000, 0.1);
+      this.lastFrameTime = now;
+      this.mixer.update(delta);
+      this.requestRender();
+    }
+    this.renderer.render(this.scene, this.camera);
+    this.onTime(this.time, this.duration);
+  }
+
+  dispose() {
+    this.clear();
+    cancelAnimationFrame(this.pendingFrame);
+    this.resizeObserver.disconnect();
+    this.controls.dispose();
+    this.renderer.dispose();
+    this.renderer.domElement.remove();
+  }
+}

@@ -1,0 +1,198 @@
+"""The web page in a real browser against the real API and a real worker.
+
+One browser session (tests/e2e/web_check.mjs, driven by playwright-core with Debian's Chromium)
+uploads an invalid file, then a drawing made here with PIL, follows the job to the end, plays the
+result, downloads it, reloads at phone width and reopens the result. The tests below each check
+one part of what it observed. Screenshots and the observations land in test-artifacts/web/.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import subprocess
+from pathlib import Path
+
+import pytest
+from PIL import Image, ImageChops, ImageDraw, ImageFilter
+
+from pipeline.config import AnimateOptions
+from tests.e2e.conftest import ARTIFACTS, ROOT
+
+pytestmark = [pytest.mark.browser, pytest.mark.services, pytest.mark.slow]
+
+OPTIONS = {"frames": 12, "optimize": {"iterations": 5}, "render": {"size": 96, "supersample": 1}}
+PROMPT = "a person waving hello"
+JOB_TIMEOUT_S = 150
+BROWSER_TIMEOUT_S = JOB_TIMEOUT_S + 90
+
+
+def make_drawing(path: Path) -> Path:
+    """A closed ink outline of a standing person on off-white paper (never a filled silhouette)."""
+    size = 384
+    body = Image.new("L", (size, size), 0)
+    pen = ImageDraw.Draw(body)
+    pen.ellipse((162, 40, 222, 100), fill=255)                  # head
+    pen.rounded_rectangle((157, 100, 227, 220), 24, fill=255)    # torso
+    for top, bottom in ((165, 125), (219, 259)):                 # arms
+        pen.line((top, 115, bottom, 200), fill=255, width=22, joint="curve")
+    for top, bottom in ((175, 160), (209, 224)):                 # legs
+        pen.line((top, 210, bottom, 340), fill=255, width=26, joint="curve")
+    outline = ImageChops.subtract(body.filter(ImageFilter.MaxFilter(7)), body.filter(ImageFilter.MinFilter(3)))
+    paper = Image.new("RGB", (size, size), (246, 244, 238))
+    paper.paste((30, 30, 36), (0, 0), outline)
+    paper.save(path)
+    return path
+
+
+def glb_json(data: bytes) -> dict:
+    """The JSON chunk of a GLB (header: magic, version, length; then chunk length and type)."""
+    magic, _, _ = struct.unpack_from("<4sII", data, 0)
+    assert magic == b"glTF"
+    length, kind = struct.unpack_from("<I4s", data, 12)
+    assert kind == b"JSON"
+    return json.loads(data[20:20 + length])
+
+
+@pytest.fixture(scope="module")
+def session(live_service, web_toolchain, tmp_path_factory) -> dict:
+    """Run the browser session once; returns what it observed plus the API's view of the job."""
+    work = tmp_path_factory.mktemp("web-inputs")
+    drawing = make_drawing(work / "person.png")
+    invalid = work / "not-a-drawing.png"
+    invalid.write_text("this is a text file with a picture's name\n")
+
+    # What the API itself answers for the invalid upload: the page must show exactly this.
+    with live_service.client() as client:
+        with invalid.open("rb") as handle:
+            rejected = client.post("/v1/jobs", files={"sketch": (invalid.name, handle, "image/png")},
+                                   data={"prompt": PROMPT})
+    assert 400 <= rejected.status_code < 500, rejected.text
+    expected_error = rejected.json()
+
+    config = {
+        "baseUrl": live_service.base_url + "/", "apiKey": live_service.api_key,
+        "drawing": str(drawing), "invalidUpload": str(invalid), "prompt": PROMPT,
+        "options": {"frames": OPTIONS["frames"], "iterations": OPTIONS["optimize"]["iterations"],
+                    "renderSize": OPTIONS["render"]["size"],
+                    "supersample": OPTIONS["render"]["supersample"]},
+        "outDir": str(ARTIFACTS), "jobTimeoutMs": JOB_TIMEOUT_S * 1000, "chromium": str(web_toolchain),
+    }
+    for old in ARTIFACTS.glob("*.png"):
+        old.unlink()
+    proc = subprocess.run(["node", str(ROOT / "tests" / "e2e" / "web_check.mjs")], cwd=ROOT,
+                          env={**live_service.env, "WEB_CHECK_CONFIG": json.dumps(config)},
+                          capture_output=True, text=True, timeout=BROWSER_TIMEOUT_S)
+    lines = proc.stdout.strip().splitlines()
+    assert proc.returncode == 0 and lines, f"web_check failed:\n{proc.stderr[-4000:]}"
+    observed = json.loads(lines[-1])
+    (ARTIFACTS / "observed.json").write_text(json.dumps(observed, indent=2))
+    assert "fatal" not in observed, f"{observed['fatal']}\n{proc.stderr[-3000:]}\n{live_service.diagnostics()}"
+
+    job = artifacts = None
+    if observed.get("job"):
+        with live_service.client() as client:
+            job = client.get(f"/v1/jobs/{observed['job']['id']}").json()
+            if job["status"] == "succeeded":
+                artifacts = {name: client.get(f"/v1/jobs/{job['id']}/artifacts/{name}").content
+                             for name in ("animation.glb", "preview.mp4", "report.json")}
+    return {"observed": observed, "expected_error": expected_error,
+            "rejected_status": rejected.status_code, "job": job, "artifacts": artifacts,
+            "diagnostics": live_service.diagnostics}
+
+
+def _succeeded(session: dict) -> dict:
+    job = session["job"]
+    assert job is not None, "no job was created from the page"
+    assert job["status"] == "succeeded", (
+        f"job {job['id']} ended {job['status']}: {job.get('error')}\n{session['diagnostics']()}")
+    return job
+
+
+def test_invalid_upload_shows_the_api_message_next_to_its_field(session):
+    expected, seen = session["expected_error"], session["observed"]["invalid"]
+    assert expected["field"] == "sketch"
+    assert seen["uploadError"] == expected["message"]
+    assert seen["uploadErrorCode"] == expected["code"]
+    assert seen["formError"] == ""
+    assert seen["ariaInvalid"] == "true" and seen["focused"] == "upload"
+    assert seen["jobCards"] == 0   # the rejected upload created no job
+
+
+def test_progress_arrives_over_server_sent_events(session):
+    job = _succeeded(session)
+    seen = session["observed"]["job"]
+    assert seen["id"] == job["id"]
+    assert "sse" in seen["transports"]
+    assert seen["statuses"][-1] == "succeeded"
+    # The card went through the stages in order (a fast stage may pass between two looks).
+    order = ["init", "optimize", "secondary", "render"]
+    indices = [order.index(stage) for stage in seen["stages"]]
+    assert indices == sorted(indices) and indices[-1] == 3
+    assert len(seen["messages"]) >= 3
+
+
+def test_viewer_plays_the_animated_glb(session):
+    job = _succeeded(session)
+    viewer = session["observed"]["viewer"]
+    assert viewer["state"] == "ready" and viewer["jobId"] == job["id"]
+    gltf = glb_json(session["artifacts"]["animation.glb"])
+    joints = len(gltf["skins"][0]["joints"])
+    assert int(viewer["jointCount"]) == joints > 0
+    fps = AnimateOptions.parse(job["options"]).fps
+    assert float(viewer["animationDuration"]) == pytest.approx((OPTIONS["frames"] - 1) / fps, abs=1e-3)
+    assert int(viewer["clipCount"]) == 1
+    assert session["observed"]["canvasCoverage"] > 0.01   # the character is drawn, not a blank canvas
+    play = session["observed"]["playPause"]
+    assert play["pressed"] == "false" and play["a"] == play["b"]          # paused: the clock stands
+    assert play["resumedPressed"] == "true" and play["c"] != play["b"]    # Enter resumes
+
+
+def test_preview_video_plays(session):
+    _succeeded(session)
+    video = session["observed"]["video"]
+    assert video["readyState"] >= 2 and video["error"] is None
+    assert video["width"] > 0 and video["height"] > 0
+    fps = AnimateOptions.parse(OPTIONS).fps
+    assert video["duration"] == pytest.approx(OPTIONS["frames"] / fps, abs=0.15)
+
+
+def test_downloads_are_the_artifacts(session):
+    _succeeded(session)
+    downloads = session["observed"]["downloads"]
+    for link, name in (("download-glb", "animation.glb"), ("download-mp4", "preview.mp4"),
+                       ("download-report", "report.json")):
+        assert downloads[link]["download"] == name
+        assert downloads[link]["size"] == len(session["artifacts"][name]) > 0
+        assert downloads[link]["disabled"] is None
+
+
+def test_key_is_kept_and_layout_fits_phone_and_desktop(session):
+    _succeeded(session)
+    observed = session["observed"]
+    assert observed["afterReload"]["keyKept"] is True
+    assert observed["afterReload"]["jobCards"] >= 1
+    assert observed["phone"]["scrollWidth"] <= observed["phone"]["clientWidth"]   # no sideways scroll
+    assert observed["phone"]["jointCount"] == observed["viewer"]["jointCount"]
+    for name, width in (("desktop.png", 1280), ("phone.png", 390)):
+        with Image.open(ARTIFACTS / name) as shot:
+            assert shot.width == width
+    assert (ARTIFACTS / "phone-result.png").stat().st_size > 0
+
+
+def test_keyboard_reaches_every_control(session):
+    _succeeded(session)
+    order = session["observed"]["tabOrder"]
+    for control in ("api-key", "key-save", "upload", "prompt", "submit", "play-toggle", "scrub",
+                    "reset-view", "download-glb", "download-mp4", "download-report"):
+        assert control in order, f"{control} is not reachable with Tab: {order}"
+    assert order.index("upload") < order.index("prompt") < order.index("submit")
+
+
+def test_no_console_errors(session):
+    observed = session["observed"]
+    assert observed["pageErrors"] == []
+    # Chromium itself logs every non-2xx response; the one rejected upload is expected.
+    allowed = f"the server responded with a status of {session['rejected_status']}"
+    errors = [m for m in observed["console"] if m["type"] == "error" and allowed not in m["text"]]
+    assert errors == []

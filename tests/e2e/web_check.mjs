@@ -1,0 +1,255 @@
+// Drives the web page in headless Chromium (playwright-core, Debian's /usr/bin/chromium) through
+// one user session and prints what it observed as one JSON line; tests/e2e/test_web.py starts
+// the servers, runs this and asserts on the result.
+//
+// Config (JSON in $WEB_CHECK_CONFIG): baseUrl, apiKey, drawing, invalidUpload, prompt,
+// options {frames, fps, iterations, renderSize, supersample}, outDir, jobTimeoutMs, chromium.
+
+import fs from 'node:fs';
+import os from 'node:os';
+import path from 'node:path';
+import { chromium } from 'playwright-core';
+
+const config = JSON.parse(process.env.WEB_CHECK_CONFIG);
+const DESKTOP = { width: 1280, height: 900 };
+const PHONE = { width: 390, height: 844 };
+const result = { console: [], pageErrors: [], steps: [] };
+
+function step(name) {
+  result.steps.push({ name, at: Date.now() });
+  process.stderr.write(`web_check: ${name}\n`);
+}
+
+async function launch() {
+  const userDataDir = fs.mkdtempSync(path.join(os.tmpdir(), 's2m-chromium-'));
+  const context = await chromium.launchPersistentContext(userDataDir, {
+    executablePath: config.chromium || '/usr/bin/chromium',
+    headless: true,
+    viewport: DESKTOP,
+    args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+      '--disable-background-networking', '--disable-component-update', '--disable-sync',
+      '--autoplay-policy=no-user-gesture-required'],
+  });
+  return { context, userDataDir };
+}
+
+function watchConsole(page) {
+  page.on('console', (message) => {
+    if (message.type() === 'error' || message.type() === 'warning') {
+      result.console.push({ type: message.type(), text: message.text(), url: message.location().url || '' });
+    }
+  });
+  page.on('pageerror', (error) => result.pageErrors.push(String(error.stack || error)));
+}
+
+/** Ids (or tag names) of the elements Tab visits, starting from the top of the page. */
+async function tabOrder(page, presses) {
+  await page.evaluate(() => document.activeElement && document.activeElement.blur());
+  await page.mouse.click(1, 1);
+  const seen = [];
+  for (let i = 0; i < presses; i++) {
+    await page.keyboard.press('Tab');
+    seen.push(await page.evaluate(() => {
+      const el = document.activeElement;
+      return el ? el.id || `${el.tagName.toLowerCase()}.${el.className}` : '';
+    }));
+  }
+  return seen;
+}
+
+/** Fraction of the viewer canvas's pixels that differ from its background colour. */
+async function canvasCoverage(page) {
+  return page.evaluate(() => {
+    const source = document.querySelector('#viewer canvas');
+    const probe = document.createElement('canvas');
+    probe.width = 160;
+    probe.height = 120;
+    const ctx = probe.getContext('2d');
+    ctx.drawImage(source, 0, 0, probe.width, probe.height);
+    const { data } = ctx.getImageData(0, 0, probe.width, probe.height);
+    const [r0, g0, b0] = [0xee, 0xf0, 0xf4];
+    let differing = 0;
+    for (let i = 0; i < data.length; i += 4) {
+      if (Math.abs(data[i] - r0) + Math.abs(data[i + 1] - g0) + Math.abs(data[i + 2] - b0) > 60) differing++;
+    }
+    return differing / (probe.width * probe.height);
+  });
+}
+
+async function submitInvalid(page) {
+  step('invalid upload');
+  await page.setInputFiles('#upload', config.invalidUpload);
+  await page.click('.chip >> nth=0');
+  await page.click('#submit');
+  await page.waitForFunction(() => document.querySelector('#upload-error').textContent.trim() !== ''
+    || document.querySelector('#form-error').textContent.trim() !== '', null, { timeout: 20000 });
+  result.invalid = await page.evaluate(() => ({
+    uploadError: document.querySelector('#upload-error').textContent.trim(),
+    uploadErrorCode: document.querySelector('#upload-error').dataset.code || '',
+    formError: document.querySelector('#form-error').textContent.trim(),
+    ariaInvalid: document.querySelector('#upload').getAttribute('aria-invalid'),
+    focused: document.activeElement && document.activeElement.id,
+    jobCards: document.querySelectorAll('#jobs .job').length,
+  }));
+}
+
+async function fillOptions(page) {
+  await page.click('#advanced summary');
+  const values = {
+    '#opt-frames': config.options.frames, '#opt-fps': config.options.fps,
+    '#opt-iterations': config.options.iterations, '#opt-render-size': config.options.renderSize,
+    '#opt-supersample': config.options.supersample,
+  };
+  for (const [selector, value] of Object.entries(values)) {
+    if (value != null) await page.fill(selector, String(value));
+  }
+}
+
+/** Submit the drawing and record the job card's states until the viewer is ready or fails. */
+async function submitValid(page) {
+  step('valid upload');
+  await page.setInputFiles('#upload', config.drawing);
+  await page.waitForFunction(() => {
+    const img = document.querySelector('#preview-image');
+    return !img.hidden && img.complete && img.naturalWidth > 0;
+  }, null, { timeout: 10000 });
+  result.preview = await page.evaluate(() => {
+    const img = document.querySelector('#preview-image');
+    return { width: img.naturalWidth, height: img.naturalHeight, name: document.querySelector('#upload-name').textContent };
+  });
+  await page.fill('#prompt', config.prompt);
+  await fillOptions(page);
+  await page.click('#submit');
+  await page.waitForSelector('#jobs .job[data-job-id]', { timeout: 30000 });
+  const jobId = await page.getAttribute('#jobs .job', 'data-job-id');
+  step(`job ${jobId} created`);
+
+  const seen = { statuses: [], stages: [], transports: [], messages: [], maxRunningFraction: 0 };
+  const deadline = Date.now() + config.jobTimeoutMs;
+  for (;;) {
+    const snapshot = await page.evaluate((id) => {
+      const card = document.querySelector(`#jobs .job[data-job-id="${id}"]`);
+      const running = card.querySelector('.stage[data-state="running"] progress');
+      return {
+        status: card.dataset.status, stage: card.dataset.stage, transport: card.dataset.transport || '',
+        message: card.querySelector('.job-message').textContent,
+        error: card.querySelector('.job-error').textContent,
+        runningFraction: running ? Number(running.value) : 0,
+        viewer: document.querySelector('#viewer').dataset.state,
+      };
+    }, jobId);
+    for (const [key, list] of [['status', 'statuses'], ['stage', 'stages'], ['transport', 'transports'], ['message', 'messages']]) {
+      if (snapshot[key] && seen[list][seen[list].length - 1] !== snapshot[key]) seen[list].push(snapshot[key]);
+    }
+    seen.maxRunningFraction = Math.max(seen.maxRunningFraction, snapshot.runningFraction);
+    if (snapshot.viewer === 'ready' || snapshot.viewer === 'error' || ['failed', 'canceled'].includes(snapshot.status)) {
+      seen.final = snapshot;
+      break;
+    }
+    if (Date.now() > deadline) {
+      seen.final = { ...snapshot, timedOut: true };
+      break;
+    }
+    await page.waitForTimeout(150);
+  }
+  seen.messages = seen.messages.slice(0, 40);
+  result.job = { id: jobId, ...seen };
+  step(`job ended: ${JSON.stringify(seen.final)}`);
+  return jobId;
+}
+
+async function inspectResult(page) {
+  result.viewer = await page.evaluate(() => ({ ...document.querySelector('#viewer').dataset }));
+  if (result.viewer.state !== 'ready') {
+    result.resultError = await page.textContent('#result-error');
+    return;
+  }
+  step('video');
+  try {
+    await page.waitForFunction(() => document.querySelector('#preview-video').readyState >= 2, null, { timeout: 20000 });
+  } catch {
+    // Reported through readyState below.
+  }
+  result.video = await page.evaluate(() => {
+    const v = document.querySelector('#preview-video');
+    return { readyState: v.readyState, duration: v.duration, width: v.videoWidth, height: v.videoHeight, error: v.error && v.error.message };
+  });
+  result.canvasCoverage = await canvasCoverage(page);
+
+  step('play/pause');
+  const clock = () => page.evaluate(() => document.querySelector('#clock').textContent);
+  await page.click('#play-toggle');
+  const paused = { pressed: await page.getAttribute('#play-toggle', 'aria-pressed'), a: await clock() };
+  await page.waitForTimeout(400);
+  paused.b = await clock();
+  await page.keyboard.press('Enter');   // focus is still on the button: keyboard resumes play
+  await page.waitForTimeout(400);
+  result.playPause = { ...paused, resumedPressed: await page.getAttribute('#play-toggle', 'aria-pressed'), c: await clock() };
+
+  step('downloads');
+  result.downloads = await page.evaluate(async () => {
+    const out = {};
+    for (const id of ['download-glb', 'download-mp4', 'download-report']) {
+      const link = document.getElementById(id);
+      const blob = await (await fetch(link.href)).blob();
+      out[id] = { download: link.download, size: blob.size, disabled: link.getAttribute('aria-disabled') };
+    }
+    return out;
+  });
+  result.summary = await page.evaluate(() => document.querySelector('#report-summary').textContent);
+}
+
+async function phoneSession(context, page, jobId) {
+  step('phone width, reload');
+  await page.setViewportSize(PHONE);
+  await page.reload();
+  await page.waitForSelector('body[data-ready="true"]');
+  await page.waitForSelector(`#jobs .job[data-job-id="${jobId}"][data-status="succeeded"]`, { timeout: 20000 });
+  result.afterReload = {
+    keyKept: (await page.inputValue('#api-key')) === config.apiKey,
+    jobCards: await page.locator('#jobs .job').count(),
+  };
+  await page.click(`#jobs .job[data-job-id="${jobId}"] .job-open`);
+  await page.waitForSelector('#viewer[data-state="ready"]', { timeout: 30000 });
+  await page.waitForFunction(() => document.querySelector('#preview-video').readyState >= 2, null, { timeout: 20000 }).catch(() => {});
+  result.phone = await page.evaluate(() => ({
+    scrollWidth: document.documentElement.scrollWidth,
+    clientWidth: document.documentElement.clientWidth,
+    jointCount: document.querySelector('#viewer').dataset.jointCount,
+  }));
+  await page.waitForTimeout(500);
+  await page.evaluate(() => window.scrollTo(0, 0));
+  await page.screenshot({ path: path.join(config.outDir, 'phone.png'), fullPage: true });
+  await page.locator('#result').screenshot({ path: path.join(config.outDir, 'phone-result.png') });
+}
+
+async function main() {
+  fs.mkdirSync(config.outDir, { recursive: true });
+  const { context, userDataDir } = await launch();
+  try {
+    const page = context.pages()[0] || await context.newPage();
+    watchConsole(page);
+    step('open page');
+    await page.goto(config.baseUrl, { waitUntil: 'load' });
+    await page.waitForSelector('body[data-ready="true"]', { timeout: 20000 });
+    await page.fill('#api-key', config.apiKey);
+    await page.click('#key-save');
+    await submitInvalid(page);
+    const jobId = await submitValid(page);
+    await inspectResult(page);
+    result.tabOrder = await tabOrder(page, 40);
+    step('desktop screenshot');
+    await page.evaluate(() => { document.activeElement.blur(); window.scrollTo(0, 0); });
+    await page.waitForTimeout(300);
+    await page.screenshot({ path: path.join(config.outDir, 'desktop.png'), fullPage: true });
+    if (result.viewer && result.viewer.state === 'ready') await phoneSession(context, page, jobId);
+  } catch (error) {
+    result.fatal = String(error.stack || error);
+  } finally {
+    await context.close();
+    fs.rmSync(userDataDir, { recursive: true, force: true });
+  }
+  process.stdout.write(`${JSON.stringify(result)}\n`);
+}
+
+main();
