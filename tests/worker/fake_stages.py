@@ -1,0 +1,57 @@
+"""A stand-in for `pipeline.stages` with the same contract, for unit tests of the task logic.
+
+Each stage writes its outputs atomically and then a marker; ``work.log`` in the job directory
+gets one line per stage actually executed, so tests can count real work. Behaviour is steered by
+environment variables: FAKE_STAGE_STEPS progress calls per stage, FAKE_STAGE_DELAY seconds
+between them, and the prompt "fail-input" makes init raise an InputError.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+from pipeline.errors import InputError
+from pipeline.progress import null_progress
+
+STAGES = ("init", "optimize", "secondary", "render")
+OUTPUTS = {"init": ["rig.glb", "init.json"], "optimize": ["motion.npz"], "secondary": ["secondary.npz"],
+           "render": ["animation.glb", "report.json"]}
+
+
+def _marker(stage: str, workdir: Path) -> Path:
+    return Path(workdir) / ".stages" / f"{stage}.json"
+
+
+def stage_is_done(stage: str, workdir: Path) -> bool:
+    return _marker(stage, workdir).exists()
+
+
+def _write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
+    tmp.replace(path)
+
+
+def run_stage(stage: str, workdir: Path, progress=null_progress) -> list[str]:
+    workdir = Path(workdir)
+    if stage_is_done(stage, workdir):
+        return list(OUTPUTS[stage])
+    job = json.loads((workdir / "job.json").read_text())
+    if stage == "init" and job["prompt"] == "fail-input":
+        raise InputError("no_shape_found", "the drawing is blank", field="sketch")
+    with open(workdir / "work.log", "a") as log:
+        log.write(stage + "\n")
+    steps = int(os.environ.get("FAKE_STAGE_STEPS", "4"))
+    delay = float(os.environ.get("FAKE_STAGE_DELAY", "0"))
+    for step in range(steps):
+        progress(step / steps, f"step {step}")
+        time.sleep(delay)
+    for name in OUTPUTS[stage]:
+        _write(workdir / name, f"{stage}:{name}:{job['prompt']}".encode())
+    (workdir / ".stages").mkdir(exist_ok=True)
+    _write(_marker(stage, workdir), json.dumps({"artifacts": OUTPUTS[stage]}).encode())
+    progress(1.0, "done")
+    return list(OUTPUTS[stage])

@@ -1,0 +1,80 @@
+"""The Celery application: Redis broker, no result backend (the SQL row is the truth).
+
+The configuration is a promise evaluated on first use, so importing this module reads no
+settings; ``celery -A worker.celery_app:app worker`` and `sketch2motion worker` both work.
+"""
+
+from __future__ import annotations
+
+from celery import Celery
+from celery.signals import worker_process_init
+
+from worker.settings import STAGE_NAMES, Settings, get_settings
+
+STAGE_TASK_PREFIX = "sketch2motion.stage."
+
+
+def stage_task_name(stage: str) -> str:
+    return STAGE_TASK_PREFIX + stage
+
+
+def celery_config(settings: Settings) -> dict:
+    """Celery settings derived from ours (see STYLE.md's notes on Celery task design)."""
+    return {
+        "broker_url": settings.broker_url,
+        "broker_connection_retry_on_startup": True,
+        "broker_transport_options": {
+            "visibility_timeout": settings.broker_visibility_timeout_s,
+            # Scan for messages of dead workers every interval (kombu would otherwise look only
+            # every tenth interval).
+            "unacked_restore_interval": settings.broker_restore_interval_s,
+            "unacked_restore_throttle": 1,
+        },
+        "result_backend": None,
+        "task_ignore_result": True,
+        "task_serializer": "json",
+        "accept_content": ["json"],
+        # A stage is idempotent, so it is acknowledged only when it has finished, and a worker that
+        # dies mid-stage hands the message back instead of losing it.
+        "task_acks_late": True,
+        "task_reject_on_worker_lost": True,
+        "worker_prefetch_multiplier": 1,
+        "worker_cancel_long_running_tasks_on_connection_loss": True,
+        "worker_send_task_events": False,
+        "task_default_queue": settings.queue("cpu"),
+        "task_annotations": {
+            stage_task_name(stage): {"time_limit": settings.hard_limit(stage),
+                                     "soft_time_limit": settings.soft_limit(stage),
+                                     "max_retries": settings.transient_retries}
+            for stage in STAGE_NAMES
+        },
+        "worker_hijack_root_logger": False,
+    }
+
+
+def create_app() -> Celery:
+    app = Celery("sketch2motion", include=["worker.tasks"])
+    app.add_defaults(lambda: celery_config(get_settings()))
+    return app
+
+
+app = create_app()
+
+
+def reconfigure(settings: Settings) -> None:
+    """Apply new settings to the already-configured app (tests and embedding change the broker
+    after first use); pooled broker connections to the old URL are dropped."""
+    app.conf.update(celery_config(settings))
+    pool = app._pool  # Celery keeps no public way to reset its connection pool
+    if pool is not None:
+        pool.force_close_all()
+        app._pool = None
+    app.amqp._producer_pool = None
+
+
+@worker_process_init.connect
+def _fresh_connections_in_child(**_) -> None:
+    # Pooled database connections must not be shared across fork.
+    from worker.db import forget_engines_after_fork
+
+    forget_engines_after_fork()

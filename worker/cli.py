@@ -1,0 +1,123 @@
+"""`sketch2motion worker`, `sketch2motion keys create|list|revoke` and `sketch2motion gc`."""
+
+from __future__ import annotations
+
+import os
+import socket
+import threading
+
+import click
+
+
+def _settings():
+    from worker.settings import get_settings
+
+    return get_settings()
+
+
+@click.command("worker")
+@click.option("--queues", default="cpu", show_default=True,
+              help="comma-separated logical queues to consume: cpu, gpu or both")
+@click.option("--concurrency", "-c", type=click.IntRange(1, 64), default=1, show_default=True,
+              help="worker processes (each runs one stage at a time)")
+@click.option("--hostname", "-n", default=None, help="Celery node name (default worker-<pid>@<host>)")
+@click.option("--loglevel", "-l", default="INFO", show_default=True)
+@click.option("--sweep/--no-sweep", default=True, show_default=True,
+              help="run the sweeper in this process (every S2M_SWEEP_INTERVAL_S seconds)")
+def worker_command(queues: str, concurrency: int, hostname: str | None, loglevel: str, sweep: bool) -> None:
+    """Run a Celery worker for the pipeline stages (migrates the database first)."""
+    from worker.celery_app import app
+    from worker.db import upgrade_database
+    from worker.sweeper import run_forever
+
+    settings = _settings()
+    try:
+        names = [settings.queue(q.strip()) for q in queues.split(",") if q.strip()]
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--queues") from None
+    if not names:
+        raise click.BadParameter("no queue given", param_hint="--queues")
+    upgrade_database(settings.database_url)
+    settings.artifact_root.mkdir(parents=True, exist_ok=True)
+    stop = threading.Event()
+    if sweep and settings.sweep_interval_s > 0:
+        threading.Thread(target=run_forever, args=(settings, stop), name="sweeper", daemon=True).start()
+    node = hostname or f"worker-{os.getpid()}@{socket.gethostname()}"
+    try:
+        app.worker_main(argv=["worker", "--queues", ",".join(names), "--concurrency", str(concurrency),
+                              "--hostname", node, "--loglevel", loglevel, "--pool", "prefork",
+                              "--without-gossip", "--without-mingle"])
+    finally:
+        stop.set()
+
+
+@click.group("keys")
+def keys_group() -> None:
+    """Create, list and revoke API keys (only their sha256 is stored)."""
+
+
+@keys_group.command("create")
+@click.option("--name", default="", help="a label to recognise the key by")
+def keys_create(name: str) -> None:
+    """Create a key and print its token once."""
+    from worker import repository as repo
+    from worker.db import session_scope, upgrade_database
+
+    settings = _settings()
+    upgrade_database(settings.database_url)
+    with session_scope(settings.database_url) as session:
+        key, token = repo.create_api_key(session, name=name)
+        key_id = key.id
+    click.echo(f"id:    {key_id}")
+    click.echo(f"token: {token}")
+    click.echo("Store the token now; it cannot be shown again.", err=True)
+
+
+@keys_group.command("list")
+def keys_list() -> None:
+    """List keys: id, prefix, name, created, revoked."""
+    from worker import repository as repo
+    from worker.db import session_scope, upgrade_database
+
+    settings = _settings()
+    upgrade_database(settings.database_url)
+    with session_scope(settings.database_url) as session:
+        rows = [(str(k.id), k.prefix, k.name, k.created_at.isoformat(timespec="seconds"),
+                 k.revoked_at.isoformat(timespec="seconds") if k.revoked_at else "-")
+                for k in repo.list_api_keys(session)]
+    click.echo("\t".join(("id", "prefix", "name", "created", "revoked")))
+    for row in rows:
+        click.echo("\t".join(row))
+
+
+@keys_group.command("revoke")
+@click.argument("key")
+def keys_revoke(key: str) -> None:
+    """Revoke KEY (its id, or its prefix as shown by `keys list`)."""
+    from worker import repository as repo
+    from worker.db import session_scope, upgrade_database
+
+    settings = _settings()
+    upgrade_database(settings.database_url)
+    with session_scope(settings.database_url) as session:
+        revoked = repo.revoke_api_key(session, key=key)
+        key_id = revoked.id if revoked else None
+    if key_id is None:
+        raise click.ClickException(f"no single key matches {key!r}")
+    click.echo(f"revoked {key_id}")
+
+
+@click.command("gc")
+@click.option("--older-than-days", type=click.FloatRange(min=0.0), default=None,
+              help="age limit (default S2M_RETENTION_DAYS)")
+def gc_command(older_than_days: float | None) -> None:
+    """Delete finished jobs older than the retention age, with their artifacts."""
+    from worker.db import upgrade_database
+    from worker.sweeper import gc
+
+    settings = _settings()
+    upgrade_database(settings.database_url)
+    days = settings.retention_days if older_than_days is None else older_than_days
+    report = gc(settings, older_than_days=days)
+    click.echo(f"deleted {report.jobs_deleted} jobs and {report.orphan_dirs_deleted} orphan directories "
+               f"older than {days:g} days")

@@ -1,0 +1,98 @@
+"""Submitting and canceling jobs: the few steps that span the store, the row and the broker.
+
+`submit_job` writes the job directory, commits the row, then enqueues (a lost enqueue leaves a
+queued row that the sweeper re-enqueues). The API calls these instead of re-implementing them.
+"""
+
+from __future__ import annotations
+
+import logging
+import uuid
+from pathlib import Path
+
+from pipeline.config import AnimateOptions
+from worker import repository as repo
+from worker.artifacts import sha256_file, store_from_settings
+from worker.db import session_scope
+from worker.models import Job
+from worker.settings import Settings, get_settings
+
+log = logging.getLogger(__name__)
+
+
+def submit_job(*, upload: Path, kind: str, prompt: str, options: AnimateOptions,
+               owner_id: uuid.UUID | None, mask: Path | None = None, idempotency_key: str | None = None,
+               request_checksum: str | None = None, settings: Settings | None = None,
+               enqueue: bool = True) -> tuple[Job, bool]:
+    """Create (or find, for a repeated idempotency key) a job; returns (job, created).
+
+    Raises `repository.IdempotencyConflict` when the key was used for a different request.
+    """
+    from pipeline.stages import prepare_job_dir
+
+    settings = settings or get_settings()
+    store = store_from_settings(settings)
+    if idempotency_key is not None:
+        with session_scope(settings.database_url) as session:
+            existing = repo.find_job_by_idempotency_key(session, owner_id=owner_id,
+                                                        idempotency_key=idempotency_key)
+            if existing is not None:
+                if existing.request_checksum != request_checksum:
+                    raise repo.IdempotencyConflict(existing)
+                return existing, False
+    job_id = uuid.uuid4()
+    with store.workdir(job_id) as workdir:
+        prepare_job_dir(workdir, Path(upload), kind, prompt, options, mask=Path(mask) if mask else None)
+        job_file = _upload_in(workdir)
+    try:
+        with session_scope(settings.database_url) as session:
+            job, created = repo.create_job(
+                session, job_id=job_id, owner_id=owner_id, prompt=prompt,
+                options=options.model_dump(mode="json"), input_kind=kind,
+                input_name=f"input/{job_file.name}", input_checksum=sha256_file(job_file),
+                mask_name="input/mask.img" if mask else None, idempotency_key=idempotency_key,
+                request_checksum=request_checksum)
+    except BaseException:
+        store.delete(job_id)
+        raise
+    if not created:  # lost an idempotency race to an identical request
+        store.delete(job_id)
+        return job, False
+    if enqueue:
+        try_enqueue(job.id, settings=settings)
+    return job, True
+
+
+def _upload_in(workdir: Path) -> Path:
+    uploads = sorted((workdir / "input").glob("upload.*"))
+    if len(uploads) != 1:
+        raise RuntimeError(f"expected one upload in {workdir / 'input'}, found {len(uploads)}")
+    return uploads[0]
+
+
+def try_enqueue(job_id: uuid.UUID | str, *, settings: Settings | None = None) -> bool:
+    """Enqueue; a broker failure is logged, not raised (the sweeper retries the queued row)."""
+    from worker.tasks import enqueue_job
+
+    try:
+        enqueue_job(job_id, settings=settings)
+        return True
+    except Exception:
+        log.warning("enqueue of job %s failed; the sweeper will retry", job_id, exc_info=True)
+        return False
+
+
+def cancel(*, job_id: uuid.UUID | str, owner_id=repo.ANY_OWNER,
+           settings: Settings | None = None) -> tuple[Job | None, bool]:
+    """Cancel a job the caller owns; returns (job, changed) with job None when it is not theirs."""
+    from worker.tasks import revoke_job_tasks
+
+    settings = settings or get_settings()
+    with session_scope(settings.database_url) as session:
+        job, changed = repo.cancel_job(session, job_id=job_id, owner_id=owner_id)
+    if changed and job is not None:
+        try:
+            revoke_job_tasks(list(job.task_ids or []))
+        except Exception:  # the row already says canceled; every task checks it first
+            log.warning("revoke of job %s tasks failed", job_id, exc_info=True)
+    return job, changed

@@ -1,0 +1,75 @@
+"""Service settings (environment variables with the prefix ``S2M_``), read once through `get_settings()`.
+
+Nothing reads the environment at import time: tests and the CLI set variables first, then call
+`get_settings.cache_clear()` if they change them later.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+STAGE_NAMES = ("init", "optimize", "secondary", "render")
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="S2M_", extra="ignore")
+
+    # Where things live. The embedded defaults need nothing but a local Redis.
+    database_url: str = Field("sqlite:///var/sketch2motion.db",
+                              description="SQLAlchemy URL; postgresql+psycopg://... in production")
+    broker_url: str = Field("redis://127.0.0.1:6379/0", description="Celery broker (Redis)")
+    artifact_root: Path = Field(Path("var/artifacts"), description="shared volume of job directories")
+
+    # The module implementing the stage contract (STAGES, run_stage, stage_is_done).
+    stages_module: str = "pipeline.stages"
+
+    # Queue names; a prefix keeps parallel deployments (or test runs) on one Redis apart.
+    queue_prefix: str = ""
+    cpu_queue: str = "cpu"
+    gpu_queue: str = "gpu"
+
+    # Per-stage time limits in seconds (hard: the process is killed; soft: the task is told first).
+    stage_time_limits: dict[str, float] = Field(
+        default_factory=lambda: {"init": 600.0, "optimize": 3600.0, "secondary": 900.0, "render": 1200.0})
+    soft_limit_fraction: float = Field(0.9, gt=0.0, le=1.0)
+    max_stage_attempts: int = Field(3, ge=1, description="a stage that kills its worker this often fails the job")
+    transient_retries: int = Field(5, ge=0)
+
+    # A running stage holds a lease on its job row, renewed by a heartbeat; a duplicate delivery
+    # waits while the lease is live, and takes over once the holder stopped renewing it.
+    lease_seconds: float = Field(30.0, gt=0.0)
+    progress_interval_s: float = Field(0.25, gt=0.0, description="least time between progress writes")
+    # Unacknowledged messages are handed to another worker after this long (Redis transport); it
+    # must exceed the longest stage, or a live stage is redelivered (harmless, but wasted polling).
+    broker_visibility_timeout_s: float = Field(7200.0, gt=0.0)
+    broker_restore_interval_s: float = Field(10.0, gt=0.0, description="how often workers look for them")
+
+    # Sweeper: re-enqueue queued jobs whose message is missing, fail stages past their hard limit.
+    sweep_interval_s: float = Field(30.0, ge=0.0, description="0 disables the sweeper in `worker`")
+    queued_timeout_s: float = Field(60.0, gt=0.0)
+
+    # Retention (`sketch2motion gc`).
+    retention_days: float = Field(30.0, gt=0.0)
+
+    def queue(self, logical: str) -> str:
+        """The broker queue name of a logical queue (``cpu`` or ``gpu``)."""
+        names = {"cpu": self.cpu_queue, "gpu": self.gpu_queue}
+        if logical not in names:
+            raise ValueError(f"unknown queue {logical!r}; valid: cpu, gpu")
+        return self.queue_prefix + names[logical]
+
+    def hard_limit(self, stage: str) -> float:
+        return float(self.stage_time_limits.get(stage, 3600.0))
+
+    def soft_limit(self, stage: str) -> float:
+        return self.hard_limit(stage) * self.soft_limit_fraction
+
+
+@functools.lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    """The process's settings, read from the environment on first use."""
+    return Settings()

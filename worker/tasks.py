@@ -1,0 +1,110 @@
+"""Celery tasks: one thin task per stage, chained with immutable signatures.
+
+Tasks take only the job id; everything else is re-read from the row (see `worker.execution`).
+`enqueue_job` is called after the job row is committed; it routes optimize to the ``gpu`` queue
+when the job asks for MoSDS guidance and everything else to ``cpu``.
+"""
+
+from __future__ import annotations
+
+import socket
+import uuid
+
+from celery import Task, chain
+
+from worker import repository as repo
+from worker.artifacts import store_from_settings
+from worker.celery_app import app, stage_task_name
+from worker.db import session_scope
+from worker.execution import TRANSIENT_ERRORS, Outcome, StageContext, run_stage_delivery
+from worker.settings import STAGE_NAMES, Settings, get_settings
+
+_TASK_OPTIONS = dict(bind=True, ignore_result=True, acks_late=True, autoretry_for=TRANSIENT_ERRORS,
+                     retry_backoff=2, retry_backoff_max=60, retry_jitter=True, max_retries=5)
+
+
+def _deliver(task: Task, stage: str, job_id: str) -> str:
+    settings = get_settings()
+    ctx = StageContext(settings=settings, store=store_from_settings(settings),
+                       worker_host=task.request.hostname or socket.gethostname(), task_id=task.request.id)
+    outcome = run_stage_delivery(ctx, stage, job_id)
+    if outcome is Outcome.retry_later:
+        # Another delivery holds a live lease; look again once it may have lapsed.
+        raise task.retry(countdown=max(0.5, settings.lease_seconds / 3), max_retries=None)
+    if outcome is Outcome.stop_chain:
+        task.request.chain = None
+        task.request.callbacks = None
+    return outcome.value
+
+
+@app.task(name=stage_task_name("init"), **_TASK_OPTIONS)
+def init_stage(self: Task, job_id: str) -> str:
+    return _deliver(self, "init", job_id)
+
+
+@app.task(name=stage_task_name("optimize"), **_TASK_OPTIONS)
+def optimize_stage(self: Task, job_id: str) -> str:
+    return _deliver(self, "optimize", job_id)
+
+
+@app.task(name=stage_task_name("secondary"), **_TASK_OPTIONS)
+def secondary_stage(self: Task, job_id: str) -> str:
+    return _deliver(self, "secondary", job_id)
+
+
+@app.task(name=stage_task_name("render"), **_TASK_OPTIONS)
+def render_stage(self: Task, job_id: str) -> str:
+    return _deliver(self, "render", job_id)
+
+
+STAGE_TASKS = {"init": init_stage, "optimize": optimize_stage, "secondary": secondary_stage,
+               "render": render_stage}
+
+
+def wants_gpu(options: dict) -> bool:
+    """Whether the job's optimize stage needs the GPU queue (MoSDS guidance)."""
+    guidance = (options or {}).get("guidance") or {}
+    return isinstance(guidance, dict) and guidance.get("backend") == "mosds"
+
+
+def stage_queue(stage: str, options: dict, settings: Settings) -> str:
+    return settings.queue("gpu" if stage == "optimize" and wants_gpu(options) else "cpu")
+
+
+def stage_signatures(job_id: uuid.UUID | str, options: dict, settings: Settings,
+                     stages: tuple[str, ...] = STAGE_NAMES) -> list:
+    """Immutable, frozen (id-assigned) signatures of ``stages`` for one job."""
+    signatures = []
+    for stage in stages:
+        signature = STAGE_TASKS[stage].si(str(job_id)).set(
+            queue=stage_queue(stage, options, settings),
+            time_limit=settings.hard_limit(stage), soft_time_limit=settings.soft_limit(stage))
+        signature.freeze()
+        signatures.append(signature)
+    return signatures
+
+
+def enqueue_job(job_id: uuid.UUID | str, *, settings: Settings | None = None) -> list[str]:
+    """Send the job's stage chain to the broker and record its task ids on the row.
+
+    Call only after the row is committed, so the worker is sure to find it.
+    """
+    settings = settings or get_settings()
+    with session_scope(settings.database_url) as session:
+        job = repo.get_job(session, job_id=job_id)
+        if job is None:
+            raise LookupError(f"no job {job_id}")
+        options = dict(job.options or {})
+    signatures = stage_signatures(job_id, options, settings)
+    chain(*signatures).apply_async()
+    task_ids = [s.id for s in signatures]
+    with session_scope(settings.database_url) as session:
+        repo.mark_enqueued(session, job_id=job_id, task_ids=task_ids,
+                           queue=stage_queue("optimize", options, settings))
+    return task_ids
+
+
+def revoke_job_tasks(task_ids: list[str]) -> None:
+    """Stop the job's messages that have not started (a running stage sees the canceled row)."""
+    if task_ids:
+        app.control.revoke(list(task_ids))
