@@ -1,0 +1,51 @@
+"""A hand-made walk on the synthetic biped with deliberate artefacts, as a `MotionInit`.
+
+Legs swing in anti-phase, knees bend in swing; the root travels forward at a speed that does not
+match the stride (so planted feet skate), sits a little too low (so feet penetrate the ground), and
+the curves carry a small high-frequency wobble (jitter). The NURBS has one control point per two
+frames so that the wobble survives the projection.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.motion.nurbs import clamped_uniform_knots, fit_nurbs
+from pipeline.motion.types import ActionSpec, ContactSchedule, MotionInit, NurbsMotion
+from pipeline.types import Rig
+
+
+def artefact_walk(rig: Rig, frames: int = 48, cycles: int = 2, sink: float = 0.03, skate: float = 0.6,
+                  wobble: float = 0.03, num_ctrl: int = 24, seed: int = 0) -> MotionInit:
+    sk = rig.skeleton
+    J = sk.num_joints
+    rng = np.random.default_rng(seed)
+    s = np.arange(frames) / (frames - 1)
+    phase = 2 * np.pi * cycles * s
+    rot = np.zeros((frames, J, 3))
+    feet = []
+    planted = []
+    for j, (label, side) in enumerate(zip(sk.labels, sk.sides)):
+        sign = 1.0 if side == "left" else -1.0
+        if label == "leg_upper":
+            rot[:, j, 0] = -0.45 * sign * np.sin(phase)
+        elif label == "leg_lower":
+            rot[:, j, 0] = 0.5 * np.clip(sign * np.cos(phase), 0, None)
+        elif label == "arm_upper":
+            rot[:, j, 0] = -0.3 * sign * np.sin(phase)
+        elif label == "foot":
+            feet.append(j)
+            planted.append(sign * np.cos(phase) < 0)
+    rot += wobble * rng.standard_normal(rot.shape) * (np.array(sk.labels) != "root")[None, :, None]
+    rot[-1] = rot[0]
+    root = np.zeros((frames, 3))
+    root[:, 2] = skate * s                     # travel that does not match the stride
+    root[:, 1] = -sink * rig.mesh.height       # too low: the feet go through the floor
+    knots = clamped_uniform_knots(num_ctrl)
+    w_rot = np.ones((J, num_ctrl))
+    w_root = np.ones(num_ctrl)
+    rot_ctrl = fit_nurbs(rot.transpose(1, 0, 2), w_rot, knots)
+    root_ctrl = fit_nurbs(root[None], w_root[None], knots)[0]
+    nurbs = NurbsMotion(rot_ctrl, w_rot, root_ctrl, w_root, knots)
+    contacts = ContactSchedule(feet, np.stack(planted, 1))
+    return MotionInit(ActionSpec("walk"), nurbs, contacts, cyclic=True, frames=frames, morphology=rig.morphology)
