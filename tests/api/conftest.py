@@ -107,7 +107,7 @@ def settings(pg_url, redis_server, tmp_path_factory):
     return ApiSettings(database_url=pg_url, broker_url=redis_server.url,
                        artifact_root=tmp_path_factory.mktemp("artifacts"),
                        queue_prefix=f"apitest{secrets.token_hex(3)}.", migrate_on_start=False,
-                       events_poll_s=0.05)
+                       events_poll_s=0.05, max_active_jobs=100)
 
 
 @dataclass
