@@ -9,6 +9,7 @@ const STAGE_LABELS = { init: 'Rig', optimize: 'Motion', secondary: 'Secondary', 
 const TERMINAL = new Set(['succeeded', 'failed', 'canceled']);
 const KEY_STORAGE = 'sketch2motion.apiKey';
 const POLL_MS = 1500;
+const PAGE_SIZE = 20;
 const IMAGE_EXTENSIONS = ['png', 'jpg', 'jpeg', 'webp'];
 const MESH_EXTENSIONS = ['glb', 'gltf', 'obj', 'ply'];
 
@@ -387,6 +388,23 @@ class JobList {
     this.followed = null;        // the job whose result opens when it succeeds
     this.nextCursor = null;
     $('#jobs-refresh').addEventListener('click', () => this.refresh());
+    $('#jobs-more').addEventListener('click', () => this.loadMore());
+  }
+
+  showPage(page) {
+    for (const job of page.items) this.upsert(job, { append: true });
+    for (const job of page.items) if (!TERMINAL.has(job.status)) this.watch(jobId(job));
+    this.nextCursor = page.next;
+    $('#jobs-more').hidden = !page.next;
+  }
+
+  async loadMore() {
+    if (!this.nextCursor) return;
+    try {
+      this.showPage(listItems(await apiJson(`/v1/jobs?limit=${PAGE_SIZE}&cursor=${encodeURIComponent(this.nextCursor)}`)));
+    } catch (problem) {
+      this.showListProblem(problem);
+    }
   }
 
   stopAll() {
@@ -400,16 +418,16 @@ class JobList {
       this.stopAll();
       this.jobs.clear();
       this.list.replaceChildren();
+      $('#jobs-more').hidden = true;
       this.updateEmpty();
       return;
     }
     try {
-      const page = listItems(await apiJson('/v1/jobs?limit=20'));
+      const page = listItems(await apiJson(`/v1/jobs?limit=${PAGE_SIZE}`));
       this.stopAll();
       this.jobs.clear();
       this.list.replaceChildren();
-      for (const job of page.items) this.upsert(job, { append: true });
-      for (const job of page.items) if (!TERMINAL.has(job.status)) this.watch(jobId(job));
+      this.showPage(page);
     } catch (problem) {
       this.showListProblem(problem);
     }

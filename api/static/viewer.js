@@ -160,6 +160,8 @@ export class Viewer {
     for (let i = 0; i < samples; i++) {
       if (this.mixer) this.mixer.setTime((clip.duration * i) / Math.max(samples - 1, 1));
       root.updateMatrixWorld(true);
+      // Precise bounds skin each vertex with the bone matrices, which only a render updates.
+      root.traverse((node) => { if (node.isSkinnedMesh) node.skeleton.update(); });
       box.union(new THREE.Box3().setFromObject(root, true));
     }
     if (this.mixer) this.mixer.setTime(0);
@@ -182,7 +184,7 @@ export class Viewer {
   resetView() {
     if (!this.home) return;
     const fov = THREE.MathUtils.degToRad(this.camera.fov);
-    const distance = (this.home.radius / Math.sin(fov / 2)) * 1.05;
+    const distance = (this.home.radius / Math.sin(fov / 2)) * 0.9;   // the sphere is a loose bound
     this.camera.position.copy(this.home.target).addScaledVector(VIEW_DIRECTION, distance);
     this.camera.updateProjectionMatrix();
     this.controls.target.copy(this.home.target);

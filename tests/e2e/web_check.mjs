@@ -119,9 +119,13 @@ async function submitValid(page) {
   });
   await page.fill('#prompt', config.prompt);
   await fillOptions(page);
+  const before = await page.evaluate(() => [...document.querySelectorAll('#jobs .job')].map((card) => card.dataset.jobId));
   await page.click('#submit');
-  await page.waitForSelector('#jobs .job[data-job-id]', { timeout: 30000 });
-  const jobId = await page.getAttribute('#jobs .job', 'data-job-id');
+  const handle = await page.waitForFunction((known) => {
+    const card = [...document.querySelectorAll('#jobs .job')].find((c) => !known.includes(c.dataset.jobId));
+    return card ? card.dataset.jobId : null;
+  }, before, { timeout: 30000 });
+  const jobId = await handle.jsonValue();
   step(`job ${jobId} created`);
 
   const seen = { statuses: [], stages: [], transports: [], messages: [], maxRunningFraction: 0 };
