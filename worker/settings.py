@@ -42,7 +42,7 @@ class Settings(BaseSettings):
     # A running stage holds a lease on its job row, renewed by a heartbeat; a duplicate delivery
     # waits while the lease is live, and takes over once the holder stopped renewing it.
     lease_seconds: float = Field(30.0, gt=0.0)
-    progress_interval_s: float = Field(0.25, gt=0.0, description="least time between progress writes")
+    progress_interval_s: float = Field(0.25, ge=0.0, description="least time between progress writes")
     # Unacknowledged messages are handed to another worker after this long (Redis transport); it
     # must exceed the longest stage, or a live stage is redelivered (harmless, but wasted polling).
     broker_visibility_timeout_s: float = Field(7200.0, gt=0.0)
