@@ -28,7 +28,7 @@ SS = 2                    # supersampling of the mask and ink layers
 INKS = {  # colour (RGB), stroke width, opacity, graininess
     "marker": ((28, 28, 34), 5.0, 0.93, 0.10),
     "pen": ((28, 44, 112), 3.2, 0.90, 0.15),
-    "pencil": ((64, 64, 72), 2.6, 0.80, 0.45),
+    "pencil": ((58, 58, 66), 3.0, 0.85, 0.35),
 }
 
 
@@ -61,7 +61,7 @@ def resample(path: np.ndarray, spacing: float, closed: bool = False) -> np.ndarr
 def smooth_noise(rng: np.random.Generator, n: int, scale: float, closed: bool) -> np.ndarray:
     """(n,) low-frequency noise with unit-ish amplitude, `scale` samples per wiggle."""
     x = rng.normal(size=n)
-    return gaussian_filter1d(x, scale, mode="wrap" if closed else "nearest") * np.sqrt(scale) * 1.6
+    return gaussian_filter1d(x, scale, mode="wrap" if closed else "reflect") * np.sqrt(scale) * 1.6
 
 
 @dataclass
@@ -133,7 +133,7 @@ class Sheet:
         pen = ImageDraw.Draw(ink)
         for contour in self._outline_contours():
             for stroke in self._split_into_strokes(contour):
-                self._stroke(pen, stroke, width, closed=False, taper=0.25)
+                self._stroke(pen, stroke, width, closed=False, taper=0.15)
         for path, scale, closed in self.details:
             self._stroke(pen, path, width * scale, closed=closed, taper=0.0 if closed else 0.6)
         for poly in self.fills:
@@ -166,7 +166,7 @@ class Sheet:
         strokes = []
         for k in range(pieces):
             a, b = cuts[k], cuts[(k + 1) % pieces] + (n if k == pieces - 1 else 0)
-            overlap = int(self.rng.integers(6, 14))               # ~15 px past the next start
+            overlap = int(self.rng.integers(10, 20))              # ~20 px past the next start
             idx = np.arange(a - 2, b + overlap) % n
             strokes.append(contour[idx])
         return strokes
@@ -477,8 +477,21 @@ def spider() -> Sheet:
     return s
 
 
+# What each drawing shows, for grouping results (the pipeline classifies on its own).
+KINDS = {
+    "kid": "biped", "robot": "biped", "dino": "biped", "dog": "quadruped", "cat": "quadruped",
+    "giraffe": "quadruped", "eagle": "flying", "duck": "flying", "fish": "aquatic",
+    "whale": "aquatic", "lamp": "non-living", "tree": "non-living", "chair": "non-living",
+    "octopus": "many-limbed", "spider": "many-limbed",
+}
+
 DRAWINGS = {f.__name__: f for f in (kid, robot, dino, dog, cat, giraffe, eagle, duck, fish, whale,
                                     lamp, tree, chair, octopus, spider)}
+
+
+def render_png(sheet: Sheet) -> Image.Image:
+    """The drawing as saved: a 256-colour palette (max error ≈ 4 levels) keeps it under 300 KB."""
+    return sheet.render().quantize(256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
 
 
 def main() -> None:
@@ -491,10 +504,7 @@ def main() -> None:
         if args.only and name not in args.only:
             continue
         path = args.out / f"{name}.png"
-        # A 256-colour palette (max error ≈ 4 levels) keeps each PNG well under 300 KB.
-        image = make().render().quantize(256, method=Image.Quantize.MEDIANCUT,
-                                         dither=Image.Dither.NONE)
-        image.save(path, optimize=True)
+        render_png(make()).save(path, optimize=True)
         print(f"{path}  {path.stat().st_size // 1024} KB")
 
 
