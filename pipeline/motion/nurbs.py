@@ -92,22 +92,25 @@ def rational_basis(weights: np.ndarray, knots: np.ndarray, s: np.ndarray, degree
 
 def fit_nurbs(values: np.ndarray, weights: np.ndarray, knots: np.ndarray,
               constraints: list[tuple[np.ndarray, np.ndarray]] | None = None,
-              smoothing: float = 1e-6, degree: int = 3) -> np.ndarray:
+              smoothing: float = 1e-6, degree: int = 3, sample_weights: np.ndarray | None = None
+              ) -> np.ndarray:
     """Least-squares control points of M rational curves sampled at the frames.
 
     values: (M, T, D) dense trajectories at s_t = t/(T−1); weights: (M, N) rational weights;
     knots: (N + degree + 1,); constraints: list of (a (T,), r (M, D)): exact linear conditions
     Σ_t a_t C(s_t) = r on the evaluated frames (e.g. loop seams), solved through the KKT system.
     ``smoothing`` is a small penalty on second differences of the control points that keeps the
-    system well conditioned when a span holds few samples. Returns (M, N, D) float64.
+    system well conditioned when a span holds few samples. ``sample_weights`` (M, T) ≥ 0 weight
+    the squared error per frame (e.g. accuracy where a foot is planted). Returns (M, N, D) float64.
     """
     values = np.asarray(values, dtype=np.float64)
     M, T, D = values.shape
     N = weights.shape[1]
     R = rational_basis(weights, knots, sample_times(T), degree)         # (M, T, N)
     D2 = np.diff(np.eye(N), 2, axis=0)                                  # (N-2, N)
-    H = np.einsum("mtn,mtk->mnk", R, R) + smoothing * T * (D2.T @ D2)[None]
-    g = np.einsum("mtn,mtd->mnd", R, values)
+    sw = np.ones((M, T)) if sample_weights is None else np.asarray(sample_weights, np.float64)
+    H = np.einsum("mtn,mt,mtk->mnk", R, sw, R) + smoothing * sw.sum(1)[:, None, None] * (D2.T @ D2)[None]
+    g = np.einsum("mtn,mt,mtd->mnd", R, sw, values)
     constraints = constraints or []
     C = len(constraints)
     if C == 0:

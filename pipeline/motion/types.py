@@ -154,9 +154,10 @@ class MotionInit:
     def save(self, path: str | Path) -> None:
         """One .npz: the NURBS arrays, the contact schedule and the JSON summary (key ``meta``)."""
         arrays = self.nurbs.arrays()
-        np.savez(path, **arrays, planted=self.contacts.planted,
-                 foot_joints=np.asarray(self.contacts.foot_joints, dtype=np.int64),
-                 meta=np.array(json.dumps(self.summary())))
+        with open(path, "wb") as fh:  # a file object: np.savez would append ".npz" to other names
+            np.savez(fh, **arrays, planted=self.contacts.planted,
+                     foot_joints=np.asarray(self.contacts.foot_joints, dtype=np.int64),
+                     meta=np.array(json.dumps(self.summary())))
 
     @classmethod
     def load(cls, path: str | Path) -> "MotionInit":

@@ -1,0 +1,621 @@
+"""The procedural action library: dense joint-rotation trajectories per (morphology, action).
+
+Cyclic actions follow the paper's periodic primitives R_{t,j} = A_j sin(2πωt + φ_j) + b_j, with
+left/right limbs half a cycle apart, pelvis–spine counter-rotation and arms swinging against the
+legs. One deliberate exception: the hip swing of a gait uses a skewed periodic waveform — linear
+(constant angular speed) while the foot is planted, a smooth cubic return while it swings. With a
+pure sinusoid the planted foot would slow to a stop at every step, the derived root speed would
+drop to zero twice a cycle, and a walking duty factor above one half (double support) would make
+the two planted feet move against each other. Transient actions (jump, kick, punch, bow, spin)
+are key poses — anticipation, action, follow-through, recovery — joined by monotone cubic
+(PCHIP) interpolation, which never overshoots a key and so never leaves the joint limits.
+
+Rotation conventions (the rest pose faces +Z, left is +X, up is +Y): a negative X rotation swings
+a downward limb forward, a positive X rotation bends a knee (shin backwards) or tips a neck or
+spine forward; a rotation of ``sign * θ`` about Z raises a left (+X) or right (−X) arm or wing.
+Root travel and height are not designed here: `pipeline.motion.grounding` derives them from the
+feet the design plants.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.interpolate import CubicSpline, PchipInterpolator
+
+from pipeline.motion.body import Body, Limb
+from pipeline.motion.types import ActionSpec
+
+X, Y, Z = 0, 1, 2
+
+
+@dataclass
+class Design:
+    """A dense procedural motion before projection onto NURBS.
+
+    rot: (T, J, 3) axis-angle; planted: (T, n_contacts) bool, columns follow
+    ``body.contact_joints``; cyclic: joint rotations loop; cycles: whole cycles over the clip;
+    flight_step: (T−1, 3) extra root displacement per frame in the character's frame (+Z
+    forward), applied only on steps with no planted foot; air: (T,) height added above the
+    grounded root; heading: (T,) yaw of the whole body (radians, +left).
+    """
+
+    rot: np.ndarray
+    planted: np.ndarray
+    cyclic: bool
+    cycles: int
+    flight_step: np.ndarray
+    air: np.ndarray
+    heading: np.ndarray
+    notes: list[str] = field(default_factory=list)
+
+
+class _Builder:
+    """Accumulates rotations for one design; every generator below drives one of these."""
+
+    def __init__(self, body: Body, spec: ActionSpec, frames: int, fps: int):
+        self.body, self.spec, self.T, self.fps = body, spec, frames, fps
+        self.s = np.arange(frames) / (frames - 1)
+        self.rot = np.zeros((frames, body.num_joints, 3))
+        self.planted = np.ones((frames, len(body.contact_joints)), dtype=bool)
+        self.flight_step = np.zeros((frames - 1, 3))
+        self.air = np.zeros(frames)
+        self.heading = np.zeros(frames)
+        self.cycles = 1
+        self.notes: list[str] = []
+
+    @property
+    def duration(self) -> float:
+        return (self.T - 1) / self.fps
+
+    def set_cycles(self, freq_hz: float) -> int:
+        """Whole cycles over the clip closest to ``freq_hz`` × speed (at least one)."""
+        self.cycles = max(1, int(round(self.duration * freq_hz * self.spec.speed)))
+        return self.cycles
+
+    def phase(self, offset: float = 0.0) -> np.ndarray:
+        """(T,) cycle phase u = ±cycles·s + offset (reversed for a backwards direction)."""
+        sign = -1.0 if self.spec.direction == "backward" else 1.0
+        return sign * self.cycles * self.s + offset
+
+    def add(self, joints, axis: int, values) -> None:
+        for j in np.atleast_1d(joints):
+            self.rot[:, int(j), axis] += values
+
+    def unplant(self, joint: int, mask: np.ndarray | None = None) -> None:
+        if joint in self.body.contact_joints:
+            col = self.body.contact_joints.index(joint)
+            self.planted[:, col] &= ~(np.ones(self.T, bool) if mask is None else mask)
+
+    def travel(self, metres_per_second: float) -> None:
+        """Forward (or backward) root speed on frames with no planted foot."""
+        sign = -1.0 if self.spec.direction == "backward" else 1.0
+        self.flight_step[:, Z] = sign * metres_per_second * self.spec.speed / self.fps
+
+    def turn(self, total_yaw: float) -> None:
+        self.heading = total_yaw * self.s
+
+    def design(self, cyclic: bool) -> Design:
+        return Design(self.rot, self.planted, cyclic, self.cycles, self.flight_step, self.air,
+                      self.heading, self.notes)
+
+
+# ----------------------------------------------------------------------------- waveforms
+
+def gait_wave(u: np.ndarray, duty: float) -> np.ndarray:
+    """Skewed periodic "forwardness" of a leg: +1 → −1 linearly over the stance [0, duty), then a
+    cubic Hermite return matching the stance slope at both ends (C¹; it overshoots ±1 slightly,
+    the leg's retraction before touch-down)."""
+    u = np.mod(u, 1.0)
+    out = np.empty_like(u)
+    st = u < duty
+    out[st] = 1.0 - 2.0 * u[st] / duty
+    tau = (u[~st] - duty) / (1.0 - duty)
+    m = -2.0 / duty * (1.0 - duty)                 # stance slope in swing-interval units
+    h00, h10 = 2 * tau**3 - 3 * tau**2 + 1, tau**3 - 2 * tau**2 + tau
+    h01, h11 = -2 * tau**3 + 3 * tau**2, tau**3 - tau**2
+    out[~st] = -h00 + m * h10 + h01 + m * h11
+    return out
+
+
+def swing_bump(u: np.ndarray, duty: float) -> np.ndarray:
+    """0 during stance, a sin² bump peaking mid-swing (knee flexion that lifts the foot)."""
+    u = np.mod(u, 1.0)
+    tau = np.clip((u - duty) / (1.0 - duty), 0.0, 1.0)
+    return np.where(u < duty, 0.0, np.sin(np.pi * tau) ** 2)
+
+
+def raised(u: np.ndarray) -> np.ndarray:
+    """(1 − cos 2πu)/2: a sinusoid starting and ending each cycle at 0."""
+    return 0.5 * (1.0 - np.cos(2 * np.pi * u))
+
+
+def keyed(times, poses, s: np.ndarray, periodic: bool) -> np.ndarray:
+    """Interpolate key poses (K, ...) at times in [0, 1] to samples s: periodic cubic spline for
+    cycles (the last key must equal the first), PCHIP for one-off actions."""
+    times, poses = np.asarray(times, float), np.asarray(poses, float)
+    if periodic:
+        return CubicSpline(times, poses, axis=0, bc_type="periodic")(np.mod(s, 1.0))
+    return PchipInterpolator(times, poses, axis=0)(np.clip(s, 0.0, 1.0))
+
+
+# ----------------------------------------------------------------------------- gaits
+
+@dataclass(frozen=True)
+class Gait:
+    freq: float          # cycles per second at speed 1
+    duty: float          # fraction of the cycle a foot is planted
+    hip: float           # hip swing amplitude (rad)
+    hip_bias: float      # + = legs behind the body
+    knee_stance: float
+    knee_swing: float
+    arm: float
+    elbow: float
+    lean: float          # forward lean per spine joint
+    pelvis_yaw: float
+    pattern: str         # alternate | lateral | trot
+
+
+GAITS = {
+    "walk": Gait(1.0, 0.60, 0.30, 0.0, 0.06, 0.85, 0.30, 0.20, 0.03, 0.06, "lateral"),
+    "run": Gait(1.5, 0.40, 0.50, -0.05, 0.22, 1.05, 0.55, 1.00, 0.12, 0.05, "trot"),
+    "crawl": Gait(0.6, 0.70, 0.22, -0.35, 0.55, 0.55, 0.20, 0.40, 0.25, 0.03, "lateral"),
+}
+
+
+def leg_phase(leg: Limb, body: Body, pattern: str) -> float:
+    """Cycle offset of a leg. Bipeds alternate; quadrupeds walk in the lateral sequence
+    (LH 0, LF ¼, RH ½, RF ¾) and run at a trot (diagonal pairs together)."""
+    quad = any(l.front for l in body.legs)
+    right = 0.5 if leg.sign < 0 else 0.0
+    if not quad:
+        return (right + 0.5 * (leg.order % 2)) % 1.0
+    if pattern == "trot":
+        return (right + (0.5 if leg.front else 0.0)) % 1.0
+    return (right + (0.25 if leg.front else 0.0)) % 1.0
+
+
+def gait(body: Body, spec: ActionSpec, frames: int, fps: int, name: str) -> Design:
+    """walk / run / crawl on any number of legs."""
+    g = GAITS[name]
+    b = _Builder(body, spec, frames, fps)
+    b.set_cycles(g.freq)
+    a = spec.intensity
+    leg_u: dict[str, np.ndarray] = {}
+    for leg in body.legs:
+        u = b.phase(leg_phase(leg, body, g.pattern))
+        top, rest = leg.joints[0], leg.joints[1:]
+        b.add(top, X, -g.hip * a * gait_wave(u, g.duty) + g.hip_bias)
+        if rest:
+            b.add(rest[0], X, g.knee_stance + g.knee_swing * a * swing_bump(u, g.duty))
+        b.unplant(leg.end, ~(np.mod(u, 1.0) < g.duty))
+        if not leg.front and leg.order == 0:
+            leg_u.setdefault(leg.side, u)
+    left_u = leg_u.get("left", b.phase())
+    right_u = leg_u.get("right", left_u + 0.5)
+    for arm in body.arms:   # arms swing against the leg of their side; extra pairs alternate
+        u = (left_u if arm.sign >= 0 else right_u) + 0.5 * (arm.order % 2)
+        b.add(arm.joints[0], X, g.arm * a * np.cos(2 * np.pi * u))
+        if len(arm.joints) > 1:
+            b.add(arm.joints[1], X, -(g.elbow + 0.2 * raised(u + 0.5)))
+    for wing in body.limbs_of("wing"):   # a walking bird keeps its wings folded
+        b.add(wing.joints[0], Z, -wing.sign * 0.25)
+    yaw = g.pelvis_yaw * a * np.cos(2 * np.pi * left_u)
+    if body.spine and body.arms:
+        b.add(0, Y, -yaw)                                  # pelvis turns with the forward leg
+        b.add(body.spine, Y, 2 * yaw / len(body.spine))   # shoulders counter-rotate
+    lean = g.lean if upright(body) else 0.0
+    b.add(body.spine, X, lean)
+    for j in body.neck + body.head:                        # a small head bob, twice per cycle
+        b.add(j, X, 0.04 * a * np.sin(4 * np.pi * left_u) - lean * len(body.spine) / 2
+              / max(len(body.neck + body.head), 1))
+    for tail in body.limbs_of("tail"):
+        for k, j in enumerate(tail.joints):
+            b.add(j, Y, 0.12 * a * np.sin(2 * np.pi * (left_u - 0.1 * (k + 1))))
+    _apply_direction(b, spec)
+    return b.design(cyclic=spec.direction not in ("left", "right", "circle"))
+
+
+def _apply_direction(b: _Builder, spec: ActionSpec) -> None:
+    total = {"left": np.pi / 2, "right": -np.pi / 2, "circle": 2 * np.pi}.get(spec.direction, 0.0)
+    if total:
+        b.turn(total)
+        b.notes.append(f"turning {spec.direction}: heading changes by {np.degrees(total):.0f}°; "
+                       "the clip does not loop in place")
+
+
+# ----------------------------------------------------------------------------- poses
+
+def pose(body: Body) -> np.ndarray:
+    return np.zeros((body.num_joints, 3))
+
+
+def upright(body: Body) -> bool:
+    """Legs under a vertical spine (bipeds, birds). On all fours the front legs hang from the
+    spine, so bending it would slide the front feet against the hind ones."""
+    return bool(body.legs) and not any(l.front for l in body.legs)
+
+
+def crouch(body: Body, depth: float) -> np.ndarray:
+    """Legs folded (feet stay under the hips), torso forward, arms back, chains compressed."""
+    p = pose(body)
+    for leg in body.legs:
+        p[leg.joints[0], X] -= 0.55 * depth
+        if len(leg.joints) > 1:
+            p[leg.joints[1], X] += 1.1 * depth
+    for arm in body.arms:
+        p[arm.joints[0], X] += 0.5 * depth
+    for k, j in enumerate(body.spine):
+        if not body.legs:      # a legless chain (a lamp) folds in a zig-zag
+            p[j, X] += (0.35 if k % 2 == 0 else -0.35) * depth
+        elif upright(body):
+            p[j, X] += 0.3 * depth
+    for j in body.head:
+        p[j, X] -= 0.3 * depth if not body.legs else 0.0
+    for wing in body.limbs_of("wing"):
+        p[wing.joints[0], Z] -= wing.sign * 0.3 * depth
+    for tail in body.limbs_of("tail"):
+        for j in tail.joints:
+            p[j, X] -= 0.3 * depth
+    return p
+
+
+def extend(body: Body, amount: float) -> np.ndarray:
+    """Take-off: legs straight and slightly behind, arms (wings) up, chain stretched back."""
+    p = pose(body)
+    for leg in body.legs:
+        p[leg.joints[0], X] += 0.1 * amount
+    for arm in body.arms:
+        p[arm.joints[0], X] -= 1.2 * amount
+    for k, j in enumerate(body.spine):
+        if not body.legs:
+            p[j, X] += (-0.15 if k % 2 == 0 else 0.15) * amount
+        elif upright(body):
+            p[j, X] -= 0.08 * amount
+    for wing in body.limbs_of("wing"):
+        p[wing.joints[0], Z] += wing.sign * 0.9 * amount
+    for tail in body.limbs_of("tail"):
+        for j in tail.joints:
+            p[j, X] += 0.25 * amount
+    return p
+
+
+def tuck(body: Body, amount: float) -> np.ndarray:
+    p = crouch(body, 0.5 * amount)
+    for arm in body.arms:
+        p[arm.joints[0], X] -= 0.9 * amount
+    return p
+
+
+def _airborne(b: _Builder, s: np.ndarray, start: float, end: float, height: float) -> np.ndarray:
+    """Mask of flight frames and a parabolic height over [start, end] of the phase s ∈ [0,1)."""
+    s = np.mod(s, 1.0)
+    inside = (s > start) & (s < end)
+    x = np.clip((s - start) / (end - start), 0.0, 1.0)
+    b.air += np.where(inside, 4 * height * x * (1 - x), 0.0)
+    return inside
+
+
+def hop(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Repeated two-footed (or all-footed, or base) hops: crouch, push off, fly, land, absorb."""
+    b = _Builder(body, spec, frames, fps)
+    b.set_cycles(1.0)
+    a = spec.intensity
+    keys = [0.0, 0.22, 0.38, 0.6, 0.78, 0.9, 1.0]
+    poses = [pose(body), crouch(body, 0.6 * a), extend(body, 0.5 * a), tuck(body, 0.4 * a),
+             extend(body, 0.2 * a), crouch(body, 0.45 * a), pose(body)]
+    u = b.phase()
+    b.rot += keyed(keys, poses, u, periodic=True)
+    flying = _airborne(b, u, 0.38, 0.78, 0.12 * body.height * min(a, 1.6))
+    for j in body.contact_joints:
+        b.unplant(j, flying)
+    b.travel(0.35 * body.height * 2.5)   # about a third of the body height per hop
+    _apply_direction(b, spec)
+    return b.design(cyclic=spec.direction not in ("left", "right", "circle"))
+
+
+def jump(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """One jump: anticipation crouch, take-off, tucked flight, landing, absorb, recover."""
+    b = _Builder(body, spec, frames, fps)
+    a = spec.intensity
+    keys = [0.0, 0.2, 0.34, 0.5, 0.64, 0.76, 1.0]
+    poses = [pose(body), crouch(body, 0.75 * a), extend(body, 0.8 * a), tuck(body, 0.7 * a),
+             extend(body, 0.25 * a), crouch(body, 0.6 * a), pose(body)]
+    b.rot += keyed(keys, poses, b.s, periodic=False)
+    flying = _airborne(b, b.s, 0.36, 0.64, 0.3 * body.height * min(a, 1.6))
+    for j in body.contact_joints:
+        b.unplant(j, flying)
+    return b.design(cyclic=False)
+
+
+# ----------------------------------------------------------------------------- movers without legs
+
+def swim(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Body undulation: a wave travelling down the tail, counter-yaw of the head, fin strokes."""
+    b = _Builder(body, spec, frames, fps)
+    b.set_cycles(1.2)
+    a = spec.intensity
+    u = b.phase()
+    b.add(0, Y, 0.07 * a * np.sin(2 * np.pi * u + np.pi))
+    for j in body.head:
+        b.add(j, Y, -0.05 * a * np.sin(2 * np.pi * u + np.pi))
+    for tail in body.limbs_of("tail"):
+        for k, j in enumerate(tail.joints):
+            b.add(j, Y, (0.25 + 0.1 * k) * a * np.sin(2 * np.pi * (u - 0.12 * (k + 1))))
+    for fin in body.limbs_of("fin"):
+        if fin.sign:
+            b.add(fin.joints[0], Z, fin.sign * (0.1 + 0.35 * a * np.sin(2 * np.pi * u)))
+        else:
+            b.add(fin.joints[0], Y, 0.12 * a * np.sin(2 * np.pi * (u - 0.2)))
+    for leg in body.legs:   # anything with legs paddles
+        b.add(leg.joints[0], X, -0.3 * a * np.sin(2 * np.pi * (u + 0.5 * (leg.sign < 0))))
+    b.planted[:] = False
+    b.travel(0.5)
+    _apply_direction(b, spec)
+    return b.design(cyclic=spec.direction not in ("left", "right", "circle"))
+
+
+def fly(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Wing flaps (tip lagging the shoulder), legs tucked, a small bob, forward flight."""
+    b = _Builder(body, spec, frames, fps)
+    b.set_cycles(2.5)
+    a = spec.intensity
+    u = b.phase() if spec.direction != "backward" else b.cycles * b.s
+    for wing in body.limbs_of("wing"):
+        for k, j in enumerate(wing.joints):
+            amp = (0.8, 0.45, 0.3)[min(k, 2)] * a
+            b.add(j, Z, wing.sign * (amp * np.sin(2 * np.pi * u - 0.8 * k) + (0.15 if k == 0 else 0.0)))
+    for leg in body.legs:
+        b.add(leg.joints[0], X, 0.7)
+        if len(leg.joints) > 1:
+            b.add(leg.joints[1], X, 0.9)
+    b.add(body.neck, X, -0.1)
+    for tail in body.limbs_of("tail"):
+        b.add(tail.joints, X, 0.1 * np.sin(2 * np.pi * u - 1.0))
+    b.air += 0.06 * body.height * raised(b.s) + 0.02 * body.height * raised(u)
+    b.planted[:] = False
+    b.travel(1.2 if spec.direction != "backward" else -1.2)
+    _apply_direction(b, spec)
+    return b.design(cyclic=spec.direction not in ("left", "right", "circle"))
+
+
+# ----------------------------------------------------------------------------- in place
+
+def idle(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Breathing, a slow look around, a relaxed tail and fins."""
+    b = _Builder(body, spec, frames, fps)
+    b.set_cycles(0.4)
+    a = spec.intensity
+    u = b.phase()
+    b.add(body.spine, X, 0.03 * a * np.sin(2 * np.pi * u))
+    for arm in body.arms:
+        b.add(arm.joints[0], X, 0.05 * a * np.sin(2 * np.pi * u + 0.5))
+        b.add(arm.joints[0], Z, -arm.sign * 0.04 * a * raised(u))
+    for j in body.neck + body.head:
+        b.add(j, Y, 0.12 * a * np.sin(2 * np.pi * u + 1.0))
+    for tail in body.limbs_of("tail"):
+        for k, j in enumerate(tail.joints):
+            b.add(j, Y, 0.15 * a * np.sin(2 * np.pi * (u - 0.1 * k)))
+    for limb in body.limbs_of("wing") + body.limbs_of("fin"):
+        b.add(limb.joints[0], Z if limb.sign else Y, (limb.sign or 1.0) * 0.08 * a * np.sin(2 * np.pi * u))
+    if not body.legs:
+        b.add(body.spine, Z, 0.05 * a * np.sin(2 * np.pi * u))
+    return b.design(cyclic=True)
+
+
+def wave(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Hand held up, forearm waving; a quadruped waves a front paw, a bird a wing, a fish a fin."""
+    b = _Builder(body, spec, frames, fps)
+    b.set_cycles(1.5)
+    a = spec.intensity
+    u = b.phase()
+    w = np.sin(2 * np.pi * u)
+    arms = sorted(body.arms, key=lambda l: (l.sign > 0, l.order))      # right arm first
+    front = [l for l in body.legs if l.front]
+    if arms:
+        arm = arms[0]
+        b.add(arm.joints[0], Z, arm.sign * 1.9)
+        b.add(arm.joints[0], X, -0.25)
+        if len(arm.joints) > 1:
+            b.add(arm.joints[1], Z, arm.sign * (0.35 + 0.5 * a * w))
+        if len(arm.joints) > 2:
+            b.add(arm.joints[2], Z, arm.sign * 0.3 * a * np.sin(2 * np.pi * u - 0.8))
+        for j in body.head:
+            b.add(j, Z, arm.sign * 0.08)
+    elif front:
+        paw = sorted(front, key=lambda l: l.sign)[0]
+        b.add(paw.joints[0], X, -1.0)
+        if len(paw.joints) > 1:
+            b.add(paw.joints[1], X, 0.5 + 0.4 * a * w)
+        b.unplant(paw.end)
+    else:
+        limbs = sorted(body.limbs_of("wing") + [f for f in body.limbs_of("fin") if f.sign],
+                       key=lambda l: l.sign)
+        if limbs:
+            limb = limbs[0]
+            b.add(limb.joints[0], Z, limb.sign * (0.6 + 0.4 * a * w))
+            for k, j in enumerate(limb.joints[1:], 1):
+                b.add(j, Z, limb.sign * 0.3 * a * np.sin(2 * np.pi * u - 0.8 * k))
+    return b.design(cyclic=True)
+
+
+def dance(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Bouncing on the beat (twice a cycle), alternating raised arms or wings, swaying, tail wag."""
+    b = _Builder(body, spec, frames, fps)
+    b.set_cycles(0.75)
+    a = spec.intensity
+    u = b.phase()
+    bounce = raised(2 * u)
+    for leg in body.legs:
+        b.add(leg.joints[0], X, -0.3 * a * bounce)
+        if len(leg.joints) > 1:
+            b.add(leg.joints[1], X, 0.6 * a * bounce)
+    for arm in body.arms:
+        ph = 0.5 if arm.sign < 0 else 0.0
+        b.add(arm.joints[0], Z, arm.sign * (1.2 + 0.6 * a * np.sin(2 * np.pi * (u + ph + 0.25 * arm.order))))
+        if len(arm.joints) > 1:
+            b.add(arm.joints[1], Z, arm.sign * 0.6)
+    for wing in body.limbs_of("wing"):
+        b.add(wing.joints[0], Z, wing.sign * 0.6 * a * raised(u + (0.5 if wing.sign < 0 else 0)))
+    if body.legs and not upright(body):
+        b.add(0, Z, 0.06 * a * np.sin(2 * np.pi * u))      # on all fours the whole body rolls
+    else:
+        for k, j in enumerate(body.spine):
+            b.add(j, Z, 0.18 * a * np.sin(2 * np.pi * (u - (0.15 * k if not body.legs else 0))))
+    if not body.legs and body.spine:    # a lamp bounces by folding its chain
+        for k, j in enumerate(body.spine):
+            b.add(j, X, (0.2 if k % 2 == 0 else -0.2) * a * bounce)
+    for j in body.neck + body.head:
+        b.add(j, X, 0.12 * a * np.sin(4 * np.pi * u))
+    for tail in body.limbs_of("tail"):
+        for k, j in enumerate(tail.joints):
+            b.add(j, Y, 0.4 * a * np.sin(4 * np.pi * (u - 0.1 * k)))
+    for fin in body.limbs_of("fin"):
+        if fin.sign:
+            b.add(fin.joints[0], Z, fin.sign * 0.4 * a * np.sin(4 * np.pi * u))
+    if not body.legs and not body.spine:
+        b.add(0, Z, 0.12 * a * np.sin(2 * np.pi * u))
+    return b.design(cyclic=True)
+
+
+def wag(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Tail wag (a wave down the tail chain); the hips follow a little."""
+    b = _Builder(body, spec, frames, fps)
+    b.set_cycles(2.5)
+    a = spec.intensity
+    u = b.phase()
+    for tail in body.limbs_of("tail"):
+        for k, j in enumerate(tail.joints):
+            b.add(j, Y, min(0.45 + 0.1 * k, 0.75) * a * np.sin(2 * np.pi * (u - 0.1 * k)))
+    for j in body.head:
+        b.add(j, Z, 0.05 * a * np.sin(2 * np.pi * u))
+    return b.design(cyclic=True)
+
+
+def spin(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Turn on the spot about the vertical axis, arms out; the feet pivot (no planted contact)."""
+    b = _Builder(body, spec, frames, fps)
+    turns = max(1, int(round(spec.speed * spec.intensity)))
+    b.turn((-1.0 if spec.direction == "right" else 1.0) * 2 * np.pi * turns)
+    for arm in body.arms:
+        b.add(arm.joints[0], Z, arm.sign * 0.7 * raised(b.s))
+    for wing in body.limbs_of("wing"):
+        b.add(wing.joints[0], Z, wing.sign * 0.3 * raised(b.s))
+    b.planted[:] = False
+    b.notes.append(f"spin: {turns} full turn(s) of the root about +Y; feet pivot (not planted)")
+    return b.design(cyclic=False)
+
+
+def nod(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Nods of the head and neck; with intensity above 1.2 (a bow) the spine bends too."""
+    b = _Builder(body, spec, frames, fps)
+    b.set_cycles(1.0 if spec.intensity <= 1.2 else 0.5)
+    a = spec.intensity
+    u = b.phase()
+    r = raised(u)
+    for j in body.neck:
+        b.add(j, X, 0.35 * a * r)
+    for j in body.head:
+        b.add(j, X, (0.3 if body.neck else 0.35) * a * r)
+    if body.spine and (a > 1.2 or not (body.neck or body.legs)):
+        b.add(body.spine, X, 0.3 * min(a, 1.3) * r)
+    if not (body.neck or body.head or body.spine):
+        b.add(0, X, 0.3 * a * r)
+    return b.design(cyclic=True)
+
+
+def sway(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Side-to-side rocking; a chain (a lamp, a stalk) sways with a lag down its length."""
+    b = _Builder(body, spec, frames, fps)
+    b.set_cycles(0.5)
+    a = spec.intensity
+    u = b.phase()
+    if body.legs and body.arms:      # upright: the upper body sways over planted feet
+        b.add(body.spine, Z, 0.2 * a * np.sin(2 * np.pi * u))
+        b.add(body.neck + body.head, Z, -0.1 * a * np.sin(2 * np.pi * u))
+        for arm in body.arms:
+            b.add(arm.joints[0], Z, -0.15 * a * np.sin(2 * np.pi * u))
+    elif body.legs:                  # on all fours: the body rolls, the head and tail swing
+        b.add(0, Z, 0.08 * a * np.sin(2 * np.pi * u))
+        b.add(body.neck + body.head, Y, 0.25 * a * np.sin(2 * np.pi * u))
+    else:
+        chain = body.spine + body.head
+        for k, j in enumerate(chain):
+            b.add(j, Z, 0.25 * a * np.sin(2 * np.pi * (u - 0.08 * k)))
+        if not chain:
+            b.add(0, Z, 0.15 * a * np.sin(2 * np.pi * u))
+    for tail in body.limbs_of("tail"):
+        for k, j in enumerate(tail.joints):
+            b.add(j, Y, 0.3 * a * np.sin(2 * np.pi * (u - 0.1 * (k + 1))))
+    return b.design(cyclic=True)
+
+
+# ----------------------------------------------------------------------------- strikes
+
+def kick(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Biped: one leg winds back, snaps forward, follows through, returns. Quadruped: both hind
+    legs kick backwards."""
+    b = _Builder(body, spec, frames, fps)
+    a = spec.intensity
+    keys = [0.0, 0.08, 0.3, 0.45, 0.57, 0.8, 0.92, 1.0]   # rest held at both ends: contact
+    hind = [l for l in body.legs if not l.front]
+    quad = any(l.front for l in body.legs)
+    kickers = hind if quad else sorted(body.legs, key=lambda l: l.sign)[:1]
+    for leg in kickers:
+        if quad:   # wind up under the body, then extend backwards
+            hip, knee = [0, 0, -0.4, 0.9, 1.0, 0.3, 0, 0], [0, 0, 1.0, 0.1, 0.15, 0.6, 0, 0]
+        else:
+            hip, knee = [0, 0, 0.45, -1.2, -1.3, -0.2, 0, 0], [0, 0, 1.1, 0.1, 0.2, 0.8, 0, 0]
+        b.rot[:, leg.joints[0], X] += keyed(keys, np.array(hip) * min(a, 1.1), b.s, False)
+        if len(leg.joints) > 1:
+            b.rot[:, leg.joints[1], X] += keyed(keys, np.array(knee) * min(a, 1.3), b.s, False)
+        b.unplant(leg.end, (b.s > 0.08) & (b.s < 0.92))
+    if not quad:
+        b.rot[:, body.spine, X] += keyed(keys, [0, 0, 0.05, -0.12, -0.15, -0.05, 0, 0], b.s, False)[:, None]
+        for arm in body.arms:
+            b.rot[:, arm.joints[0], Z] += arm.sign * keyed(keys, [0, 0, 0.3, 0.6, 0.6, 0.3, 0, 0], b.s, False)
+    return b.design(cyclic=False)
+
+
+def punch(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """A straight punch with the right arm (chamber, strike, hold, retract) and a torso twist;
+    a quadruped strikes with a front paw."""
+    b = _Builder(body, spec, frames, fps)
+    a = min(spec.intensity, 1.1)
+    keys = [0.0, 0.08, 0.3, 0.45, 0.6, 0.82, 0.92, 1.0]
+    arms = sorted(body.arms, key=lambda l: (l.sign > 0, l.order))
+    front = sorted([l for l in body.legs if l.front], key=lambda l: l.sign)
+    if arms:
+        arm = arms[0]
+        b.rot[:, arm.joints[0], X] += keyed(keys, np.array([0, 0, 0.4, -1.4, -1.45, -0.3, 0, 0]) * a, b.s, False)
+        b.rot[:, arm.joints[0], Z] += arm.sign * keyed(keys, [0, 0, 0, 0.35, 0.35, 0.1, 0, 0], b.s, False)
+        if len(arm.joints) > 1:
+            b.rot[:, arm.joints[1], X] += keyed(keys, np.array([0, 0, -1.3, -0.1, -0.1, -0.9, 0, 0]) * a, b.s, False)
+        for other in arms[1:]:   # the other arms guard
+            b.rot[:, other.joints[0], X] += keyed(keys, [0, 0, -0.5, -0.4, -0.4, -0.3, 0, 0], b.s, False)
+            if len(other.joints) > 1:
+                b.rot[:, other.joints[1], X] += keyed(keys, [0, 0, -1.2, -1.2, -1.2, -0.8, 0, 0], b.s, False)
+        if body.spine:
+            twist = keyed(keys, np.array([0, 0, -0.15, 0.3, 0.3, 0.05, 0, 0]) * -arm.sign / len(body.spine), b.s, False)
+            b.rot[:, body.spine, Y] += twist[:, None]
+    elif front:
+        paw = front[0]
+        b.rot[:, paw.joints[0], X] += keyed(keys, [0, 0, -1.1, -0.6, -0.5, -0.3, 0, 0], b.s, False)
+        if len(paw.joints) > 1:
+            b.rot[:, paw.joints[1], X] += keyed(keys, [0, 0, 0.9, 0.1, 0.1, 0.4, 0, 0], b.s, False)
+        b.unplant(paw.end, (b.s > 0.08) & (b.s < 0.92))
+    return b.design(cyclic=False)
+
+
+GENERATORS = {
+    "idle": idle, "walk": lambda *a: gait(*a, "walk"), "run": lambda *a: gait(*a, "run"),
+    "crawl": lambda *a: gait(*a, "crawl"), "jump": jump, "hop": hop, "wave": wave, "dance": dance,
+    "fly": fly, "swim": swim, "wag": wag, "spin": spin, "nod": nod, "kick": kick, "punch": punch,
+    "sway": sway,
+}
+
+
+def generate(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Dense design for an action that `feasibility.feasible_action` accepted for this body."""
+    return GENERATORS[spec.action](body, spec, frames, fps)
