@@ -24,6 +24,12 @@ from worker.db import session_scope
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
+# One server-sent event; `data` is a JSON object like the `JobOut` fields status, stage, progress,
+# message, queue_position and error.
+SSE_EVENT_SCHEMA = {"type": "object", "required": ["event", "data"], "properties": {
+    "event": {"type": "string", "enum": ["progress", "status", "error"]},
+    "id": {"type": "string"},
+    "data": {"type": "string", "contentMediaType": "application/json"}}}
 _IDEMPOTENCY_PATTERN = r"^[\x21-\x7e]{1,200}$"
 
 
@@ -105,7 +111,7 @@ def cancel_job(job: OwnedJob, key: CurrentKey, settings: SettingsDep) -> JobOut:
             responses={200: {"description": "`progress` events while the job changes, then one "
                              "`status` event with the final state",
                              "content": {"text/event-stream": {
-                                 "schema": {"type": "string"},
+                                 "schema": SSE_EVENT_SCHEMA,
                                  "example": 'event: progress\nid: 1\ndata: {"status":"running",'
                                             '"stage":"optimize","progress":0.42}\n\n'}}},
                        **error_responses(404, 422, *AUTH_ERRORS)})
