@@ -1,0 +1,332 @@
+"""Curve skeletons of 2D silhouettes and 3D voxel solids, as joint trees.
+
+A thinned skeleton (one pixel/voxel wide) with its radius function (distance to the boundary) is
+turned into a graph, cycles are cut at their thinnest point (a maximum spanning tree on radius),
+spurs that do not stick out of their junction's inscribed ball are pruned, and the remaining
+branches are subdivided into bones. The same code serves pixels (D = 2) and voxels (D = 3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from itertools import product
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
+
+
+@dataclass
+class Branch:
+    """A path of skeleton points between two key points (junctions or ends).
+
+    points: (P, D) float64 grid coordinates from ``start`` to ``end``; radius: (P,) float64.
+    """
+
+    start: int
+    end: int
+    points: np.ndarray
+    radius: np.ndarray
+    idx: np.ndarray | None = None  # (P,) indices of the points in the skeleton graph
+
+    @property
+    def length(self) -> float:
+        return float(np.linalg.norm(np.diff(self.points, axis=0), axis=1).sum())
+
+
+@dataclass
+class JointTree:
+    """Joints extracted from a curve skeleton, in grid coordinates.
+
+    positions: (J, D) float64; parents: (J,) int64 topological (root 0); radius: (J,) float64
+    local thickness; chain: (J,) int64 index of the branch each joint was placed on (−1 root);
+    is_end: (J,) bool joints at a skeleton end point.
+    """
+
+    positions: np.ndarray
+    parents: np.ndarray
+    radius: np.ndarray
+    chain: np.ndarray
+    is_end: np.ndarray
+    branches: list[Branch] = field(default_factory=list)
+
+
+def _grid_graph(skel: np.ndarray, radius_map: np.ndarray) -> tuple[np.ndarray, np.ndarray, sp.csr_matrix]:
+    """Skeleton cells → (coords (N, D), radius (N,), symmetric sparse adjacency with lengths)."""
+    coords = np.argwhere(skel)
+    index = -np.ones(skel.shape, np.int64)
+    index[tuple(coords.T)] = np.arange(len(coords))
+    rows, cols, vals = [], [], []
+    D = skel.ndim
+    for off in product((-1, 0, 1), repeat=D):
+        off = np.array(off)
+        if not off.any() or tuple(off) < (0,) * D:  # each undirected neighbour pair once
+            continue
+        nb = coords + off
+        ok = np.all((nb >= 0) & (nb < skel.shape), axis=1)
+        j = -np.ones(len(coords), np.int64)
+        j[ok] = index[tuple(nb[ok].T)]
+        has = j >= 0
+        rows.append(np.nonzero(has)[0])
+        cols.append(j[has])
+        vals.append(np.full(has.sum(), np.linalg.norm(off)))
+    r, c, v = (np.concatenate(x) if x else np.zeros(0) for x in (rows, cols, vals))
+    n = len(coords)
+    A = sp.coo_matrix((v, (r.astype(np.int64), c.astype(np.int64))), (n, n)).tocsr()
+    return coords.astype(np.float64), radius_map[tuple(coords.T)].astype(np.float64), A + A.T
+
+
+def skeleton_tree(skel: np.ndarray, radius_map: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[list[int]]]:
+    """Largest connected piece of a thinned skeleton as a tree (adjacency lists).
+
+    Cycles (from holes) are cut where the shape is thinnest: the spanning tree maximises radius
+    along kept edges. Returns (coords (N, D), radius (N,), neighbours per point).
+    """
+    coords, radius, A = _grid_graph(skel, radius_map)
+    if len(coords) == 0:
+        return coords, radius, []
+    ncomp, label = connected_components(A, directed=False)
+    keep = np.nonzero(label == np.argmax(np.bincount(label)))[0]
+    coords, radius, A = coords[keep], radius[keep], A[keep][:, keep].tocoo()
+    # Cost is high for thin edges; a tiny length term prefers axis steps over diagonals.
+    rmax = radius.max() + 1.0
+    cost = (rmax - np.minimum(radius[A.row], radius[A.col])) + 1e-3 * A.data
+    T = minimum_spanning_tree(sp.csr_matrix((cost, (A.row, A.col)), A.shape)).tocoo()
+    nbrs: list[list[int]] = [[] for _ in range(len(coords))]
+    for a, b in zip(T.row.tolist(), T.col.tolist()):
+        nbrs[a].append(b)
+        nbrs[b].append(a)
+    return coords, radius, nbrs
+
+
+def _branches(nbrs: list[list[int]], coords: np.ndarray, radius: np.ndarray, alive: np.ndarray) -> list[Branch]:
+    """Split a tree into branches between key points (degree ≠ 2)."""
+    deg = np.array([sum(alive[n] for n in nb) if alive[i] else 0 for i, nb in enumerate(nbrs)])
+    keys = [i for i in range(len(nbrs)) if alive[i] and deg[i] != 2]
+    if not keys:  # a closed loop cannot happen in a tree; a single point can
+        alive_idx = np.nonzero(alive)[0]
+        keys = [int(alive_idx[0])] if len(alive_idx) else []
+    out: list[Branch] = []
+    seen: set[tuple[int, int]] = set()
+    for k in keys:
+        for first in nbrs[k]:
+            if not alive[first] or (k, first) in seen:
+                continue
+            path, prev, cur = [k], k, first
+            while True:
+                path.append(cur)
+                nxt = [n for n in nbrs[cur] if alive[n] and n != prev]
+                if deg[cur] != 2 or not nxt:
+                    break
+                prev, cur = cur, nxt[0]
+            seen.add((path[-1], path[-2]))
+            seen.add((k, first))
+            idx = np.array(path)
+            out.append(Branch(path[0], path[-1], coords[idx], radius[idx], idx))
+    return out
+
+
+def prune_spurs(nbrs: list[list[int]], coords: np.ndarray, radius: np.ndarray,
+                ratio: float = 0.6, min_length: float = 3.0) -> tuple[np.ndarray, list[Branch]]:
+    """Remove end branches that barely leave their junction's inscribed ball.
+
+    An end branch of length L ending with radius r at a junction of radius R sticks out of that
+    ball by L + r − R; it is kept when that exceeds ``ratio``·R (and ``min_length`` cells).
+    Returns (alive (N,) bool, branches of the pruned tree).
+    """
+    alive = np.ones(len(coords), bool)
+    for _ in range(50):
+        branches = _branches(nbrs, coords, radius, alive)
+        deg = np.array([sum(alive[n] for n in nb) if alive[i] else 0 for i, nb in enumerate(nbrs)])
+        worst, worst_score = None, np.inf
+        for b in branches:
+            ends = [e for e in (b.start, b.end) if deg[e] == 1]
+            if len(ends) != 1:
+                continue
+            R = radius[b.start if ends[0] == b.end else b.end]
+            protrusion = b.length + radius[ends[0]] - R
+            score = protrusion - max(ratio * R, min_length)
+            if score < 0 and score < worst_score:
+                worst, worst_score = b, score
+        if worst is None:
+            return alive, branches
+        tip_first = worst.end if deg[worst.end] == 1 else worst.start
+        # Remove every point of the spur except the junction it hangs from.
+        alive[worst.idx[1:] if tip_first == worst.end else worst.idx[:-1]] = False
+    return alive, _branches(nbrs, coords, radius, alive)
+
+
+def _resample_path(points: np.ndarray, radius: np.ndarray, fractions: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Points and radii at the given arc-length fractions (0 = start, 1 = end) of a polyline."""
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    t = np.asarray(fractions) * arc[-1]
+    P = np.stack([np.interp(t, arc, points[:, d]) for d in range(points.shape[1])], axis=1)
+    return P, np.interp(t, arc, radius)
+
+
+def _smooth_path(points: np.ndarray, window: int = 5) -> np.ndarray:
+    """Moving-average a grid path (keeping its ends) so joints do not sit on pixel stairs."""
+    if len(points) <= 2 or window < 2:
+        return points
+    k = np.ones(window) / window
+    pad = np.pad(points, ((window // 2, window // 2), (0, 0)), mode="edge")
+    sm = np.stack([np.convolve(pad[:, d], k, mode="valid") for d in range(points.shape[1])], axis=1)
+    sm[0], sm[-1] = points[0], points[-1]
+    return sm
+
+
+def choose_root(branches: list[Branch], radius: np.ndarray, coords: np.ndarray) -> int:
+    """Key point to root the tree at: a thick junction near the middle of the tree.
+
+    Score = radius × centrality, where centrality falls with the farthest path length from the
+    point (its eccentricity) relative to the tree's smallest eccentricity.
+    """
+    keys = sorted({b.start for b in branches} | {b.end for b in branches})
+    if not branches:
+        return int(np.argmax(radius))
+    adj: dict[int, list[tuple[int, float]]] = {k: [] for k in keys}
+    for b in branches:
+        adj[b.start].append((b.end, b.length))
+        adj[b.end].append((b.start, b.length))
+
+    def eccentricity(src: int) -> float:
+        dist, stack = {src: 0.0}, [src]
+        while stack:
+            u = stack.pop()
+            for v, w in adj[u]:
+                if v not in dist:
+                    dist[v] = dist[u] + w
+                    stack.append(v)
+        return max(dist.values())
+
+    ecc = {k: eccentricity(k) for k in keys}
+    junctions = [k for k in keys if len(adj[k]) >= 3] or keys
+    e_min = min(ecc[k] for k in junctions)
+    return max(junctions, key=lambda k: radius[k] * np.exp(-2.0 * (ecc[k] - e_min) / max(e_min, 1.0)))
+
+
+def build_joint_tree(branches: list[Branch], root: int, radius: np.ndarray, size: float,
+                     bone_length: float = 0.14, max_joints: int = 96) -> JointTree:
+    """Place joints along the pruned branches, walking outwards from ``root``.
+
+    End branches get a base joint where they leave the junction's inscribed ball (a shoulder or
+    hip), then bones of about ``bone_length``·``size`` (at least two on a long limb, so it has an
+    elbow or knee); inner branches are split by length alone.
+    """
+    by_key: dict[int, list[int]] = {}
+    for i, b in enumerate(branches):
+        by_key.setdefault(b.start, []).append(i)
+        by_key.setdefault(b.end, []).append(i)
+    keys_deg = {k: len(v) for k, v in by_key.items()}
+    root_pos = None
+    for b in branches:
+        if b.start == root:
+            root_pos = b.points[0]
+        elif b.end == root:
+            root_pos = b.points[-1]
+    if root_pos is None:  # a single point
+        raise ValueError("empty skeleton")
+    positions, parents, radii, chain, is_end = [root_pos], [-1], [float(radius[root])], [-1], [False]
+    stack = [(root, 0, -1)]
+    visited_branches: set[int] = set()
+    while stack:
+        key, joint, from_branch = stack.pop(0)
+        for bi in by_key.get(key, []):
+            if bi in visited_branches:
+                continue
+            visited_branches.add(bi)
+            b = branches[bi]
+            pts, rad = (b.points, b.radius) if b.start == key else (b.points[::-1], b.radius[::-1])
+            other = b.end if b.start == key else b.start
+            terminal = keys_deg.get(other, 1) == 1
+            if terminal:
+                pts, rad = _cut_at_blob(pts, rad)
+            pts = _smooth_path(pts)
+            L = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+            fr: list[float] = []
+            if terminal:
+                base = _exit_fraction(pts, rad[0])
+                rest = L * (1 - base)
+                n = int(np.clip(round(rest / (bone_length * size)), 1, 4))
+                if rest > 1.2 * bone_length * size:
+                    n = max(n, 2)
+                if base > 0.05 and base * L > 0.3 * rad[0]:
+                    fr.append(base)
+                fr += list(base + (1 - base) * np.arange(1, n + 1) / n)
+            else:
+                n = int(np.clip(round(L / (bone_length * size)), 1, 4))
+                fr = list(np.arange(1, n + 1) / n)
+            P, R = _resample_path(pts, rad, np.array(fr))
+            parent = joint
+            for k in range(len(fr)):
+                positions.append(P[k])
+                parents.append(parent)
+                radii.append(float(R[k]))
+                chain.append(bi)
+                is_end.append(bool(terminal and k == len(fr) - 1))
+                parent = len(positions) - 1
+            if not terminal:
+                stack.append((other, parent, bi))
+    tree = JointTree(np.array(positions), np.array(parents, np.int64), np.array(radii),
+                     np.array(chain, np.int64), np.array(is_end, bool), branches)
+    return _limit_joints(tree, max_joints)
+
+
+def _cut_at_blob(pts: np.ndarray, rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """End a limb at the centre of its end blob (a head, a mitten hand, a round foot).
+
+    The blob is the widest point of the limb's outer half; it counts when a constriction (a wrist,
+    a neck) comes before it and what lies beyond it is short (inside the blob) or much thinner
+    than it (crown spikes, fingers, hair strands).
+    """
+    n = len(pts)
+    if n < 6:
+        return pts, rad
+    m = n // 2 + int(np.argmax(rad[n // 2:]))
+    if m >= n - 2:
+        return pts, rad
+    neck = rad[: m].min() if m > 0 else rad[m]
+    beyond_len = float(np.linalg.norm(np.diff(pts[m:], axis=0), axis=1).sum())
+    thin_beyond = np.median(rad[m + 1:]) < 0.5 * rad[m]
+    if rad[m] > 1.3 * neck and (beyond_len < 1.2 * rad[m] or thin_beyond):
+        return pts[: m + 1], rad[: m + 1]
+    return pts, rad
+
+
+def _exit_fraction(pts: np.ndarray, r0: float) -> float:
+    """Arc-length fraction where a path leaves the ball of radius ``r0`` around its first point."""
+    d = np.linalg.norm(pts - pts[0], axis=1)
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    out = np.nonzero(d >= 0.9 * r0)[0]
+    if len(out) == 0 or arc[-1] <= 0:
+        return 0.0
+    return float(min(arc[out[0]] / arc[-1], 0.6))
+
+
+def _limit_joints(tree: JointTree, max_joints: int) -> JointTree:
+    """Drop the joints farthest from the root (keeping every end) until ``max_joints`` remain."""
+    J = len(tree.parents)
+    if J <= max_joints:
+        return tree
+    keep = np.zeros(J, bool)
+    keep[0] = True
+    depth = np.zeros(J, np.int64)
+    for j in range(1, J):
+        depth[j] = depth[tree.parents[j]] + 1
+    order = np.argsort(depth, kind="stable")
+    for j in order[:max_joints]:
+        keep[j] = True
+    new_index = -np.ones(J, np.int64)
+    new_index[keep] = np.arange(keep.sum())
+    parents = []
+    for j in np.nonzero(keep)[0]:
+        p = tree.parents[j]
+        while p >= 0 and not keep[p]:
+            p = tree.parents[p]
+        parents.append(new_index[p] if p >= 0 else -1)
+    k = keep
+    return JointTree(tree.positions[k], np.array(parents, np.int64), tree.radius[k], tree.chain[k],
+                     tree.is_end[k], tree.branches)

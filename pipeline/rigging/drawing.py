@@ -1,0 +1,114 @@
+"""Drawing → rigged character: silhouette, inflation, 2D skeleton lifted to 3D, labels, skinning.
+
+World frame: the drawing faces the viewer (+Z), so image column u grows with +X (the image's left
+is the character's right, −X), image row v grows downwards (−Y), the feet (lowest silhouette
+pixel) stand on y = 0 and the silhouette is scaled to ``options.rig.character_height`` metres.
+Joints lie on the inflation's mid-plane z = 0, which is inside the mesh wherever the silhouette is.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from pipeline.config import AnimateOptions
+from pipeline.progress import Progress, null_progress
+from pipeline.rigging.assemble import labelled_skeleton, skin_rig
+from pipeline.rigging.skeleton2d import silhouette_joint_tree
+from pipeline.shape.image_io import resize_long_side
+from pipeline.shape.inflate import inflate
+from pipeline.shape.silhouette import check_mask_area, silhouette_from_rgba
+from pipeline.types import Mesh, Rig
+
+
+@dataclass(frozen=True)
+class PixelFrame:
+    """Similarity between working-image pixels (u, v) and world metres (x, y)."""
+
+    scale: float      # metres per working pixel
+    u0: float         # column of x = 0
+    v_ground: float   # row of y = 0
+
+    def to_world(self, uv: np.ndarray) -> np.ndarray:
+        """(N, 2) (u, v) → (N, 2) (x, y)."""
+        return np.column_stack([(uv[:, 0] - self.u0) * self.scale, (self.v_ground - uv[:, 1]) * self.scale])
+
+    def to_pixels(self, xy: np.ndarray) -> np.ndarray:
+        """(N, 2) (x, y) → (N, 2) (u, v)."""
+        return np.column_stack([xy[:, 0] / self.scale + self.u0, self.v_ground - xy[:, 1] / self.scale])
+
+
+@dataclass
+class DrawingRig:
+    rig: Rig
+    image: np.ndarray          # (H, W, 3) uint8 working-resolution drawing
+    mask: np.ndarray           # (H, W) bool working-resolution silhouette
+    joint_pixels: np.ndarray   # (J, 2) (u, v) in the working image
+    input_scale: float         # working pixels per input pixel
+    timings: dict[str, float]
+
+
+def mask_inside_fn(mask: np.ndarray, frame: PixelFrame):
+    """Visibility oracle for skinning: is a world point's (x, y) inside the (slightly eroded-free) mask?"""
+    h, w = mask.shape
+
+    def inside(points: np.ndarray) -> np.ndarray:
+        uv = frame.to_pixels(points[:, :2])
+        u = np.clip(np.round(uv[:, 0]).astype(np.int64), 0, w - 1)
+        v = np.clip(np.round(uv[:, 1]).astype(np.int64), 0, h - 1)
+        return mask[v, u]
+
+    return inside
+
+
+def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | None = None,
+                progress: Progress = null_progress) -> DrawingRig:
+    """(H, W, 4) uint8 drawing (+ optional (H, W) bool mask) → `DrawingRig`."""
+    ro = options.rig
+    timings: dict[str, float] = {}
+    t = time.perf_counter()
+
+    def lap(name: str) -> None:
+        nonlocal t
+        now = time.perf_counter()
+        timings[name] = now - t
+        t = now
+
+    work, s_in = resize_long_side(image, ro.working_size)
+    if mask is not None:
+        mask_w = cv2.resize(mask.astype(np.uint8), (work.shape[1], work.shape[0]),
+                            interpolation=cv2.INTER_NEAREST).astype(bool)
+        check_mask_area(mask_w)
+    else:
+        mask_w = silhouette_from_rgba(work)
+    lap("silhouette")
+    progress(0.2, "silhouette")
+    tree = silhouette_joint_tree(mask_w, max_joints=ro.max_joints)
+    lap("skeleton")
+    progress(0.35, "skeleton")
+    inflated = inflate(mask_w, face_budget=ro.face_budget, thickness=ro.thickness)
+    lap("inflation")
+    progress(0.55, "inflation")
+
+    rows = np.nonzero(mask_w.any(axis=1))[0]
+    cols = np.nonzero(mask_w.any(axis=0))[0]
+    v_top, v_bottom = inflated.vertices[:, 1].min(), inflated.vertices[:, 1].max()
+    scale = ro.character_height / max(v_bottom - v_top, 1.0)
+    frame = PixelFrame(scale, 0.5 * (cols[0] + cols[-1]), float(v_bottom))
+    xy = frame.to_world(inflated.vertices[:, :2])
+    vertices = np.column_stack([xy, inflated.vertices[:, 2] * scale])
+    mesh = Mesh(vertices, inflated.faces, uv=inflated.uv, texture=work[..., :3])
+    joints_xy = frame.to_world(tree.positions)
+    positions = np.column_stack([joints_xy, np.zeros(len(joints_xy))])
+    skeleton, morph, conf = labelled_skeleton(positions, tree.parents, tree.radius * scale,
+                                              options.morphology)
+    lap("labels")
+    progress(0.7, "labels")
+    rig = skin_rig(mesh, skeleton, morph, conf, mask_inside_fn(mask_w, frame))
+    lap("skinning")
+    progress(1.0, "rigged")
+    del rows
+    return DrawingRig(rig, work[..., :3].copy(), mask_w, tree.positions, s_in, timings)

@@ -1,0 +1,150 @@
+"""`rig_from_upload`: any supported upload (drawing or mesh, rigged or not) → labelled `Rig`."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from pipeline.config import AnimateOptions
+from pipeline.errors import InputError
+from pipeline.progress import Progress, null_progress, sub_progress
+from pipeline.rigging.drawing import rig_drawing
+from pipeline.rigging.labels import label_skeleton
+from pipeline.rigging.mesh_rig import rig_mesh
+from pipeline.rigging.morphology import classify_morphology, joint_radius_from_mesh
+from pipeline.rigging.overlay import draw_skeleton, mask_tint, render_mesh
+from pipeline.shape.image_io import load_image, load_mask
+from pipeline.types import Mesh, Rig
+
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".webp", ".bmp", ".gif", ".tif", ".tiff"}
+MESH_SUFFIXES = {".obj", ".ply", ".glb", ".gltf", ".stl", ".off"}
+MAX_MESH_VERTICES = 200_000
+MAX_MESH_FACES = 400_000
+
+
+@dataclass
+class RigResult:
+    """What the init stage needs from an upload.
+
+    image: (H, W, 3) uint8 input drawing (None for meshes); mask: (H, W) bool silhouette in the
+    same pixels; joint_pixels: (J, 2) float (column, row) of each joint in the input drawing.
+    """
+
+    rig: Rig
+    image: np.ndarray | None = None
+    mask: np.ndarray | None = None
+    joint_pixels: np.ndarray | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def _looks_like_image(path: Path) -> bool:
+    head = path.read_bytes()[:16] if path.is_file() else b""
+    return head.startswith((b"\x89PNG", b"\xff\xd8\xff", b"GIF8", b"BM", b"RIFF", b"II*\x00", b"MM\x00*"))
+
+
+def upload_kind(path: Path) -> str:
+    """'image' or 'mesh' from the suffix (or the first bytes); ``unsupported_format`` otherwise."""
+    suffix = path.suffix.lower()
+    if suffix in IMAGE_SUFFIXES or (suffix not in MESH_SUFFIXES and _looks_like_image(path)):
+        return "image"
+    if suffix in MESH_SUFFIXES:
+        return "mesh"
+    raise InputError("unsupported_format", f"unsupported upload type {suffix or '(none)'!r}; "
+                     f"send an image ({', '.join(sorted(IMAGE_SUFFIXES))}) or a mesh "
+                     f"({', '.join(sorted(MESH_SUFFIXES))})", field="file")
+
+
+def rig_from_upload(path: Path, options: AnimateOptions, mask_path: Path | None = None,
+                    progress: Progress = null_progress) -> RigResult:
+    """Rig an uploaded drawing or mesh.
+
+    Drawings: silhouette (or ``mask_path``), inflation, skeleton, labels, bone heat. Meshes without
+    a skin: voxel curve skeleton + bone heat. Rigged meshes are returned with labels from joint
+    names (geometry where names say nothing) and a classified morphology.
+    Raises `InputError` no_shape_found / image_too_large / unsupported_format / mesh_too_large /
+    invalid_mesh.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("unsupported_format", "the upload is missing or empty", field="file")
+    if upload_kind(path) == "image":
+        return _rig_image(path, options, mask_path, progress)
+    return _rig_mesh_file(path, options, progress)
+
+
+def _rig_image(path: Path, options: AnimateOptions, mask_path: Path | None, progress: Progress) -> RigResult:
+    t = time.perf_counter()
+    image = load_image(path, options.rig.max_image_pixels)
+    mask = load_mask(mask_path, image.shape[:2], options.rig.max_image_pixels) if mask_path else None
+    load_s = time.perf_counter() - t
+    dr = rig_drawing(image, options, mask, sub_progress(progress, 0.0, 1.0))
+    # Working-image pixels → input-image pixels (pixel centres line up).
+    joint_pixels = (dr.joint_pixels + 0.5) / dr.input_scale - 0.5
+    full_mask = mask if mask is not None else cv2.resize(
+        dr.mask.astype(np.uint8), (image.shape[1], image.shape[0]), interpolation=cv2.INTER_NEAREST).astype(bool)
+    return RigResult(dr.rig, image[..., :3].copy(), full_mask, joint_pixels,
+                     {"load": load_s, **dr.timings})
+
+
+def _load_mesh_asset(path: Path):
+    """(Mesh, Rig | None) from a mesh file, through the shared importer when it is available."""
+    try:
+        from pipeline.io.gltf_import import load_asset
+    except ImportError:
+        load_asset = None
+    if load_asset is not None:
+        asset = load_asset(path, max_vertices=MAX_MESH_VERTICES, max_faces=MAX_MESH_FACES)
+        return asset.mesh, asset.rig
+    return _load_mesh_trimesh(path), None
+
+
+def _load_mesh_trimesh(path: Path) -> Mesh:
+    import trimesh
+    try:
+        loaded = trimesh.load(path, force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many types for corrupt files
+        raise InputError("invalid_mesh", f"could not read the mesh ({exc.__class__.__name__})",
+                         field="file") from None
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise InputError("invalid_mesh", "the file holds no triangle mesh", field="file")
+    if len(loaded.vertices) > MAX_MESH_VERTICES or len(loaded.faces) > MAX_MESH_FACES:
+        raise InputError("mesh_too_large", f"mesh has {len(loaded.vertices)} vertices / "
+                         f"{len(loaded.faces)} faces; limits {MAX_MESH_VERTICES} / {MAX_MESH_FACES}",
+                         field="file")
+    return Mesh(np.asarray(loaded.vertices), np.asarray(loaded.faces))
+
+
+def _rig_mesh_file(path: Path, options: AnimateOptions, progress: Progress) -> RigResult:
+    t = time.perf_counter()
+    mesh, rig = _load_mesh_asset(path)
+    load_s = time.perf_counter() - t
+    if rig is not None:
+        return RigResult(relabel_rig(rig, options), timings={"load": load_s})
+    new_rig, timings = rig_mesh(mesh, options, progress)
+    return RigResult(new_rig, timings={"load": load_s, **timings})
+
+
+def relabel_rig(rig: Rig, options: AnimateOptions) -> Rig:
+    """An imported rig with labels/sides from names (geometry otherwise) and a morphology."""
+    radius = joint_radius_from_mesh(rig.skeleton.rest_positions, rig.mesh.vertices)
+    skel = label_skeleton(rig.skeleton, radius)
+    morph, conf = classify_morphology(skel, radius, override=options.morphology)
+    if morph in ("flying", "aquatic"):
+        skel = label_skeleton(rig.skeleton, radius, morph)
+    return Rig(rig.mesh, skel, rig.skin_indices, rig.skin_weights, rig.inverse_bind, morph, conf)
+
+
+def skeleton_overlay(result: RigResult) -> np.ndarray:
+    """(H, W, 3) uint8: the drawing with its silhouette outlined and the skeleton drawn on it.
+
+    For mesh uploads (no drawing) a front render of the mesh with the skeleton is returned.
+    """
+    rig = result.rig
+    if result.image is None or result.joint_pixels is None:
+        return render_mesh(rig.mesh, 512, yaw=0.0, skeleton=rig.skeleton)
+    base = result.image if result.mask is None else mask_tint(result.image, result.mask)
+    return draw_skeleton(base, result.joint_pixels, rig.skeleton)

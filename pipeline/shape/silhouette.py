@@ -1,0 +1,227 @@
+"""Silhouette of a drawing photographed or scanned on paper.
+
+Steps: flatten the illumination (divide by a smooth estimate of the paper), threshold the ink
+adaptively, bridge small gaps between stroke ends, flood-fill the exterior from the border, keep
+the main component, fill its interior and thicken stick-like strokes so they can be inflated.
+Sizes are fractions of the image's long side so the result does not depend on resolution.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from skimage.morphology import skeletonize
+
+from pipeline.errors import InputError
+
+
+@dataclass(frozen=True)
+class SilhouetteParams:
+    """Tunable fractions (of the image's long side unless noted)."""
+
+    background_kernel: float = 0.06   # paper-illumination estimate; larger than any stroke width
+    min_contrast: float = 0.12        # ink must be this much darker than the local paper
+    close_radius: float = 0.006       # morphological closing of tiny stroke gaps
+    bridge_distance: float = 0.06     # stroke end points this close are joined
+    min_thickness: float = 0.012      # strokes thinner than this are thickened to it
+    outline_margin: float = 0.005     # how far the outline stroke's soft fringe may reach
+    fringe: float = 0.3               # fraction of the ink threshold that still counts as fringe
+    min_area: float = 0.01            # fraction of the image area; smaller shapes are rejected
+
+
+def _disk(radius: float) -> np.ndarray:
+    r = max(1, int(round(radius)))
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+
+
+def ink_map(rgb: np.ndarray, p: SilhouetteParams = SilhouetteParams()) -> np.ndarray:
+    """(H, W, 3) uint8 → (H, W) bool ink pixels (see `ink_darkness`)."""
+    darkness, thresh = ink_darkness(rgb, p)
+    return _clean(darkness > thresh)
+
+
+def _clean(ink: np.ndarray) -> np.ndarray:
+    return cv2.morphologyEx(ink.astype(np.uint8), cv2.MORPH_OPEN, _disk(1)).astype(bool)
+
+
+def ink_darkness(rgb: np.ndarray, p: SilhouetteParams = SilhouetteParams()) -> tuple[np.ndarray, float]:
+    """(H, W, 3) uint8 → ((H, W) float darkness in [0, 1], ink threshold), robust to uneven
+    lighting and paper tint. The threshold is > 1 when the page holds no ink.
+
+    Darkness is measured against a local paper estimate (a large grey closing, i.e. the brightest
+    nearby value, then blurred), so a shadow across the page is not ink while a faint pencil line
+    on bright paper is.
+    """
+    long_side = max(rgb.shape[:2])
+    # Coloured markers are dark in at least one channel: use the per-pixel minimum channel.
+    gray = rgb.min(axis=2).astype(np.float32)
+    k = _disk(p.background_kernel * long_side / 2)
+    paper = cv2.morphologyEx(gray, cv2.MORPH_CLOSE, k)
+    paper = cv2.GaussianBlur(paper, (0, 0), p.background_kernel * long_side / 3)
+    paper = np.maximum(paper, gray)
+    darkness = 1.0 - gray / np.maximum(paper, 1.0)  # 0 on paper, → 1 on black ink
+    strong = darkness[darkness > p.min_contrast / 2]
+    if strong.size < 0.0005 * darkness.size:
+        return darkness, 2.0
+    # Otsu between faint and strong darkness, but never below the contrast floor.
+    d8 = np.clip(darkness * 255, 0, 255).astype(np.uint8)
+    otsu, _ = cv2.threshold(d8, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    thresh = max(p.min_contrast, min(otsu / 255.0 * 0.6, 0.35))
+    # A page that is dark everywhere (photo of nothing, lens cap) has no paper to compare with.
+    if np.median(gray) < 40 and np.percentile(gray, 99) < 60:
+        return darkness, 2.0
+    return darkness, float(thresh)
+
+
+def _stroke_ends(ink: np.ndarray, back: int = 12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """End points of the ink's 1-pixel skeleton and the direction each stroke was heading.
+
+    Returns (skeleton coords (N, 2) (row, col), end indices into them (E,), unit directions (E, 2)).
+    """
+    sk = skeletonize(ink)
+    coords = np.argwhere(sk)
+    if len(coords) == 0:
+        return coords, np.zeros(0, np.int64), np.zeros((0, 2))
+    index = -np.ones(sk.shape, np.int64)
+    index[tuple(coords.T)] = np.arange(len(coords))
+    padded = np.pad(index, 1, constant_values=-1)
+    offs = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if dr or dc]
+    nbrs = np.stack([padded[coords[:, 0] + 1 + dr, coords[:, 1] + 1 + dc] for dr, dc in offs], 1)
+    count = (nbrs >= 0).sum(1)
+    # A tip is one neighbour, or two neighbours touching each other (an L-shaped tip).
+    first = np.argmax(nbrs >= 0, axis=1)
+    last = 7 - np.argmax((nbrs >= 0)[:, ::-1], axis=1)
+    off = np.array(offs)
+    touching = np.abs(off[first] - off[last]).max(axis=1) <= 1
+    ends = np.nonzero((count == 1) | ((count == 2) & touching))[0]
+    dirs = np.zeros((len(ends), 2))
+    for k, e in enumerate(ends):
+        seen, frontier = {int(e)}, [int(e)]
+        for _ in range(back):
+            nxt = [int(n) for f in frontier for n in nbrs[f] if n >= 0 and int(n) not in seen]
+            if not nxt:
+                break
+            seen.update(nxt)
+            frontier = nxt
+        d = coords[e] - coords[frontier].mean(axis=0)
+        dirs[k] = d / max(np.linalg.norm(d), 1e-9)
+    return coords, ends, dirs
+
+
+def bridge_gaps(ink: np.ndarray, max_distance: float, width: int, cone_deg: float = 60.0) -> np.ndarray:
+    """Join each stroke end to the nearest other stroke end ahead of it.
+
+    "Ahead" means within ±``cone_deg`` of the direction the stroke was heading (any direction
+    when very close), at most ``max_distance`` pixels away. Open outlines (a pen lifted before the
+    shape was closed) then enclose their interior, while the free ends of stick limbs, which have
+    no partner ahead, stay free.
+    """
+    coords, ends, dirs = _stroke_ends(ink)
+    if len(ends) < 2:
+        return ink
+    P = coords[ends].astype(np.float64)
+    vec = P[None, :, :] - P[:, None, :]                      # (E, E, 2) from end i to end j
+    dist = np.linalg.norm(vec, axis=2)
+    ahead = np.einsum("ijk,ik->ij", vec, dirs) > np.cos(np.radians(cone_deg)) * dist
+    ok = (dist > 1.5) & (dist <= max_distance) & (ahead | (dist < 0.25 * max_distance))
+    out = ink.astype(np.uint8).copy()
+    for i in range(len(ends)):
+        if not ok[i].any():
+            continue
+        j = int(np.argmin(np.where(ok[i], dist[i], np.inf)))
+        (r0, c0), (r1, c1) = coords[ends[i]], coords[ends[j]]
+        cv2.line(out, (int(c0), int(r0)), (int(c1), int(r1)), 1, thickness=width)
+    return out.astype(bool)
+
+
+def fill_exterior(closed: np.ndarray) -> np.ndarray:
+    """(H, W) bool strokes → (H, W) bool everything not reachable from the border."""
+    h, w = closed.shape
+    canvas = np.zeros((h + 2, w + 2), np.uint8)
+    canvas[1:-1, 1:-1] = closed
+    flood = np.zeros((h + 4, w + 4), np.uint8)
+    cv2.floodFill(canvas, flood, (0, 0), 2)
+    return canvas[1:-1, 1:-1] != 2
+
+
+def main_component(mask: np.ndarray) -> np.ndarray:
+    """Largest 8-connected component of ``mask``, with its interior holes kept as holes."""
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return np.zeros_like(mask, bool)
+    best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    return lab == best
+
+
+def thicken_thin_parts(mask: np.ndarray, min_width: float) -> np.ndarray:
+    """Grow only the parts of ``mask`` narrower than ``min_width`` pixels to that width.
+
+    Stick arms drawn as one line become tubes; thick bodies keep their outline.
+    """
+    r = max(1.0, min_width / 2)
+    core = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, _disk(r)).astype(bool)
+    thin = mask & ~cv2.dilate(core.astype(np.uint8), _disk(1)).astype(bool)
+    if not thin.any():
+        return mask
+    grown = cv2.dilate(thin.astype(np.uint8), _disk(r)).astype(bool)
+    return mask | grown
+
+
+def smooth_mask(mask: np.ndarray, sigma: float) -> np.ndarray:
+    """Remove pixel-level jaggies from a binary mask (blur and re-threshold)."""
+    if sigma < 0.5:
+        return mask
+    blurred = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), sigma)
+    return blurred > 0.5
+
+
+def silhouette_from_rgba(image: np.ndarray, p: SilhouetteParams = SilhouetteParams()) -> np.ndarray:
+    """(H, W, 4) uint8 drawing → (H, W) bool silhouette of the main character.
+
+    A meaningful alpha channel (some transparent pixels) is the silhouette; otherwise it is
+    extracted from the strokes. Raises ``InputError("no_shape_found")`` when nothing covering
+    at least ``p.min_area`` of the image is found.
+    """
+    h, w = image.shape[:2]
+    long_side = max(h, w)
+    alpha = image[..., 3]
+    if (alpha < 128).mean() > 0.01:
+        filled = main_component(fill_exterior(alpha >= 128))
+    else:
+        darkness, thresh = ink_darkness(image[..., :3], p)
+        ink = _clean(darkness > thresh)
+        closed = cv2.morphologyEx(ink.astype(np.uint8), cv2.MORPH_CLOSE,
+                                  _disk(p.close_radius * long_side)).astype(bool)
+        closed = bridge_gaps(closed, p.bridge_distance * long_side,
+                             width=max(2, int(round(p.close_radius * long_side))))
+        filled = main_component(fill_exterior(closed))
+        filled = thicken_thin_parts(filled, p.min_thickness * long_side)
+        # The outline stroke's soft, lighter fringe (blur, antialiasing) is part of the shape.
+        near = cv2.dilate(filled.astype(np.uint8), _disk(p.outline_margin * long_side)).astype(bool)
+        paper = darkness[darkness < thresh / 2]
+        noise = 1.4826 * float(np.median(np.abs(paper - np.median(paper)))) if paper.size else 0.0
+        filled = filled | (near & (darkness > max(p.fringe * thresh, 3.0 * noise)))
+        filled = smooth_mask(filled, 0.002 * long_side)
+        filled = main_component(filled)
+    check_mask_area(filled, p.min_area)
+    return filled
+
+
+def check_mask_area(mask: np.ndarray, min_area: float = 0.01) -> None:
+    """Raise ``no_shape_found`` when the mask covers less than ``min_area`` of the image."""
+    frac = float(mask.mean()) if mask.size else 0.0
+    if frac < min_area:
+        raise InputError("no_shape_found",
+                         f"no character found: the largest shape covers {100 * frac:.2f}% of the "
+                         f"image (at least {100 * min_area:.0f}% is needed)", field="file")
+    if frac > 0.98:
+        raise InputError("no_shape_found", "the whole image is one shape: no outline to follow",
+                         field="file")
+
+
+def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two (H, W) bool masks."""
+    union = np.logical_or(a, b).sum()
+    return float(np.logical_and(a, b).sum() / union) if union else 1.0

@@ -1,0 +1,174 @@
+"""Programmatic test drawings: characters built from ellipses, capsules and polygons, drawn as pen
+outlines with gaps (open strokes), interior details, paper tint, uneven lighting and noise.
+
+Each sketch knows its true silhouette and the pixels where its limbs end, so tests can measure the
+silhouette IoU and check that every limb got an end joint, and what morphology it should be.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+H, W = 800, 1024
+
+
+@dataclass
+class Sketch:
+    name: str
+    image: np.ndarray                 # (H, W, 4) uint8 photo-like drawing
+    mask: np.ndarray                  # (H, W) bool true silhouette
+    ends: dict[str, list[tuple[float, float]]] = field(default_factory=dict)  # kind → (u, v) limb tips
+    morphology: str = "biped"
+
+
+class _Canvas:
+    def __init__(self):
+        self.mask = np.zeros((H, W), np.uint8)
+        self.details: list = []
+
+    def ellipse(self, c, axes, angle=0.0):
+        cv2.ellipse(self.mask, (int(c[0]), int(c[1])), (int(axes[0]), int(axes[1])), angle, 0, 360, 1, -1)
+
+    def capsule(self, a, b, r):
+        cv2.line(self.mask, (int(a[0]), int(a[1])), (int(b[0]), int(b[1])), 1, int(2 * r))
+        cv2.circle(self.mask, (int(a[0]), int(a[1])), int(r), 1, -1)
+        cv2.circle(self.mask, (int(b[0]), int(b[1])), int(r), 1, -1)
+
+    def polygon(self, pts):
+        cv2.fillPoly(self.mask, [np.asarray(pts, np.int32)], 1)
+
+    def detail_circle(self, c, r):
+        self.details.append(("circle", c, r))
+
+    def detail_arc(self, c, axes, a0, a1):
+        self.details.append(("arc", c, axes, a0, a1))
+
+
+def _render(cv: _Canvas, seed: int, gaps: int = 3, gap_len: int = 20, ink=(40, 40, 60)) -> tuple[np.ndarray, np.ndarray]:
+    """Outline the mask with a wobbly pen, leave gaps, add details, light it unevenly."""
+    rng = np.random.default_rng(seed)
+    mask = cv2.morphologyEx(cv.mask, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)).astype(bool)
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    strokes = np.zeros((H, W), np.uint8)
+    for k, c in enumerate(contours):
+        pts = c[:, 0, :].astype(np.float64)
+        n = len(pts)
+        if n > 40:  # a hand's slow wobble: smoothed noise around the closed outline, ~1.2 px
+            noise = rng.normal(0, 1, (n, 2))
+            kern = np.exp(-0.5 * (np.arange(-30, 31) / 10.0) ** 2)
+            wob = np.stack([np.convolve(np.tile(noise[:, d], 3), kern, "same")[n: 2 * n] for d in range(2)], 1)
+            pts = pts + 1.2 * wob / max(wob.std(), 1e-9)
+        keep = np.ones(n, bool)
+        if k == 0 and n > 200:
+            for g in rng.choice(n - gap_len, gaps, replace=False):
+                keep[g: g + gap_len] = False
+        for i in range(n):
+            if keep[i] and keep[(i + 1) % n]:
+                p, q = pts[i], pts[(i + 1) % n]
+                cv2.line(strokes, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 1, 5)
+    for d in cv.details:
+        if d[0] == "circle":
+            cv2.circle(strokes, (int(d[1][0]), int(d[1][1])), int(d[2]), 1, 4)
+        else:
+            cv2.ellipse(strokes, (int(d[1][0]), int(d[1][1])), d[2], 0, d[3], d[4], 1, 4)
+    strokes = cv2.GaussianBlur(strokes.astype(np.float32), (0, 0), 0.8)
+    paper = np.array([246, 241, 228], np.float32)
+    img = paper[None, None, :] * (1 - strokes[..., None]) + np.array(ink, np.float32) * strokes[..., None]
+    yy, xx = np.mgrid[0:H, 0:W]
+    light = 0.55 + 0.45 * (xx / W * 0.6 + (1 - yy / H) * 0.4)              # a shadow in one corner
+    light *= 1 - 0.25 * (((xx - W / 2) / W) ** 2 + ((yy - H / 2) / H) ** 2)  # vignette
+    img = img * light[..., None] + rng.normal(0, 4, img.shape)
+    rgba = np.dstack([np.clip(img, 0, 255).astype(np.uint8), np.full((H, W), 255, np.uint8)])
+    return rgba, mask
+
+
+def quadruped(seed=0) -> Sketch:
+    c = _Canvas()
+    c.ellipse((500, 380), (230, 90))
+    c.capsule((690, 330), (760, 260), 48)
+    c.ellipse((790, 235), (80, 62))
+    c.capsule((800, 190), (815, 130), 16)               # ear
+    feet = [(360, 660), (455, 660), (590, 660), (680, 660)]
+    for top, foot in zip([(360, 420), (455, 420), (590, 420), (680, 420)], feet):
+        c.capsule(top, foot, 27)
+    c.capsule((290, 350), (150, 250), 15)               # tail
+    c.detail_circle((815, 225), 9)
+    img, mask = _render(c, seed)
+    return Sketch("quadruped", img, mask, {"foot": feet, "tail": [(150, 250)]}, "quadruped")
+
+
+def bird(seed=1) -> Sketch:
+    c = _Canvas()
+    c.ellipse((512, 420), (90, 125))
+    c.ellipse((512, 255), (62, 58))
+    c.polygon([(512, 400), (440, 350), (90, 240), (110, 300), (440, 440)])     # right wing (image left)
+    c.polygon([(512, 400), (584, 350), (934, 240), (914, 300), (584, 440)])
+    c.capsule((490, 530), (478, 690), 11)
+    c.capsule((534, 530), (546, 690), 11)
+    c.polygon([(500, 265), (524, 265), (512, 300)])
+    c.detail_circle((490, 240), 8)
+    c.detail_circle((534, 240), 8)
+    img, mask = _render(c, seed)
+    return Sketch("bird", img, mask, {"foot": [(478, 690), (546, 690)], "wing": [(100, 265), (924, 265)]},
+                  "flying")
+
+
+def fish(seed=2) -> Sketch:
+    c = _Canvas()
+    c.ellipse((450, 400), (270, 125))
+    c.polygon([(690, 400), (900, 260), (870, 400), (900, 540)])
+    c.polygon([(380, 290), (470, 190), (560, 300)])      # dorsal fin
+    c.polygon([(420, 500), (470, 590), (520, 505)])      # belly fin
+    c.detail_circle((270, 370), 16)
+    c.detail_arc((330, 400), (40, 70), -60, 60)          # gill
+    img, mask = _render(c, seed)
+    return Sketch("fish", img, mask, {"tail": [(880, 400)]}, "aquatic")
+
+
+def lamp(seed=3) -> Sketch:
+    c = _Canvas()
+    c.ellipse((420, 725), (170, 32))
+    c.capsule((420, 705), (420, 430), 15)
+    c.capsule((420, 430), (600, 270), 15)
+    c.polygon([(560, 250), (660, 200), (760, 330), (650, 380)])
+    img, mask = _render(c, seed)
+    return Sketch("lamp", img, mask, {}, "non-living")
+
+
+def six_armed(seed=4) -> Sketch:
+    c = _Canvas()
+    c.ellipse((512, 400), (110, 170))
+    c.ellipse((512, 170), (72, 70))
+    hands = []
+    for y0, y1 in ((300, 200), (380, 380), (460, 560)):
+        for s in (-1, 1):
+            hand = (512 + s * 330, y1)
+            c.capsule((512 + s * 70, y0), hand, 22)
+            c.ellipse(hand, (32, 32))
+            hands.append(hand)
+    feet = [(440, 745), (584, 745)]
+    c.capsule((470, 540), feet[0], 32)
+    c.capsule((554, 540), feet[1], 32)
+    c.detail_circle((485, 160), 10)
+    c.detail_circle((540, 160), 10)
+    c.detail_arc((512, 195), (30, 15), 20, 160)
+    img, mask = _render(c, seed)
+    return Sketch("six_armed", img, mask, {"hand": hands, "foot": feet}, "biped")
+
+
+def tree(seed=5) -> Sketch:
+    c = _Canvas()
+    c.capsule((512, 770), (512, 430), 42)
+    c.polygon([(440, 775), (584, 775), (540, 700), (484, 700)])
+    tips = [(330, 230), (700, 215), (290, 430), (740, 410), (512, 150)]
+    for base, tip, r in zip([(512, 450), (512, 440), (512, 520), (512, 500), (512, 430)], tips,
+                            (26, 26, 18, 18, 22)):
+        c.capsule(base, tip, r)
+    img, mask = _render(c, seed)
+    return Sketch("tree", img, mask, {"other": tips}, "non-living")
+
+
+ALL = (quadruped, bird, fish, lamp, six_armed, tree)
