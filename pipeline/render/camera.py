@@ -115,29 +115,39 @@ def motion_bounds(vertices: torch.Tensor, include_ground: bool = True) -> torch.
     return torch.stack([lo, hi])
 
 
-def fit_distance(bounds: torch.Tensor, target: torch.Tensor, dirs: torch.Tensor, fov_y: float,
+def fit_distance(points: torch.Tensor, target: torch.Tensor, dirs: torch.Tensor, fov_y: float,
                  aspect: float = 1.0, fill: float = 0.85) -> torch.Tensor:
-    """Smallest camera distance so all 8 box corners project within ``fill`` of the half-frame.
+    """Smallest camera distance so every point projects within ``fill`` of the half-frame.
 
-    bounds: (2, 3); target: (3,); dirs: (..., 3) unit target→camera. Returns (...,) distances.
-    For a corner q (relative to the target) at lateral offset x, y and depth offset z (along the
-    viewing direction), |x|·f_x ≤ fill·(dist + z) gives dist ≥ |x|·f_x/fill − z; same for y.
+    points: (P, 3); target: (3,); dirs: (..., 3) unit target→camera. Returns (...,) distances.
+    A point q (relative to the target) at lateral offsets x, y and depth offset z (along the
+    viewing direction) needs |x|·f_x ≤ fill·(dist + z), i.e. dist ≥ |x|·f_x/fill − z; same for y.
     """
     fy = 1.0 / math.tan(fov_y / 2)
     fx = fy / aspect
-    idx = torch.tensor([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], device=bounds.device)
-    corners = torch.gather(bounds, 0, idx) - target                     # (8, 3)
     fwd = -dirs
     up = torch.tensor([0.0, 1.0, 0.0], dtype=dirs.dtype, device=dirs.device).expand_as(fwd)
     right = torch.nn.functional.normalize(torch.linalg.cross(fwd, up, dim=-1), dim=-1)
     cam_up = torch.linalg.cross(right, fwd, dim=-1)
-    q = corners.to(dirs.dtype)
-    x = torch.einsum("cd,...d->...c", q, right)
-    y = torch.einsum("cd,...d->...c", q, cam_up)
-    z = torch.einsum("cd,...d->...c", q, fwd)
-    need = torch.maximum(x.abs() * fx / fill - z, y.abs() * fy / fill - z)
-    radius = (q.norm(dim=-1).amax())
-    return torch.maximum(need.amax(-1), radius * 1.05 + 1e-3)
+    q = (points - target).to(dirs.dtype)
+    x = torch.einsum("pd,...d->...p", q, right)
+    y = torch.einsum("pd,...d->...p", q, cam_up)
+    z = torch.einsum("pd,...d->...p", q, fwd)
+    need = torch.maximum(x.abs() * fx / fill - z, y.abs() * fy / fill - z).amax(-1)
+    # Never closer than just in front of the nearest point.
+    clear = (-z).amax(-1) + 0.1 * q.norm(dim=-1).amax() + 1e-3
+    return torch.maximum(need, clear)
+
+
+def _framing_points(vertices: torch.Tensor, limit: int = 100_000) -> torch.Tensor:
+    """Up to ``limit`` vertices of the whole motion plus the box's ground corners. (P, 3)."""
+    pts = vertices.detach().reshape(-1, 3).to(torch.float64).cpu()
+    if len(pts) > limit:
+        pts = pts[torch.linspace(0, len(pts) - 1, limit).long()]
+    lo, hi = pts.amin(0), pts.amax(0)
+    ground = torch.tensor([[lo[0], 0.0, lo[2]], [lo[0], 0.0, hi[2]], [hi[0], 0.0, lo[2]], [hi[0], 0.0, hi[2]]],
+                          dtype=pts.dtype)
+    return torch.cat([pts, ground])
 
 
 def frame_cameras(vertices: torch.Tensor, view: str = "three_quarter", *, fov_y_deg: float = 35.0,
@@ -162,15 +172,38 @@ def orbit_cameras(vertices: torch.Tensor, azimuth_deg: torch.Tensor, elevation_d
     el = torch.as_tensor(elevation_deg, dtype=torch.float64)
     if az.dim() == 1:
         az, el = az[None], el[None]
-    bounds = motion_bounds(vertices).to(torch.float64).cpu()
-    target = bounds.mean(0)
+    pts = _framing_points(vertices)
     dirs = direction(az, el)                                            # (N, K, 3)
     fov = math.radians(fov_y_deg)
-    dist = fit_distance(bounds, target, dirs, fov, aspect, fill).amax()
+    target = motion_bounds(vertices).to(torch.float64).cpu().mean(0).expand_as(dirs).clone()
+    if dirs.shape[0] == 1:
+        # Fixed views: re-centre each view on its projected extent, then refit the distance.
+        for _ in range(2):
+            dist = torch.stack([fit_distance(pts, target[0, k], dirs[0, k], fov, aspect, fill)
+                                for k in range(dirs.shape[1])])[None]
+            target = _recentre(pts, target, target + dirs * dist[..., None], fov, aspect)
+    dist = torch.stack([fit_distance(pts, target[n, k], dirs[n, k], fov, aspect, fill)
+                        for n in range(dirs.shape[0]) for k in range(dirs.shape[1])]).amax()
     eye = target + dirs * dist
-    M = look_at(eye, target.expand_as(eye))
+    M = look_at(eye, target)
     dev, dt = vertices.device, vertices.dtype if vertices.dtype.is_floating_point else torch.float32
     return Cameras(M.to(dev, dt), eye.to(dev, dt), fov, aspect)
+
+
+def _recentre(points: torch.Tensor, target: torch.Tensor, eye: torch.Tensor, fov_y: float,
+              aspect: float) -> torch.Tensor:
+    """Move each (1, K) target sideways so the points' projected box is centred in the frame."""
+    fy = 1.0 / math.tan(fov_y / 2)
+    fx = fy / aspect
+    M = look_at(eye, target)                                            # (1, K, 4, 4)
+    pv = torch.einsum("nkij,pj->nkpi", M[..., :3, :3], points) + M[..., None, :3, 3]
+    depth = (-pv[..., 2]).clamp(min=1e-6)
+    nx, ny = fx * pv[..., 0] / depth, fy * pv[..., 1] / depth
+    cx = (nx.amax(-1) + nx.amin(-1)) / 2
+    cy = (ny.amax(-1) + ny.amin(-1)) / 2
+    dist = (eye - target).norm(dim=-1)
+    right, up = M[..., 0, :3], M[..., 1, :3]
+    return target + right * (cx * dist / fx)[..., None] + up * (cy * dist / fy)[..., None]
 
 
 def project(points: torch.Tensor, world_to_view: torch.Tensor, cameras: Cameras,

@@ -83,10 +83,22 @@ def vertex_normals(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     return Fn.normalize(n, dim=-1, eps=1e-12)
 
 
-def face_adjacency(faces: torch.Tensor) -> torch.Tensor:
+def weld(positions: torch.Tensor, faces: torch.Tensor, tolerance: float = 1e-6) -> torch.Tensor:
+    """Faces re-indexed so vertices at the same position share one index (UV seams and poles
+    duplicate vertices; topology should not see them). positions: (V, 3) → (F, 3)."""
+    scale = float(positions.detach().abs().max().clamp(min=1e-12)) * tolerance
+    keys = torch.round(positions.detach().double() / scale).long()
+    _, canon = torch.unique(keys, dim=0, return_inverse=True)
+    return canon[faces]
+
+
+def face_adjacency(faces: torch.Tensor, positions: torch.Tensor | None = None) -> torch.Tensor:
     """(F, 3) index of the face across edge k (EDGE_A[k]–EDGE_B[k]); −1 on open or non-manifold
-    edges (those are always treated as silhouette edges)."""
+    edges (those are always treated as silhouette edges). With ``positions`` (V, 3), coincident
+    vertices are welded first."""
     F = faces.shape[0]
+    if positions is not None:
+        faces = weld(positions, faces)
     a = faces[:, list(EDGE_A)].reshape(-1)
     b = faces[:, list(EDGE_B)].reshape(-1)
     n = int(faces.max()) + 1
@@ -117,11 +129,13 @@ def _edge_terms(p: torch.Tensor, tri: torch.Tensor):
 
 
 def _signed_distance(E, area2, length, mask=None):
-    """Pixels' signed distance to a triangle (positive inside), min over the (masked) edges."""
+    """Pixels' signed distance to a triangle (positive inside), min over the (masked) edges.
+    Zero-length edges (collapsed poles) bound nothing and are ignored."""
     d = -torch.sign(area2)[:, None] * E / length
+    keep = length > 1e-9
     if mask is not None:
-        d = torch.where(mask, d, torch.full_like(d, float("inf")))
-    return d.amin(-1)
+        keep = keep & mask
+    return torch.where(keep, d, torch.full_like(d, float("inf"))).amin(-1)
 
 
 def _shifted(face: torch.Tensor) -> torch.Tensor:
@@ -146,7 +160,7 @@ def shade_layers(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, 
     M = cameras.for_frames(T)
     screen = project(vertices, M, cameras, height, width).reshape(T * K, -1, 3)
     normals = vertex_normals(vertices, faces)
-    adjacency = face_adjacency(faces) if soft_edges else None
+    adjacency = face_adjacency(faces, vertices[0]) if soft_edges else None
     light = Fn.normalize(torch.tensor(lighting.direction, dtype=vertices.dtype, device=vertices.device), dim=0)
     per_chunk = max(1, max_pixels // (height * width))
     rgbs, alphas, face_ids = [], [], []
