@@ -177,11 +177,37 @@ def _smooth_path(points: np.ndarray, window: int = 5) -> np.ndarray:
     return sm
 
 
+def split_at_thickest(branches: list[Branch], radius: np.ndarray, min_ratio: float = 1.5) -> list[Branch]:
+    """Make the thickest skeleton point a key point when no junction is nearly as thick.
+
+    A fish or a snake has its junctions at the thin tail or fins; the body's centre is the
+    widest point of a branch, and the root belongs there.
+    """
+    if not branches:
+        return branches
+    keys = {b.start for b in branches} | {b.end for b in branches}
+    deg: dict[int, int] = {}
+    for b in branches:
+        deg[b.start] = deg.get(b.start, 0) + 1
+        deg[b.end] = deg.get(b.end, 0) + 1
+    junction_r = max((radius[k] for k in keys if deg[k] >= 3), default=0.0)
+    bi, pi = max(((i, int(np.argmax(b.radius))) for i, b in enumerate(branches)),
+                 key=lambda t: branches[t[0]].radius[t[1]])
+    b = branches[bi]
+    if b.radius[pi] < min_ratio * junction_r or pi in (0, len(b.points) - 1) or b.idx is None:
+        return branches
+    mid = int(b.idx[pi])
+    first = Branch(b.start, mid, b.points[: pi + 1], b.radius[: pi + 1], b.idx[: pi + 1])
+    second = Branch(mid, b.end, b.points[pi:], b.radius[pi:], b.idx[pi:])
+    return branches[:bi] + [first, second] + branches[bi + 1:]
+
+
 def choose_root(branches: list[Branch], radius: np.ndarray, coords: np.ndarray) -> int:
     """Key point to root the tree at: a thick junction near the middle of the tree.
 
     Score = radius × centrality, where centrality falls with the farthest path length from the
-    point (its eccentricity) relative to the tree's smallest eccentricity.
+    point (its eccentricity) relative to the tree's smallest eccentricity. Degree-2 key points
+    (made by `split_at_thickest`) count as junctions.
     """
     keys = sorted({b.start for b in branches} | {b.end for b in branches})
     if not branches:
@@ -202,7 +228,7 @@ def choose_root(branches: list[Branch], radius: np.ndarray, coords: np.ndarray) 
         return max(dist.values())
 
     ecc = {k: eccentricity(k) for k in keys}
-    junctions = [k for k in keys if len(adj[k]) >= 3] or keys
+    junctions = [k for k in keys if len(adj[k]) >= 2] or keys
     e_min = min(ecc[k] for k in junctions)
     return max(junctions, key=lambda k: radius[k] * np.exp(-2.0 * (ecc[k] - e_min) / max(e_min, 1.0)))
 

@@ -85,7 +85,7 @@ def label_by_geometry(positions: np.ndarray, parents: np.ndarray, radius: np.nda
     for i, c in enumerate(cs):
         v = vec(c)
         if (c.terminal and P[c.joints[-1], 1] - y0 < 0.08 * H
-                and v[1] < -0.45 * np.linalg.norm(v) and np.linalg.norm(v) > 0.1 * H):
+                and v[1] < -0.45 * np.linalg.norm(v) and np.linalg.norm(v) > 0.18 * H):
             kinds[i] = "leg"
     # Head: the fleshy, high end chain that is not a leg.
     cands = [i for i, c in enumerate(cs) if c.terminal and kinds[i] == "other"]

@@ -17,7 +17,8 @@ from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
 from pipeline.progress import Progress, null_progress
 from pipeline.rigging.assemble import labelled_skeleton, skin_rig
-from pipeline.rigging.curve_skeleton import build_joint_tree, choose_root, prune_spurs, skeleton_tree
+from pipeline.rigging.curve_skeleton import (build_joint_tree, choose_root, prune_spurs, skeleton_tree,
+                                             split_at_thickest)
 from pipeline.types import Mesh, Rig
 
 _VOXELS_LONG_SIDE = 72
@@ -91,9 +92,10 @@ def rig_mesh(mesh: Mesh, options: AnimateOptions, progress: Progress = null_prog
     timings["skeleton"] = time.perf_counter() - t0
     progress(0.4, "skeleton")
     size = float(np.ptp(coords, axis=0).max() + 1)
-    root = choose_root(branches, radius, coords) if branches else int(np.argmax(radius))
     if not branches:
         raise InputError("invalid_mesh", "the mesh is too small or flat to rig", field="file")
+    branches = split_at_thickest(branches, radius)
+    root = choose_root(branches, radius, coords)
     tree = build_joint_tree(branches, root, radius, size, max_joints=options.rig.max_joints)
     positions = origin + (tree.positions + 0.5) * pitch
     t1 = time.perf_counter()

@@ -30,6 +30,7 @@ class MorphologyFeatures:
     aspect: float              # horizontal extent / height of the joints
     has_head: bool
     has_tail: bool
+    leg_spread: float = 0.0    # distance between the joints the legs hang from / height
 
 
 def morphology_features(skeleton: Skeleton, radius: np.ndarray | None = None) -> MorphologyFeatures:
@@ -54,6 +55,10 @@ def morphology_features(skeleton: Skeleton, radius: np.ndarray | None = None) ->
                and np.linalg.norm(P[cs[j].joints[-1]] - tip) < 0.15 * max(H, horiz_extent)
                for j in limbs):
             pairs += 1
+    # A biped's legs hang from one pelvis; an animal in profile shows a front and a hind leg
+    # hanging from opposite ends of the body.
+    hips = np.array([P[c.base] for c, k in zip(cs, kinds) if k == "leg"]).reshape(-1, 3)
+    spread = float(np.linalg.norm(np.ptp(hips, axis=0))) / H if len(hips) >= 2 else 0.0
     kids = np.bincount(parents[1:], minlength=len(parents))
     bone = np.linalg.norm(skeleton.rest_offsets[1:], axis=1) if len(parents) > 1 else np.zeros(1)
     return MorphologyFeatures(
@@ -68,19 +73,22 @@ def morphology_features(skeleton: Skeleton, radius: np.ndarray | None = None) ->
         aspect=horiz_extent / H,
         has_head="head" in kinds,
         has_tail="tail" in kinds,
+        leg_spread=spread,
     )
 
 
 def morphology_scores(f: MorphologyFeatures) -> dict[str, float]:
     """Unnormalised evidence for each morphology from the features."""
     legs = f.ground_limbs
+    # Two legs far apart under a horizontal body: a four-legged animal drawn in profile.
+    profile = legs == 2 and f.leg_spread > 0.3 and (f.horizontal or f.aspect > 1.0)
     s = {m: 0.0 for m in MORPHOLOGIES}
     # Biped: two legs under an upright body.
-    s["biped"] = (2.5 * (legs == 2) + 1.0 * (not f.horizontal) + 0.5 * f.symmetry
+    s["biped"] = (2.5 * (legs == 2) + 1.0 * (not f.horizontal) + 0.5 * f.symmetry - 2.0 * profile
                   + 0.3 * (f.lateral_limbs >= 2) - 1.0 * (legs >= 3) - 1.5 * (f.lateral_span > 1.5))
     # Quadruped: three or more legs, or two legs under a horizontal body (a profile drawing).
     s["quadruped"] = (2.5 * (legs >= 4) + 1.8 * (legs == 3) + 1.5 * (legs == 2 and f.horizontal)
-                      + 1.0 * f.horizontal + 0.3 * f.has_tail - 1.5 * (legs <= 1))
+                      + 1.0 * f.horizontal + 0.3 * f.has_tail - 1.5 * (legs <= 1) + 1.0 * profile)
     # Flying: wide, long lateral limbs (wings) above at most two legs.
     s["flying"] = (2.5 * (f.lateral_span > 1.5) + 1.0 * (f.lateral_span > 2.2)
                    + 0.5 * (f.lateral_limbs >= 2) - 1.5 * (legs >= 3) + 0.3 * (legs == 2)

@@ -8,7 +8,7 @@ from skimage.morphology import skeletonize
 
 from pipeline.errors import InputError
 from pipeline.rigging.curve_skeleton import (JointTree, build_joint_tree, choose_root, prune_spurs,
-                                             skeleton_tree)
+                                             skeleton_tree, split_at_thickest)
 
 _SKELETON_LONG_SIDE = 384  # resolution of the medial axis; joints need no more
 
@@ -42,6 +42,7 @@ def silhouette_joint_tree(mask: np.ndarray, max_joints: int = 96) -> JointTree:
         tree = JointTree(np.array([p, p - [radius[c], 0]]), np.array([-1, 0]),
                          np.array([radius[c]] * 2), np.array([-1, 0]), np.array([False, True]))
     else:
+        branches = split_at_thickest(branches, radius)
         root = choose_root(branches, radius, coords)
         tree = build_joint_tree(branches, root, radius, size, max_joints=max_joints)
     # (row, col) of the padded small grid → (u, v) pixels of the input mask.
