@@ -1,0 +1,78 @@
+"""`sketch2motion rig INPUT -o rig.glb [--mask MASK] [--joints-json FILE] [--overlay PNG]`.
+
+Rigs a drawing (or a mesh) and writes the rigged rest pose as a GLB; optionally the joints as
+JSON (name, parent, label, side, world position and, for drawings, the pixel in the input image)
+and a picture of the skeleton over the drawing.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from pipeline.errors import InputError
+
+
+def joints_record(result) -> dict:
+    """The ``--joints-json`` document for a `pipeline.rigging.RigResult`."""
+    rig = result.rig
+    sk = rig.skeleton
+    joints = []
+    for j in range(sk.num_joints):
+        p = int(sk.parents[j])
+        entry = {
+            "index": j,
+            "name": sk.names[j],
+            "parent": sk.names[p] if p >= 0 else None,
+            "parent_index": p,
+            "label": sk.labels[j],
+            "side": sk.sides[j],
+            "position": [round(float(x), 6) for x in sk.rest_positions[j]],
+        }
+        if result.joint_pixels is not None:
+            entry["pixel"] = [round(float(x), 2) for x in result.joint_pixels[j]]
+        joints.append(entry)
+    return {"morphology": rig.morphology, "morphology_confidence": round(rig.morphology_confidence, 4),
+            "joints": joints}
+
+
+@click.command("rig")
+@click.argument("input_path", metavar="INPUT", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="rigged rest-pose GLB to write")
+@click.option("--mask", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="silhouette image (white inside) overriding the automatic one")
+@click.option("--joints-json", type=click.Path(dir_okay=False, path_type=Path),
+              help="write joints, labels and morphology as JSON")
+@click.option("--overlay", type=click.Path(dir_okay=False, path_type=Path),
+              help="write a PNG of the skeleton drawn over the drawing")
+@click.option("--options", "options_json", default=None, help="AnimateOptions as JSON")
+def command(input_path: Path, output: Path, mask: Path | None, joints_json: Path | None,
+            overlay: Path | None, options_json: str | None) -> None:
+    """Rig INPUT (a drawing or a mesh) and write the rigged rest pose as a GLB."""
+    from PIL import Image  # noqa: PLC0415
+
+    from pipeline.config import AnimateOptions  # noqa: PLC0415
+    from pipeline.io.gltf_export import export_glb  # noqa: PLC0415
+    from pipeline.rigging import rig_from_upload, skeleton_overlay  # noqa: PLC0415
+
+    try:
+        options = AnimateOptions.parse(options_json)
+        result = rig_from_upload(input_path, options, mask_path=mask)
+    except InputError as exc:
+        click.echo(f"error [{exc.code}]: {exc.message}", err=True)
+        sys.exit(2)
+    export_glb(result.rig, output)
+    if joints_json is not None:
+        joints_json.parent.mkdir(parents=True, exist_ok=True)
+        joints_json.write_text(json.dumps(joints_record(result), indent=1))
+    if overlay is not None:
+        overlay.parent.mkdir(parents=True, exist_ok=True)
+        Image.fromarray(skeleton_overlay(result)).save(overlay)
+    rig = result.rig
+    steps = ", ".join(f"{k} {v:.2f}s" for k, v in result.timings.items())
+    click.echo(f"{output}: {rig.skeleton.num_joints} joints, {len(rig.mesh.faces)} faces, "
+               f"{rig.morphology} ({rig.morphology_confidence:.2f}); {steps}")
