@@ -7,7 +7,7 @@ settings; ``celery -A worker.celery_app:app worker`` and `sketch2motion worker` 
 from __future__ import annotations
 
 from celery import Celery
-from celery.signals import worker_process_init
+from celery.signals import worker_init, worker_process_init
 
 from worker.settings import STAGE_NAMES, Settings, get_settings
 
@@ -70,6 +70,16 @@ def reconfigure(settings: Settings) -> None:
         pool.force_close_all()
         app._pool = None
     app.amqp._producer_pool = None
+
+
+@worker_init.connect
+def _preload_pipeline(**_) -> None:
+    # Import the stage code (and torch) once in the main process, so every pool child forks
+    # with it loaded instead of paying seconds of imports on its first task.
+    import importlib
+
+    importlib.import_module(get_settings().stages_module)
+    import torch  # noqa: F401
 
 
 @worker_process_init.connect
