@@ -1,0 +1,87 @@
+"""Inflation: closed manifold meshes, analytic height profiles, holes, face budget, UVs."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import trimesh
+
+from pipeline.shape.inflate import inflate
+
+
+def _disk(r=150, size=400):
+    m = np.zeros((size, size), np.uint8)
+    cv2.circle(m, (size // 2, size // 2), r, 1, -1)
+    return m.astype(bool)
+
+
+def _world(im):
+    return trimesh.Trimesh(im.vertices * [1, -1, 1], im.faces, process=False)
+
+
+def _check_closed(im):
+    tm = _world(im)
+    assert tm.is_watertight
+    assert tm.is_winding_consistent
+    assert tm.volume > 0                      # outward orientation
+    assert tm.area_faces.min() > 1e-6          # no degenerate faces
+    return tm
+
+
+def test_disk_is_closed_and_has_the_analytic_height():
+    im = inflate(_disk(150), face_budget=4000)
+    tm = _check_closed(im)
+    # −Δf = 1 on a disk of radius R: f(0) = R²/4, so h(0) = √(2 f(0)) = R/√2.
+    centre = np.argmin(np.linalg.norm(im.vertices[:, :2] - 200, axis=1))
+    assert im.half_depth[centre] == pytest.approx(150 / np.sqrt(2), rel=0.04)
+    # Thickness grows with local width: half as wide → half as deep.
+    small = inflate(_disk(75), face_budget=4000)
+    assert small.half_depth.max() == pytest.approx(im.half_depth.max() / 2, rel=0.05)
+    # Volume 2∫h dA = 4πR³ / (3√2): a sphere flattened by 1/√2.
+    assert tm.volume == pytest.approx(4 * np.pi * 150 ** 3 / (3 * np.sqrt(2)), rel=0.04)
+
+
+def test_long_strip_has_a_round_cross_section():
+    m = np.zeros((200, 900), bool)
+    m[60:140, 50:850] = True                  # half-width a = 40
+    im = inflate(m, face_budget=6000)
+    _check_closed(im)
+    # The outline runs through the centres of the edge pixels: rows 60 and 139.
+    a, centre = 39.5, 99.5
+    y = im.vertices[:, 1] - centre
+    mid = (np.abs(im.vertices[:, 0] - 450) < 40) & (np.abs(y) < 0.8 * a)
+    # On a strip −Δf = 1 gives f = (a² − y²)/2 and h = √(a² − y²): a circle of radius a.
+    expect = np.sqrt(a ** 2 - y[mid] ** 2)
+    assert np.abs(im.half_depth[mid] - expect).max() < 0.05 * a
+
+
+def test_holes_stay_holes():
+    m = _disk(150)
+    cv2.circle(m.view(np.uint8), (200, 200), 50, 0, -1)
+    im = inflate(m, face_budget=4000)
+    tm = _check_closed(im)
+    assert tm.euler_number == 0                # a torus: genus 1
+    # Nothing is inside the hole.
+    assert (np.linalg.norm(im.vertices[:, :2] - 200, axis=1) < 48).sum() == 0
+
+
+@pytest.mark.parametrize("budget", [1500, 8000])
+def test_face_budget_is_respected(budget):
+    im = inflate(_disk(180), face_budget=budget)
+    assert 0.75 * budget <= len(im.faces) <= 1.1 * budget
+
+
+def test_front_and_back_share_the_drawing_as_texture():
+    im = inflate(_disk(150), face_budget=3000)
+    u, v = im.vertices[:, 0], im.vertices[:, 1]
+    np.testing.assert_allclose(im.uv[:, 0], (u + 0.5) / 400, atol=1e-5)
+    np.testing.assert_allclose(im.uv[:, 1], (v + 0.5) / 400, atol=1e-5)
+    front, back = im.front & (im.vertices[:, 2] > 0), ~im.front
+    assert back.sum() == front.sum()           # every inner front vertex has a mirrored twin
+    assert (im.vertices[back, 2] < 0).all()
+    # A back vertex sits behind its twin and samples the same texel: the drawing seen mirrored.
+    twin = {tuple(np.round(p, 6)): i for i, p in enumerate(im.vertices[front][:, :2])}
+    fu = im.uv[front]
+    for p, uv in zip(im.vertices[back][:25, :2], im.uv[back][:25]):
+        np.testing.assert_allclose(uv, fu[twin[tuple(np.round(p, 6))]])

@@ -1,0 +1,119 @@
+"""Silhouettes: real photos against hand-made masks, programmatic open-stroke sketches, bad inputs."""
+
+from __future__ import annotations
+
+import struct
+import zlib
+
+import cv2
+import numpy as np
+import pytest
+from PIL import Image
+
+from pipeline.errors import InputError
+from pipeline.shape.image_io import load_image, load_mask, resize_long_side
+from pipeline.shape.silhouette import bridge_gaps, mask_iou, silhouette_from_rgba
+from tests.pipeline.rigging import sketches
+from tests.pipeline.rigging.conftest import DRAWINGS, REAL
+
+
+@pytest.mark.parametrize("name", REAL)
+def test_real_drawing_silhouette_matches_hand_mask(name):
+    if not DRAWINGS.is_dir():
+        pytest.skip("example drawings are not available")
+    image = load_image(DRAWINGS / name / "texture.png")
+    work, _ = resize_long_side(image, 1024)
+    ours = silhouette_from_rgba(work)
+    truth = load_mask(DRAWINGS / name / "mask.png", work.shape[:2])
+    assert mask_iou(ours, truth) >= 0.90
+
+
+@pytest.mark.parametrize("make", sketches.ALL, ids=lambda f: f.__name__)
+def test_open_stroke_sketch_under_uneven_light(make):
+    sk = make()
+    ours = silhouette_from_rgba(sk.image)
+    # The true shape includes the pen stroke drawn on its outline (5 px wide).
+    truth = cv2.dilate(sk.mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    assert mask_iou(ours, truth) >= 0.88
+
+
+def test_bridging_closes_a_gap_in_an_outline():
+    ink = np.zeros((200, 200), np.uint8)
+    cv2.ellipse(ink, (100, 100), (60, 60), 0, 20, 360, 1, 3)  # a circle with a 20° (≈21 px) gap
+    closed = bridge_gaps(ink.astype(bool), max_distance=30, width=3)
+    canvas = np.pad(closed, 1).astype(np.uint8)
+    cv2.floodFill(canvas, None, (0, 0), 2)
+    inside = (canvas[1:-1, 1:-1] == 0).sum()
+    assert inside == pytest.approx(np.pi * 58 ** 2, rel=0.08)
+
+
+def test_alpha_channel_is_the_silhouette():
+    rgba = np.zeros((300, 400, 4), np.uint8)
+    rgba[..., :3] = 200                              # flat colour: no strokes at all
+    alpha = np.zeros((300, 400), np.uint8)
+    cv2.circle(alpha, (200, 150), 90, 255, -1)
+    rgba[..., 3] = alpha
+    got = silhouette_from_rgba(rgba)
+    assert mask_iou(got, rgba[..., 3] > 127) > 0.99
+
+
+def _page(value=235, noise=0.0, seed=0):
+    rng = np.random.default_rng(seed)
+    img = np.full((400, 500, 3), value, np.float32) + rng.normal(0, noise, (400, 500, 3))
+    return np.dstack([np.clip(img, 0, 255).astype(np.uint8), np.full((400, 500), 255, np.uint8)])
+
+
+@pytest.mark.parametrize("case", ["blank", "noise", "dark", "tiny"])
+def test_nothing_to_find_is_no_shape_found(case):
+    if case == "blank":
+        img = _page()
+    elif case == "noise":
+        img = _page(noise=6.0)
+    elif case == "dark":
+        img = _page(value=8, noise=3.0)
+    else:
+        img = _page()
+        cv2.circle(img, (250, 200), 12, (20, 20, 20, 255), 2)  # ≈0.2% of the page
+    with pytest.raises(InputError) as err:
+        silhouette_from_rgba(img)
+    assert err.value.code == "no_shape_found"
+
+
+def _png_header_only(width: int, height: int) -> bytes:
+    """A tiny PNG claiming a huge canvas (a decompression bomb)."""
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\0" * 64)) + chunk(b"IEND", b"")
+
+
+def test_huge_or_bomb_image_is_too_large(tmp_path):
+    bomb = tmp_path / "bomb.png"
+    bomb.write_bytes(_png_header_only(60000, 60000))
+    with pytest.raises(InputError) as err:
+        load_image(bomb)
+    assert err.value.code == "image_too_large"
+    ok = tmp_path / "ok.png"
+    Image.fromarray(np.zeros((100, 120, 3), np.uint8)).save(ok)
+    with pytest.raises(InputError) as err:
+        load_image(ok, max_pixels=100 * 119)
+    assert err.value.code == "image_too_large"
+    assert load_image(ok, max_pixels=100 * 120).shape == (100, 120, 4)
+
+
+def test_bytes_that_are_not_an_image(tmp_path):
+    bad = tmp_path / "drawing.png"
+    bad.write_bytes(b"this is not a picture at all" * 10)
+    with pytest.raises(InputError) as err:
+        load_image(bad)
+    assert err.value.code == "unsupported_format"
+
+
+def test_uploaded_mask_is_resized_and_read_white_inside(tmp_path):
+    m = np.zeros((50, 80), np.uint8)
+    m[10:40, 20:60] = 255
+    path = tmp_path / "mask.png"
+    Image.fromarray(m).save(path)
+    got = load_mask(path, (100, 160))
+    assert got.shape == (100, 160)
+    assert got.sum() == 60 * 80
