@@ -218,11 +218,19 @@ def gait(body: Body, spec: ActionSpec, frames: int, fps: int, name: str) -> Desi
 
 
 def _apply_direction(b: _Builder, spec: ActionSpec) -> None:
+    """Turn the heading for left / right / circle. The body turns while at most one foot is
+    planted (a single foot can pivot; two planted feet would be dragged round)."""
     total = {"left": np.pi / 2, "right": -np.pi / 2, "circle": 2 * np.pi}.get(spec.direction, 0.0)
-    if total:
-        b.turn(total)
-        b.notes.append(f"turning {spec.direction}: heading changes by {np.degrees(total):.0f}°; "
-                       "the clip does not loop in place")
+    if not total:
+        return
+    step_planted = (b.planted[1:] & b.planted[:-1]).sum(1) if b.planted.shape[1] else np.zeros(b.T - 1)
+    rate = np.where(step_planted <= 1, 1.0, 0.02)
+    if b.planted.shape[1] > 2 or not (step_planted <= 1).any():
+        rate = np.ones(b.T - 1)     # on all fours some feet always pivot; turn evenly
+    rate = np.convolve(np.pad(rate, 2, mode="wrap"), np.ones(5) / 5, mode="valid")  # ease in and out
+    b.heading = total * np.concatenate([[0.0], np.cumsum(rate)]) / rate.sum()
+    b.notes.append(f"turning {spec.direction}: heading changes by {np.degrees(total):.0f}°; "
+                   "the clip does not loop in place")
 
 
 # ----------------------------------------------------------------------------- poses
@@ -320,8 +328,8 @@ def jump(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
     b = _Builder(body, spec, frames, fps)
     a = spec.intensity
     keys = [0.0, 0.2, 0.34, 0.5, 0.64, 0.76, 1.0]
-    poses = [pose(body), crouch(body, 0.75 * a), extend(body, 0.8 * a), tuck(body, 0.7 * a),
-             extend(body, 0.25 * a), crouch(body, 0.6 * a), pose(body)]
+    poses = [pose(body), crouch(body, min(1.0 * a, 1.25)), extend(body, 0.8 * a), tuck(body, 0.7 * a),
+             extend(body, 0.25 * a), crouch(body, min(0.8 * a, 1.25)), pose(body)]
     b.rot += keyed(keys, poses, b.s, periodic=False)
     flying = _airborne(b, b.s, 0.36, 0.64, 0.3 * body.height * min(a, 1.6))
     for j in body.contact_joints:
@@ -373,7 +381,7 @@ def fly(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
     b.add(body.neck, X, -0.1)
     for tail in body.limbs_of("tail"):
         b.add(tail.joints, X, 0.1 * np.sin(2 * np.pi * u - 1.0))
-    b.air += 0.06 * body.height * raised(b.s) + 0.02 * body.height * raised(u)
+    b.air += 0.25 * body.height * raised(b.s) + 0.02 * body.height * raised(u)   # rise and return: loops
     b.planted[:] = False
     b.travel(1.2 if spec.direction != "backward" else -1.2)
     _apply_direction(b, spec)

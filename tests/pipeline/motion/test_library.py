@@ -1,0 +1,212 @@
+"""The checks of the issue, with values, on the synthetic rigs of every morphology."""
+
+import numpy as np
+import pytest
+
+from pipeline.config import AnimateOptions
+from pipeline.kinematics import pose_numpy
+from pipeline.motion import init_motion
+from pipeline.motion.body import analyse_body
+from pipeline.motion.checks import antiphase_error, evaluate_init, seam_error
+from pipeline.motion.library import gait_wave, swing_bump
+from pipeline.motion.prompt import ACTIONS
+from pipeline.synthetic import make_rig
+
+KINDS = ("biped", "quadruped", "flying", "aquatic", "non-living", "many-limbed")
+
+
+@pytest.fixture(scope="module")
+def rigs():
+    return {k: make_rig(k) for k in KINDS}
+
+
+def _init(rig, action, **opts):
+    return init_motion(rig, action, AnimateOptions(action=action, **opts))
+
+
+@pytest.mark.parametrize("kind", ["biped", "quadruped"])
+@pytest.mark.parametrize("action", ["walk", "run"])
+def test_gait_checks(rigs, kind, action):
+    rig = rigs[kind]
+    init = _init(rig, action)
+    r = evaluate_init(rig, init)
+    assert init.action.action == action and init.cyclic
+    assert r["antiphase"] <= 0.10                 # left/right legs half a cycle apart
+    assert r["skate"] < 0.02                      # planted feet: < 2 % of leg length per frame
+    assert r["rom"] <= 1.0
+    assert r["ground0"] <= 0.01                   # lowest vertex of frame 0 on y = 0
+    assert r["seam"] <= 1e-3                      # pose and velocity loop
+    assert r["travel"] > 0.3                      # it goes somewhere, forwards
+    m = init.motion_params()
+    assert m.root[-1, 2] > m.root[0, 2] + 0.3
+
+
+def test_quadruped_gait_patterns(rigs):
+    """Walk = lateral sequence (LH, LF, RH, RF a quarter cycle apart), run = trot (diagonals)."""
+    rig = rigs["quadruped"]
+    body = analyse_body(rig)
+    legs = {(l.side, l.front): l.joints[0] for l in body.legs}
+    for action, expected in (("walk", {("left", True): 0.25, ("right", False): 0.5, ("right", True): 0.75}),
+                             ("run", {("left", True): 0.5, ("right", False): 0.5, ("right", True): 0.0})):
+        init = _init(rig, action)
+        rot = init.motion_params().rot[:, :, 0]
+        ref = rot[:, legs[("left", False)]]
+        n = 2 if action == "walk" else 3            # whole cycles in 48 frames at 24 fps
+        period = 47 / n
+        for key, frac in expected.items():
+            sig = rot[:, legs[key]]
+            a, b = ref[:-1] - ref[:-1].mean(), sig[:-1] - sig[:-1].mean()
+            lag = int(np.argmax([np.dot(a, np.roll(b, -k)) for k in range(47)])) % period
+            # the lag of the other leg behind the left hind leg, as a fraction of the cycle
+            got = (-lag / period) % 1.0
+            assert min(abs(got - frac), 1 - abs(got - frac)) < 0.06, (action, key, got)
+
+
+def test_arms_swing_against_legs(rigs):
+    rig = rigs["biped"]
+    names = rig.skeleton.names
+    rot = _init(rig, "walk").motion_params().rot
+    hip, shoulder = rot[:, names.index("left_hip"), 0], rot[:, names.index("left_shoulder"), 0]
+    assert np.corrcoef(hip, shoulder)[0, 1] < -0.8
+    pelvis, chest = rot[:, 0, 1], rot[:, names.index("chest"), 1]
+    assert np.corrcoef(pelvis, chest)[0, 1] < -0.9      # pelvis–spine counter-rotation
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_every_action_on_every_body(rigs, kind):
+    rig = rigs[kind]
+    for action in ACTIONS:
+        init = _init(rig, action)
+        r = evaluate_init(rig, init)
+        assert r["rom"] <= 1.0, (action, r)
+        assert r["ground0"] <= 0.01, (action, r)
+        assert r["penetration"] <= 0.03, (action, r)
+        if init.cyclic:
+            assert r["seam"] <= 1e-3, (action, r)
+        if init.action.action in ("walk", "run", "crawl", "hop", "idle", "dance", "wave", "nod", "kick", "punch"):
+            assert r["skate"] < 0.025, (action, r)
+        rot = init.motion_params().rot
+        assert np.abs(np.diff(rot, axis=0)).max() < 0.6, action   # no jumps between frames
+        assert np.abs(rot).max() > 0.02, action                   # it moves
+
+
+def test_feasibility_notes(rigs):
+    fish = _init(rigs["aquatic"], "walk")
+    assert fish.action.action == "swim" and fish.requested_action == "walk"
+    assert any("swim" in n for n in fish.notes)
+    lamp = _init(rigs["non-living"], "wave")
+    assert lamp.action.action == "sway" and any("sway" in n for n in lamp.notes)
+    dog = _init(rigs["quadruped"], "wave")          # a dog waves a front paw
+    body = analyse_body(rigs["quadruped"])
+    paw = [l for l in body.legs if l.front and l.sign < 0][0]
+    rot = dog.motion_params().rot
+    assert rot[:, paw.joints[0], 0].mean() < -0.8    # raised forwards
+    col = dog.contacts.foot_joints.index(paw.end)
+    assert not dog.contacts.planted[:, col].any() and dog.contacts.planted[:, [c for c in range(4) if c != col]].all()
+    bird_walk, bird_fly = _init(rigs["flying"], "walk"), _init(rigs["flying"], "fly")
+    assert bird_walk.action.action == "walk" and bird_fly.action.action == "fly"
+    bird_body = analyse_body(rigs["flying"])
+    wing = bird_body.limbs_of("wing")[0].joints[0]
+    assert np.ptp(bird_fly.motion_params().rot[:, wing, 2]) > 1.0     # flaps
+    assert np.ptp(bird_walk.motion_params().rot[:, wing, 2]) < 0.05   # folded while walking
+
+
+def test_root_travel_scales_with_the_body():
+    """Travel is derived from the feet, so a character twice as tall strides twice as far."""
+    small, big = make_rig("biped", height=1.0), make_rig("biped", height=2.0)
+    a, b = evaluate_init(small, _init(small, "walk")), evaluate_init(big, _init(big, "walk"))
+    assert b["travel"] == pytest.approx(2 * a["travel"], rel=0.03)
+    assert b["skate"] < 0.02
+
+
+def test_speed_and_intensity_scale_frequency_and_amplitude(rigs):
+    rig = rigs["biped"]
+    hip = rig.skeleton.names.index("left_hip")
+    base = _init(rig, "walk").motion_params().rot[:, hip, 0]
+    fast = init_motion(rig, "walk quickly", AnimateOptions(action="walk")).motion_params().rot[:, hip, 0]
+    big = init_motion(rig, "walk energetically", AnimateOptions(action="walk")).motion_params().rot[:, hip, 0]
+    cycles = lambda x: int(np.argmax(np.abs(np.fft.rfft(x[:-1] - x[:-1].mean()))[1:]) + 1)  # noqa: E731
+    assert (cycles(base), cycles(fast)) == (2, 3)
+    assert np.ptp(big) == pytest.approx(1.3 * np.ptp(base), rel=0.1)
+
+
+def test_backwards_and_turning(rigs):
+    rig = rigs["biped"]
+    back = init_motion(rig, "walk backwards", AnimateOptions()).motion_params()
+    assert back.root[-1, 2] < back.root[0, 2] - 0.3
+    circle = init_motion(rig, "walking in a circle", AnimateOptions())
+    m = circle.motion_params()
+    assert not circle.cyclic
+    assert m.rot[-1, 0, 1] - m.rot[0, 0, 1] == pytest.approx(2 * np.pi, abs=0.05)
+    assert np.linalg.norm(m.root[-1, [0, 2]] - m.root[0, [0, 2]]) < 0.5 * np.ptp(m.root[:, 2])
+    # a full turn in two seconds drags the feet a little (the contact loss refines it)
+    assert evaluate_init(rig, circle)["skate"] < 0.05
+    turn = init_motion(rig, "walking and turning left", AnimateOptions())
+    assert turn.motion_params().rot[-1, 0, 1] == pytest.approx(np.pi / 2, abs=0.1)   # ± pelvis sway
+    assert evaluate_init(rig, turn)["skate"] < 0.02
+
+
+def test_transient_actions_have_phases(rigs):
+    rig = rigs["biped"]
+    m = _init(rig, "jump").motion_params()
+    y = m.root[:, 1]
+    t_min, t_max = int(np.argmin(y[:24])), int(np.argmax(y))
+    assert y[t_min] < -0.02 and t_min < t_max          # anticipation crouch, then take-off
+    assert y[t_max] > 0.2                              # a real jump (0.3 × height at intensity 1)
+    assert y[-1] == pytest.approx(0.0, abs=0.01)       # recovered
+    names = rig.skeleton.names
+    kick = _init(rig, "kick")
+    hip = kick.motion_params().rot[:, names.index("right_hip"), 0]
+    assert hip.max() > 0.3 and hip.min() < -1.0 and np.argmax(hip) < np.argmin(hip)   # wind-up, strike
+    col = kick.contacts.foot_joints.index(names.index("right_foot"))
+    assert kick.contacts.planted[:, 1 - col].all() and not kick.contacts.planted[24, col]
+
+
+def test_rest_pose_ablation(rigs):
+    rig = rigs["quadruped"]
+    init = init_motion(rig, "a dog running", AnimateOptions(no_motion_init=True, frames=30, fps=30))
+    rot, root = init.nurbs.evaluate(30)
+    assert rot.shape == (30, rig.skeleton.num_joints, 3) and float(rot.abs().max()) == 0.0
+    assert float(root.abs().max()) == 0.0
+    verts, _ = pose_numpy(rig, rot.numpy(), root.numpy(), np.zeros(rot.shape))
+    assert abs(verts[0, :, 1].min()) < 1e-6
+    assert init.action.action == "run" and any("rest pose" in n for n in init.notes)
+
+
+@pytest.mark.parametrize("frames,fps", [(8, 24), (30, 30), (120, 60)])
+def test_frames_and_fps(rigs, frames, fps):
+    init = init_motion(rigs["biped"], "a man walking", AnimateOptions(frames=frames, fps=fps))
+    m = init.motion_params()
+    assert m.rot.shape[0] == frames and init.fps == fps and init.contacts.planted.shape[0] == frames
+    assert seam_error(m.rot) <= 1e-3
+    assert init.nurbs.num_ctrl <= frames
+
+
+def test_contact_weights(rigs):
+    rig = rigs["biped"]
+    init = _init(rig, "walk")
+    W = init.nurbs.rot_weights.numpy()
+    names = rig.skeleton.names
+    knee = names.index("left_knee")
+    assert set(np.unique(W[knee])) == {1.0, 5.0}          # w ≫ 1 in contact, 1 in swing
+    assert np.all(W[names.index("spine")] == 2.0)          # moderate on the torso
+    assert np.all(W[names.index("left_elbow")] == 1.0)
+
+
+def test_antiphase_error_on_known_signals():
+    t = np.arange(49)
+    a = np.sin(2 * np.pi * 2 * t / 48)
+    assert antiphase_error(a, -a, 2) == pytest.approx(0.0, abs=1e-9)
+    assert antiphase_error(a, a, 2) == pytest.approx(1.0)
+
+
+def test_waveforms():
+    u = np.linspace(0, 2, 801)
+    g = gait_wave(u, 0.6)
+    stance = np.mod(u, 1) < 0.6
+    du = u[1] - u[0]
+    v = np.gradient(g, du)
+    assert np.allclose(v[(np.mod(u, 1) > 0.02) & (np.mod(u, 1) < 0.58)], -2 / 0.6, atol=1e-6)
+    assert np.abs(np.diff(v)).max() < 0.5          # C¹: no velocity jumps at the junctions
+    b = swing_bump(u, 0.6)
+    assert np.all(b[stance] == 0) and b.max() == pytest.approx(1.0, abs=1e-3)
