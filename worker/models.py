@@ -92,7 +92,8 @@ class Job(Base):
     )
 
     id: Mapped[uuid.UUID] = mapped_column(Uuid, primary_key=True, default=uuid.uuid4)
-    owner_id: Mapped[uuid.UUID | None] = mapped_column(Uuid, ForeignKey("api_keys.id", ondelete="SET NULL", name="fk_jobs_owner_id_api_keys"))
+    owner_id: Mapped[uuid.UUID | None] = mapped_column(
+        Uuid, ForeignKey("api_keys.id", ondelete="SET NULL", name="fk_jobs_owner_id_api_keys"))
     idempotency_key: Mapped[str | None] = mapped_column(String(200))
     request_checksum: Mapped[str | None] = mapped_column(String(64))
 
@@ -142,8 +143,8 @@ class Job(Base):
 class Artifact(Base):
     __tablename__ = "artifacts"
 
-    job_id: Mapped[uuid.UUID] = mapped_column(Uuid, ForeignKey("jobs.id", ondelete="CASCADE", name="fk_artifacts_job_id_jobs"),
-                                              primary_key=True)
+    job_id: Mapped[uuid.UUID] = mapped_column(
+        Uuid, ForeignKey("jobs.id", ondelete="CASCADE", name="fk_artifacts_job_id_jobs"), primary_key=True)
     name: Mapped[str] = mapped_column(String(64), primary_key=True)
     stage: Mapped[str | None] = mapped_column(String(16))   # None for uploads
     size: Mapped[int] = mapped_column(BigInteger, nullable=False)
@@ -159,8 +160,8 @@ class StageRun(Base):
     __table_args__ = (Index("ix_stage_runs_job", "job_id", "id"),)
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
-    job_id: Mapped[uuid.UUID] = mapped_column(Uuid, ForeignKey("jobs.id", ondelete="CASCADE", name="fk_stage_runs_job_id_jobs"),
-                                              nullable=False)
+    job_id: Mapped[uuid.UUID] = mapped_column(
+        Uuid, ForeignKey("jobs.id", ondelete="CASCADE", name="fk_stage_runs_job_id_jobs"), nullable=False)
     stage: Mapped[str] = mapped_column(String(16), nullable=False)
     attempt: Mapped[int] = mapped_column(Integer, nullable=False)
     worker_host: Mapped[str] = mapped_column(String(200), nullable=False, default="")

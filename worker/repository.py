@@ -355,7 +355,8 @@ def start_stage(session: Session, *, job_id: uuid.UUID | str, stage: str, worker
     return run
 
 
-def finish_stage(session: Session, *, run_id: int, outcome: StageOutcome, error_code: str | None = None) -> None:
+def finish_stage(session: Session, *, run_id: int, outcome: StageOutcome,
+                 error_code: str | None = None) -> None:
     session.execute(update(StageRun).where(StageRun.id == run_id).values(
         outcome=outcome.value, error_code=error_code, finished_at=utcnow()))
 
@@ -442,7 +443,8 @@ def existing_job_ids(session: Session, *, job_ids: Iterable[str]) -> set[str]:
     ids = [_uuid(j) for j in job_ids]
     found: set[str] = set()
     for start in range(0, len(ids), 500):
-        found.update(str(j) for j in session.scalars(select(Job.id).where(Job.id.in_(ids[start:start + 500]))))
+        chunk = ids[start:start + 500]
+        found.update(str(j) for j in session.scalars(select(Job.id).where(Job.id.in_(chunk))))
     return found
 
 

@@ -36,7 +36,8 @@ class Settings(BaseSettings):
     stage_time_limits: dict[str, float] = Field(
         default_factory=lambda: {"init": 600.0, "optimize": 3600.0, "secondary": 900.0, "render": 1200.0})
     soft_limit_fraction: float = Field(0.9, gt=0.0, le=1.0)
-    max_stage_attempts: int = Field(3, ge=1, description="a stage that kills its worker this often fails the job")
+    max_stage_attempts: int = Field(3, ge=1,
+                                    description="a stage that kills its worker this often fails the job")
     transient_retries: int = Field(5, ge=0)
 
     # A running stage holds a lease on its job row, renewed by a heartbeat; a duplicate delivery
