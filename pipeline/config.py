@@ -42,7 +42,7 @@ class LossWeights(_Options):
     ground: float = Field(100.0, ge=0)
     contact: float = Field(50.0, ge=0)
     offset: float = Field(10.0, ge=0)
-    offset_temporal: float = Field(1.0, ge=0, description="λ_δ inside L_offset")
+    offset_temporal: float = Field(30.0, ge=0, description="λ_δ inside L_offset (dense δ jitters without it)")
     prior: float = Field(1.0, ge=0, description="stay close to the procedural initial motion")
     mosds: float = Field(1.0, ge=0)
 

@@ -9,7 +9,7 @@ from pipeline.config import AnimateOptions
 from pipeline.guidance.registry import make_guidance
 from pipeline.optimize import _build_problem, _ClipRenderer, optimize_motion
 from pipeline.synthetic import make_rig
-from tests.pipeline.physics.walk_fixture import artefact_walk
+from tests.pipeline.physics.motions import walk
 
 
 def tiny_setup(model_dir):
@@ -20,7 +20,7 @@ def tiny_setup(model_dir):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         guidance = make_guidance("mosds", options.guidance, model_dir=model_dir, device="cpu")
-    return rig, artefact_walk(rig, frames=12, num_ctrl=6, wobble=0.0), options, guidance
+    return rig, walk(rig, frames=12, num_ctrl=6, wobble=0.0), options, guidance
 
 
 def test_gradient_reaches_the_rotation_control_points(tiny_t2v_dir):

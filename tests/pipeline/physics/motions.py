@@ -1,6 +1,7 @@
-"""A hand-made walk on the synthetic biped with deliberate artefacts, as a `MotionInit`.
+"""Hand-made initial motions with deliberate artefacts, as `MotionInit`s (for optimizer tests
+that must not depend on the procedural library).
 
-Legs swing in anti-phase, knees bend in swing; the root travels forward at a speed that does not
+`walk`: legs swing in anti-phase, knees bend in swing; the root travels forward at a speed that does not
 match the stride (so planted feet skate), sits a little too low (so feet penetrate the ground), and
 the curves carry a small high-frequency wobble (jitter). The NURBS has one control point per two
 frames so that the wobble survives the projection.
@@ -15,7 +16,7 @@ from pipeline.motion.types import ActionSpec, ContactSchedule, MotionInit, Nurbs
 from pipeline.types import Rig
 
 
-def artefact_walk(rig: Rig, frames: int = 48, cycles: int = 2, sink: float = 0.03, skate: float = 0.6,
+def walk(rig: Rig, frames: int = 48, cycles: int = 2, sink: float = 0.03, skate: float = 0.6,
                   wobble: float = 0.03, num_ctrl: int = 24, seed: int = 0) -> MotionInit:
     sk = rig.skeleton
     J = sk.num_joints
@@ -49,3 +50,28 @@ def artefact_walk(rig: Rig, frames: int = 48, cycles: int = 2, sink: float = 0.0
     nurbs = NurbsMotion(rot_ctrl, w_rot, root_ctrl, w_root, knots)
     contacts = ContactSchedule(feet, np.stack(planted, 1))
     return MotionInit(ActionSpec("walk"), nurbs, contacts, cyclic=True, frames=frames, morphology=rig.morphology)
+
+
+def jump(rig: Rig, frames: int = 48, apex: float = 0.3, sink: float = 0.02, num_ctrl: int = 16) -> MotionInit:
+    """A vertical jump: crouch, flight (frames 18–30, root up to ``apex`` heights), landing.
+    The crouch sinks the feet ``sink`` heights below the floor."""
+    sk = rig.skeleton
+    J, H = sk.num_joints, rig.mesh.height
+    t = np.arange(frames)
+    flight = (t >= 18) & (t <= 30)
+    root = np.zeros((frames, 3))
+    root[:, 1] = np.where(flight, apex * H * np.sin(np.pi * (t - 18) / 12), 0.0)
+    crouch = np.exp(-0.5 * ((t - 14) / 3.0) ** 2) + np.exp(-0.5 * ((t - 34) / 3.0) ** 2)
+    root[:, 1] -= sink * H * crouch
+    rot = np.zeros((frames, J, 3))
+    for j, label in enumerate(sk.labels):
+        if label == "arm_upper":
+            rot[:, j, 2] = (1 if sk.sides[j] == "left" else -1) * 0.8 * np.clip(root[:, 1] / (apex * H), 0, 1)
+    feet = [j for j, l in enumerate(sk.labels) if l == "foot"]
+    planted = np.repeat(~flight[:, None], len(feet), 1)
+    knots = clamped_uniform_knots(num_ctrl)
+    w_rot, w_root = np.ones((J, num_ctrl)), np.ones(num_ctrl)
+    nurbs = NurbsMotion(fit_nurbs(rot.transpose(1, 0, 2), w_rot, knots), w_rot,
+                        fit_nurbs(root[None], w_root[None], knots)[0], w_root, knots)
+    return MotionInit(ActionSpec("jump"), nurbs, ContactSchedule(feet, planted), cyclic=False, frames=frames,
+                      morphology=rig.morphology)
