@@ -96,3 +96,38 @@ def test_generator_reproduces_the_committed_png():
     fresh = np.asarray(make.render_png(make.DRAWINGS["fish"]()).convert("RGB"))
     committed = np.asarray(Image.open(EXAMPLES / "drawings" / "fish.png").convert("RGB"))
     np.testing.assert_array_equal(fresh, committed)
+
+
+def test_eval_cases_from_the_bundled_prompts():
+    from pipeline.cli.evaluate import read_cases
+
+    cases = read_cases(EXAMPLES / "drawings", EXAMPLES / "prompts.tsv", only=("dog", "octopus"))
+    assert [c.name for c in cases] == ["dog-1", "dog-2", "dog-3", "octopus-1", "octopus-2", "octopus-3"]
+    assert cases[0].prompt == "a dog running happily" and cases[0].input_path.name == "dog.png"
+    assert {c.kind for c in cases} == {"quadruped", "many-limbed"}
+
+
+def test_eval_tables_average_per_morphology_and_over_the_same_cases(tmp_path):
+    from pipeline.cli.evaluate import Case, CaseResult, markdown_report, write_outputs
+
+    def result(name, variant, morph, mld, error=None):
+        case = Case(name, Path(f"{name}.png"), "a prompt")
+        return CaseResult(case, variant, tmp_path, report={"morphology": morph, "action": "walk"},
+                          metrics={"mld": mld}, error=error)
+
+    results = [result("a", "full", "biped", 1.0), result("b", "full", "biped", 3.0),
+               result("c", "full", "aquatic", 5.0),
+               result("a", "no_physics", "biped", 2.0), result("b", "no_physics", "biped", 6.0),
+               result("c", "no_physics", "aquatic", 0.0, error="boom")]
+    md = markdown_report(results, [])
+    lines = md.splitlines()
+    biped = next(l for l in lines if l.startswith("| biped |"))
+    assert biped.split(" | ")[1:4] == ["2", "—", "2"]        # 2 cases; T2VA blank; MLD mean 2
+    full = next(l for l in lines if l.startswith("| full method |"))
+    no_phys = next(l for l in lines if l.startswith("| w/o physics"))
+    # Case c failed in one variant, so the ablation averages a and b only: (1+3)/2 and (2+6)/2.
+    assert full.split(" | ")[1:4] == ["2", "—", "2"]
+    assert no_phys.split(" | ")[1:4] == ["2", "—", "4"]
+    assert "c / no_physics: boom" in md
+    csv_path, _ = write_outputs(results, tmp_path, [])
+    assert len(csv_path.read_text().splitlines()) == 1 + len(results)
