@@ -499,7 +499,8 @@ class JobList {
       bar.setAttribute('aria-valuetext', `${STAGE_LABELS[stage.name]}: ${stage.state}, ${Math.round(stage.fraction * 100)}%`);
       $('.stage-time', item).textContent = stageNote(stage);
     }
-    let message = job.status === 'failed' ? '' : job.message || '';   // the error says it better
+    // A failed job's error and a finished job's stage times say more than the last message.
+    let message = TERMINAL.has(job.status) ? '' : job.message || '';
     if (job.status === 'queued' && job.queue_position != null) message = `Queued — position ${job.queue_position}`;
     $('.job-message', card).textContent = message;
     const error = job.error && (job.error.message || job.error.code)
@@ -605,6 +606,35 @@ class JobList {
 
 // ---------------------------------------------------------------------------------------------
 // Result: the 3D viewer, the video and the downloads
+
+const percent = (x) => `${Math.round(Number(x) * 100)}%`;
+const fixed = (digits) => (x) => Number(x).toFixed(digits);
+// What the result panel lists from report.json: [label, path in the report, format].
+const REPORT_ROWS = [
+  ['Body type', 'morphology', String],
+  ['Body type confidence', 'morphology_confidence', percent],
+  ['Action', 'action', String],
+  ['Joints', 'joints', String],
+  ['Vertices', 'vertices', String],
+  ['Frames', 'frames', String],
+  ['Frames per second', 'fps', String],
+  ['Duration (s)', 'duration_s', fixed(2)],
+  ['Guidance', 'guidance', String],
+  ['Loop seam error (rad)', 'metrics.loop_seam_error', fixed(3)],
+  ['Foot skating', 'metrics.foot_skating', fixed(3)],
+  ['Penetration, max (m)', 'metrics.penetration_max', fixed(3)],
+];
+
+function reportRows(report) {
+  const rows = [];
+  for (const [label, path, format] of REPORT_ROWS) {
+    const value = path.split('.').reduce((node, key) => (node == null ? undefined : node[key]), report);
+    if (value != null && typeof value !== 'object') rows.push([label, format(value)]);
+  }
+  const timings = report.timings && typeof report.timings === 'object' ? Object.values(report.timings) : [];
+  if (timings.length) rows.push(['Compute time', formatSeconds(timings.reduce((a, b) => a + Number(b), 0))]);
+  return rows;
+}
 
 class ResultPanel {
   constructor() {
@@ -723,16 +753,11 @@ class ResultPanel {
       return;
     }
     const summary = $('#report-summary');
-    const rows = [];
-    for (const [key, value] of Object.entries(report)) {
-      if (['string', 'number', 'boolean'].includes(typeof value)) rows.push([key, value]);
-      if (rows.length >= 8) break;
-    }
-    for (const [key, value] of rows) {
+    for (const [label, value] of reportRows(report)) {
       const term = document.createElement('dt');
-      term.textContent = key.replace(/_/g, ' ');
+      term.textContent = label;
       const detail = document.createElement('dd');
-      detail.textContent = typeof value === 'number' && !Number.isInteger(value) ? value.toFixed(3) : String(value);
+      detail.textContent = value;
       summary.append(term, detail);
     }
   }

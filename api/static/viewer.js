@@ -33,7 +33,7 @@ export class Viewer {
   constructor(container, hooks = {}) {
     this.container = container;
     this.onTime = hooks.onTime || (() => {});
-    this.renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+    this.renderer = new THREE.WebGLRenderer({ antialias: true });
     this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
     this.renderer.domElement.tabIndex = 0;
     this.renderer.domElement.setAttribute('aria-label', container.getAttribute('aria-label') || '3D view');
@@ -183,8 +183,10 @@ export class Viewer {
 
   resetView() {
     if (!this.home) return;
-    const fov = THREE.MathUtils.degToRad(this.camera.fov);
-    const distance = (this.home.radius / Math.sin(fov / 2)) * 0.9;   // the sphere is a loose bound
+    // Fit the bounding sphere into the narrower of the vertical and horizontal fields of view.
+    const vertical = THREE.MathUtils.degToRad(this.camera.fov);
+    const horizontal = 2 * Math.atan(Math.tan(vertical / 2) * this.camera.aspect);
+    const distance = this.home.radius / Math.sin(Math.min(vertical, horizontal) / 2);
     this.camera.position.copy(this.home.target).addScaledVector(VIEW_DIRECTION, distance);
     this.camera.updateProjectionMatrix();
     this.controls.target.copy(this.home.target);

@@ -13,6 +13,7 @@ import struct
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 from PIL import Image, ImageChops, ImageDraw, ImageFilter
 
@@ -24,6 +25,7 @@ pytestmark = [pytest.mark.browser, pytest.mark.services, pytest.mark.slow]
 OPTIONS = {"frames": 12, "optimize": {"iterations": 5}, "render": {"size": 96, "supersample": 1}}
 PROMPT = "a person waving hello"
 JOB_TIMEOUT_S = 150
+VIEWER_BACKGROUND = (0xEE, 0xF0, 0xF4)   # viewer.js BACKGROUND
 BROWSER_TIMEOUT_S = JOB_TIMEOUT_S + 90
 
 
@@ -52,6 +54,16 @@ def glb_json(data: bytes) -> dict:
     length, kind = struct.unpack_from("<I4s", data, 12)
     assert kind == b"JSON"
     return json.loads(data[20:20 + length])
+
+
+def viewer_coverage(path: Path) -> float:
+    """Fraction of a viewer screenshot that is neither the background nor the ground grid."""
+    with Image.open(path) as shot:
+        pixels = np.asarray(shot.convert("RGB"), dtype=np.int32)
+    background = np.array(VIEWER_BACKGROUND)
+    # The grid lines are light grey, close to the background; the character is far from both.
+    distance = np.abs(pixels - background).sum(axis=2)
+    return float((distance > 90).mean())
 
 
 @pytest.fixture(scope="module")
@@ -142,7 +154,7 @@ def test_viewer_plays_the_animated_glb(session):
     fps = AnimateOptions.parse(job["options"]).fps
     assert float(viewer["animationDuration"]) == pytest.approx((OPTIONS["frames"] - 1) / fps, abs=1e-3)
     assert int(viewer["clipCount"]) == 1
-    assert session["observed"]["canvasCoverage"] > 0.01   # the character is drawn, not a blank canvas
+    assert viewer_coverage(ARTIFACTS / "viewer.png") > 0.03   # the character is drawn, not a blank canvas
     play = session["observed"]["playPause"]
     assert play["pressed"] == "false" and play["a"] == play["b"]          # paused: the clock stands
     assert play["resumedPressed"] == "true" and play["c"] != play["b"]    # Enter resumes

@@ -57,25 +57,6 @@ async function tabOrder(page, presses) {
   return seen;
 }
 
-/** Fraction of the viewer canvas's pixels that differ from its background colour. */
-async function canvasCoverage(page) {
-  return page.evaluate(() => {
-    const source = document.querySelector('#viewer canvas');
-    const probe = document.createElement('canvas');
-    probe.width = 160;
-    probe.height = 120;
-    const ctx = probe.getContext('2d');
-    ctx.drawImage(source, 0, 0, probe.width, probe.height);
-    const { data } = ctx.getImageData(0, 0, probe.width, probe.height);
-    const [r0, g0, b0] = [0xee, 0xf0, 0xf4];
-    let differing = 0;
-    for (let i = 0; i < data.length; i += 4) {
-      if (Math.abs(data[i] - r0) + Math.abs(data[i + 1] - g0) + Math.abs(data[i + 2] - b0) > 60) differing++;
-    }
-    return differing / (probe.width * probe.height);
-  });
-}
-
 async function submitInvalid(page) {
   step('invalid upload');
   await page.setInputFiles('#upload', config.invalidUpload);
@@ -178,7 +159,8 @@ async function inspectResult(page) {
     const v = document.querySelector('#preview-video');
     return { readyState: v.readyState, duration: v.duration, width: v.videoWidth, height: v.videoHeight, error: v.error && v.error.message };
   });
-  result.canvasCoverage = await canvasCoverage(page);
+  // The test measures how much of this picture the character covers.
+  await page.locator('#viewer').screenshot({ path: path.join(config.outDir, 'viewer.png') });
 
   step('play/pause');
   const clock = () => page.evaluate(() => document.querySelector('#clock').textContent);
