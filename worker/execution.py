@@ -176,7 +176,8 @@ def _run_with_lease(ctx: StageContext, stages, stage: str, job_id: uuid.UUID, to
                                            error_code="worker_lost")
             return Outcome.stop_chain
         run = repo.start_stage(session, job_id=job_id, stage=stage, worker_host=ctx.worker_host,
-                               task_id=ctx.task_id, progress=job_fraction(stage, 0.0), token=token)
+                               task_id=ctx.task_id, progress=job_fraction(stage, 1.0 if done else 0.0),
+                               token=token, skipped=done)
         run_id = run.id
     if done:
         names = stages.run_stage(stage, workdir)  # returns the recorded names without work

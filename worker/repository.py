@@ -336,8 +336,12 @@ def later_stage_started(session: Session, *, job_id: uuid.UUID | str, stages: It
 
 
 def start_stage(session: Session, *, job_id: uuid.UUID | str, stage: str, worker_host: str,
-                task_id: str | None, progress: float, token: str) -> StageRun:
-    """Record a stage attempt and show the job running it. The caller holds the lease."""
+                task_id: str | None, progress: float, token: str, skipped: bool = False) -> StageRun:
+    """Record a stage attempt and show the job running it. The caller holds the lease.
+
+    ``skipped`` records a delivery that found the stage's artifacts already there: it is history
+    (finished at once), not work, and does not count as an attempt of the job.
+    """
     job_uuid = _uuid(job_id)
     now = utcnow()
     # An attempt that never finished belonged to a worker that died: say so in the history.
@@ -346,10 +350,13 @@ def start_stage(session: Session, *, job_id: uuid.UUID | str, stage: str, worker
         outcome=StageOutcome.lost.value, finished_at=now, error_code="worker_lost"))
     attempt = stage_attempts(session, job_id=job_uuid, stage=stage) + 1
     session.execute(update(Job).where(Job.id == job_uuid, Job.lease_token == token).values(
-        status=JobStatus.running.value, stage=stage, progress=progress, message=f"{stage}: starting",
-        attempts=Job.attempts + 1, started_at=func.coalesce(Job.started_at, now), updated_at=now))
+        status=JobStatus.running.value, stage=stage, progress=progress,
+        message=f"{stage}: already done" if skipped else f"{stage}: starting",
+        attempts=Job.attempts + (0 if skipped else 1), started_at=func.coalesce(Job.started_at, now),
+        updated_at=now))
     run = StageRun(job_id=job_uuid, stage=stage, attempt=attempt, worker_host=worker_host[:200],
-                   task_id=task_id, started_at=now, outcome=StageOutcome.running.value)
+                   task_id=task_id, started_at=now, finished_at=now if skipped else None,
+                   outcome=(StageOutcome.skipped if skipped else StageOutcome.running).value)
     session.add(run)
     session.flush()
     return run
