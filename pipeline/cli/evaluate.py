@@ -142,7 +142,11 @@ def run_case(case: Case, workdir: Path, options: AnimateOptions, progress_for=No
 def render_views(workdir: Path, frames: int = 4, views: int = 4, size: int = 224,
                  elevation: float = 15.0) -> np.ndarray:
     """(frames, views, size, size, 3) uint8: the animation from K azimuths evenly around it,
-    at evenly spaced frames (the inputs of MVFC)."""
+    at evenly spaced frames (the inputs of MVFC).
+
+    Each frame is moved horizontally so the character's centre is at the origin: MVFC compares
+    views of one pose, and framing the whole root path would make a travelling character tiny.
+    """
     import torch  # noqa: PLC0415
 
     from pipeline.render import orbit_cameras, render_frames  # noqa: PLC0415
@@ -151,13 +155,16 @@ def render_views(workdir: Path, frames: int = 4, views: int = 4, size: int = 224
     from pipeline.stages import load_animation  # noqa: PLC0415
 
     anim = load_animation(workdir)
-    verts = posed_vertices(anim)
+    verts = posed_vertices(anim)                                           # (T, V, 3)
     pick = np.linspace(0, verts.shape[0] - 1, frames).round().astype(int)
+    verts = verts[pick].clone()
+    centre = (verts.amax(1) + verts.amin(1)) / 2                            # (frames, 3)
+    verts[..., [0, 2]] -= centre[:, None, [0, 2]]
     az = torch.arange(views, dtype=torch.float64) * (360.0 / views)
-    cams = orbit_cameras(verts, az, torch.full_like(az, elevation))
+    cams = orbit_cameras(verts, az, torch.full_like(az, elevation), fill=0.9)
     faces = torch.from_numpy(anim.rig.mesh.faces)
     with torch.no_grad():
-        img = render_frames(verts[pick], faces, cams, size, supersample=2,
+        img = render_frames(verts, faces, cams, size, supersample=2,
                             material=Material.from_mesh(anim.rig.mesh))
     return (img.permute(0, 1, 3, 4, 2).clamp(0, 1) * 255 + 0.5).to(torch.uint8).numpy()
 
