@@ -64,6 +64,31 @@ def mask_inside_fn(mask: np.ndarray, frame: PixelFrame):
     return inside
 
 
+def pull_inside(positions: np.ndarray, parents: np.ndarray, mask: np.ndarray, margin: float) -> np.ndarray:
+    """Move joints closer than ``margin`` pixels to the outline towards their parent (at most half
+    the bone), so limb tips stay inside the inflated mesh, whose outline is a coarser polygon."""
+    dist = cv2.distanceTransform(np.pad(mask, 1).astype(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
+    h, w = mask.shape
+
+    def depth(p: np.ndarray) -> float:
+        u, v = int(np.clip(round(p[0]), 0, w - 1)), int(np.clip(round(p[1]), 0, h - 1))
+        return float(dist[v, u])
+
+    out = positions.copy()
+    ts = np.linspace(0.0, 0.5, 11)
+    for j in range(1, len(out)):
+        if depth(out[j]) >= margin:
+            continue
+        start, target = positions[j], positions[parents[j]]
+        cands = [start + t * (target - start) for t in ts]
+        depths = np.array([depth(c) for c in cands])
+        # A thin limb never gets `margin` deep; aim for most of its own thickness instead.
+        goal = min(margin, 0.6 * depths.max())
+        k = int(np.argmax(depths >= goal)) if (depths >= goal).any() else int(np.argmax(depths))
+        out[j] = cands[k]
+    return out
+
+
 def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | None = None,
                 progress: Progress = null_progress) -> DrawingRig:
     """(H, W, 4) uint8 drawing (+ optional (H, W) bool mask) → `DrawingRig`."""
@@ -87,6 +112,7 @@ def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | N
     lap("silhouette")
     progress(0.2, "silhouette")
     tree = silhouette_joint_tree(mask_w, max_joints=ro.max_joints)
+    tree.positions = pull_inside(tree.positions, tree.parents, mask_w, margin=0.01 * max(mask_w.shape))
     lap("skeleton")
     progress(0.35, "skeleton")
     inflated = inflate(mask_w, face_budget=ro.face_budget, thickness=ro.thickness)

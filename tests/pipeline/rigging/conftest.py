@@ -44,3 +44,26 @@ def sketch_rigs():
         sk = make()
         out[sk.name] = (sk, rig_drawing(sk.image, AnimateOptions()))
     return out
+
+
+def input_pixels(dr) -> np.ndarray:
+    """(J, 2) joint pixels of a `DrawingRig` in the input image's pixels."""
+    return (dr.joint_pixels + 0.5) / dr.input_scale - 0.5
+
+
+def joint_errors(name: str, dr) -> dict[str, tuple[float, float]]:
+    """Annotated joint → (distance to the nearest joint, to the nearest end joint) / height."""
+    names, gt, height = load_annotation(name)
+    px = input_pixels(dr)
+    ends = px[_end_joints(dr.rig.skeleton)]
+    out = {}
+    for n, g in zip(names, gt):
+        out[n] = (float(np.linalg.norm(px - g, axis=1).min() / height),
+                  float(np.linalg.norm(ends - g, axis=1).min() / height))
+    return out
+
+
+def _end_joints(skeleton) -> np.ndarray:
+    has_child = np.zeros(skeleton.num_joints, bool)
+    has_child[skeleton.parents[1:]] = True
+    return np.nonzero(~has_child)[0]

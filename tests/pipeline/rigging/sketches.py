@@ -125,7 +125,7 @@ def fish(seed=2) -> Sketch:
     c.detail_circle((270, 370), 16)
     c.detail_arc((330, 400), (40, 70), -60, 60)          # gill
     img, mask = _render(c, seed)
-    return Sketch("fish", img, mask, {"tail": [(880, 400)]}, "aquatic")
+    return Sketch("fish", img, mask, {"tail": [(895, 268), (895, 532)]}, "aquatic")
 
 
 def lamp(seed=3) -> Sketch:
