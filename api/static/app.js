@@ -446,8 +446,13 @@ class JobList {
   /** Add or update a job card; `patch` may be a partial record (an event's payload). */
   upsert(patch, { append = false } = {}) {
     const id = jobId(patch);
-    const job = { ...(this.jobs.get(id) || {}), ...patch };
+    const previous = this.jobs.get(id);
+    const job = { ...(previous || {}), ...patch };
     this.jobs.set(id, job);
+    // Screen readers hear status changes, not every progress tick.
+    if (previous && previous.status !== job.status) {
+      $('#announcer').textContent = `Job “${job.prompt || id.slice(0, 8)}” ${job.status}.`;
+    }
     let card = this.list.querySelector(`[data-job-id="${CSS.escape(id)}"]`);
     if (!card) {
       card = this.createCard(id);

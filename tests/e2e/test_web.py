@@ -108,7 +108,11 @@ def session(live_service, web_toolchain, tmp_path_factory) -> dict:
             if job["status"] == "succeeded":
                 artifacts = {name: client.get(f"/v1/jobs/{job['id']}/artifacts/{name}").content
                              for name in ("animation.glb", "preview.mp4", "report.json")}
-    return {"observed": observed, "expected_error": expected_error,
+    mesh_job = None
+    if observed.get("meshJob"):
+        with live_service.client() as client:
+            mesh_job = client.get(f"/v1/jobs/{observed['meshJob']['id']}").json()
+    return {"observed": observed, "expected_error": expected_error, "mesh_job": mesh_job,
             "rejected_status": rejected.status_code, "job": job, "artifacts": artifacts,
             "diagnostics": live_service.diagnostics}
 
@@ -201,10 +205,36 @@ def test_keyboard_reaches_every_control(session):
     assert order.index("upload") < order.index("prompt") < order.index("submit")
 
 
+def test_rigged_glb_upload_follows_progress_by_polling(session):
+    """The second job uploads the first job's GLB while the test blocks every event stream."""
+    _succeeded(session)
+    observed = session["observed"]
+    preview = observed["meshPreview"]
+    assert preview["visible"] is True and preview["maskHidden"] is True
+    assert "downloaded-animation.glb" in preview["name"] and "no preview" not in preview["name"]
+    mesh_job = session["mesh_job"]
+    assert mesh_job is not None and mesh_job["input_kind"] == "mesh"
+    assert mesh_job["status"] == "succeeded", f"{mesh_job.get('error')}\n{session['diagnostics']()}"
+    seen = observed["meshJob"]
+    assert seen["id"] == mesh_job["id"] and seen["statuses"][-1] == "succeeded"
+    assert seen["transports"] == ["polling"]
+    viewer = seen["viewer"]
+    assert viewer["state"] == "ready" and viewer["jobId"] == mesh_job["id"]
+    # The imported rig keeps its skeleton: the same joints as the GLB it came from.
+    assert viewer["jointCount"] == observed["viewer"]["jointCount"]
+    fps = AnimateOptions.parse(mesh_job["options"]).fps
+    assert float(viewer["animationDuration"]) == pytest.approx((OPTIONS["frames"] - 1) / fps, abs=1e-3)
+
+
 def test_no_console_errors(session):
     observed = session["observed"]
     assert observed["pageErrors"] == []
-    # Chromium itself logs every non-2xx response; the one rejected upload is expected.
-    allowed = f"the server responded with a status of {session['rejected_status']}"
-    errors = [m for m in observed["console"] if m["type"] == "error" and allowed not in m["text"]]
+    # Chromium itself logs every non-2xx response and every aborted request: the one rejected
+    # upload and the event streams the test blocked are expected.
+    rejected = f"the server responded with a status of {session['rejected_status']}"
+
+    def expected(message: dict) -> bool:
+        return rejected in message["text"] or ("net::ERR_FAILED" in message["text"] and message["url"].endswith("/events"))
+
+    errors = [m for m in observed["console"] if m["type"] == "error" and not expected(m)]
     assert errors == []

@@ -14,6 +14,7 @@ const config = JSON.parse(process.env.WEB_CHECK_CONFIG);
 const DESKTOP = { width: 1280, height: 900 };
 const PHONE = { width: 390, height: 844 };
 const result = { console: [], pageErrors: [], steps: [] };
+const workDir = fs.mkdtempSync(path.join(os.tmpdir(), 's2m-web-check-'));
 
 function step(name) {
   result.steps.push({ name, at: Date.now() });
@@ -86,20 +87,8 @@ async function fillOptions(page) {
   }
 }
 
-/** Submit the drawing and record the job card's states until the viewer is ready or fails. */
-async function submitValid(page) {
-  step('valid upload');
-  await page.setInputFiles('#upload', config.drawing);
-  await page.waitForFunction(() => {
-    const img = document.querySelector('#preview-image');
-    return !img.hidden && img.complete && img.naturalWidth > 0;
-  }, null, { timeout: 10000 });
-  result.preview = await page.evaluate(() => {
-    const img = document.querySelector('#preview-image');
-    return { width: img.naturalWidth, height: img.naturalHeight, name: document.querySelector('#upload-name').textContent };
-  });
-  await page.fill('#prompt', config.prompt);
-  await fillOptions(page);
+/** Press Animate; resolves to the id of the job card that appears. */
+async function submitJob(page) {
   const before = await page.evaluate(() => [...document.querySelectorAll('#jobs .job')].map((card) => card.dataset.jobId));
   await page.click('#submit');
   const handle = await page.waitForFunction((known) => {
@@ -108,19 +97,24 @@ async function submitValid(page) {
   }, before, { timeout: 30000 });
   const jobId = await handle.jsonValue();
   step(`job ${jobId} created`);
+  return jobId;
+}
 
+/** Record the job card's states until the viewer shows this job's result or the job fails. */
+async function followJob(page, jobId) {
   const seen = { statuses: [], stages: [], transports: [], messages: [], maxRunningFraction: 0 };
   const deadline = Date.now() + config.jobTimeoutMs;
   for (;;) {
     const snapshot = await page.evaluate((id) => {
       const card = document.querySelector(`#jobs .job[data-job-id="${id}"]`);
       const running = card.querySelector('.stage[data-state="running"] progress');
+      const viewer = document.querySelector('#viewer').dataset;
       return {
         status: card.dataset.status, stage: card.dataset.stage, transport: card.dataset.transport || '',
         message: card.querySelector('.job-message').textContent,
         error: card.querySelector('.job-error').textContent,
         runningFraction: running ? Number(running.value) : 0,
-        viewer: document.querySelector('#viewer').dataset.state,
+        viewer: viewer.jobId === id ? viewer.state : 'other',
       };
     }, jobId);
     for (const [key, list] of [['status', 'statuses'], ['stage', 'stages'], ['transport', 'transports'], ['message', 'messages']]) {
@@ -138,16 +132,57 @@ async function submitValid(page) {
     await page.waitForTimeout(150);
   }
   seen.messages = seen.messages.slice(0, 40);
-  result.job = { id: jobId, ...seen };
   step(`job ended: ${JSON.stringify(seen.final)}`);
+  return { id: jobId, ...seen };
+}
+
+/** Upload the drawing with small options and follow the job (over server-sent events). */
+async function submitValid(page) {
+  step('valid upload');
+  await page.setInputFiles('#upload', config.drawing);
+  await page.waitForFunction(() => {
+    const img = document.querySelector('#preview-image');
+    return !img.hidden && img.complete && img.naturalWidth > 0;
+  }, null, { timeout: 10000 });
+  result.preview = await page.evaluate(() => {
+    const img = document.querySelector('#preview-image');
+    return { width: img.naturalWidth, height: img.naturalHeight, name: document.querySelector('#upload-name').textContent };
+  });
+  await page.fill('#prompt', config.prompt);
+  await fillOptions(page);
+  const jobId = await submitJob(page);
+  result.job = await followJob(page, jobId);
   return jobId;
+}
+
+/** Upload the rigged GLB the first job made, with event streams blocked: the page must poll. */
+async function submitMesh(page, glbPath) {
+  step('rigged GLB upload, event streams blocked');
+  const events = '**/v1/jobs/*/events';
+  await page.route(events, (route) => route.abort());
+  await page.setInputFiles('#upload', glbPath);
+  await page.waitForFunction(() => !document.querySelector('#preview-mesh').hidden
+    && document.querySelector('#upload-name').textContent.includes('mesh'), null, { timeout: 15000 });
+  await page.waitForTimeout(300);
+  result.meshPreview = await page.evaluate(() => ({
+    name: document.querySelector('#upload-name').textContent,
+    visible: !document.querySelector('#preview-mesh').hidden,
+    maskHidden: document.querySelector('#mask-field').hidden,
+  }));
+  await page.locator('#new-job').screenshot({ path: path.join(config.outDir, 'phone-mesh-preview.png') });
+  await page.click('.chip >> nth=4');
+  await fillOptions(page);
+  const jobId = await submitJob(page);
+  result.meshJob = await followJob(page, jobId);
+  result.meshJob.viewer = await page.evaluate(() => ({ ...document.querySelector('#viewer').dataset }));
+  await page.unroute(events);
 }
 
 async function inspectResult(page) {
   result.viewer = await page.evaluate(() => ({ ...document.querySelector('#viewer').dataset }));
   if (result.viewer.state !== 'ready') {
     result.resultError = await page.textContent('#result-error');
-    return;
+    return null;
   }
   step('video');
   try {
@@ -183,9 +218,18 @@ async function inspectResult(page) {
     return out;
   });
   result.summary = await page.evaluate(() => document.querySelector('#report-summary').textContent);
+  const glb = await page.evaluate(async () => {
+    const bytes = new Uint8Array(await (await fetch(document.getElementById('download-glb').href)).arrayBuffer());
+    let text = '';
+    for (let i = 0; i < bytes.length; i += 0x8000) text += String.fromCharCode(...bytes.subarray(i, i + 0x8000));
+    return btoa(text);
+  });
+  const glbPath = path.join(workDir, 'downloaded-animation.glb');
+  fs.writeFileSync(glbPath, Buffer.from(glb, 'base64'));
+  return glbPath;
 }
 
-async function phoneSession(context, page, jobId) {
+async function phoneSession(page, jobId, glbPath) {
   step('phone width, reload');
   await page.setViewportSize(PHONE);
   await page.reload();
@@ -207,6 +251,7 @@ async function phoneSession(context, page, jobId) {
   await page.evaluate(() => window.scrollTo(0, 0));
   await page.screenshot({ path: path.join(config.outDir, 'phone.png'), fullPage: true });
   await page.locator('#result').screenshot({ path: path.join(config.outDir, 'phone-result.png') });
+  await submitMesh(page, glbPath);
 }
 
 async function main() {
@@ -222,18 +267,19 @@ async function main() {
     await page.click('#key-save');
     await submitInvalid(page);
     const jobId = await submitValid(page);
-    await inspectResult(page);
+    const glbPath = await inspectResult(page);
     result.tabOrder = await tabOrder(page, 40);
     step('desktop screenshot');
     await page.evaluate(() => { document.activeElement.blur(); window.scrollTo(0, 0); });
     await page.waitForTimeout(300);
     await page.screenshot({ path: path.join(config.outDir, 'desktop.png'), fullPage: true });
-    if (result.viewer && result.viewer.state === 'ready') await phoneSession(context, page, jobId);
+    if (glbPath) await phoneSession(page, jobId, glbPath);
   } catch (error) {
     result.fatal = String(error.stack || error);
   } finally {
     await context.close();
     fs.rmSync(userDataDir, { recursive: true, force: true });
+    fs.rmSync(workDir, { recursive: true, force: true });
   }
   process.stdout.write(`${JSON.stringify(result)}\n`);
 }
