@@ -42,7 +42,7 @@ def _options(**changes) -> AnimateOptions:
 
 @pytest.fixture(scope="module")
 def services(tmp_path_factory, pg_database):
-    env, settings = make_services(tmp_path_factory, pg_database, S2M_BROKER_VISIBILITY_TIMEOUT_S="6")
+    env, settings = make_services(tmp_path_factory, pg_database, S2M_BROKER_VISIBILITY_TIMEOUT_S="10")
     env.start_worker()
     yield env, settings
     env.stop_all()
