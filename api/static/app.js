@@ -176,8 +176,11 @@ function setupKeyForm(onChange) {
   const state = $('#api-key-state');
   const show = () => {
     const key = storedKey();
-    state.textContent = key ? `Saved in this browser (…${key.slice(-4)}).` : 'Needed to create and see jobs.';
+    state.textContent = key
+      ? `Saved in this browser (…${key.slice(-4)}).`
+      : 'Needed to create and see jobs; an operator makes one with `sketch2motion keys create`.';
     document.body.dataset.hasKey = key ? 'true' : 'false';
+    $('#key-forget').hidden = !key;
   };
   input.value = storedKey();
   form.addEventListener('submit', (event) => {
