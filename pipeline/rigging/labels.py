@@ -129,6 +129,8 @@ def label_by_geometry(positions: np.ndarray, parents: np.ndarray, radius: np.nda
             kinds[i] = "arm"
     lateral = {"flying": ("wing", "wing", "wing"), "aquatic": ("fin", "fin", "fin")}
     arm_names = lateral.get(morphology or "", ("arm_upper", "arm_lower", "hand"))
+    if morphology == "aquatic":  # what touches the bottom of a fish drawing is a fin
+        kinds = ["arm" if k == "leg" else k for k in kinds]
     feet: list[int] = []
     for c, kind in zip(cs, kinds):
         n = len(c.joints)

@@ -1,0 +1,108 @@
+"""Joint labels and sides: from names (imported rigs) and from geometry (drawings, meshes)."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from pipeline.rigging.labels import chains, label_by_geometry, label_from_name, label_skeleton, side_from_name
+from pipeline.rigging.morphology import joint_radius_from_mesh
+from pipeline.synthetic import make_rig
+from pipeline.types import Skeleton
+
+NAMES = [
+    ("mixamorig:Hips", "root", None), ("mixamorig:LeftUpLeg", "leg_upper", "left"),
+    ("mixamorig:LeftLeg", "leg_lower", "left"), ("mixamorig:RightFoot", "foot", "right"),
+    ("mixamorig:RightToeBase", "foot", "right"), ("mixamorig:Spine2", "spine", None),
+    ("mixamorig:Neck", "neck", None), ("mixamorig:HeadTop_End", "head", None),
+    ("mixamorig:LeftShoulder", "arm_upper", "left"), ("mixamorig:LeftArm", "arm_upper", "left"),
+    ("mixamorig:LeftForeArm", "arm_lower", "left"), ("mixamorig:RightHandIndex1", "hand", "right"),
+    ("l_knee", "leg_lower", "left"), ("r_elbow", "arm_lower", "right"), ("L_Wrist", "hand", "left"),
+    ("Bip01 L Thigh", "leg_upper", "left"), ("Bip01 R Calf", "leg_lower", "right"),
+    ("Bip01 Pelvis", "root", None), ("Bip01 L UpperArm", "arm_upper", "left"),
+    ("Bip01 R Forearm", "arm_lower", "right"), ("Bip01 HeadNub", "head", None),
+    ("LeftHip", "leg_upper", "left"), ("tail_03", "tail", None), ("wing.L", "wing", "left"),
+    ("ear_R", "ear", "right"), ("rear_leg_l", "leg_upper", "left"), ("thing", None, None),
+]
+
+
+@pytest.mark.parametrize("name,label,side", NAMES)
+def test_conventional_names(name, label, side):
+    assert label_from_name(name) == label
+    assert side_from_name(name) == side
+
+
+def test_chains_split_the_tree_at_branch_points():
+    #      0
+    #    / | \
+    #   1  3  5
+    #   |  |
+    #   2  4 - 6, 7
+    parents = np.array([-1, 0, 1, 0, 3, 0, 4, 4])
+    cs = chains(parents)
+    got = sorted((c.joints, c.base, c.terminal) for c in cs)
+    assert got == [([1, 2], 0, True), ([3, 4], 0, False), ([5], 0, True), ([6], 4, True), ([7], 4, True)]
+
+
+@pytest.mark.parametrize("kind", ["biped", "quadruped", "flying", "aquatic", "many-limbed"])
+def test_geometry_recovers_the_labels_of_synthetic_characters(kind):
+    rig = make_rig(kind)
+    sk = rig.skeleton
+    radius = joint_radius_from_mesh(sk.rest_positions, rig.mesh.vertices)
+    got = label_by_geometry(sk.rest_positions, sk.parents, radius, rig.morphology)
+    assert got.labels == sk.labels
+    assert got.sides == sk.sides
+    assert sorted(got.foot_joints) == sorted(j for j, l in enumerate(sk.labels) if l == "foot")
+
+
+def test_names_first_geometry_for_the_rest():
+    rig = make_rig("biped")
+    sk = rig.skeleton
+    # Rename with Mixamo names where we can, meaningless names elsewhere.
+    mixamo = {"pelvis": "mixamorig:Hips", "left_hip": "mixamorig:LeftUpLeg", "left_knee": "mixamorig:LeftLeg",
+              "left_foot": "mixamorig:LeftFoot", "right_hip": "mixamorig:RightUpLeg",
+              "right_knee": "mixamorig:RightLeg", "right_foot": "mixamorig:RightFoot",
+              "head": "mixamorig:Head", "neck": "mixamorig:Neck"}
+    names = [mixamo.get(n, f"bone{j}") for j, n in enumerate(sk.names)]
+    out = label_skeleton(Skeleton(names, sk.parents, sk.rest_positions))
+    assert out.labels == sk.labels
+    assert out.sides == sk.sides
+    # Meaningless names only: geometry alone still labels it.
+    blind = label_skeleton(Skeleton([f"b{j}" for j in range(sk.num_joints)], sk.parents, sk.rest_positions))
+    assert blind.labels == sk.labels
+
+
+def test_six_armed_sketch_gets_six_hands_and_two_feet(sketch_rigs):
+    sk = sketch_rigs["six_armed"][1].rig.skeleton
+    c = Counter(zip(sk.labels, sk.sides))
+    assert c[("hand", "left")] == 3 and c[("hand", "right")] == 3
+    assert c[("foot", "left")] == 1 and c[("foot", "right")] == 1
+    assert Counter(sk.labels)["head"] == 1
+    # The character's left is +X: the image's right.
+    for j, (lab, side) in enumerate(zip(sk.labels, sk.sides)):
+        if side != "center":
+            assert np.sign(sk.rest_positions[j, 0]) == (1 if side == "left" else -1)
+    assert len(sk.symmetric_pairs()) >= 8
+
+
+def test_real_drawings_have_two_arms_two_legs_and_a_head(real_rigs):
+    for name, (_, dr) in real_rigs.items():
+        c = Counter(zip(dr.rig.skeleton.labels, dr.rig.skeleton.sides))
+        assert c[("foot", "left")] == 1 and c[("foot", "right")] == 1, (name, c)
+        assert c[("hand", "left")] >= 1 and c[("hand", "right")] >= 1, (name, c)
+        assert c[("head", "center")] == 1, (name, c)
+
+
+def test_sketch_labels_make_sense(sketch_rigs):
+    def count(name):
+        return Counter(sketch_rigs[name][1].rig.skeleton.labels)
+    assert count("quadruped")["foot"] == 4 and count("quadruped")["tail"] >= 1
+    assert count("bird")["wing"] >= 4 and count("bird")["foot"] == 2
+    assert count("fish")["fin"] >= 2 and count("fish")["foot"] == 0
+    assert count("lamp")["head"] == 1
+    # ROM categories follow the labels: the spine is stiff, limbs loose.
+    sk = sketch_rigs["six_armed"][1].rig.skeleton
+    rom = dict(zip(sk.labels, sk.rom_limits()))
+    assert rom["spine"] == pytest.approx(0.4) and rom["arm_lower"] == pytest.approx(1.5)
