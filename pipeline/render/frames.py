@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as Fn
 
 from pipeline.render.camera import Cameras
 from pipeline.render.shading import Layers, Lighting, Material, shade_layers
@@ -12,29 +11,22 @@ from pipeline.render.shading import Layers, Lighting, Material, shade_layers
 def render_layers(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras,
                   size: int | tuple[int, int], *, material: Material | None = None,
                   lighting: Lighting = Lighting(), supersample: int = 1, soft_edges: bool = True,
-                  sigma: float = 0.4, cull_backfaces: bool = False,
+                  sigma: float = 0.4, cull_backfaces: bool = False, keep_faces: bool = True,
                   device: str | torch.device | None = None, max_pixels: int = 1 << 21) -> Layers:
-    """Shaded colour and coverage, averaged down from ``supersample``² samples per pixel.
+    """Shaded, premultiplied colour and coverage, averaged from ``supersample``² samples/pixel.
 
-    vertices: (T, V, 3); faces: (F, 3). Returns `Layers` with rgb (T, K, H, W, 3) premultiplied
-    by alpha when supersampled, alpha (T, K, H, W) and face (T, K, H·s, W·s) at sample resolution.
+    vertices: (T, V, 3); faces: (F, 3). Returns `Layers` with rgb (T, K, H, W, 3), alpha
+    (T, K, H, W) and (with ``keep_faces``) face (T, K, H·s, W·s) at sample resolution.
     """
     H, W = (size, size) if isinstance(size, int) else size
     device = torch.device(device) if device is not None else vertices.device
     vertices, faces = vertices.to(device), faces.to(device)
     cameras = cameras.to(device, vertices.dtype)
-    s = int(supersample)
-    layers = shade_layers(vertices, faces, cameras, H * s, W * s, material, lighting,
-                          soft_edges=soft_edges, sigma=sigma * s, cull_backfaces=cull_backfaces,
-                          max_pixels=max_pixels)
-    rgb = layers.rgb * layers.alpha[..., None]
-    alpha = layers.alpha
-    if s > 1:
-        T, K = alpha.shape[:2]
-        rgb = Fn.avg_pool2d(rgb.reshape(T * K, H * s, W * s, 3).permute(0, 3, 1, 2), s)
-        rgb = rgb.permute(0, 2, 3, 1).reshape(T, K, H, W, 3)
-        alpha = Fn.avg_pool2d(alpha.reshape(T * K, 1, H * s, W * s), s).reshape(T, K, H, W)
-    return Layers(rgb, alpha, layers.face)
+    if material is not None:
+        material = material.to(device, vertices.dtype)
+    return shade_layers(vertices, faces, cameras, H, W, material, lighting, supersample=supersample,
+                        soft_edges=soft_edges, sigma=sigma, cull_backfaces=cull_backfaces,
+                        keep_faces=keep_faces, max_pixels=max_pixels)
 
 
 def render_frames(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras,

@@ -182,7 +182,8 @@ def render_preview_frames(animation: Animation, options: RenderOptions, *, chunk
         with torch.no_grad():
             layers = render_layers(verts[t0:t1], faces, cams, size, material=material,
                                    lighting=PREVIEW_LIGHTING, supersample=options.supersample,
-                                   soft_edges=False, cull_backfaces=cull, device=device)
+                                   soft_edges=False, cull_backfaces=cull, keep_faces=False,
+                                   device=device)
         rgb, alpha = layers.rgb[:, 0].cpu(), layers.alpha[:, 0].cpu()
         n = stage.floor.shape[0]
         floor = stage.floor[t0:t1] if n > 1 else stage.floor.expand(t1 - t0, -1, -1, -1)

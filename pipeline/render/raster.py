@@ -54,60 +54,79 @@ def rasterize(screen: torch.Tensor, faces: torch.Tensor, height: int, width: int
     int64, counter-clockwise = front. Faces with a vertex behind ``near`` are dropped (auto-framed
     cameras never need clipping). Returns `Raster` with (B, H, W) buffers. No gradients.
     """
+    B = screen.shape[0]
+    pix, face, inv = rasterize_compact(screen, faces, height, width, cull_backfaces=cull_backfaces,
+                                       near=near, max_fragments=max_fragments)
+    face_buf = torch.full((B * height * width,), -1, dtype=torch.int64, device=screen.device)
+    inv_buf = torch.zeros(B * height * width, dtype=torch.float32, device=screen.device)
+    face_buf[pix] = face
+    inv_buf[pix] = inv
+    return Raster(face_buf.view(B, height, width), inv_buf.view(B, height, width))
+
+
+def rasterize_compact(screen: torch.Tensor, faces: torch.Tensor, height: int, width: int, *,
+                      cull_backfaces: bool = False, near: float = 1e-4,
+                      max_fragments: int = 1 << 22) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """`rasterize` for covered pixels only: (flat pixel index b·H·W + y·W + x (N,) increasing,
+    face (N,), 1/w (N,) float32). Avoids full-image passes when most pixels are background."""
     with torch.no_grad():
-        return _rasterize(screen.detach(), faces, height, width, cull_backfaces, near, max_fragments)
+        zbuf = _zbuffer(screen.detach(), faces, height, width, cull_backfaces, near, max_fragments)
+        pix = torch.nonzero(zbuf >= 0).squeeze(1)
+        key = zbuf[pix]
+        inv = (key >> 32).to(torch.int32).view(torch.float32)
+        return pix, key & 0xFFFFFFFF, inv
 
 
-def _rasterize(screen, faces, H, W, cull, near, max_fragments) -> Raster:
+def _zbuffer(screen, faces, H, W, cull, near, max_fragments) -> torch.Tensor:
+    """(B·H·W,) int64 packed nearest-fragment keys, −1 where nothing was drawn."""
     dev = screen.device
-    B, F = screen.shape[0], faces.shape[0]
+    B = screen.shape[0]
     tri = screen[:, faces]                                             # (B, F, 3, 3)
     x, y, w = tri[..., 0], tri[..., 1], tri[..., 2]
     area2 = signed_area2(tri)
     ok = (w > near).all(-1) & (area2.abs() > 1e-10)
     if cull:
         ok &= area2 < 0
-    ok &= (x.amax(-1) >= 0) & (x.amin(-1) <= W) & (y.amax(-1) >= 0) & (y.amin(-1) <= H)
-    row0 = torch.ceil(y.amin(-1) - 0.5).clamp(0, H)
-    row1 = (torch.floor(y.amax(-1) - 0.5) + 1).clamp(0, H)
-    nrows = torch.where(ok, (row1 - row0).clamp(min=0), torch.zeros_like(row0)).long()
-    b_idx, f_idx = torch.nonzero(nrows > 0, as_tuple=True)
+    ymin, ymax = y.amin(-1), y.amax(-1)
+    ok &= (x.amax(-1) >= 0) & (x.amin(-1) <= W) & (ymax >= 0) & (ymin <= H)
+    row0 = torch.ceil(ymin - 0.5).clamp(0, H)
+    row1 = (torch.floor(ymax - 0.5) + 1).clamp(0, H)
+    ok &= row1 > row0
+    b_idx, f_idx = torch.nonzero(ok, as_tuple=True)
     zbuf = torch.full((B * H * W,), -1, dtype=torch.int64, device=dev)
     if b_idx.numel():
-        _scan(zbuf, screen, faces, b_idx, f_idx, tri[b_idx, f_idx], area2[b_idx, f_idx],
-              row0[b_idx, f_idx].long(), nrows[b_idx, f_idx], H, W, max_fragments)
-    hit = zbuf >= 0
-    face = torch.where(hit, zbuf & 0xFFFFFFFF, torch.full_like(zbuf, -1)).view(B, H, W)
-    inv = torch.where(hit, (zbuf >> 32).to(torch.int32), torch.zeros_like(zbuf, dtype=torch.int32))
-    return Raster(face, inv.view(torch.float32).view(B, H, W))
+        _scan(zbuf, tri[b_idx, f_idx], area2[b_idx, f_idx], faces[f_idx], b_idx, f_idx,
+              row0[b_idx, f_idx].long(), (row1 - row0)[b_idx, f_idx].long(), H, W, max_fragments)
+    return zbuf
 
 
-def _scan(zbuf, screen, faces, b_idx, f_idx, tri, area2, row0, nrows, H, W, max_fragments):
+def _scan(zbuf, tri, area2, vid, b_idx, f_idx, row0, nrows, H, W, max_fragments):
     """Rows → exact spans → fragments → z-test, for the N triangles that touch the screen."""
-    dev = screen.device
+    dev = zbuf.device
     N = tri.shape[0]
     R = int(nrows.sum())
-    row_tri = torch.repeat_interleave(torch.arange(N, device=dev), nrows)
+    lo_a, lo_b, hi_a, hi_b = _edge_bounds(tri, area2, vid, W)
+    inv_a, inv_b, inv_c = _plane(tri[..., 0], tri[..., 1], 1.0 / tri[..., 2], area2)
+    row_tri = torch.repeat_interleave(torch.arange(N, device=dev), nrows, output_size=R)
     start = torch.cumsum(nrows, 0) - nrows
     row_y = row0[row_tri] + (torch.arange(R, device=dev) - start[row_tri])
-    yc = row_y.to(tri.dtype) + 0.5
-    x_lo, x_hi = _row_spans(tri, area2, faces[f_idx], row_tri, yc, W)
+    yc = (row_y.to(tri.dtype) + 0.5)[:, None]
+    x_lo = (lo_a[row_tri] + lo_b[row_tri] * yc).amax(-1).clamp(min=0)
+    x_hi = (hi_a[row_tri] + hi_b[row_tri] * yc).amin(-1).clamp(max=float(W))
     col0 = torch.ceil(x_lo - 0.5).long()
-    col1 = torch.ceil(x_hi - 0.5).long()
-    count = (col1 - col0).clamp(min=0)
+    count = (torch.ceil(x_hi - 0.5).long() - col0).clamp(min=0)
     # 1/w is affine in screen space: 1/w = a·x + b·y + c per triangle.
-    a, bb, c = _plane(tri[..., 0], tri[..., 1], 1.0 / tri[..., 2], area2)
-    row_a = a[row_tri]
-    row_c = bb[row_tri] * yc + c[row_tri]
+    row_a = inv_a[row_tri]
+    row_c = inv_b[row_tri] * yc[:, 0] + inv_c[row_tri]
     row_pix = (b_idx[row_tri] * H + row_y) * W
     row_face = f_idx[row_tri]
     # Chunk rows so that each chunk expands to at most max_fragments fragments.
     ends = torch.cumsum(count, 0)
     total = int(ends[-1]) if R else 0
-    bounds = torch.searchsorted(ends, torch.arange(max_fragments, total + max_fragments, max_fragments,
-                                                   device=dev), right=True).tolist()
+    cuts = torch.searchsorted(ends, torch.arange(max_fragments, total + max_fragments, max_fragments,
+                                                 device=dev), right=True).tolist()
     lo = 0
-    for hi in bounds:
+    for hi in cuts:
         hi = max(min(hi, R), lo + 1)
         if lo >= R:
             break
@@ -116,36 +135,30 @@ def _scan(zbuf, screen, faces, b_idx, f_idx, tri, area2, row0, nrows, H, W, max_
         lo = hi
 
 
-def _row_spans(tri, area2, vid, row_tri, yc, W):
-    """Covered x-interval [x_lo, x_hi) of each row at height yc. All (R,) tensors.
+def _edge_bounds(tri, area2, vid, W):
+    """Each edge as a bound x ≥ a + b·y (lower) or x < a + b·y (upper). All (N, 3).
 
-    Each edge's crossing x is computed from its endpoints in vertex-index order, so two triangles
-    sharing an edge compute bit-identical crossings: one uses it as a lower bound, the other as
-    an upper bound, and no pixel falls in a crack between them.
+    The crossing of an edge with a row is computed from its endpoints in vertex-index order, so
+    two triangles sharing an edge get bit-identical crossings: one uses it as a lower bound, the
+    other as an upper bound, and no pixel falls into a crack between them. Horizontal edges lie
+    at the top or bottom of their triangle's row range and bound nothing.
     """
-    x_lo = torch.zeros_like(yc)
-    x_hi = torch.full_like(yc, float(W))
-    empty = torch.zeros_like(yc, dtype=torch.bool)
-    s = -torch.sign(area2)[row_tri]                   # inside ⇔ s·E ≥ 0 (E(opposite corner) = −area2)
-    for k in range(3):
-        ia, ib = EDGE_A[k], EDGE_B[k]
-        swap = (vid[:, ia] > vid[:, ib])[row_tri]
-        pa, pb = tri[row_tri, ia, :2], tri[row_tri, ib, :2]
-        p0 = torch.where(swap[:, None], pb, pa)
-        p1 = torch.where(swap[:, None], pa, pb)
-        dy = p1[:, 1] - p0[:, 1]
-        flat = dy == 0
-        t = (yc - p0[:, 1]) / torch.where(flat, torch.ones_like(dy), dy)
-        xc = p0[:, 0] + t * (p1[:, 0] - p0[:, 0])
-        # Inside ⇔ s·E(x) ≥ 0 with E(x) = (x − xa)(yb − ya) − (y − ya)(xb − xa) on the a→b edge,
-        # whose slope in x is s·(yb − ya).
-        slope = s * (pb[:, 1] - pa[:, 1])
-        x_lo = torch.where(slope > 0, torch.maximum(x_lo, xc), x_lo)
-        x_hi = torch.where(slope < 0, torch.minimum(x_hi, xc), x_hi)
-        side = s * (-(yc - pa[:, 1]) * (pb[:, 0] - pa[:, 0]))
-        empty |= flat & (side < 0)
-    x_hi = torch.where(empty, x_lo, x_hi)
-    return x_lo, x_hi
+    ia, ib = list(EDGE_A), list(EDGE_B)
+    pa, pb = tri[:, ia, :2], tri[:, ib, :2]
+    swap = (vid[:, ia] > vid[:, ib])[..., None]
+    p0, p1 = torch.where(swap, pb, pa), torch.where(swap, pa, pb)
+    dy = p1[..., 1] - p0[..., 1]
+    flat = dy == 0
+    b = (p1[..., 0] - p0[..., 0]) / torch.where(flat, torch.ones_like(dy), dy)
+    a = p0[..., 0] - p0[..., 1] * b
+    # Inside ⇔ s·E ≥ 0 with E(x) = (x − xa)(yb − ya) − (y − ya)(xb − xa) on the a→b edge and
+    # s = −sign(area2) (E at the opposite corner is −area2); E's slope in x is s·(yb − ya).
+    slope = -torch.sign(area2)[:, None] * (pb[..., 1] - pa[..., 1])
+    inf = torch.full_like(a, float("inf"))
+    zero = torch.zeros_like(b)
+    lower, upper = (slope > 0) & ~flat, (slope < 0) & ~flat
+    return (torch.where(lower, a, -inf), torch.where(lower, b, zero),
+            torch.where(upper, a, inf), torch.where(upper, b, zero))
 
 
 def _plane(x, y, z, area2):
@@ -162,11 +175,10 @@ def _fragments(zbuf, col0, count, row_a, row_c, row_pix, row_face):
     if n == 0:
         return
     dev = zbuf.device
-    frag_row = torch.repeat_interleave(torch.arange(len(count), device=dev), count)
+    frag_row = torch.repeat_interleave(torch.arange(len(count), device=dev), count, output_size=n)
     # x = col0 + (index within the row) = fragment index − (row start − col0)
     shift = (torch.cumsum(count, 0) - count) - col0
     xcol = torch.arange(n, device=dev) - shift[frag_row]
-    inv = row_a[frag_row] * (xcol.to(row_a.dtype) + 0.5) + row_c[frag_row]
-    inv = inv.float().clamp(min=1e-30)
+    inv = (row_a[frag_row] * (xcol.to(row_a.dtype) + 0.5) + row_c[frag_row]).float().clamp(min=1e-30)
     key = (inv.view(torch.int32).long() << 32) | row_face[frag_row]
     zbuf.scatter_reduce_(0, row_pix[frag_row] + xcol, key, reduce="amax")

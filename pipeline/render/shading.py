@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as Fn
 
 from pipeline.render.camera import Cameras, project
-from pipeline.render.raster import EDGE_A, EDGE_B, rasterize, signed_area2
+from pipeline.render.raster import EDGE_A, EDGE_B, rasterize, rasterize_compact, signed_area2
 from pipeline.types import Mesh
 
 CLAY = (0.80, 0.72, 0.64)
@@ -51,6 +51,10 @@ class Material:
             col = torch.from_numpy(mesh.colors[:, :3]).to(device, dtype)
         return cls(uv, tex, col)
 
+    def to(self, device: str | torch.device, dtype: torch.dtype = torch.float32) -> "Material":
+        move = (lambda t: None if t is None else t.to(device, dtype))
+        return Material(move(self.uv), move(self.texture), move(self.colors), self.base_color)
+
 
 @dataclass(frozen=True)
 class Lighting:
@@ -65,12 +69,19 @@ class Lighting:
 
 @dataclass
 class Layers:
-    """Shaded layers before compositing. rgb: (T, K, H, W, 3); alpha: (T, K, H, W) coverage;
-    face: (T, K, H, W) int64 visible face (−1 background)."""
+    """Shaded layers before compositing. rgb: (T, K, H, W, 3) premultiplied by alpha;
+    alpha: (T, K, H, W) coverage; face: (T, K, H·s, W·s) int64 visible face per sample
+    (−1 background), or None when not kept."""
 
     rgb: torch.Tensor
     alpha: torch.Tensor
-    face: torch.Tensor
+    face: torch.Tensor | None
+
+
+def gather_rows(table: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """table[index] for a (M, C) table and any index shape, via index_select (much faster
+    than advanced indexing on CPU). Returns index.shape + (C,)."""
+    return table.index_select(0, index.reshape(-1)).view(*index.shape, table.shape[1])
 
 
 def vertex_normals(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
@@ -121,8 +132,9 @@ def _edge_terms(p: torch.Tensor, tri: torch.Tensor):
     p: (N, 2) pixel points; tri: (N, 3, 2|3) screen corners. Returns (E (N, 3) with E[:, k] the
     edge function of edge k, area2 (N,), edge lengths (N, 3)); barycentric b_k = −E_k / area2.
     """
-    pa = tri[:, list(EDGE_A), :2]
-    pb = tri[:, list(EDGE_B), :2]
+    xy = tri[..., :2]
+    pa = xy.roll(-1, dims=1)                                          # corners EDGE_A = (1, 2, 0)
+    pb = xy.roll(1, dims=1)                                           # corners EDGE_B = (2, 0, 1)
     e = pb - pa
     E = (p[:, None, 0] - pa[..., 0]) * e[..., 1] - (p[:, None, 1] - pa[..., 1]) * e[..., 0]
     return E, signed_area2(tri), e.norm(dim=-1).clamp(min=1e-12)
@@ -147,50 +159,56 @@ def _shifted(face: torch.Tensor) -> torch.Tensor:
 
 def shade_layers(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, height: int,
                  width: int, material: Material | None = None, lighting: Lighting = Lighting(), *,
-                 soft_edges: bool = True, sigma: float = 0.4, cull_backfaces: bool = False,
+                 supersample: int = 1, soft_edges: bool = True, sigma: float = 0.4,
+                 cull_backfaces: bool = False, keep_faces: bool = True,
                  max_pixels: int = 1 << 21) -> Layers:
     """Rasterize and shade every frame × view, differentiable w.r.t. ``vertices``.
 
     vertices: (T, V, 3) world positions; faces: (F, 3); cameras: (1|T, K) views; sigma: softness
-    of the silhouette in pixels. Images are processed in chunks of ≤ max_pixels pixels.
-    Returns `Layers` with (T, K, H, W, ·) tensors.
+    of the silhouette in output pixels. Each output pixel averages ``supersample``² samples,
+    accumulated straight into the output (no supersampled colour buffer). Images are processed
+    in chunks of ≤ max_pixels samples. Returns `Layers`: premultiplied rgb (T, K, H, W, 3), alpha
+    (T, K, H, W), and with ``keep_faces`` the face buffer at sample resolution.
     """
     material = material or Material()
+    s = int(supersample)
     T, K = vertices.shape[0], cameras.num_views
+    Hs, Ws = height * s, width * s
     M = cameras.for_frames(T)
-    screen = project(vertices, M, cameras, height, width).reshape(T * K, -1, 3)
+    screen = project(vertices, M, cameras, Hs, Ws).reshape(T * K, -1, 3)
     normals = vertex_normals(vertices, faces)
     adjacency = face_adjacency(faces, vertices[0]) if soft_edges else None
     light = Fn.normalize(torch.tensor(lighting.direction, dtype=vertices.dtype, device=vertices.device), dim=0)
-    per_chunk = max(1, max_pixels // (height * width))
+    per_chunk = max(1, max_pixels // (Hs * Ws))
     rgbs, alphas, face_ids = [], [], []
     for b0 in range(0, T * K, per_chunk):
         b1 = min(T * K, b0 + per_chunk)
         frame = torch.arange(b0, b1, device=vertices.device) // K
         rgb, alpha, face = _shade_chunk(
             screen[b0:b1], faces, normals, frame, M.reshape(T * K, 4, 4)[b0:b1], material, lighting,
-            light, adjacency, height, width, soft_edges, sigma, cull_backfaces)
+            light, adjacency, Hs, Ws, s, soft_edges, sigma * s, cull_backfaces, keep_faces)
         rgbs.append(rgb); alphas.append(alpha); face_ids.append(face)
     shape = (T, K, height, width)
-    return Layers(torch.cat(rgbs).view(*shape, 3), torch.cat(alphas).view(shape),
-                  torch.cat(face_ids).view(shape))
+    faces_out = torch.cat(face_ids).view(T, K, Hs, Ws) if keep_faces else None
+    return Layers(torch.cat(rgbs).view(*shape, 3), torch.cat(alphas).view(shape), faces_out)
 
 
-def _shade_chunk(screen, faces, normals, frame, M, material, lighting, light, adjacency, H, W,
-                 soft_edges, sigma, cull):
+def _shade_chunk(screen, faces, normals, frame, M, material, lighting, light, adjacency, H, W, s,
+                 soft_edges, sigma, cull, keep_faces):
     B = screen.shape[0]
-    raster = rasterize(screen, faces, H, W, cull_backfaces=cull)
-    face = raster.face
+    face = None
     with torch.no_grad():
-        flat_face = face.reshape(-1)
-        inside = torch.nonzero(flat_face >= 0).squeeze(1)
-        pix, pface, outer = inside, flat_face[inside], None
+        if soft_edges or keep_faces:
+            face = rasterize(screen, faces, H, W, cull_backfaces=cull).face
+            flat_face = face.reshape(-1)
+            pix = torch.nonzero(flat_face >= 0).squeeze(1)
+            pface = flat_face[pix]
+        else:
+            pix, pface, _ = rasterize_compact(screen, faces, H, W, cull_backfaces=cull)
         if soft_edges:
             nb = _shifted(face).reshape(8, -1)
             outer = torch.nonzero((flat_face < 0) & (nb >= 0).any(0)).squeeze(1)
-            inner = (nb[:, inside] < 0).any(0)
-    img = pix // (H * W)
-    p = _pixel_centres(pix, H, W, screen.dtype)
+            inner = (nb[:, pix] < 0).any(0)
     alpha = torch.ones(len(pix), dtype=screen.dtype, device=screen.device)
     if soft_edges:
         alpha = _inner_band(screen, faces, adjacency, pix, pface, inner, H, W, sigma)
@@ -198,12 +216,18 @@ def _shade_chunk(screen, faces, normals, frame, M, material, lighting, light, ad
             out_face, out_alpha = _outer_band(screen, faces, outer, nb[:, outer], H, W, sigma)
             alpha = torch.cat([alpha, out_alpha])
             pix, pface = torch.cat([pix, outer]), torch.cat([pface, out_face])
-            img = pix // (H * W)
-            p = _pixel_centres(pix, H, W, screen.dtype)
+    img = pix // (H * W)
+    p = _pixel_centres(pix, H, W, screen.dtype)
     color = _surface_color(screen, faces, normals, frame, M, material, lighting, light, img, pface, p)
-    out_rgb = torch.zeros(B * H * W, 3, dtype=screen.dtype, device=screen.device).index_copy(0, pix, color)
-    out_alpha = torch.zeros(B * H * W, dtype=screen.dtype, device=screen.device).index_copy(0, pix, alpha)
-    return out_rgb.view(B, H, W, 3), out_alpha.view(B, H, W), face
+    # Average the s×s samples of each output pixel by accumulating into it.
+    h, w = H // s, W // s
+    rem = pix % (H * W)
+    out_pix = img * (h * w) + (rem // W // s) * w + (rem % W) // s
+    weight = alpha / (s * s)
+    out_rgb = torch.zeros(B * h * w, 3, dtype=screen.dtype, device=screen.device).index_add(
+        0, out_pix, color * weight[:, None])
+    out_alpha = torch.zeros(B * h * w, dtype=screen.dtype, device=screen.device).index_add(0, out_pix, weight)
+    return out_rgb.view(B, h, w, 3), out_alpha.view(B, h, w), face
 
 
 def _pixel_centres(pix, H, W, dtype):
@@ -252,33 +276,45 @@ def _inner_band(screen, faces, adjacency, pix, pface, inner, H, W, sigma):
 
 
 def _surface_color(screen, faces, normals, frame, M, material, lighting, light, img, pface, p):
-    """Shade N pixel samples of faces ``pface`` in images ``img`` at pixel points p (N, 2)."""
-    corners = faces[pface]                                             # (N, 3)
-    tri = screen[img[:, None], corners]                                # (N, 3, 3)
-    E, area2, _ = _edge_terms(p, tri)
-    b = -E / area2[:, None]                                            # screen-space barycentrics
-    c = b / tri[..., 2]
-    bary = c / c.sum(-1, keepdim=True)                                 # perspective-correct
-    albedo = _albedo(material, corners, bary)
-    n_world = Fn.normalize((normals[frame[img][:, None], corners] * bary[..., None]).sum(1), dim=-1, eps=1e-12)
-    n_cam = torch.einsum("nij,nj->ni", M[img, :3, :3], n_world)
+    """Shade N pixel samples of faces ``pface`` in images ``img`` at pixel points p (N, 2).
+
+    Works in structure-of-arrays layout: every per-corner attribute is a contiguous (3, N) block,
+    which keeps the per-pixel arithmetic on contiguous vectors. Returns (N, 3)."""
+    B, V = screen.shape[:2]
+    # One gather for everything per-vertex: screen x, y, w, camera-space normal and the world
+    # normal's height component (for the sky term).
+    n_frame = normals[frame]
+    n_cam_v = torch.einsum("bij,bvj->bvi", M[:, :3, :3], n_frame)
+    table = torch.cat([screen, n_cam_v, n_frame[..., 1:2]], -1).reshape(B * V, 7).T.contiguous()
+    corners = gather_rows(faces, pface).T                              # (3, N)
+    att = table.index_select(1, (corners + img * V).reshape(-1)).view(7, 3, -1)
+    x, y, w = att[0], att[1], att[2]                                   # (3, N) each
+    xa, ya, xb, yb = x.roll(-1, 0), y.roll(-1, 0), x.roll(1, 0), y.roll(1, 0)
+    px, py = p[:, 0], p[:, 1]
+    E = (px - xa) * (yb - ya) - (py - ya) * (xb - xa)                  # edge k is opposite corner k
+    area2 = (x[1] - x[0]) * (y[2] - y[0]) - (x[2] - x[0]) * (y[1] - y[0])
+    c = -E / (area2 * w)                                               # screen barycentrics / w
+    bary = c / c.sum(0)                                                # perspective-correct (3, N)
+    albedo = _albedo(material, corners, bary)                          # (3, N)
+    n = (bary * att[3:]).sum(1)                                        # (4, N)
     # Two-sided: back faces (positive screen area) are lit from the side we see.
-    flip = torch.where(area2 > 0, -1.0, 1.0).to(n_cam.dtype)[:, None]
-    n_cam, n_world = n_cam * flip, n_world * flip
-    ambient = lighting.ambient * (1 - lighting.sky + lighting.sky * (0.5 + 0.5 * n_world[:, 1]))
-    lambert = (n_cam @ light).clamp(min=0)
-    return albedo * (ambient + lighting.diffuse * lambert)[:, None]
+    inv_len = torch.where(area2 > 0, -1.0, 1.0).to(n.dtype) / n[:3].norm(dim=0).clamp(min=1e-12)
+    lambert = ((light @ n[:3]) * inv_len).clamp(min=0)
+    up = n[3] * inv_len
+    ambient = lighting.ambient * (1 - lighting.sky + lighting.sky * (0.5 + 0.5 * up))
+    return (albedo * (ambient + lighting.diffuse * lambert)).T
 
 
 def _albedo(material, corners, bary):
-    """(N, 3) base colour: texture lookup, vertex colours, or the constant base colour."""
+    """(3, N) base colour: texture lookup, vertex colours, or the constant base colour.
+    corners, bary: (3, N)."""
     if material.texture is not None and material.uv is not None:
-        uv = (material.uv[corners] * bary[..., None]).sum(1)
+        uv = (material.uv.T[:, corners] * bary).sum(1)                 # (2, N)
         uv = uv - torch.floor(uv.detach())                             # glTF REPEAT wrapping
-        grid = (uv * 2 - 1).view(1, 1, -1, 2)                          # origin top-left, as glTF
+        grid = (uv.T * 2 - 1).view(1, 1, -1, 2)                        # origin top-left, as glTF
         tex = Fn.grid_sample(material.texture[None], grid, mode="bilinear", padding_mode="border",
                              align_corners=False)
-        return tex[0, :, 0].T
+        return tex[0, :, 0]
     if material.colors is not None:
-        return (material.colors[corners] * bary[..., None]).sum(1)
-    return torch.tensor(material.base_color, dtype=bary.dtype, device=bary.device).expand(len(bary), 3)
+        return (material.colors.T[:, corners] * bary).sum(1)
+    return torch.tensor(material.base_color, dtype=bary.dtype, device=bary.device)[:, None].expand(3, bary.shape[1])
