@@ -24,9 +24,9 @@ pytestmark = [pytest.mark.browser, pytest.mark.services, pytest.mark.slow]
 
 OPTIONS = {"frames": 12, "optimize": {"iterations": 5}, "render": {"size": 96, "supersample": 1}}
 PROMPT = "a person waving hello"
-JOB_TIMEOUT_S = 150
+JOB_TIMEOUT_S = 120   # each of the two jobs; about 15 s on an idle 2-core machine
 VIEWER_BACKGROUND = (0xEE, 0xF0, 0xF4)   # viewer.js BACKGROUND
-BROWSER_TIMEOUT_S = JOB_TIMEOUT_S + 90
+BROWSER_TIMEOUT_S = 2 * JOB_TIMEOUT_S + 90
 
 
 def make_drawing(path: Path) -> Path:
@@ -92,9 +92,14 @@ def session(live_service, web_toolchain, tmp_path_factory) -> dict:
     }
     for old in ARTIFACTS.glob("*.png"):
         old.unlink()
-    proc = subprocess.run(["node", str(ROOT / "tests" / "e2e" / "web_check.mjs")], cwd=ROOT,
-                          env={**live_service.env, "WEB_CHECK_CONFIG": json.dumps(config)},
-                          capture_output=True, text=True, timeout=BROWSER_TIMEOUT_S)
+    try:
+        proc = subprocess.run(["node", str(ROOT / "tests" / "e2e" / "web_check.mjs")], cwd=ROOT,
+                              env={**live_service.env, "WEB_CHECK_CONFIG": json.dumps(config)},
+                              capture_output=True, text=True, timeout=BROWSER_TIMEOUT_S)
+    except subprocess.TimeoutExpired as exc:
+        progress = (exc.stderr or b"").decode(errors="replace")[-3000:]   # bytes even with text=True
+        pytest.fail(f"the browser session ran past {BROWSER_TIMEOUT_S} s:\n{progress}\n"
+                    f"{live_service.diagnostics()}")
     lines = proc.stdout.strip().splitlines()
     assert proc.returncode == 0 and lines, f"web_check failed:\n{proc.stderr[-4000:]}"
     observed = json.loads(lines[-1])
@@ -228,6 +233,7 @@ def test_rigged_glb_upload_follows_progress_by_polling(session):
 
 def test_no_console_errors(session):
     observed = session["observed"]
+    assert observed["bootErrorVisible"] is False   # every module (three.js included) loaded
     assert observed["pageErrors"] == []
     # Chromium itself logs every non-2xx response and every aborted request: the one rejected
     # upload and the event streams the test blocked are expected.

@@ -263,6 +263,7 @@ async function main() {
     step('open page');
     await page.goto(config.baseUrl, { waitUntil: 'load' });
     await page.waitForSelector('body[data-ready="true"]', { timeout: 20000 });
+    result.bootErrorVisible = await page.isVisible('#boot-error');
     await page.fill('#api-key', config.apiKey);
     await page.click('#key-save');
     await submitInvalid(page);
