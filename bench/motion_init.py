@@ -50,13 +50,15 @@ def motion_table(frames: int, fps: int, sheets: Path | None) -> None:
 
 def prompt_report() -> None:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "pipeline" / "motion"))
-    from prompt_cases import CASES  # noqa: PLC0415
+    from prompt_cases import CASES, HELDOUT  # noqa: PLC0415
 
     t0 = time.perf_counter()
     embedding_model()
     load = time.perf_counter() - t0
     texts = [t for t, _ in CASES]
-    parse_prompts(texts[:4])                          # prototype embeddings, warm-up
+    t0 = time.perf_counter()
+    parse_prompts(["a fish exploring the coral reef"])   # prototype embeddings + first forward pass
+    warm = time.perf_counter() - t0
     t0 = time.perf_counter()
     specs = parse_prompts(texts[:100])
     batch = time.perf_counter() - t0
@@ -66,8 +68,11 @@ def prompt_report() -> None:
     right_rules = sum(s.action == a for s, (_, a) in zip(rules, CASES))
     print(f"\nprompt test set: {len(CASES)} prompts, accuracy {right / len(CASES):.1%} "
           f"(rules only: {right_rules / len(CASES):.1%})")
-    print(f"model load {load:.2f} s; 100 prompts after load {batch:.2f} s")
-    for s, (t, a) in zip(specs, CASES):
+    held = parse_prompts([t for t, _ in HELDOUT])
+    right_held = sum(s.action == a for s, (_, a) in zip(held, HELDOUT))
+    print(f"held-out set: {len(HELDOUT)} prompts, accuracy {right_held / len(HELDOUT):.1%}")
+    print(f"model load {load:.2f} s; prototypes + first pass {warm:.2f} s; 100 prompts after load {batch:.2f} s")
+    for s, (t, a) in list(zip(specs, CASES)) + list(zip(held, HELDOUT)):
         if s.action != a:
             print(f"  miss: {t!r}: expected {a}, got {s.action} ({s.confidence:.2f})")
 

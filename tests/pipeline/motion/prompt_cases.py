@@ -90,3 +90,20 @@ CASES = [
     ("the happy girl jumps and then dances with her friends at the birthday party", "jump"),
     ("a bird takes off from the branch and flies away into the distance", "fly"),
 ]
+
+# Written after the rules were tuned on CASES and never tuned on: an honest accuracy estimate.
+HELDOUT = [
+    ("a puppy zooming around the yard", "run"), ("an astronaut floating in space", "swim"),
+    ("the teapot tips over to pour", "sway"), ("a goat bounding up the hill", "hop"),
+    ("a seal flopping along the beach", "crawl"), ("a crow circling overhead", "fly"),
+    ("grandpa shuffles to the kitchen", "walk"), ("a monkey swinging from a branch", "sway"),
+    ("a chicken pecking at the ground", "nod"), ("a cat stretching lazily", "idle"),
+    ("a robot doing the robot dance", "dance"), ("a wrestler slamming his opponent", "punch"),
+    ("a toddler taking its first steps", "walk"), ("a deer fleeing from a wolf", "run"),
+    ("a jellyfish drifting in the current", "swim"), ("the flag flutters in the wind", "fly"),
+    ("a kid doing jumping jacks", "jump"), ("a goalkeeper punting the ball", "kick"),
+    ("a dog rolling over", "spin"), ("a sunflower turning toward the sun", "sway"),
+    ("an owl blinking slowly", "idle"), ("a man hurrying to work", "run"),
+    ("a lizard scuttling over the rocks", "run"), ("a ballerina leaping across the stage", "jump"),
+    ("a bear greeting the visitors", "wave"),
+]
