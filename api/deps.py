@@ -7,8 +7,9 @@ does not exist (404), so ids do not leak.
 
 from __future__ import annotations
 
+import asyncio
 import uuid
-from collections.abc import Iterator
+from collections.abc import AsyncIterator
 from typing import Annotated
 
 from fastapi import Depends, Path, Request
@@ -33,17 +34,36 @@ def get_settings(request: Request) -> ApiSettings:
 SettingsDep = Annotated[ApiSettings, Depends(get_settings)]
 
 
-def get_session(settings: SettingsDep) -> Iterator[Session]:
-    """One session per request; routes that write commit explicitly."""
+def _db_slots(request: Request) -> asyncio.Semaphore:
+    """At most ``db_sessions`` request sessions per process (one semaphore per event loop)."""
+    loop = asyncio.get_running_loop()
+    slots = getattr(request.app.state, "db_slots", None)
+    if slots is None or slots[0] is not loop:
+        slots = (loop, asyncio.Semaphore(request.app.state.settings.db_sessions))
+        request.app.state.db_slots = slots
+    return slots[1]
+
+
+async def get_session(request: Request, settings: SettingsDep) -> AsyncIterator[Session]:
+    """One session per request, closed as soon as the route returns; writes commit explicitly.
+
+    Sessions are rationed below the connection pool's size, waiting on the event loop. Without
+    that, under load every threadpool thread can end up blocked waiting for a pooled connection
+    while the requests holding the connections wait for a thread to run their next step: a
+    deadlock that only the pool timeout breaks. The clean-up runs on the event loop for the
+    same reason (closing returns the connection: one local round trip).
+    """
+    slots = _db_slots(request)
+    await slots.acquire()
     session = get_session_factory(settings.database_url)()
     try:
         yield session
     finally:
-        session.rollback()
         session.close()
+        slots.release()
 
 
-SessionDep = Annotated[Session, Depends(get_session)]
+SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 
 
 def _unauthorized(code: str, message: str) -> ApiError:
@@ -77,7 +97,7 @@ CurrentKey = Annotated[ApiKey, Depends(rate_limited_key)]
 
 def owned_job(job_id: Annotated[uuid.UUID, Path(description="the job's id")], key: CurrentKey,
               session: SessionDep) -> Job:
-    job = repository.get_job(session, job_id=job_id, owner_id=key.id)
+    job = repository.get_job_details(session, job_id=job_id, owner_id=key.id)
     if job is None:
         raise not_found("job")
     return job

@@ -15,6 +15,13 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from pipeline.errors import InputError
+from redis.exceptions import ConnectionError as RedisConnectionError
+from redis.exceptions import TimeoutError as RedisTimeoutError
+from sqlalchemy.exc import InterfaceError, OperationalError
+from sqlalchemy.exc import TimeoutError as PoolTimeoutError
+
+_UNAVAILABLE = (OperationalError, InterfaceError, PoolTimeoutError, RedisConnectionError,
+                RedisTimeoutError)
 
 log = logging.getLogger(__name__)
 
@@ -92,6 +99,13 @@ async def _http_exception(request: Request, exc: StarletteHTTPException) -> JSON
     return error_response(exc.status_code, code, message, None, headers)
 
 
+async def _dependency_down(request: Request, exc: Exception) -> JSONResponse:
+    # The database or Redis is unreachable or saturated: a server-side condition worth a retry.
+    log.warning("dependency unavailable on %s %s: %s", request.method, request.url.path, exc)
+    return error_response(503, "service_unavailable", "a backing service is unavailable; try "
+                          "again shortly", headers={"Retry-After": "5"})
+
+
 async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
     # Reached only by server faults (a bug or a dead dependency): log it, keep the body generic.
     log.exception("unhandled error on %s %s", request.method, request.url.path)
@@ -103,4 +117,6 @@ def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(InputError, _input_error)
     app.add_exception_handler(RequestValidationError, _request_validation)
     app.add_exception_handler(StarletteHTTPException, _http_exception)
+    for exc_type in _UNAVAILABLE:
+        app.add_exception_handler(exc_type, _dependency_down)
     app.add_exception_handler(Exception, _unexpected)

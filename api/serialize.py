@@ -20,10 +20,11 @@ def artifact_url(job_id, name: str) -> str:
 
 
 def job_out(session: Session, job: Job, *, with_history: bool = True) -> JobOut:
+    """The response body; loads ``job.artifacts`` and ``job.stage_runs`` unless already loaded."""
     artifacts = [ArtifactOut(name=a.name, size=a.size, media_type=a.media_type,
                              checksum=a.checksum, url=artifact_url(job.id, a.name))
-                 for a in repository.list_artifacts(session, job_id=job.id)]
-    runs = repository.stage_history(session, job_id=job.id) if with_history else []
+                 for a in job.artifacts]
+    runs = sorted(job.stage_runs, key=lambda r: r.id) if with_history else []
     timings = {run.stage: round(run.seconds, 3) for run in runs
                if run.outcome in ("succeeded", "skipped") and run.seconds is not None}
     error = (JobError(code=job.error_code, message=job.error_message or job.error_code)

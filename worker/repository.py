@@ -472,3 +472,21 @@ def finished_stage_seconds(session: Session, *, since: dt.datetime,
     for stage, started, finished in rows:
         seconds.setdefault(stage, []).append((finished - started).total_seconds())
     return seconds
+
+
+def get_job_details(session: Session, *, job_id: uuid.UUID | str, owner_id=ANY_OWNER) -> Job | None:
+    """Like `get_job`, with its artifacts and stage runs joined into the same query (one round
+    trip for the API's most frequent read)."""
+    from sqlalchemy.orm import joinedload
+
+    try:
+        query = select(Job).where(Job.id == _uuid(job_id))
+    except ValueError:
+        return None
+    if owner_id is not ANY_OWNER:
+        if owner_id is None:
+            return None
+        query = query.where(Job.owner_id == _uuid(owner_id))
+    query = query.options(joinedload(Job.artifacts), joinedload(Job.stage_runs))
+    result = session.execute(query.execution_options(populate_existing=True))
+    return result.unique().scalar_one_or_none()

@@ -69,7 +69,7 @@ async def create_job(
 
 def _read_job_out(database_url: str, job_id) -> JobOut:
     with session_scope(database_url) as session:
-        return job_out(session, repository.get_job(session, job_id=job_id))
+        return job_out(session, repository.get_job_details(session, job_id=job_id))
 
 
 @router.get("", response_model=JobList, summary="List this key's jobs, newest first",

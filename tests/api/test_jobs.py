@@ -35,7 +35,9 @@ def test_submit_answers_202_with_location_and_a_queued_job(client, app, key, set
     assert response.status_code == 202, response.text
     body = response.json()
     assert response.headers["location"] == f"/v1/jobs/{body['id']}"
-    assert (body["status"], body["progress"], body["queue_position"]) == ("queued", 0.0, 1)
+    with session_scope(settings.database_url) as session:
+        queued = repository.count_jobs_by_status(session)["queued"]  # other tests' jobs too
+    assert (body["status"], body["progress"], body["queue_position"]) == ("queued", 0.0, queued)
     assert body["options"]["frames"] == 12 and body["options"]["render"]["size"] == 96
     assert body["input_kind"] == "sketch" and body["prompt"] == "a dog running happily"
     assert app.state.enqueue.job_ids == [uuid.UUID(body["id"])]

@@ -1,0 +1,240 @@
+"""Real processes: `sketch2motion serve` (uvicorn) and `sketch2motion worker` (Celery) on the
+session's PostgreSQL database and Redis server, driven over HTTP like a frontend would.
+
+upload → poll → download for a drawing and for a rigged GLB (GLB through the Khronos validator,
+MP4 decoded with PyAV), Range on the MP4, SSE progress then final status, idempotency with a
+real enqueue, cancel of a running job, and the upload limit enforced while the body streams.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import signal
+import socket
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import httpx
+import pytest
+
+from tests.api.conftest import (REPO, SMALL_OPTIONS, drawing_png, free_port, rigged_glb,
+                                wait_for_port)
+from tests.api.test_events import parse_sse
+
+pytestmark = [pytest.mark.slow, pytest.mark.services]
+CLI = [str(REPO / ".venv" / "bin" / "python"), "-c", "from pipeline.cli import main; main()"]
+JOB_TIMEOUT_S = 300
+
+
+@dataclass
+class Live:
+    base_url: str
+    token: str
+    settings: object
+    log_dir: Path
+
+    @property
+    def headers(self) -> dict:
+        return {"Authorization": f"Bearer {self.token}"}
+
+    def client(self, **kwargs) -> httpx.Client:
+        return httpx.Client(base_url=self.base_url, headers=self.headers, timeout=30, **kwargs)
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.fixture(scope="module")
+def live(settings, tmp_path_factory, make_key_module):
+    log_dir = tmp_path_factory.mktemp("live-logs")
+    port = free_port()
+    env = {**os.environ, "S2M_DATABASE_URL": settings.database_url,
+           "S2M_BROKER_URL": settings.broker_url, "S2M_ARTIFACT_ROOT": str(settings.artifact_root),
+           "S2M_QUEUE_PREFIX": f"live{secrets.token_hex(3)}.", "S2M_MAX_UPLOAD_BYTES": str(2 << 20),
+           "S2M_MAX_ACTIVE_JOBS": "20", "S2M_EVENTS_POLL_S": "0.05",
+           "HF_HUB_OFFLINE": "1", "TRANSFORMERS_OFFLINE": "1"}
+    server = subprocess.Popen([*CLI, "serve", "--host", "127.0.0.1", "--port", str(port),
+                               "--log-level", "warning"], cwd=REPO, env=env,
+                              stdout=open(log_dir / "server.log", "wb"), stderr=subprocess.STDOUT)
+    worker = subprocess.Popen([*CLI, "worker", "--concurrency", "1", "--loglevel", "WARNING"],
+                              cwd=REPO, env=env, stdout=open(log_dir / "worker.log", "wb"),
+                              stderr=subprocess.STDOUT)
+    try:
+        wait_for_port(port, timeout=60, proc=server)
+        yield Live(f"http://127.0.0.1:{port}", make_key_module().token, settings, log_dir)
+    finally:
+        _stop(server)
+        _stop(worker)
+
+
+@pytest.fixture(scope="module")
+def make_key_module(settings):
+    from tests.api.conftest import Key
+    from worker import repository
+    from worker.db import session_scope
+
+    def make(name: str = "live") -> Key:
+        with session_scope(settings.database_url) as session:
+            row, token = repository.create_api_key(session, name=name)
+            return Key(row.id, token)
+
+    return make
+
+
+def submit(client: httpx.Client, upload: bytes, field: str = "sketch", prompt="a dog running happily",
+           options=None, headers=None) -> dict:
+    response = client.post("/v1/jobs", files={field: ("upload", upload, "application/octet-stream")},
+                           data={"prompt": prompt, "options": json.dumps(options or SMALL_OPTIONS)},
+                           headers=headers or {})
+    assert response.status_code == 202, response.text
+    return response.json()
+
+
+def wait_until(client: httpx.Client, job_id: str, done, timeout: float = JOB_TIMEOUT_S,
+               live: Live | None = None) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        job = client.get(f"/v1/jobs/{job_id}").json()
+        if done(job):
+            return job
+        time.sleep(0.2)
+    logs = (live.log_dir / "worker.log").read_text()[-3000:] if live else ""
+    raise AssertionError(f"job {job_id} stuck at {job['status']}/{job['stage']}: {job['message']}\n{logs}")
+
+
+def finished(job: dict) -> bool:
+    return job["status"] in ("succeeded", "failed", "canceled")
+
+
+def check_downloads(client: httpx.Client, job: dict, tmp_path: Path, gltf_validator, frames: int):
+    import av
+
+    names = {a["name"] for a in job["artifacts"]}
+    assert {"animation.glb", "preview.mp4", "thumbnail.png", "report.json"} <= names
+    glb = client.get(job["links"]["artifacts"]["animation.glb"])
+    assert glb.status_code == 200 and glb.headers["content-type"] == "model/gltf-binary"
+    assert glb.content[:4] == b"glTF"
+    (tmp_path / "animation.glb").write_bytes(glb.content)
+    report = gltf_validator(tmp_path / "animation.glb")
+    assert report["issues"]["numErrors"] == 0
+    mp4 = client.get(job["links"]["artifacts"]["preview.mp4"])
+    assert mp4.headers["content-type"] == "video/mp4"
+    (tmp_path / "preview.mp4").write_bytes(mp4.content)
+    with av.open(str(tmp_path / "preview.mp4")) as container:
+        decoded = [frame.to_ndarray(format="rgb24") for frame in container.decode(video=0)]
+    assert len(decoded) == frames
+    assert decoded[0].shape[2] == 3 and decoded[0].std() > 1.0  # a picture, not a blank frame
+    # Seeking players ask for byte ranges.
+    middle = len(mp4.content) // 2
+    part = client.get(job["links"]["artifacts"]["preview.mp4"],
+                      headers={"Range": f"bytes={middle}-{middle + 999}"})
+    assert part.status_code == 206
+    assert part.headers["content-range"] == f"bytes {middle}-{middle + 999}/{len(mp4.content)}"
+    assert part.content == mp4.content[middle:middle + 1000]
+
+
+def test_drawing_upload_poll_download_with_sse_and_idempotency(live, tmp_path, gltf_validator):
+    with live.client() as client:
+        job = submit(client, drawing_png(256), headers={"Idempotency-Key": "live-drawing"})
+        again = submit(client, drawing_png(256), headers={"Idempotency-Key": "live-drawing"})
+        assert again["id"] == job["id"]
+        events, received = [], []
+        with client.stream("GET", f"/v1/jobs/{job['id']}/events", timeout=JOB_TIMEOUT_S) as stream:
+            assert stream.headers["content-type"].startswith("text/event-stream")
+            buffer = ""
+            for chunk in stream.iter_text():
+                buffer += chunk
+                while "\n\n" in buffer:
+                    block, buffer = buffer.split("\n\n", 1)
+                    events += parse_sse(block + "\n\n")
+                    received.append(time.monotonic())
+        final = client.get(f"/v1/jobs/{job['id']}").json()
+        assert final["status"] == "succeeded", final
+        kinds = [kind for kind, _ in events]
+        assert kinds[-1] == "status" and events[-1][1]["status"] == "succeeded"
+        progress = [data for kind, data in events if kind == "progress"]
+        assert len(progress) >= 4 and {p["stage"] for p in progress} >= {"init", "optimize", "render"}
+        assert [p["progress"] for p in progress] == sorted(p["progress"] for p in progress)
+        # Every stage ran once although the job was submitted twice.
+        assert [s["stage"] for s in final["stages"]] == ["init", "optimize", "secondary", "render"]
+        assert set(final["timings"]) == {"init", "optimize", "secondary", "render"}
+        check_downloads(client, final, tmp_path, gltf_validator, frames=12)
+
+
+def test_rigged_glb_upload_poll_download(live, tmp_path, gltf_validator):
+    with live.client() as client:
+        job = submit(client, rigged_glb(tmp_path), "mesh", prompt="a dog walking")
+        final = wait_until(client, job["id"], finished, live=live)
+        assert final["status"] == "succeeded", final
+        assert final["input_kind"] == "mesh"
+        check_downloads(client, final, tmp_path, gltf_validator, frames=12)
+
+
+def test_cancel_a_running_job(live):
+    options = {**SMALL_OPTIONS, "optimize": {"iterations": 3000}}
+    with live.client() as client:
+        job = submit(client, drawing_png(), options=options)
+        wait_until(client, job["id"], lambda j: j["stage"] == "optimize" or finished(j), live=live)
+        canceled = client.delete(f"/v1/jobs/{job['id']}")
+        assert canceled.status_code == 200 and canceled.json()["status"] == "canceled"
+        time.sleep(3)  # a running stage notices at its next progress report and stops
+        later = client.get(f"/v1/jobs/{job['id']}").json()
+        assert later["status"] == "canceled"
+        assert "animation.glb" not in later["links"]["artifacts"]
+
+
+def test_upload_limit_is_enforced_while_the_body_streams(live):
+    """Send a chunked body slowly; the server answers 413 long before the client is done."""
+    host, port = live.base_url.removeprefix("http://").split(":")
+    sock = socket.create_connection((host, int(port)), timeout=10)
+    boundary = "livebound"
+    head = (f"POST /v1/jobs HTTP/1.1\r\nHost: {host}\r\nAuthorization: Bearer {live.token}\r\n"
+            f"Content-Type: multipart/form-data; boundary={boundary}\r\n"
+            "Transfer-Encoding: chunked\r\n\r\n")
+    sock.sendall(head.encode())
+    part = (f"--{boundary}\r\nContent-Disposition: form-data; name=\"sketch\"; "
+            "filename=\"a.png\"\r\nContent-Type: image/png\r\n\r\n").encode() + drawing_png()
+    sock.sendall(b"%x\r\n%s\r\n" % (len(part), part))
+    sent, answer, chunk = len(part), b"", b"\0" * 65536
+    sock.settimeout(0.05)
+    while sent < 20 * (2 << 20) and b"\r\n\r\n" not in answer:
+        try:
+            sock.sendall(b"%x\r\n%s\r\n" % (len(chunk), chunk))
+            sent += len(chunk)
+        except OSError:
+            break  # the server closed the connection after answering
+        try:
+            answer += sock.recv(65536)
+        except (socket.timeout, BlockingIOError):
+            pass
+    sock.settimeout(5)
+    try:
+        while b"}" not in answer:
+            data = sock.recv(65536)
+            if not data:
+                break
+            answer += data
+    except OSError:
+        pass
+    sock.close()
+    assert answer.startswith(b"HTTP/1.1 413"), answer[:200]
+    assert b'"code":"upload_too_large"' in answer
+    assert sent < 2 * (2 << 20)  # stopped within one limit's worth of the 2 MiB limit
+
+
+def test_readyz_and_metrics_of_the_live_server(live):
+    with httpx.Client(base_url=live.base_url) as client:
+        assert client.get("/readyz").json()["status"] == "ready"
+        text = client.get("/metrics").text
+    assert "s2m_http_requests_total" in text and "s2m_queue_depth" in text
