@@ -26,7 +26,7 @@ from pathlib import Path
 
 from celery.exceptions import SoftTimeLimitExceeded
 
-from pipeline.errors import Canceled, InputError
+from pipeline.errors import Canceled, ExportError, InputError, SimulationDivergedError
 from worker import repository as repo
 from worker.artifacts import ArtifactInfo, LocalArtifactStore, media_type_for, sha256_file
 from worker.db import session_scope
@@ -34,6 +34,9 @@ from worker.models import JobStatus, StageOutcome
 from worker.settings import STAGE_NAMES, Settings
 
 log = logging.getLogger(__name__)
+
+# Failures that are not the user's and not transient, but common enough to name for clients.
+PIPELINE_ERROR_CODES = {SimulationDivergedError: "simulation_diverged", ExportError: "export_failed"}
 
 # Share of the job's progress bar each stage fills (optimize dominates the wall time).
 STAGE_WEIGHTS = {"init": 0.25, "optimize": 0.45, "secondary": 0.10, "render": 0.20}
@@ -164,7 +167,14 @@ def run_stage_delivery(ctx: StageContext, stage: str, job_id: str) -> Outcome:
 def _run_with_lease(ctx: StageContext, stages, stage: str, job_id: uuid.UUID, token: str,
                     workdir: Path) -> Outcome:
     settings = ctx.settings
-    done = stages.stage_is_done(stage, workdir)
+    try:
+        done = stages.stage_is_done(stage, workdir)
+    except Exception:  # job.json or inputs gone (deleted under a queued job): nothing can run
+        log.exception("job %s: cannot read the job directory", job_id)
+        with session_scope(settings.database_url) as session:
+            repo.mark_failed(session, job_id=job_id, code="internal_error",
+                             message="the job's files are missing or unreadable")
+        return Outcome.stop_chain
     with session_scope(settings.database_url) as session:
         if done and repo.later_stage_started(session, job_id=job_id, stages=_later_stages(stage)):
             return Outcome.stop_chain  # a stale duplicate: the chain already moved on
@@ -205,7 +215,8 @@ def _run_with_lease(ctx: StageContext, stages, stage: str, job_id: uuid.UUID, to
         raise
     except Exception as exc:
         log.exception("stage %s of job %s failed", stage, job_id)
-        _fail(settings, job_id, run_id, "internal_error", f"the {stage} stage failed ({type(exc).__name__})")
+        code = PIPELINE_ERROR_CODES.get(type(exc), "internal_error")
+        _fail(settings, job_id, run_id, code, f"the {stage} stage failed ({type(exc).__name__})")
         return Outcome.stop_chain
     return _finish(ctx, stage, job_id, run_id, workdir, names, StageOutcome.succeeded)
 

@@ -218,3 +218,46 @@ def test_store_rejects_job_ids_that_are_not_uuids(tmp_path):
         with pytest.raises(ValueError):
             store.job_dir(bad)
     assert store.job_dir(str(uuid.UUID(int=5)).upper()) == Path(tmp_path).resolve() / str(uuid.UUID(int=5))
+
+
+def test_transient_errors_propagate_for_celery_to_retry(ctx, monkeypatch):
+    import sqlalchemy.exc
+
+    from tests.worker import fake_stages
+
+    def database_blip(stage, workdir, progress=None):
+        raise sqlalchemy.exc.OperationalError("SELECT 1", {}, Exception("connection reset"))
+
+    job_id = _queued_job(ctx)
+    monkeypatch.setattr(fake_stages, "run_stage", database_blip)
+    with pytest.raises(sqlalchemy.exc.OperationalError):
+        run_stage_delivery(ctx, "init", str(job_id))
+    job = _job(ctx, job_id)
+    assert job.status == "running" and job.error_code is None and job.lease_token is None
+    assert _history(ctx, job_id) == [("init", 1, "failed")]
+    monkeypatch.undo()
+    monkeypatch.setenv("FAKE_STAGE_DELAY", "0")
+    assert run_stage_delivery(ctx, "init", str(job_id)) is Outcome.continue_chain  # the retry
+
+
+def test_unexpected_errors_fail_the_job_without_a_traceback(ctx, monkeypatch):
+    from pipeline.errors import SimulationDivergedError
+    from tests.worker import fake_stages
+
+    def diverge(stage, workdir, progress=None):
+        raise SimulationDivergedError("NaN in /secret/path at step 3")
+
+    job_id = _queued_job(ctx)
+    monkeypatch.setattr(fake_stages, "run_stage", diverge)
+    assert run_stage_delivery(ctx, "init", str(job_id)) is Outcome.stop_chain
+    job = _job(ctx, job_id)
+    assert (job.status, job.error_code) == ("failed", "simulation_diverged")
+    assert job.error_message == "the init stage failed (SimulationDivergedError)"
+
+
+def test_a_job_whose_files_vanished_fails_instead_of_hanging(ctx):
+    job_id = _queued_job(ctx)
+    ctx.store.delete(job_id)
+    assert run_stage_delivery(ctx, "init", str(job_id)) is Outcome.stop_chain
+    job = _job(ctx, job_id)
+    assert (job.status, job.error_code) == ("failed", "internal_error")
