@@ -315,8 +315,9 @@ def _cut_at_blob(pts: np.ndarray, rad: np.ndarray) -> tuple[np.ndarray, np.ndarr
         return pts, rad
     neck = rad[: m].min() if m > 0 else rad[m]
     beyond_len = float(np.linalg.norm(np.diff(pts[m:], axis=0), axis=1).sum())
-    thin_beyond = np.median(rad[m + 1:]) < 0.5 * rad[m]
-    if rad[m] > 1.3 * neck and (beyond_len < 1.2 * rad[m] or thin_beyond):
+    thin_beyond = np.median(rad[m + 1:]) < 0.5 * rad[m] and beyond_len < 3.0 * rad[m]
+    # Radii of a few cells are too coarse to tell a blob from noise.
+    if rad[m] >= 3.0 and rad[m] > 1.3 * neck and (beyond_len < 1.2 * rad[m] or thin_beyond):
         return pts[: m + 1], rad[: m + 1]
     return pts, rad
 

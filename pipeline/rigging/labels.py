@@ -288,6 +288,15 @@ def label_skeleton(skeleton: Skeleton, radius: np.ndarray | None = None,
             side = side_from_name(name)
             if side is not None and labels[j] != "root":
                 sides[j] = side
+    # A bare "Leg" is Mixamo's shin when an "UpLeg" sits above it, otherwise the thigh.
+    for j, name in enumerate(skeleton.names):
+        if labels[j] == "leg_lower" and re.fullmatch(r"leg\d*", "".join(
+                t for t in _normalise_name(name).split("_") if t not in ("left", "right", "l", "r", "mixamorig"))):
+            p = int(skeleton.parents[j])
+            while p > 0 and labels[p] != "leg_upper":
+                p = int(skeleton.parents[p])
+            if p <= 0:
+                labels[j] = "leg_upper"
     labels[0] = "root"
     labels = [l if l in JOINT_LABELS else "other" for l in labels]
     return Skeleton(list(skeleton.names), skeleton.parents.copy(), skeleton.rest_positions.copy(),

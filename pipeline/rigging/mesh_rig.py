@@ -17,11 +17,11 @@ from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
 from pipeline.progress import Progress, null_progress
 from pipeline.rigging.assemble import labelled_skeleton, skin_rig
-from pipeline.rigging.curve_skeleton import (build_joint_tree, choose_root, prune_spurs, skeleton_tree,
+from pipeline.rigging.curve_skeleton import (Branch, build_joint_tree, choose_root, prune_spurs, skeleton_tree,
                                              split_at_thickest)
 from pipeline.types import Mesh, Rig
 
-_VOXELS_LONG_SIDE = 72
+_VOXELS_LONG_SIDE = 96
 
 
 def normalise_mesh(mesh: Mesh, height: float) -> Mesh:
@@ -73,6 +73,44 @@ def voxel_inside_fn(grid: np.ndarray, origin: np.ndarray, pitch: float):
     return inside
 
 
+def extend_tips(branches: list[Branch], dist: np.ndarray, step: float = 0.5) -> list[Branch]:
+    """Continue every end branch straight on through the solid to its tip.
+
+    3D thinning sometimes stops a thin limb short (at a knee); marching along the branch's last
+    direction while inside the solid, then backing off by the local radius, recovers the limb.
+    """
+    deg: dict[int, int] = {}
+    for b in branches:
+        deg[b.start] = deg.get(b.start, 0) + 1
+        deg[b.end] = deg.get(b.end, 0) + 1
+    shape = np.array(dist.shape)
+    for b in branches:
+        if deg[b.end] != 1 or len(b.points) < 4:
+            continue
+        tail = b.points[-min(8, len(b.points)):]
+        d = tail[-1] - tail[0]
+        if np.linalg.norm(d) < 1e-9:
+            continue
+        d = d / np.linalg.norm(d)
+        pts, rad, x = [], [], b.points[-1].astype(np.float64)
+        for _ in range(int(2 * shape.max() / step)):
+            x = x + step * d
+            idx = np.round(x).astype(int)
+            if np.any(idx < 0) or np.any(idx >= shape) or dist[tuple(idx)] <= 0:
+                break
+            pts.append(x.copy())
+            rad.append(float(dist[tuple(idx)]))
+        # Only a branch that stopped well short of its tip (more than a few radii) is extended.
+        if not pts or len(pts) * step < 3.0 * max(b.radius[-1], 1.0):
+            continue
+        keep = max(0, len(pts) - int(round(rad[-1] / step)))  # stop one radius short of the tip
+        if keep:
+            b.points = np.vstack([b.points, np.array(pts[:keep])])
+            b.radius = np.concatenate([b.radius, np.array(rad[:keep])])
+            b.idx = None
+    return branches
+
+
 def rig_mesh(mesh: Mesh, options: AnimateOptions, progress: Progress = null_progress,
              normalise: bool = True) -> tuple[Rig, dict[str, float]]:
     """Unskinned mesh → (skinned `Rig`, timings). Raises ``invalid_mesh`` if it has no volume."""
@@ -94,6 +132,7 @@ def rig_mesh(mesh: Mesh, options: AnimateOptions, progress: Progress = null_prog
     size = float(np.ptp(coords, axis=0).max() + 1)
     if not branches:
         raise InputError("invalid_mesh", "the mesh is too small or flat to rig", field="file")
+    branches = extend_tips(branches, dist)
     branches = split_at_thickest(branches, radius)
     root = choose_root(branches, radius, coords)
     tree = build_joint_tree(branches, root, radius, size, max_joints=options.rig.max_joints)
