@@ -131,3 +131,25 @@ def test_eval_tables_average_per_morphology_and_over_the_same_cases(tmp_path):
     assert "c / no_physics: boom" in md
     csv_path, _ = write_outputs(results, tmp_path, [])
     assert len(csv_path.read_text().splitlines()) == 1 + len(results)
+
+
+def test_gallery_checks_against_the_targets(tmp_path):
+    from pipeline.cli.gallery import Entry, apply_checks, write_index
+    from pipeline.io.video import write_mp4
+
+    frames = [np.full((32, 32, 3), 40 * i, np.uint8) for i in range(6)]
+    write_mp4(frames, tmp_path / "preview.mp4", fps=12)
+    report = {"morphology": "biped", "action": "walk", "frames": 6, "action_detail": {"cyclic": True},
+              "metrics": {"penetration_max": 0.004, "loop_seam_error": 2e-3}}
+    good = Entry("kid-1", "kid.png", "a kid walking", "biped", ".")
+    apply_checks(good, report, tmp_path)
+    assert good.mp4_frames == 6
+    assert good.checks == {"feet on the ground": True, "seamless loop": False, "MP4 decodes": True}
+    assert not good.passed()
+    report["metrics"] = {"penetration_max": 0.02, "loop_seam_error": 2e-3}
+    report["frames"], report["action_detail"]["cyclic"] = 7, False   # a jump need not loop
+    bad = Entry("kid-2", "kid.png", "a kid jumping", "biped", ".")
+    apply_checks(bad, report, tmp_path)
+    assert bad.checks == {"feet on the ground": False, "seamless loop": None, "MP4 decodes": False}
+    page = write_index([good, bad], tmp_path, EXAMPLES / "drawings").read_text()
+    assert page.count('class="card fail"') == 2 and "a kid jumping" in page
