@@ -65,26 +65,20 @@ async function apiJson(path, options) {
 }
 
 function jobId(job) {
-  return String(job.id ?? job.job_id);
+  return String(job.id);
 }
 
-/** The URL of a job's artifact: the link the API gave, else the documented route. */
+/** The URL of a job's artifact: the link the API gave (`links.artifacts`), else its route. */
 function artifactUrl(job, name) {
-  const links = job.artifacts || job.links || {};
-  let link = null;
-  if (Array.isArray(links)) {
-    const entry = links.find((item) => (typeof item === 'string' ? item === name : item.name === name));
-    link = entry && typeof entry === 'object' ? entry.url || entry.href : null;
-  } else if (links[name]) {
-    link = typeof links[name] === 'string' ? links[name] : links[name].url || links[name].href;
-  }
-  return link || `/v1/jobs/${encodeURIComponent(jobId(job))}/artifacts/${encodeURIComponent(name)}`;
+  const links = (job.links && job.links.artifacts) || {};
+  const listed = Array.isArray(job.artifacts) ? job.artifacts.find((a) => a.name === name) : null;
+  return links[name] || (listed && listed.url)
+    || `/v1/jobs/${encodeURIComponent(jobId(job))}/artifacts/${encodeURIComponent(name)}`;
 }
 
+/** `GET /v1/jobs` answers `{data: [job...], next_cursor}`. */
 function listItems(page) {
-  if (Array.isArray(page)) return { items: page, next: null };
-  const items = page.items || page.jobs || page.data || [];
-  return { items, next: page.next_cursor || page.next || page.cursor || null };
+  return { items: page.data || [], next: page.next_cursor || null };
 }
 
 /** Parse a `text/event-stream` body; yields `{event, data, id}` per dispatched event. */
@@ -96,9 +90,10 @@ async function* serverSentEvents(response) {
     const { value, done } = await reader.read();
     if (done) return;
     buffer += value;
-    const lines = buffer.split(/\r\n|\n|\r/);
-    // A trailing '\r' may be half of a '\r\n' split across chunks: keep it for the next round.
-    buffer = lines.pop();
+    // A trailing '\r' may be half of a '\r\n' split across chunks: hold it for the next round.
+    const held = buffer.endsWith('\r') ? '\r' : '';
+    const lines = (held ? buffer.slice(0, -1) : buffer).split(/\r\n|\n|\r/);
+    buffer = lines.pop() + held;
     for (const line of lines) {
       if (line === '') {
         if (event.data.length) yield { event: event.event, data: event.data.join('\n'), id: event.id };
@@ -156,14 +151,16 @@ function showProblem(problem, fallback) {
     : fallback;
   slot.textContent = errorText(problem);
   slot.dataset.code = problem.code || '';
-  if (container) {
-    const details = container.closest('details');
-    if (details) details.open = true;
-    const input = container.querySelector('input, textarea, select');
-    if (input) {
-      input.setAttribute('aria-invalid', 'true');
-      input.focus({ preventScroll: false });
-    }
+  if (!container) return;
+  const details = container.closest('details');
+  if (details) details.open = true;
+  // A group (the advanced options) has no one input at fault: focus its heading instead.
+  const input = container.classList.contains('field') ? container.querySelector('input, textarea, select') : null;
+  if (input) {
+    input.setAttribute('aria-invalid', 'true');
+    input.focus();
+  } else if (details) {
+    details.querySelector('summary').focus();
   }
 }
 
@@ -228,6 +225,7 @@ class UploadField {
     this.zone = $('#dropzone');
     this.previewUrl = null;
     this.meshViewer = null;
+    this.generation = 0;   // a newer choice of file wins over a slower preview of an older one
     this.input.addEventListener('change', () => this.update());
     for (const type of ['dragenter', 'dragover']) {
       this.zone.addEventListener(type, (event) => {
@@ -254,6 +252,7 @@ class UploadField {
   }
 
   async update() {
+    const generation = ++this.generation;
     const file = this.file;
     const image = $('#preview-image');
     const meshBox = $('#preview-mesh');
@@ -276,10 +275,10 @@ class UploadField {
       image.hidden = false;
       return;
     }
-    await this.previewMesh(file, meshBox);
+    await this.previewMesh(file, meshBox, generation);
   }
 
-  async previewMesh(file, meshBox) {
+  async previewMesh(file, meshBox, generation) {
     const note = $('#upload-name');
     if (!webglAvailable()) {
       note.textContent += ' (no 3D preview: WebGL is unavailable)';
@@ -289,15 +288,17 @@ class UploadField {
     this.meshViewer ||= new Viewer(meshBox);
     try {
       const ext = extensionOf(file.name);
-      if (ext === 'obj') this.meshViewer.loadObj(await file.text());
-      else if (ext === 'ply') this.meshViewer.loadPly(await file.arrayBuffer());
-      else if (ext === 'gltf') {
-        const text = await file.text();
+      const data = ext === 'obj' || ext === 'gltf' ? await file.text() : await file.arrayBuffer();
+      if (generation !== this.generation) return;
+      if (ext === 'obj') this.meshViewer.loadObj(data);
+      else if (ext === 'ply') this.meshViewer.loadPly(data);
+      else {
         // The service rejects external references, and the browser could not resolve them anyway.
-        if (/"uri"\s*:\s*"(?!data:)/.test(text)) throw new Error('it refers to external files');
-        await this.meshViewer.loadGltf(text);
-      } else await this.meshViewer.loadGltf(await file.arrayBuffer());
+        if (ext === 'gltf' && /"uri"\s*:\s*"(?!data:)/.test(data)) throw new Error('it refers to external files');
+        await this.meshViewer.loadGltf(data);
+      }
     } catch (error) {
+      if (generation !== this.generation) return;
       meshBox.hidden = true;
       note.textContent += ` (no preview: ${error.message})`;
     }
@@ -491,7 +492,7 @@ class JobList {
     $('.job-prompt', card).textContent = job.prompt || '(no prompt)';
     const created = job.created_at ? new Date(job.created_at) : null;
     const meta = [created && !Number.isNaN(created.getTime()) ? created.toLocaleString() : '',
-      job.input_kind || job.kind || '', `id ${jobId(job).slice(0, 8)}`].filter(Boolean);
+      job.input_kind === 'mesh' ? 'mesh' : 'drawing', `id ${jobId(job).slice(0, 8)}`].filter(Boolean);
     $('.job-meta', card).textContent = meta.join(' · ');
     const badge = $('.badge', card);
     badge.textContent = job.status === 'running'
@@ -511,10 +512,8 @@ class JobList {
     let message = TERMINAL.has(job.status) ? '' : job.message || '';
     if (job.status === 'queued' && job.queue_position != null) message = `Queued — position ${job.queue_position}`;
     $('.job-message', card).textContent = message;
-    const error = job.error && (job.error.message || job.error.code)
-      ? `${job.error.message || ''}${job.error.code ? ` (${job.error.code})` : ''}`
-      : job.error_message || '';
-    $('.job-error', card).textContent = job.status === 'failed' ? error || 'The job failed.' : '';
+    const error = job.error ? `${job.error.message || ''} (${job.error.code})` : 'The job failed.';
+    $('.job-error', card).textContent = job.status === 'failed' ? error : '';
     $('.job-open', card).hidden = job.status !== 'succeeded';
     $('.job-cancel', card).hidden = TERMINAL.has(job.status);
     this.showThumbnail(card, job);
@@ -555,6 +554,7 @@ class JobList {
       });
       if (card()) card().dataset.transport = 'sse';
       for await (const message of serverSentEvents(response)) {
+        if (message.event === 'error') break;   // e.g. the job is gone: polling reports it
         this.applyEvent(id, message);
         if (TERMINAL.has(this.jobs.get(id)?.status)) break;
       }
@@ -580,9 +580,8 @@ class JobList {
     } catch {
       return;   // keep-alive text or a comment-like payload
     }
-    if (typeof data !== 'object' || data === null) return;
-    const record = data.job && typeof data.job === 'object' ? data.job : data;
-    this.upsert({ ...record, id });
+    // `progress` and `status` events carry a snapshot: status, stage, progress, message, error.
+    if (typeof data === 'object' && data !== null && data.status) this.upsert({ ...data, id });
   }
 
   async finished(id) {
@@ -604,7 +603,7 @@ class JobList {
       const response = await api(`/v1/jobs/${encodeURIComponent(id)}`, { method: 'DELETE' });
       if (response.status !== 204) {
         const body = await response.json().catch(() => null);
-        if (body && (body.id || body.job_id)) this.upsert(body);
+        if (body && body.id) this.upsert(body);
       }
     } catch (problem) {
       this.showListProblem(problem);
@@ -696,6 +695,14 @@ class ResultPanel {
     Object.assign(this.viewerBox.dataset, { state: 'idle', jobId: '', jointCount: '', animationDuration: '' });
   }
 
+  /** Back to the empty panel (when the API key changes, another key's results must go). */
+  close() {
+    this.current = null;
+    this.reset();
+    $('#result-empty').hidden = false;
+    $('#result-body').hidden = true;
+  }
+
   async show(job) {
     const id = jobId(job);
     this.current = id;
@@ -711,8 +718,10 @@ class ResultPanel {
     $('#result-error').textContent = failures.join(' ');
   }
 
+  /** Download an artifact and point its download link at it; null once another job is shown. */
   async fetchArtifact(job, name, linkId) {
     const blob = await (await api(artifactUrl(job, name))).blob();
+    if (this.current !== jobId(job)) return null;
     const url = URL.createObjectURL(blob);
     this.urls.push(url);
     const link = $(`#${linkId}`);
@@ -725,11 +734,11 @@ class ResultPanel {
     const id = jobId(job);
     this.viewerBox.dataset.state = 'loading';
     try {
-      const { blob } = await this.fetchArtifact(job, 'animation.glb', 'download-glb');
-      if (this.current !== id) return;
+      const artifact = await this.fetchArtifact(job, 'animation.glb', 'download-glb');
+      if (!artifact) return;
       if (!webglAvailable()) throw new Error('This browser cannot show 3D (WebGL is unavailable); the video and downloads still work.');
       this.viewer ||= new Viewer(this.viewerBox, { onTime: (t, d) => this.onTime(t, d) });
-      const facts = await this.viewer.loadGltf(await blob.arrayBuffer());
+      const facts = await this.viewer.loadGltf(await artifact.blob.arrayBuffer());
       if (this.current !== id) return;
       Object.assign(this.viewerBox.dataset, {
         state: 'ready',
@@ -740,23 +749,26 @@ class ResultPanel {
       });
       this.showPlaying();
     } catch (error) {
+      if (this.current !== id) return;
       this.viewerBox.dataset.state = 'error';
       throw new Error(`3D viewer: ${error.message}`);
     }
   }
 
   async showVideo(job) {
-    const { url } = await this.fetchArtifact(job, 'preview.mp4', 'download-mp4');
+    const artifact = await this.fetchArtifact(job, 'preview.mp4', 'download-mp4');
+    if (!artifact) return;
     const video = $('#preview-video');
-    video.src = url;
+    video.src = artifact.url;
     video.play().catch(() => {});   // autoplay may be refused; the controls remain
   }
 
   async showReport(job) {
-    const { blob } = await this.fetchArtifact(job, 'report.json', 'download-report');
+    const artifact = await this.fetchArtifact(job, 'report.json', 'download-report');
+    if (!artifact) return;
     let report;
     try {
-      report = JSON.parse(await blob.text());
+      report = JSON.parse(await artifact.blob.text());
     } catch {
       return;
     }
@@ -836,7 +848,10 @@ function main() {
   const result = new ResultPanel();
   const jobs = new JobList({ onOpen: (job) => result.show(job) });
   const upload = new UploadField();
-  setupKeyForm(() => jobs.refresh());
+  setupKeyForm(() => {
+    result.close();
+    jobs.refresh();
+  });
   setupJobForm(upload, jobs);
   jobs.refresh();
   document.body.dataset.ready = 'true';
