@@ -7,6 +7,7 @@ when the job asks for MoSDS guidance and everything else to ``cpu``.
 
 from __future__ import annotations
 
+import logging
 import socket
 import uuid
 
@@ -19,6 +20,7 @@ from worker.db import session_scope
 from worker.execution import TRANSIENT_ERRORS, Outcome, StageContext, run_stage_delivery
 from worker.settings import STAGE_NAMES, Settings, get_settings
 
+log = logging.getLogger(__name__)
 _TASK_OPTIONS = dict(bind=True, ignore_result=True, acks_late=True, autoretry_for=TRANSIENT_ERRORS,
                      retry_backoff=2, retry_backoff_max=60, retry_jitter=True, max_retries=5)
 
@@ -27,7 +29,12 @@ def _deliver(task: Task, stage: str, job_id: str) -> str:
     settings = get_settings()
     ctx = StageContext(settings=settings, store=store_from_settings(settings),
                        worker_host=task.request.hostname or socket.gethostname(), task_id=task.request.id)
-    outcome = run_stage_delivery(ctx, stage, job_id)
+    try:
+        outcome = run_stage_delivery(ctx, stage, job_id)
+    except TRANSIENT_ERRORS:
+        if task.request.retries >= (task.max_retries or 0):
+            _give_up(settings, job_id, stage)
+        raise  # autoretry_for: back off and try again (or, out of retries, end the task)
     if outcome is Outcome.retry_later:
         # Another delivery holds a live lease; look again once it may have lapsed.
         raise task.retry(countdown=max(0.5, settings.lease_seconds / 3), max_retries=None)
@@ -35,6 +42,16 @@ def _deliver(task: Task, stage: str, job_id: str) -> str:
         task.request.chain = None
         task.request.callbacks = None
     return outcome.value
+
+
+def _give_up(settings: Settings, job_id: str, stage: str) -> None:
+    """Out of retries for a transient error: fail the job rather than leave it running."""
+    try:
+        with session_scope(settings.database_url) as session:
+            repo.mark_failed(session, job_id=job_id, code="service_unavailable",
+                             message=f"the {stage} stage could not reach the database or broker")
+    except Exception:  # still unreachable: the sweeper's checks are the last line
+        log.warning("could not mark job %s failed", job_id, exc_info=True)
 
 
 @app.task(name=stage_task_name("init"), **_TASK_OPTIONS)

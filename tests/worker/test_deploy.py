@@ -192,3 +192,28 @@ def test_dockerfile_runs_as_non_root_with_cpu_torch_and_a_healthcheck():
     assert "\nUSER app\n" in text and "HEALTHCHECK" in text
     ignored = (REPO / ".dockerignore").read_text().split()
     assert {".git", ".venv", "tests"} <= set(ignored)
+
+
+def test_a_task_out_of_transient_retries_fails_its_job(env_settings, monkeypatch):
+    import sqlalchemy.exc
+
+    from worker import tasks
+
+    upgrade_database(env_settings.database_url)
+    with session_scope(env_settings.database_url) as s:
+        job_id = _job(s, utcnow(), "running").id
+
+    def unreachable(ctx, stage, job_id):
+        raise sqlalchemy.exc.OperationalError("SELECT 1", {}, Exception("connection refused"))
+
+    monkeypatch.setattr(tasks, "run_stage_delivery", unreachable)
+    task = tasks.optimize_stage
+    task.push_request(retries=task.max_retries, hostname="w@h", id=str(uuid.uuid4()))
+    try:
+        with pytest.raises(sqlalchemy.exc.OperationalError):
+            task.run(str(job_id))
+    finally:
+        task.pop_request()
+    with session_scope(env_settings.database_url) as s:
+        job = repo.get_job(s, job_id=job_id)
+    assert (job.status, job.error_code) == ("failed", "service_unavailable")
