@@ -57,9 +57,11 @@ def keys_group() -> None:
 
 
 @keys_group.command("create")
-@click.option("--name", default="", help="a label to recognise the key by")
-def keys_create(name: str) -> None:
-    """Create a key and print its token once."""
+@click.argument("label", required=False, default="")
+@click.option("--name", default="", help="a label to recognise the key by (or give it as LABEL)")
+def keys_create(label: str, name: str) -> None:
+    """Create a key (optionally labelled LABEL) and print its token once."""
+    name = name or label
     from worker import repository as repo
     from worker.db import session_scope, upgrade_database
 

@@ -90,6 +90,8 @@ def test_keys_commands_create_list_and_revoke(env_settings):
     assert revoked.exit_code == 0 and f"revoked {key_id}" in revoked.output
     with session_scope(env_settings.database_url) as s:
         assert repo.authenticate_api_key(s, token=token) is None
+    positional = runner.invoke(keys_group, ["create", "batch-jobs"])
+    assert positional.exit_code == 0 and "batch-jobs" in runner.invoke(keys_group, ["list"]).output
     missing = runner.invoke(keys_group, ["revoke", "s2m_nothing"])
     assert missing.exit_code != 0 and "no single key" in missing.output
 
