@@ -208,7 +208,10 @@ def _run_init(workdir: Path, progress: Progress) -> list[str]:
     mask = workdir / "input" / job["mask"] if job.get("mask") else None
     result = rig_from_upload(upload, options, mask_path=mask, progress=sub_progress(progress, 0, 0.8))
     progress(0.8, "reading the prompt")
+    note = _morphology_from_prompt(result.rig, job["prompt"], options)
     init = init_motion(result.rig, job["prompt"], options)
+    if note:
+        init.notes.insert(0, note)
     progress(0.95, "writing the rig")
     export_glb(result.rig, workdir / "rig.glb")
     tmp = workdir / ".init.tmp.npz"
@@ -226,6 +229,27 @@ def _run_init(workdir: Path, progress: Progress) -> list[str]:
         "rig_timings": result.timings,
     })
     return list(STAGE_OUTPUTS["init"])
+
+
+# Below this confidence the body class read from the drawing yields to the prompt's subject:
+# a dog drawn from the side shows two legs and looks like a biped to the skeleton alone.
+_PROMPT_SUBJECT_WINS_BELOW = 0.75
+
+
+def _morphology_from_prompt(rig, prompt: str, options: AnimateOptions) -> str | None:
+    """Let a prompt naming the subject ("a dog ...") settle an uncertain body class, in place."""
+    from pipeline.motion.prompt import subject_morphology, tokenize  # noqa: PLC0415
+
+    if options.morphology is not None:
+        rig.morphology, rig.morphology_confidence = options.morphology, 1.0
+        return None
+    subject = subject_morphology(tokenize(prompt or ""))
+    if subject is None or subject == rig.morphology or rig.morphology_confidence >= _PROMPT_SUBJECT_WINS_BELOW:
+        return None
+    note = (f"body class {rig.morphology} ({rig.morphology_confidence:.2f}) from the drawing "
+            f"replaced by {subject}, the prompt's subject")
+    rig.morphology, rig.morphology_confidence = subject, _PROMPT_SUBJECT_WINS_BELOW
+    return note
 
 
 def _run_optimize(workdir: Path, progress: Progress) -> list[str]:
@@ -273,7 +297,7 @@ def load_animation(workdir: Path):
 
 
 def _run_render(workdir: Path, progress: Progress) -> list[str]:
-    from pipeline.render import write_preview  # noqa: PLC0415
+    from pipeline.render.preview import write_preview  # noqa: PLC0415
     from pipeline.report import build_report, write_report_html  # noqa: PLC0415
 
     t0 = time.perf_counter()
