@@ -69,3 +69,21 @@ def test_fitting_the_pose_of_a_textured_cube_reduces_the_loss_by_90_percent():
         losses.append(loss.item())
     assert min(losses[-10:]) < 0.1 * losses[0]
     assert math.isfinite(losses[-1])
+
+
+def test_frames_and_views_batch_like_single_renders_and_chunking_changes_nothing():
+    from pipeline.render import orbit_cameras
+    from pipeline.render.camera import Cameras
+    m = cube(0.6)
+    f = torch.from_numpy(m.faces)
+    base = torch.from_numpy(m.vertices) + torch.tensor([0.0, 0.3, 0.0])
+    verts = torch.stack([base, base + torch.tensor([0.1, 0.0, 0.0])])            # T = 2
+    cams = orbit_cameras(verts, torch.tensor([0.0, 60.0, 150.0]), torch.tensor([10.0, 20.0, 30.0]))
+    mat = Material.from_mesh(m)
+    batch = render_frames(verts, f, cams, 40, material=mat)
+    assert batch.shape == (2, 3, 3, 40, 40)
+    one = Cameras(cams.world_to_view[:, 1:2], cams.eye[:, 1:2], cams.fov_y)
+    single = render_frames(verts[1:], f, one, 40, material=mat)
+    assert torch.allclose(batch[1, 1], single[0, 0], atol=1e-6)
+    chunked = render_frames(verts, f, cams, 40, material=mat, max_pixels=40 * 40)
+    assert torch.allclose(batch, chunked, atol=1e-6)

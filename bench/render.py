@@ -1,0 +1,192 @@
+"""Renderer benchmark: preview (render + encode) and differentiable forward + backward.
+
+    .venv/bin/python bench/render.py [--frames 48] [--size 512] [--supersample 2] [--device cpu]
+
+Prints one table. Throughput is pixel-samples × faces per second, so CPU and GPU runs (and
+other meshes) compare on one scale. When moderngl can open an offscreen EGL context, the same
+posed mesh is also drawn with OpenGL (Mesa llvmpipe on a CPU-only machine) for comparison.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from pipeline.config import RenderOptions
+from pipeline.io.video import write_mp4
+from pipeline.render import Material, frame_cameras, render_frames
+from pipeline.render.preview import posed_vertices, write_preview
+from pipeline.synthetic import make_rig
+from pipeline.types import Animation, Mesh, MotionParams, Rig
+
+
+def textured_biped(rings: int = 16, segs: int = 20) -> Rig:
+    """The synthetic biped at ~10k faces with a cylindrical UV map and a 256² texture."""
+    rig = make_rig("biped", rings=rings, segs=segs)
+    v = rig.mesh.vertices
+    u = np.arctan2(v[:, 0], v[:, 2]) / (2 * np.pi) + 0.5
+    uv = np.stack([u, 1 - v[:, 1] / v[:, 1].max()], 1)
+    y, x = np.mgrid[0:256, 0:256] / 256
+    tex = np.stack([0.55 + 0.35 * np.sin(12 * np.pi * x), 0.5 + 0.3 * np.cos(10 * np.pi * y),
+                    0.6 + 0.3 * np.sin(8 * np.pi * (x + y))], -1)
+    mesh = Mesh(v, rig.mesh.faces, uv=uv, texture=(tex * 255).astype(np.uint8))
+    return Rig(mesh, rig.skeleton, rig.skin_indices, rig.skin_weights, rig.inverse_bind, rig.morphology)
+
+
+def walk(rig: Rig, frames: int) -> MotionParams:
+    J = rig.skeleton.num_joints
+    s = np.arange(frames) / (frames - 1)
+    rot = np.zeros((frames, J, 3), np.float32)
+    for j, (label, side) in enumerate(zip(rig.skeleton.labels, rig.skeleton.sides)):
+        sign = 1 if side == "left" else -1
+        if label == "leg_upper":
+            rot[:, j, 0] = 0.5 * sign * np.sin(2 * np.pi * s)
+        if label == "arm_upper":
+            rot[:, j, 0] = -0.5 * sign * np.sin(2 * np.pi * s)
+    root = np.zeros((frames, 3), np.float32)
+    root[:, 2] = 0.5 * s
+    return MotionParams(rot, root, np.zeros((frames, J, 3)))
+
+
+def best_of(fn, repeat: int) -> tuple[float, float]:
+    """(best wall seconds, CPU seconds of that run). On a shared machine the CPU time says what
+    the code costs; the wall time says what this run saw."""
+    runs = []
+    for _ in range(repeat):
+        t, c = time.perf_counter(), time.process_time()
+        fn()
+        runs.append((time.perf_counter() - t, time.process_time() - c))
+    return min(runs)
+
+
+def bench_preview(anim: Animation, size: int, ss: int, repeat: int, device: str) -> float:
+    with tempfile.TemporaryDirectory() as d:
+        return best_of(lambda: write_preview(anim, Path(d), RenderOptions(size=size, supersample=ss),
+                                             device=device), repeat)
+
+
+def bench_differentiable(anim: Animation, size: int, frames: int, repeat: int, device: str) -> float:
+    verts = posed_vertices(anim, device)[:frames].clone().requires_grad_(True)
+    faces = torch.from_numpy(anim.rig.mesh.faces).to(device)
+    cams = frame_cameras(verts.detach(), "three_quarter")
+    mat = Material.from_mesh(anim.rig.mesh, device)
+
+    def step():
+        img = render_frames(verts, faces, cams, size, material=mat)
+        img.mean().backward()
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+    return best_of(step, repeat)
+
+
+def bench_moderngl(anim: Animation, size: int, samples: int, repeat: int) -> float | str:
+    """Same posed frames through OpenGL (MSAA) + readback + the same H.264 encode."""
+    try:
+        import moderngl
+        ctx = moderngl.create_standalone_context(backend="egl")
+    except Exception as exc:  # no EGL / no moderngl: say why in the table
+        return f"unavailable ({type(exc).__name__})"
+    verts = posed_vertices(anim)
+    T = verts.shape[0]
+    faces = anim.rig.mesh.faces
+    from pipeline.render.shading import vertex_normals
+    normals = vertex_normals(verts, torch.from_numpy(faces)).numpy()
+    cams = frame_cameras(verts, "three_quarter")
+    fy = 1 / math.tan(cams.fov_y / 2)
+    near, far = 0.05, 100.0
+    P = np.array([[fy, 0, 0, 0], [0, fy, 0, 0], [0, 0, (far + near) / (near - far), 2 * far * near / (near - far)],
+                  [0, 0, -1, 0]], np.float32)
+    MVP = (P @ cams.world_to_view[0, 0].numpy()).astype(np.float32)
+    prog = ctx.program(vertex_shader="""
+        #version 330
+        uniform mat4 mvp; uniform mat3 view_rot;
+        in vec3 pos; in vec3 nrm; in vec2 uv;
+        out vec3 n_cam; out vec2 v_uv;
+        void main() { gl_Position = mvp * vec4(pos, 1.0); n_cam = view_rot * nrm; v_uv = uv; }""",
+        fragment_shader="""
+        #version 330
+        uniform sampler2D tex; in vec3 n_cam; in vec2 v_uv; out vec4 color;
+        void main() {
+            vec3 l = normalize(vec3(-0.45, 0.6, 0.66));
+            vec3 n = normalize(n_cam); if (!gl_FrontFacing) n = -n;
+            color = vec4(texture(tex, v_uv).rgb * (0.42 + 0.68 * max(dot(n, l), 0.0)), 1.0); }""")
+    prog["mvp"].write(MVP.T.copy().tobytes())
+    prog["view_rot"].write(cams.world_to_view[0, 0, :3, :3].numpy().T.copy().astype(np.float32).tobytes())
+    texture = ctx.texture(anim.rig.mesh.texture.shape[1::-1], 3, np.ascontiguousarray(anim.rig.mesh.texture).tobytes())
+    texture.use(0)
+    ibo = ctx.buffer(faces.astype(np.int32).tobytes())
+    uv_buf = ctx.buffer(anim.rig.mesh.uv.astype(np.float32).tobytes())
+    fbo = ctx.framebuffer([ctx.renderbuffer((size, size), 4, samples=samples)],
+                          ctx.depth_renderbuffer((size, size), samples=samples))
+    resolve = ctx.simple_framebuffer((size, size))
+    ctx.enable(moderngl.DEPTH_TEST)
+
+    def run():
+        pos_buf = ctx.buffer(reserve=verts.shape[1] * 12)
+        nrm_buf = ctx.buffer(reserve=verts.shape[1] * 12)
+        vao = ctx.vertex_array(prog, [(pos_buf, "3f", "pos"), (nrm_buf, "3f", "nrm"), (uv_buf, "2f", "uv")], ibo)
+        frames = []
+        for t in range(T):
+            pos_buf.write(verts[t].numpy().astype(np.float32).tobytes())
+            nrm_buf.write(normals[t].astype(np.float32).tobytes())
+            fbo.use()
+            fbo.clear(0.93, 0.94, 0.96, 1.0)
+            vao.render()
+            ctx.copy_framebuffer(resolve, fbo)
+            img = np.frombuffer(resolve.read(components=3), np.uint8).reshape(size, size, 3)[::-1]
+            frames.append(img)
+        with tempfile.TemporaryDirectory() as d:
+            write_mp4(frames, Path(d) / "gl.mp4", anim.fps)
+    return best_of(run, repeat)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=48)
+    ap.add_argument("--size", type=int, default=512)
+    ap.add_argument("--supersample", type=int, default=2, help="per axis: 2 → 4 samples/pixel")
+    ap.add_argument("--diff-size", type=int, default=256)
+    ap.add_argument("--diff-frames", type=int, default=16)
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    ap.add_argument("--no-gl", action="store_true", help="skip the moderngl comparison")
+    args = ap.parse_args()
+    rig = textured_biped()
+    anim = Animation(rig, walk(rig, args.frames), fps=24)
+    F = len(rig.mesh.faces)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    print(f"mesh: {F} faces, {len(rig.mesh.vertices)} vertices, 256² texture; T = {args.frames}; "
+          f"device {args.device}, {torch.get_num_threads()} torch threads, "
+          f"load average {os.getloadavg()[0]:.1f}")
+    ss = args.supersample
+    samples = args.frames * (args.size * ss) ** 2
+    rows = [(f"preview {args.size}² ×{ss * ss} spp, render+encode",
+             bench_preview(anim, args.size, ss, args.repeat, args.device), samples, 6.0),
+            (f"differentiable fwd+bwd {args.diff_size}² × {args.diff_frames} frames",
+             bench_differentiable(anim, args.diff_size, args.diff_frames, args.repeat, args.device),
+             args.diff_frames * args.diff_size ** 2, 4.0)]
+    if not args.no_gl:
+        gl = bench_moderngl(anim, args.size, ss * ss, args.repeat)
+        name = f"moderngl EGL {ss * ss}×MSAA (no floor/shadow) +encode"
+        rows.append((name, gl, samples, None) if not isinstance(gl, str) else (f"{name}: {gl}", None, 0, None))
+    print(f"{'case':<50} {'wall s':>7} {'CPU s':>7} {'target':>7} {'Mpix·face/s (wall)':>19}")
+    for name, t, px, target in rows:
+        if t is None:
+            print(name)
+            continue
+        wall, cpu = t
+        goal = f"{target:.1f}" if target else ""
+        print(f"{name:<50} {wall:>7.2f} {cpu:>7.2f} {goal:>7} {px * F / wall / 1e6:>19.0f}")
+
+
+if __name__ == "__main__":
+    main()
