@@ -71,10 +71,13 @@ def resolve_action(prompt: str, options: AnimateOptions) -> ActionSpec:
     return replace(base, action=action, confidence=1.0, evidence=base.evidence + ["options.action override"])
 
 
-def num_control_points(frames: int, cycles: int, cyclic: bool) -> int:
-    """K + 1: about six control points per cycle (a sinusoid needs no more), at least 12."""
-    n = 8 * cycles + 4 if cyclic else 20
-    return int(min(frames, max(12, n), max(frames, 4)))
+def num_control_points(frames: int, cycles: int, cyclic: bool, turning: bool = False) -> int:
+    """K + 1: eight control points per cycle (enough for the gait waveform to within a few mm at
+    the feet), 20 for one-off actions, at least 12, at most T. Turning gaits get 20 per cycle:
+    the body turns only while a single foot is planted, and that stop-and-go heading needs the
+    resolution to keep double-support feet from being dragged round."""
+    n = (20 if turning else 8) * cycles + 4 if cyclic or turning else 20
+    return int(min(frames, max(12, n)))
 
 
 def rest_nurbs(num_joints: int, frames: int) -> NurbsMotion:
@@ -156,7 +159,7 @@ def project(rig: Rig, body: Body, design: Design) -> NurbsMotion:
     T = design.rot.shape[0]
     rot = design.rot.copy()
     rot[:, 0, 1] += design.heading
-    N = num_control_points(T, design.cycles, design.cyclic)
+    N = num_control_points(T, design.cycles, design.cyclic, turning=bool(np.ptp(design.heading) > 0))
     knots = clamped_uniform_knots(N)
     W = control_weights(body, design, knots)
     limits = rig.skeleton.rom_limits().astype(np.float64)

@@ -227,7 +227,6 @@ def _apply_direction(b: _Builder, spec: ActionSpec) -> None:
     rate = np.where(step_planted <= 1, 1.0, 0.02)
     if b.planted.shape[1] > 2 or not (step_planted <= 1).any():
         rate = np.ones(b.T - 1)     # on all fours some feet always pivot; turn evenly
-    rate = np.convolve(np.pad(rate, 2, mode="wrap"), np.ones(5) / 5, mode="valid")  # ease in and out
     b.heading = total * np.concatenate([[0.0], np.cumsum(rate)]) / rate.sum()
     b.notes.append(f"turning {spec.direction}: heading changes by {np.degrees(total):.0f}°; "
                    "the clip does not loop in place")
@@ -598,6 +597,8 @@ def punch(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
         arm = arms[0]
         b.rot[:, arm.joints[0], X] += keyed(keys, np.array([0, 0, 0.4, -1.4, -1.45, -0.3, 0, 0]) * a, b.s, False)
         b.rot[:, arm.joints[0], Z] += arm.sign * keyed(keys, [0, 0, 0, 0.35, 0.35, 0.1, 0, 0], b.s, False)
+        # swing the fist in front of the chest, not out to the side
+        b.rot[:, arm.joints[0], Y] += -arm.sign * keyed(keys, [0, 0, 0, 0.6, 0.6, 0.15, 0, 0], b.s, False)
         if len(arm.joints) > 1:
             b.rot[:, arm.joints[1], X] += keyed(keys, np.array([0, 0, -1.3, -0.1, -0.1, -0.9, 0, 0]) * a, b.s, False)
         for other in arms[1:]:   # the other arms guard

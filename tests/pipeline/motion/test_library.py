@@ -139,8 +139,7 @@ def test_backwards_and_turning(rigs):
     assert not circle.cyclic
     assert m.rot[-1, 0, 1] - m.rot[0, 0, 1] == pytest.approx(2 * np.pi, abs=0.05)
     assert np.linalg.norm(m.root[-1, [0, 2]] - m.root[0, [0, 2]]) < 0.5 * np.ptp(m.root[:, 2])
-    # a full turn in two seconds drags the feet a little (the contact loss refines it)
-    assert evaluate_init(rig, circle)["skate"] < 0.05
+    assert evaluate_init(rig, circle)["skate"] < 0.02
     turn = init_motion(rig, "walking and turning left", AnimateOptions())
     assert turn.motion_params().rot[-1, 0, 1] == pytest.approx(np.pi / 2, abs=0.1)   # ± pelvis sway
     assert evaluate_init(rig, turn)["skate"] < 0.02
