@@ -34,11 +34,11 @@ class LossWeights(_Options):
     """λ of each regularisation term (pipeline.physics.losses)."""
 
     smooth: float = Field(1.0, ge=0)
-    vel: float = Field(1.0, ge=0)
-    acc: float = Field(4.0, ge=0)
+    vel: float = Field(0.05, ge=0)
+    acc: float = Field(0.25, ge=0)
     rom: float = Field(10.0, ge=0)
     sym: float = Field(0.5, ge=0)
-    cyclic: float = Field(10.0, ge=0)
+    cyclic: float = Field(100.0, ge=0)
     ground: float = Field(100.0, ge=0)
     contact: float = Field(50.0, ge=0)
     offset: float = Field(10.0, ge=0)

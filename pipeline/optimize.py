@@ -42,6 +42,9 @@ GROUND_VERTEX_BUDGET = 2048
 FLOOR_WEIGHT_KEY = "ground"
 LR_WARMUP = 10
 SNAP_CLEARANCE = 1e-6
+# Extra stiffness of the horizontal root path against acceleration: fixing skating by making the
+# root stop and start trades one artefact for another (jitter of every joint).
+TRAVEL_SMOOTHING = 4.0
 LR_FLOOR = 0.1
 # Early stopping is only considered after this fraction of the iterations.
 MIN_ITERATION_FRACTION = 0.3
@@ -219,7 +222,7 @@ def _physics_terms(pb: _Problem, rot, root, offsets, options: AnimateOptions, we
         # root that stops and starts shakes every joint at once.
         T = rot.shape[0]
         pose = torch.cat([rot.reshape(T, -1), root[:, 1:2] / pb.height], 1)
-        travel = root[:, [0, 2]] * (math.sqrt(rot.shape[1]) / pb.height)
+        travel = root[:, [0, 2]] * (TRAVEL_SMOOTHING * math.sqrt(rot.shape[1]) / pb.height)
         out["smooth"] = L.smooth_loss(pose, w.vel, w.acc) + L.smooth_loss(travel, 0.0, w.acc)
     if weights["rom"]:
         out["rom"] = L.rom_loss(rot, pb.limits)
@@ -303,6 +306,22 @@ def _ground_snap(pb: _Problem, rot, root, offsets, stand: bool) -> torch.Tensor:
     out = root.clone()
     out[:, 1] += lift
     return out
+
+
+def close_loop(x: torch.Tensor) -> torch.Tensor:
+    """Make a cyclic curve loop exactly with the smallest smooth change.
+
+    x: (T, D). Subtracts a linear ramp that removes the pose gap Φ_{T−1} − Φ_0, then a half sine
+    (zero at both ends) that removes the seam velocity mismatch (Φ_1 − Φ_0) − (Φ_{T−1} − Φ_{T−2}).
+    Both are exact on the discrete frames. Returns (T, D).
+    """
+    T = x.shape[0]
+    if T < 4:
+        return x
+    s = torch.linspace(0, 1, T, dtype=x.dtype)[:, None]
+    y = x - (x[-1] - x[0])[None] * s
+    dv = (y[1] - y[0]) - (y[-1] - y[-2])
+    return y - dv[None] * torch.sin(math.pi * s) / (2 * math.sin(math.pi / (T - 1)))
 
 
 class _Plateau:
@@ -389,6 +408,11 @@ def optimize_motion(rig: Rig, init: MotionInit, options: AnimateOptions, progres
         root = pb.root_basis @ root_ctrl
         delta = offsets.detach()
         notes = []
+        if pb.cyclic and not options.no_physics:
+            rot = close_loop(rot.reshape(T, -1)).reshape(T, J, 3)
+            root = root.clone()
+            root[:, 1:2] = close_loop(root[:, 1:2])
+            notes.append("loop seam closed exactly")
         if not options.no_physics:
             root = _ground_snap(pb, rot, root, delta, stand=rig.morphology in GROUNDED_MORPHOLOGIES)
             notes.append("root height snapped to the ground")

@@ -7,10 +7,11 @@
 from pipeline.render.camera import (VIEWS, Cameras, frame_cameras, look_at, orbit_cameras,
                                     project)
 from pipeline.render.frames import render_frames, render_layers
+from pipeline.render.preview import write_preview
 from pipeline.render.raster import Raster, rasterize
 from pipeline.render.shading import Layers, Lighting, Material
 
 __all__ = [
     "VIEWS", "Cameras", "Layers", "Lighting", "Material", "Raster", "frame_cameras", "look_at",
-    "orbit_cameras", "project", "rasterize", "render_frames", "render_layers",
+    "orbit_cameras", "project", "rasterize", "render_frames", "render_layers", "write_preview",
 ]

@@ -26,7 +26,7 @@ from pipeline.progress import ProgressFn, null_progress
 from pipeline.render.camera import Cameras, frame_cameras, pixel_rays
 from pipeline.render.frames import render_layers
 from pipeline.render.raster import rasterize
-from pipeline.render.shading import Lighting, Material
+from pipeline.render.shading import Lighting, Material, weld
 from pipeline.types import Animation
 
 PREVIEW_LIGHTING = Lighting(ambient=0.42, diffuse=0.68, direction=(-0.45, 0.6, 0.66), sky=0.45)
@@ -64,9 +64,12 @@ def posed_vertices(animation: Animation, device: str | torch.device = "cpu") -> 
     return verts
 
 
-def is_closed_and_oriented(faces: np.ndarray) -> bool:
+def is_closed_and_oriented(faces: np.ndarray, vertices: np.ndarray | None = None) -> bool:
     """True when every edge is shared by exactly two faces with opposite directions, so back
-    faces can never be seen and culling them is safe."""
+    faces can never be seen and culling them is safe. With ``vertices`` (V, 3), coincident
+    vertices (UV seams of imported meshes) are welded first."""
+    if vertices is not None:
+        faces = weld(torch.from_numpy(vertices), torch.from_numpy(faces)).numpy()
     a = faces[:, [0, 1, 2]].reshape(-1)
     b = faces[:, [1, 2, 0]].reshape(-1)
     n = int(faces.max()) + 1
@@ -171,7 +174,7 @@ def render_preview_frames(animation: Animation, options: RenderOptions, *, chunk
     faces = torch.from_numpy(animation.rig.mesh.faces).to(device)
     stage = build_stage(verts.cpu(), size, options)
     material = Material.from_mesh(animation.rig.mesh, device)
-    cull = is_closed_and_oriented(animation.rig.mesh.faces)
+    cull = is_closed_and_oriented(animation.rig.mesh.faces, animation.rig.mesh.vertices)
     height = max(float(verts[..., 1].max()), 1e-3)
     shadows = shadow_maps(verts.cpu(), faces.cpu(), stage.region, height)
     for t0 in range(0, T, chunk):

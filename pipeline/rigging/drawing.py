@@ -65,27 +65,25 @@ def mask_inside_fn(mask: np.ndarray, frame: PixelFrame):
 
 
 def pull_inside(positions: np.ndarray, parents: np.ndarray, mask: np.ndarray, margin: float) -> np.ndarray:
-    """Move joints closer than ``margin`` pixels to the outline towards their parent (at most half
-    the bone), so limb tips stay inside the inflated mesh, whose outline is a coarser polygon."""
+    """Move joints closer than ``margin`` pixels to the outline to the nearest point that is deep
+    enough (``margin``, or most of a thin limb's own half-width), so limb tips stay inside the
+    inflated mesh, whose outline is a coarser polygon than the mask's."""
     dist = cv2.distanceTransform(np.pad(mask, 1).astype(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
     h, w = mask.shape
-
-    def depth(p: np.ndarray) -> float:
-        u, v = int(np.clip(round(p[0]), 0, w - 1)), int(np.clip(round(p[1]), 0, h - 1))
-        return float(dist[v, u])
-
+    r = int(np.ceil(2 * margin))
     out = positions.copy()
-    ts = np.linspace(0.0, 0.5, 11)
-    for j in range(1, len(out)):
-        if depth(out[j]) >= margin:
+    for j in range(len(out)):
+        u, v = int(np.clip(round(out[j, 0]), 0, w - 1)), int(np.clip(round(out[j, 1]), 0, h - 1))
+        if dist[v, u] >= margin:
             continue
-        start, target = positions[j], positions[parents[j]]
-        cands = [start + t * (target - start) for t in ts]
-        depths = np.array([depth(c) for c in cands])
-        # A thin limb never gets `margin` deep; aim for most of its own thickness instead.
-        goal = min(margin, 0.6 * depths.max())
-        k = int(np.argmax(depths >= goal)) if (depths >= goal).any() else int(np.argmax(depths))
-        out[j] = cands[k]
+        v0, v1, u0, u1 = max(0, v - r), min(h, v + r + 1), max(0, u - r), min(w, u + r + 1)
+        window = dist[v0:v1, u0:u1]
+        goal = min(margin, 0.6 * float(window.max()))
+        vv, uu = np.nonzero(window >= goal)
+        if len(vv) == 0:
+            continue
+        k = int(np.argmin((vv + v0 - out[j, 1]) ** 2 + (uu + u0 - out[j, 0]) ** 2))
+        out[j] = [uu[k] + u0, vv[k] + v0]
     return out
 
 

@@ -27,7 +27,7 @@ class SilhouetteParams:
     bridge_distance: float = 0.06     # stroke end points this close are joined
     min_thickness: float = 0.012      # strokes thinner than this are thickened to it
     outline_margin: float = 0.005     # how far the outline stroke's soft fringe may reach
-    fringe: float = 0.3               # fraction of the ink threshold that still counts as fringe
+    fringe: float = 0.25              # fraction of the ink threshold that still counts as fringe
     min_area: float = 0.01            # fraction of the image area; smaller shapes are rejected
 
 
@@ -57,9 +57,13 @@ def ink_darkness(rgb: np.ndarray, p: SilhouetteParams = SilhouetteParams()) -> t
     long_side = max(rgb.shape[:2])
     # Coloured markers are dark in at least one channel: use the per-pixel minimum channel.
     gray = rgb.min(axis=2).astype(np.float32)
-    k = _disk(p.background_kernel * long_side / 2)
-    paper = cv2.morphologyEx(gray, cv2.MORPH_CLOSE, k)
-    paper = cv2.GaussianBlur(paper, (0, 0), p.background_kernel * long_side / 3)
+    # The paper varies slowly: estimate it at half the resolution (4× less work).
+    h, w = gray.shape
+    f = 2 if min(h, w) >= 64 else 1
+    small = cv2.resize(gray, (max(1, w // f), max(1, h // f)), interpolation=cv2.INTER_AREA)
+    paper = cv2.morphologyEx(small, cv2.MORPH_CLOSE, _disk(p.background_kernel * long_side / 2 / f))
+    paper = cv2.GaussianBlur(paper, (0, 0), p.background_kernel * long_side / 3 / f)
+    paper = cv2.resize(paper, (w, h), interpolation=cv2.INTER_LINEAR)
     paper = np.maximum(paper, gray)
     darkness = 1.0 - gray / np.maximum(paper, 1.0)  # 0 on paper, → 1 on black ink
     strong = darkness[darkness > p.min_contrast / 2]

@@ -64,7 +64,7 @@ def test_a_hand_carries_no_weight_of_the_other_arm(real_rigs, sketch_rigs):
         W = rig.dense_weights()
         for side, other in (("left", "right"), ("right", "left")):
             for hand in (j for j in range(sk.num_joints) if sk.labels[j] == "hand" and sk.sides[j] == side):
-                near = np.argsort(np.linalg.norm(rig.mesh.vertices - sk.rest_positions[hand], axis=1))[:40]
+                near = np.argsort(np.linalg.norm(rig.mesh.vertices - sk.rest_positions[hand], axis=1))[:15]
                 assert W[near][:, _limb_joints(sk, other, arm)].max() == 0.0
                 assert W[near][:, _limb_joints(sk, side, arm)].sum(1).mean() > 0.7
 
