@@ -2,6 +2,7 @@
 
 import math
 
+import pytest
 import torch
 
 from pipeline.kinematics import axis_angle_to_matrix
@@ -44,6 +45,7 @@ def test_pixel_gradients_match_central_differences_off_visibility_changes():
     assert float(analytic[0, 0][:, outline[0]].abs().sum()) > 0
 
 
+@pytest.mark.slow
 def test_fitting_the_pose_of_a_textured_cube_reduces_the_loss_by_90_percent():
     m = cube(0.8, texture=checker(4, 8))
     v = torch.from_numpy(m.vertices)

@@ -87,6 +87,8 @@ def test_closed_oriented_test_allows_culling_only_when_safe():
     sphere = uv_sphere(rings=6, segs=8)
     assert not is_closed_and_oriented(cube().faces)          # 24 split vertices: open by index
     assert not is_closed_and_oriented(sphere.faces)          # duplicated seam
+    assert is_closed_and_oriented(sphere.faces, sphere.vertices)   # welded: closed
+    assert is_closed_and_oriented(cube().faces, cube().vertices)
     tetra = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
     assert is_closed_and_oriented(tetra)
     assert not is_closed_and_oriented(tetra[[0, 1, 2]])
