@@ -23,7 +23,7 @@ from tests.e2e.conftest import ARTIFACTS, ROOT
 pytestmark = [pytest.mark.browser, pytest.mark.services, pytest.mark.slow]
 
 OPTIONS = {"frames": 12, "optimize": {"iterations": 5}, "render": {"size": 96, "supersample": 1}}
-PROMPT = "a person waving hello"
+PROMPT = "a person dancing happily"   # a clip whose poses differ clearly (see the viewer test)
 JOB_TIMEOUT_S = 120   # each of the two jobs; about 15 s on an idle 2-core machine
 VIEWER_BACKGROUND = (0xEE, 0xF0, 0xF4)   # viewer.js BACKGROUND
 BROWSER_TIMEOUT_S = 2 * JOB_TIMEOUT_S + 90
@@ -164,6 +164,15 @@ def test_viewer_plays_the_animated_glb(session):
     assert float(viewer["animationDuration"]) == pytest.approx((OPTIONS["frames"] - 1) / fps, abs=1e-3)
     assert int(viewer["clipCount"]) == 1
     assert viewer_coverage(ARTIFACTS / "viewer.png") > 0.03   # the character is drawn, not a blank canvas
+    # Scrubbing a quarter into the clip (a wave's peak: cyclic clips hold whole cycles) pauses
+    # there, and the skinned mesh has moved away from the first pose.
+    scrubbed = session["observed"]["scrubbed"]
+    assert scrubbed["pressed"] == "false"
+    assert float(scrubbed["clock"].split("/")[0]) == pytest.approx(float(viewer["animationDuration"]) / 4, abs=0.011)
+    with Image.open(ARTIFACTS / "viewer-start.png") as a, Image.open(ARTIFACTS / "viewer-quarter.png") as b:
+        moved = np.abs(np.asarray(a.convert("L"), np.int32) - np.asarray(b.convert("L"), np.int32)) > 40
+    print(f"pixels moved between the two poses: {moved.mean():.4%}")
+    assert moved.mean() > 0.001
     play = session["observed"]["playPause"]
     assert play["pressed"] == "false" and play["a"] == play["b"]          # paused: the clock stands
     assert play["resumedPressed"] == "true" and play["c"] != play["b"]    # Enter resumes

@@ -207,6 +207,20 @@ async function inspectResult(page) {
   await page.waitForTimeout(400);
   result.playPause = { ...paused, resumedPressed: await page.getAttribute('#play-toggle', 'aria-pressed'), c: await clock() };
 
+  step('scrub');
+  // Two poses of the clip: the test checks that the skinned mesh moved between them.
+  for (const [fraction, name] of [[0, 'viewer-start.png'], [0.25, 'viewer-quarter.png']]) {
+    await page.evaluate((value) => {
+      const scrub = document.querySelector('#scrub');
+      scrub.value = String(value);
+      scrub.dispatchEvent(new Event('input', { bubbles: true }));
+    }, fraction);
+    await page.waitForTimeout(300);
+    await page.locator('#viewer').screenshot({ path: path.join(config.outDir, name) });
+  }
+  result.scrubbed = { clock: await clock(), pressed: await page.getAttribute('#play-toggle', 'aria-pressed') };
+  await page.click('#play-toggle');
+
   step('downloads');
   result.downloads = await page.evaluate(async () => {
     const out = {};
