@@ -1,0 +1,109 @@
+"""Drawing → rig: accuracy on the annotated example drawings, the programmatic sketches, and speed.
+
+    .venv/bin/python bench/rigging.py [--repeat 3]
+
+Tables:
+1. per annotated drawing (shared/data/drawings/char*): silhouette IoU against the hand-made mask,
+   mean / max distance from each annotated joint to the nearest extracted joint, worst distance
+   from an annotated hand or foot to the nearest extracted *end* joint (all / character height);
+2. per programmatic sketch (open strokes, uneven light): IoU, expected vs found morphology,
+   watertightness;
+3. speed: each drawing resized to 1024 px on its long side → rigged GLB (`rig_from_upload` +
+   `export_glb`), per-step seconds, median of ``--repeat`` runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT), str(ROOT / "bench")]
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+import trimesh  # noqa: E402
+from PIL import Image  # noqa: E402
+
+from common import machine, print_table  # noqa: E402
+from pipeline.config import AnimateOptions  # noqa: E402
+from pipeline.io.gltf_export import export_glb  # noqa: E402
+from pipeline.rigging import rig_from_upload  # noqa: E402
+from pipeline.rigging.drawing import rig_drawing  # noqa: E402
+from pipeline.shape.image_io import load_image, load_mask  # noqa: E402
+from pipeline.shape.silhouette import mask_iou  # noqa: E402
+from tests.pipeline.rigging import sketches  # noqa: E402
+from tests.pipeline.rigging.conftest import DRAWINGS, REAL, joint_errors  # noqa: E402
+
+
+def accuracy_table() -> None:
+    rows = []
+    for name in REAL:
+        image = load_image(DRAWINGS / name / "texture.png")
+        dr = rig_drawing(image, AnimateOptions())
+        truth = load_mask(DRAWINGS / name / "mask.png", dr.mask.shape)
+        err = joint_errors(name, dr)
+        ends = [e[1] for j, e in err.items() if "hand" in j or "foot" in j or "head" in j]
+        near = [e[0] for e in err.values()]
+        rows.append([name, f"{image.shape[1]}×{image.shape[0]}", mask_iou(dr.mask, truth),
+                     float(np.mean(near)), float(np.max(near)), float(np.max(ends)),
+                     dr.rig.skeleton.num_joints, dr.rig.morphology])
+    print_table(["drawing", "size", "mask IoU", "mean joint err / H", "max joint err / H",
+                 "worst hand/foot end err / H", "joints", "morphology"], rows,
+                "Annotated drawings (targets: IoU ≥ 0.90, mean ≤ 0.06, ends ≤ 0.10)")
+
+
+def sketch_table() -> None:
+    rows = []
+    for make in sketches.ALL:
+        sk = make()
+        dr = rig_drawing(sk.image, AnimateOptions())
+        truth = cv2.dilate(sk.mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        tm = trimesh.Trimesh(dr.rig.mesh.vertices, dr.rig.mesh.faces, process=False)
+        rows.append([sk.name, mask_iou(dr.mask, truth), sk.morphology, dr.rig.morphology,
+                     dr.rig.morphology_confidence, dr.rig.skeleton.num_joints,
+                     "yes" if tm.is_watertight and tm.is_winding_consistent else "NO"])
+    print_table(["sketch", "IoU", "expected", "found", "confidence", "joints", "watertight"], rows,
+                "Programmatic sketches (open strokes, uneven lighting)")
+
+
+def speed_table(repeat: int) -> None:
+    steps = ["load", "silhouette", "skeleton", "inflation", "labels", "skinning", "glb"]
+    rows = []
+    inputs = [(n, load_image(DRAWINGS / n / "texture.png")[..., :3]) for n in REAL]
+    inputs += [(make.__name__, make().image[..., :3]) for make in sketches.ALL[:2]]
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, image in inputs:
+            h, w = image.shape[:2]
+            k = 1024 / max(h, w)
+            path = Path(tmp) / f"{name}.png"
+            Image.fromarray(image).resize((round(w * k), round(h * k)), Image.BICUBIC).save(path)
+            runs = []
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                res = rig_from_upload(path, AnimateOptions())
+                t1 = time.perf_counter()
+                export_glb(res.rig, Path(tmp) / f"{name}.glb")
+                t2 = time.perf_counter()
+                runs.append([res.timings.get(s, 0.0) for s in steps[:-1]] + [t2 - t1, t2 - t0])
+            med = np.median(np.array(runs), axis=0)
+            rows.append([name, len(res.rig.mesh.faces), res.rig.skeleton.num_joints, *med.tolist()])
+    print_table(["drawing (1024 px)", "faces", "joints", *[f"{s} s" for s in steps], "total s"], rows,
+                f"Speed, default face budget (median of {repeat}; machine: {machine()})")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    print(f"machine: {machine()}\n")
+    accuracy_table()
+    sketch_table()
+    speed_table(args.repeat)
+
+
+if __name__ == "__main__":
+    main()
