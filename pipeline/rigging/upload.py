@@ -11,6 +11,7 @@ import numpy as np
 
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
+from pipeline.io.gltf_import import DEFAULT_MAX_FACES, DEFAULT_MAX_VERTICES, load_asset
 from pipeline.progress import Progress, null_progress, sub_progress
 from pipeline.rigging.drawing import rig_drawing
 from pipeline.rigging.labels import label_skeleton
@@ -18,12 +19,12 @@ from pipeline.rigging.mesh_rig import rig_mesh
 from pipeline.rigging.morphology import classify_morphology, joint_radius_from_mesh
 from pipeline.rigging.overlay import draw_skeleton, mask_tint, render_mesh
 from pipeline.shape.image_io import load_image, load_mask
-from pipeline.types import Mesh, Rig
+from pipeline.types import Rig
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".webp", ".bmp", ".gif", ".tif", ".tiff"}
 MESH_SUFFIXES = {".obj", ".ply", ".glb", ".gltf", ".stl", ".off"}
-MAX_MESH_VERTICES = 200_000
-MAX_MESH_FACES = 400_000
+MAX_MESH_VERTICES = DEFAULT_MAX_VERTICES
+MAX_MESH_FACES = DEFAULT_MAX_FACES
 
 
 @dataclass
@@ -90,37 +91,10 @@ def _rig_image(path: Path, options: AnimateOptions, mask_path: Path | None, prog
                      {"load": load_s, **dr.timings})
 
 
-def _load_mesh_asset(path: Path):
-    """(Mesh, Rig | None) from a mesh file, through the shared importer when it is available."""
-    try:
-        from pipeline.io.gltf_import import load_asset
-    except ImportError:
-        load_asset = None
-    if load_asset is not None:
-        asset = load_asset(path, max_vertices=MAX_MESH_VERTICES, max_faces=MAX_MESH_FACES)
-        return asset.mesh, asset.rig
-    return _load_mesh_trimesh(path), None
-
-
-def _load_mesh_trimesh(path: Path) -> Mesh:
-    import trimesh
-    try:
-        loaded = trimesh.load(path, force="mesh", process=False)
-    except Exception as exc:  # trimesh raises many types for corrupt files
-        raise InputError("invalid_mesh", f"could not read the mesh ({exc.__class__.__name__})",
-                         field="file") from None
-    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
-        raise InputError("invalid_mesh", "the file holds no triangle mesh", field="file")
-    if len(loaded.vertices) > MAX_MESH_VERTICES or len(loaded.faces) > MAX_MESH_FACES:
-        raise InputError("mesh_too_large", f"mesh has {len(loaded.vertices)} vertices / "
-                         f"{len(loaded.faces)} faces; limits {MAX_MESH_VERTICES} / {MAX_MESH_FACES}",
-                         field="file")
-    return Mesh(np.asarray(loaded.vertices), np.asarray(loaded.faces))
-
-
 def _rig_mesh_file(path: Path, options: AnimateOptions, progress: Progress) -> RigResult:
     t = time.perf_counter()
-    mesh, rig = _load_mesh_asset(path)
+    asset = load_asset(path, max_vertices=MAX_MESH_VERTICES, max_faces=MAX_MESH_FACES)
+    mesh, rig = asset.mesh, asset.rig
     load_s = time.perf_counter() - t
     if rig is not None:
         return RigResult(relabel_rig(rig, options), timings={"load": load_s})

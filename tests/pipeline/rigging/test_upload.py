@@ -192,3 +192,23 @@ def test_contact_sheet(real_rigs, sketch_rigs, artifacts_dir):
     out.mkdir(parents=True, exist_ok=True)
     Image.fromarray(sheet).save(out / "contact_sheet.png")
     assert sheet.shape[0] == len(items) * (h + 4)
+
+
+def test_mesh_over_the_budget_is_too_large(tmp_path, monkeypatch):
+    import pipeline.rigging.upload as upload
+
+    path = tmp_path / "m.obj"
+    src = make_rig("biped")
+    trimesh.Trimesh(src.mesh.vertices, src.mesh.faces).export(path)
+    monkeypatch.setattr(upload, "MAX_MESH_VERTICES", 100)
+    with pytest.raises(InputError) as err:
+        rig_from_upload(path, AnimateOptions())
+    assert err.value.code == "mesh_too_large"
+
+
+def test_same_drawing_same_rig(six_armed_png):
+    a = rig_from_upload(six_armed_png, AnimateOptions.parse(SMALL)).rig
+    b = rig_from_upload(six_armed_png, AnimateOptions.parse(SMALL)).rig
+    np.testing.assert_array_equal(a.mesh.vertices, b.mesh.vertices)
+    np.testing.assert_array_equal(a.skin_weights, b.skin_weights)
+    assert a.skeleton.names == b.skeleton.names
