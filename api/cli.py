@@ -63,6 +63,10 @@ def _stop(proc: subprocess.Popen | None) -> None:
         proc.wait()
 
 
+def _exit_on_signal(signum, frame) -> None:
+    raise SystemExit(128 + signum)
+
+
 @click.command("serve")
 @click.option("--host", default="127.0.0.1", show_default=True, help="interface to listen on")
 @click.option("--port", default=8000, show_default=True, type=click.IntRange(1, 65535))
@@ -90,6 +94,10 @@ def serve_command(host: str, port: int, workers: int, with_worker: bool, log_lev
         if with_worker:
             worker_proc = subprocess.Popen(
                 [sys.executable, "-c", "from pipeline.cli import main; main()", "worker"])
+        # uvicorn restores the previous SIGTERM handler and raises the signal again once it has
+        # shut down; with the default handler the process would die before `finally` stops the
+        # children, so make that second SIGTERM an ordinary exit.
+        signal.signal(signal.SIGTERM, _exit_on_signal)
         uvicorn.run("api.main:create_app", factory=True, host=host, port=port, workers=workers,
                     log_level=log_level, proxy_headers=True)
     finally:

@@ -95,7 +95,8 @@ async def rate_limited_key(request: Request, key: Annotated[ApiKey, Depends(auth
 CurrentKey = Annotated[ApiKey, Depends(rate_limited_key)]
 
 
-def owned_job(job_id: Annotated[uuid.UUID, Path(description="the job's id")], key: CurrentKey,
+def owned_job(job_id: Annotated[uuid.UUID, Path(description="the job's id", openapi_examples={
+        "job": {"value": "0b9a2c3e-5d1f-4f6a-9c1e-2a7f3d4b5c6d"}})], key: CurrentKey,
               session: SessionDep) -> Job:
     job = repository.get_job_details(session, job_id=job_id, owner_id=key.id)
     if job is None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 import struct
 import unicodedata
@@ -36,6 +37,7 @@ MEDIA_TYPES = {"png": "image/png", "jpeg": "image/jpeg", "webp": "image/webp",
                "glb": "model/gltf-binary", "gltf": "model/gltf+json", "obj": "model/obj",
                "ply": "application/ply"}
 SNIFF_BYTES = 64 * 1024
+log = logging.getLogger(__name__)
 _OBJ_KEYWORDS = {b"v", b"vt", b"vn", b"vp", b"f", b"l", b"p", b"o", b"g", b"s", b"usemtl",
                  b"mtllib", b"#"}
 
@@ -300,7 +302,7 @@ def check_options(text: str | None):
         return AnimateOptions(), {}
     try:
         raw = json.loads(text)
-    except ValueError:
+    except (ValueError, RecursionError):
         raise InputError("invalid_options", "options must be a JSON object", field="options") from None
     if not isinstance(raw, dict):
         raise InputError("invalid_options", "options must be a JSON object", field="options")
@@ -334,7 +336,26 @@ def check_form(form: JobForm, limits: UploadLimits) -> CheckedUpload:
 
 
 def check_contents(checked: CheckedUpload, limits: UploadLimits) -> None:
-    """Decode-level checks of the files, then the pipeline's own `validate_upload`."""
+    """Decode-level checks of the files, then the pipeline's own `validate_upload`.
+
+    The bytes are the client's, so any failure to read them is answered as unreadable input
+    (422), never as a server error; an exception that is not an `InputError` is still logged,
+    because it points at a parser bug worth fixing.
+    """
+    try:
+        _check_contents(checked, limits)
+    except InputError as exc:
+        if exc.field in (None, "file"):  # the pipeline does not know the form's field names
+            exc.field = checked.kind
+        raise
+    except Exception as exc:  # noqa: BLE001 (RecursionError, MemoryError, parser bugs: see above)
+        log.warning("reading a %s upload failed unexpectedly", checked.kind, exc_info=True)
+        code = "invalid_mesh" if checked.kind == "mesh" else "invalid_image"
+        raise InputError(code, f"the {checked.kind} file cannot be read "
+                         f"({type(exc).__name__})", field=checked.kind) from None
+
+
+def _check_contents(checked: CheckedUpload, limits: UploadLimits) -> None:
     from pipeline import stages
 
     if checked.kind == "sketch":
@@ -344,12 +365,7 @@ def check_contents(checked: CheckedUpload, limits: UploadLimits) -> None:
             check_image(checked.mask.path, checked.mask.format, max_pixels, "mask")
     else:
         check_mesh(checked.upload.path, checked.upload.format, limits)
-    try:
-        stages.validate_upload(checked.upload.path, checked.kind, checked.options)
-    except InputError as exc:
-        if exc.field in (None, "file"):  # the pipeline does not know the form's field names
-            exc.field = checked.kind
-        raise
+    stages.validate_upload(checked.upload.path, checked.kind, checked.options)
 
 
 def check_image(path: Path, fmt: str, max_pixels: int, field_name: str) -> tuple[int, int]:
@@ -423,7 +439,7 @@ def _read_gltf(path: Path, fmt: str) -> tuple[dict, bytes | None]:
         json_bytes = data
     try:
         doc = json.loads(json_bytes.decode("utf-8-sig"))
-    except (UnicodeDecodeError, ValueError):
+    except (UnicodeDecodeError, ValueError, RecursionError):
         raise _invalid("the glTF JSON cannot be parsed") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("asset"), dict):
         raise _invalid("the glTF JSON has no `asset` object")
@@ -473,17 +489,21 @@ def _check_gltf(doc: dict, binary: bytes | None, limits: UploadLimits) -> None:
     vertices = faces = 0
     positions: list[int] = []
     for mesh in _list(doc, "meshes"):
-        for prim in (mesh.get("primitives", []) if isinstance(mesh, dict) else []):
-            attrs = prim.get("attributes", {}) if isinstance(prim, dict) else {}
-            pos = attrs.get("POSITION") if isinstance(attrs, dict) else None
+        if not isinstance(mesh, dict):
+            raise _invalid("a mesh must be an object")
+        for prim in _list(mesh, "primitives"):
+            attrs = prim.get("attributes") if isinstance(prim, dict) else None
+            if not isinstance(attrs, dict):
+                raise _invalid("a mesh primitive needs an `attributes` object")
+            pos = attrs.get("POSITION")
             if pos is None:
                 continue
-            count = _accessor(accessors, pos).get("count", 0)
-            vertices += _as_count(count)
+            count = _as_count(_accessor(accessors, pos).get("count", 0))
+            vertices += count
             index_acc = prim.get("indices")
-            corners = _as_count(_accessor(accessors, index_acc).get("count", 0)) if index_acc is not None else _as_count(count)
-            mode = prim.get("mode", 4)
-            faces += corners // 3 if mode == 4 else max(corners - 2, 0)
+            corners = (_as_count(_accessor(accessors, index_acc).get("count", 0))
+                       if index_acc is not None else count)
+            faces += corners // 3 if prim.get("mode", 4) == 4 else max(corners - 2, 0)
             positions.append(pos)
     if vertices == 0:
         raise _invalid("the glTF has no mesh with vertex positions")

@@ -81,7 +81,9 @@ def download_artifact(
     job: OwnedJob, session: SessionDep, request: Request,
     name: Annotated[str, Path(pattern=ARTIFACT_NAME.pattern, max_length=57,
                               description="e.g. animation.glb, preview.mp4, thumbnail.png, "
-                                          "contact_sheet.png, report.json")],
+                                          "contact_sheet.png, report.json",
+                              openapi_examples={"glb": {"value": "animation.glb"},
+                                                "video": {"value": "preview.mp4"}})],
 ) -> Response:
     """`animation.glb` (model/gltf-binary), `preview.mp4` (video/mp4, byte ranges for seeking),
     PNG pictures and JSON reports. Finished jobs' files are immutable and cacheable by ETag."""

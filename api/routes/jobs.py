@@ -44,7 +44,8 @@ async def create_job(
     request: Request, response: Response, key: CurrentKey, settings: SettingsDep,
     idempotency_key: Annotated[str | None, Header(
         alias="Idempotency-Key", pattern=_IDEMPOTENCY_PATTERN,
-        description="retry-safe submission: the same key and body return the original job")] = None,
+        description="retry-safe submission: the same key and body return the original job",
+        openapi_examples={"order": {"value": "order-2026-12-14-0042"}})] = None,
 ) -> JobOut:
     """Multipart form with `sketch` (PNG/JPEG/WebP) **or** `mesh` (GLB/glTF/OBJ/PLY), optional
     `mask`, a `prompt` and optional JSON `options`. Everything is checked before anything is
@@ -76,10 +77,15 @@ def _read_job_out(database_url: str, job_id) -> JobOut:
             responses=error_responses(422, *AUTH_ERRORS))
 def list_jobs(
     key: CurrentKey, session: SessionDep,
-    status: Annotated[list[JobStatusName] | None, Query(description="only these statuses")] = None,
-    limit: Annotated[int, Query(ge=1, le=100)] = 20,
-    cursor: Annotated[str | None, Query(max_length=512, description="`next_cursor` of the "
-                                        "previous page")] = None,
+    status: Annotated[list[JobStatusName] | None, Query(
+        description="only these statuses (repeat the parameter for several)",
+        openapi_examples={"active": {"value": ["queued", "running"]},
+                          "done": {"value": ["succeeded"]}})] = None,
+    limit: Annotated[int, Query(ge=1, le=100, openapi_examples={"page": {"value": 20}})] = 20,
+    cursor: Annotated[str | None, Query(
+        max_length=512, description="`next_cursor` of the previous page",
+        openapi_examples={"next page": {"value": "WyIyMDI2LTEyLTE0VDA1OjAwOjAwKzAwOjAwIiwgIjBiOWEi"
+                                                 "XQ"}})] = None,
 ) -> JobList:
     try:
         page = repository.list_jobs(session, owner_id=key.id, status=status, limit=limit,

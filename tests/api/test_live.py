@@ -117,7 +117,8 @@ def finished(job: dict) -> bool:
     return job["status"] in ("succeeded", "failed", "canceled")
 
 
-def check_downloads(client: httpx.Client, job: dict, tmp_path: Path, gltf_validator, frames: int):
+def check_downloads(client: httpx.Client, job: dict, tmp_path: Path, gltf_validator, frames: int,
+                    keep_as: Path | None = None):
     import av
 
     names = {a["name"] for a in job["artifacts"]}
@@ -142,9 +143,12 @@ def check_downloads(client: httpx.Client, job: dict, tmp_path: Path, gltf_valida
     assert part.status_code == 206
     assert part.headers["content-range"] == f"bytes {middle}-{middle + 999}/{len(mp4.content)}"
     assert part.content == mp4.content[middle:middle + 1000]
+    if keep_as is not None and "contact_sheet.png" in names:  # for a person to look at
+        keep_as.write_bytes(client.get(job["links"]["artifacts"]["contact_sheet.png"]).content)
 
 
-def test_drawing_upload_poll_download_with_sse_and_idempotency(live, tmp_path, gltf_validator):
+def test_drawing_upload_poll_download_with_sse_and_idempotency(live, tmp_path, gltf_validator,
+                                                               artifacts_dir):
     with live.client() as client:
         job = submit(client, drawing_png(256), headers={"Idempotency-Key": "live-drawing"})
         again = submit(client, drawing_png(256), headers={"Idempotency-Key": "live-drawing"})
@@ -169,16 +173,18 @@ def test_drawing_upload_poll_download_with_sse_and_idempotency(live, tmp_path, g
         # Every stage ran once although the job was submitted twice.
         assert [s["stage"] for s in final["stages"]] == ["init", "optimize", "secondary", "render"]
         assert set(final["timings"]) == {"init", "optimize", "secondary", "render"}
-        check_downloads(client, final, tmp_path, gltf_validator, frames=12)
+        check_downloads(client, final, tmp_path, gltf_validator, frames=12,
+                        keep_as=artifacts_dir / "api_live_drawing_contact_sheet.png")
 
 
-def test_rigged_glb_upload_poll_download(live, tmp_path, gltf_validator):
+def test_rigged_glb_upload_poll_download(live, tmp_path, gltf_validator, artifacts_dir):
     with live.client() as client:
         job = submit(client, rigged_glb(tmp_path), "mesh", prompt="a dog walking")
         final = wait_until(client, job["id"], finished, live=live)
         assert final["status"] == "succeeded", final
         assert final["input_kind"] == "mesh"
-        check_downloads(client, final, tmp_path, gltf_validator, frames=12)
+        check_downloads(client, final, tmp_path, gltf_validator, frames=12,
+                        keep_as=artifacts_dir / "api_live_mesh_contact_sheet.png")
 
 
 def test_cancel_a_running_job(live):
@@ -234,7 +240,17 @@ def test_upload_limit_is_enforced_while_the_body_streams(live):
 
 
 def test_readyz_and_metrics_of_the_live_server(live):
+    """Runs after the jobs above: their stage durations and statuses show in the metrics."""
+    from tests.api.test_ops import metric
+
     with httpx.Client(base_url=live.base_url) as client:
         assert client.get("/readyz").json()["status"] == "ready"
         text = client.get("/metrics").text
-    assert "s2m_http_requests_total" in text and "s2m_queue_depth" in text
+    for stage in ("init", "optimize", "secondary", "render"):
+        assert metric(text, "s2m_stage_duration_seconds_count", stage=stage) >= 2
+        assert metric(text, "s2m_stage_duration_seconds_sum", stage=stage) > 0
+    assert metric(text, "s2m_jobs", status="succeeded") >= 2
+    assert metric(text, "s2m_jobs", status="canceled") >= 1
+    assert metric(text, "s2m_http_requests_total", method="POST", route="/v1/jobs",
+                  status="413") == 1
+    assert metric(text, "s2m_queue_depth", queue="cpu") >= 0

@@ -182,3 +182,114 @@ def test_truncated_glb_is_invalid(tmp_path):
         check_mesh(path, "glb", UploadLimits())
     assert err.value.code == "invalid_mesh"
     assert io.BytesIO(data).read(4) == b"glTF"
+
+
+# ----------------------------------------------------------------------------------------------
+# Hostile files: whatever the bytes, the checks answer with an InputError, never anything else.
+
+from hypothesis import HealthCheck, given, settings as hsettings, strategies as st  # noqa: E402
+
+_GOOD_DOC, _GOOD_BIN = _triangle_doc([0, 0, 0, 1, 0, 0, 0, 1, 0])
+_GOOD_DOC["bufferViews"].append({"buffer": 0, "byteLength": 6, "byteOffset": 0})
+_GOOD_DOC["accessors"].append({"bufferView": 1, "componentType": 5123, "type": "SCALAR", "count": 3})
+_GOOD_DOC["meshes"][0]["primitives"][0]["indices"] = 1
+_JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers(-2**70, 2**70) | st.floats() | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=5), inner, max_size=3),
+    max_leaves=6)
+
+
+def _paths(value, prefix=()):
+    yield prefix
+    if isinstance(value, dict):
+        for k, v in value.items():
+            yield from _paths(v, prefix + (k,))
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            yield from _paths(v, prefix + (i,))
+
+
+def _replace(doc, path, new):
+    if not path:
+        return new
+    doc = json.loads(json.dumps(doc))
+    node = doc
+    for part in path[:-1]:
+        node = node[part]
+    node[path[-1]] = new
+    return doc
+
+
+def _expect_only_input_errors(tmp_dir, name: str, data: bytes, fmt: str) -> None:
+    path = tmp_dir / name
+    path.write_bytes(data)
+    try:
+        check_mesh(path, fmt, UploadLimits(max_vertices=10_000, max_faces=10_000))
+    except InputError as err:
+        assert err.code in ("invalid_mesh", "mesh_too_large", "unsupported_format")
+
+
+@hsettings(max_examples=150, deadline=None, suppress_health_check=list(HealthCheck))
+@given(data=st.data())
+def test_mutated_gltf_documents_only_raise_input_errors(tmp_path_factory, data):
+    paths = list(_paths(_GOOD_DOC))
+    path = data.draw(st.sampled_from(paths))
+    doc = _replace(_GOOD_DOC, path, data.draw(_JSON_VALUES))
+    tmp_dir = tmp_path_factory.mktemp("gltf")
+    try:
+        glb = _glb(doc, _GOOD_BIN) if isinstance(doc, dict) else _glb({"asset": doc}, _GOOD_BIN)
+    except (ValueError, TypeError):  # NaN keys etc. that json.dumps refuses: not a file at all
+        return
+    _expect_only_input_errors(tmp_dir, "m.glb", glb, "glb")
+
+
+@hsettings(max_examples=150, deadline=None, suppress_health_check=list(HealthCheck))
+@given(cut=st.integers(0, 400), flips=st.lists(st.tuples(st.integers(0, 400), st.integers(0, 255)),
+                                                max_size=6))
+def test_corrupted_glb_bytes_only_raise_input_errors(tmp_path_factory, cut, flips):
+    data = bytearray(_glb(_GOOD_DOC, _GOOD_BIN))
+    for position, value in flips:
+        if position < len(data):
+            data[position] = value
+    data = bytes(data[: max(cut, 12)] if cut < len(data) else data)
+    _expect_only_input_errors(tmp_path_factory.mktemp("glb"), "m.glb", data, "glb")
+
+
+@hsettings(max_examples=100, deadline=None, suppress_health_check=list(HealthCheck))
+@given(lines=st.lists(st.sampled_from(["v 0 0 0", "v 1 2", "v a b c", "v 1e400 0 0", "f 1 2 3",
+                                       "f 9 9 9 9 9", "f", "vn 0 1 0", "# x", "v -0 0 1"]),
+                      max_size=30))
+def test_odd_obj_files_only_raise_input_errors(tmp_path_factory, lines):
+    _expect_only_input_errors(tmp_path_factory.mktemp("obj"), "m.obj",
+                              "\n".join(lines).encode(), "obj")
+
+
+def test_deeply_nested_json_is_invalid_not_a_crash(tmp_path):
+    from api.uploads import check_options
+
+    with pytest.raises(InputError) as err:
+        check_options("[" * 50_000 + "]" * 50_000)
+    assert err.value.code == "invalid_options"
+    path = tmp_path / "deep.gltf"
+    path.write_text('{"asset": {"version": "2.0"}, "x": ' + "[" * 50_000 + "]" * 50_000 + "}")
+    with pytest.raises(InputError) as err:
+        check_mesh(path, "gltf", UploadLimits())
+    assert err.value.code == "invalid_mesh"
+
+
+def test_unexpected_parser_failures_become_422_not_500(tmp_path, monkeypatch):
+    from api.uploads import CheckedUpload, UploadedFile, check_contents
+    from pipeline import stages
+    from pipeline.config import AnimateOptions
+
+    def broken(path, kind, options):
+        raise IndexError("a bug in a parser")
+
+    monkeypatch.setattr(stages, "validate_upload", broken)
+    path = tmp_path / "a.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    upload = UploadedFile("mesh", "a.obj", path, path.stat().st_size, "x", b"", "obj")
+    with pytest.raises(InputError) as err:
+        check_contents(CheckedUpload("mesh", upload, None, "a cat", AnimateOptions(), {}), UploadLimits())
+    assert (err.value.code, err.value.field) == ("invalid_mesh", "mesh")
+    assert "IndexError" in err.value.message
