@@ -408,6 +408,8 @@ def idle(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
         b.add(limb.joints[0], Z if limb.sign else Y, (limb.sign or 1.0) * 0.08 * a * np.sin(2 * np.pi * u))
     if not body.legs:
         b.add(body.spine, Z, 0.05 * a * np.sin(2 * np.pi * u))
+    if all(l in ("root", "other") for l in body.labels):
+        _sway_unlabelled(b, body, u, 0.05 * a)
     return b.design(cyclic=True)
 
 
@@ -551,11 +553,23 @@ def sway(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
         for k, j in enumerate(chain):
             b.add(j, Z, 0.25 * a * np.sin(2 * np.pi * (u - 0.08 * k)))
         if not chain:
-            b.add(0, Z, 0.15 * a * np.sin(2 * np.pi * u))
+            _sway_unlabelled(b, body, u, 0.15 * a)
     for tail in body.limbs_of("tail"):
         for k, j in enumerate(tail.joints):
             b.add(j, Y, 0.3 * a * np.sin(2 * np.pi * (u - 0.1 * (k + 1))))
     return b.design(cyclic=True)
+
+
+def _sway_unlabelled(b: _Builder, body: Body, u: np.ndarray, amp: float) -> None:
+    """A rig without semantic labels still moves: the root rocks and every unlabelled joint
+    follows with a lag growing with its depth in the tree."""
+    b.add(0, Z, amp * np.sin(2 * np.pi * u))
+    depth = np.zeros(body.num_joints, dtype=int)
+    for j in range(1, body.num_joints):
+        depth[j] = depth[body.parents[j]] + 1
+    for j in range(1, body.num_joints):
+        if body.labels[j] == "other":
+            b.add(j, Z, 0.5 * amp * np.sin(2 * np.pi * (u - 0.08 * depth[j])))
 
 
 # ----------------------------------------------------------------------------- strikes

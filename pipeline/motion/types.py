@@ -14,7 +14,7 @@ from pipeline.errors import ShapeError
 from pipeline.motion.nurbs import evaluate_nurbs, sample_times
 from pipeline.types import MotionParams
 
-DIRECTIONS = ("forward", "backward", "left", "right", "circle", "in_place")
+DIRECTIONS = ("forward", "backward", "left", "right", "circle")
 
 
 @dataclass

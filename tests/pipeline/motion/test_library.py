@@ -90,6 +90,18 @@ def test_every_action_on_every_body(rigs, kind):
         assert np.abs(rot).max() > 0.02, action                   # it moves
 
 
+def test_unlabelled_rig_still_moves():
+    """A rig whose joints are all labelled 'other' gets a feasible, moving, grounded motion."""
+    from pipeline.synthetic import random_rig
+
+    rig = random_rig(12, 300)
+    for action in ("walk", "wave", "idle"):
+        init = init_motion(rig, action, AnimateOptions(action=action))
+        r = evaluate_init(rig, init)
+        assert init.action.action in ("sway", "idle") and r["rom"] <= 1.0 and r["ground0"] <= 0.01
+        assert np.abs(init.motion_params().rot).max() > 0.02
+
+
 def test_feasibility_notes(rigs):
     fish = _init(rigs["aquatic"], "walk")
     assert fish.action.action == "swim" and fish.requested_action == "walk"
