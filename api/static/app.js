@@ -295,7 +295,7 @@ class UploadField {
       else {
         // The service rejects external references, and the browser could not resolve them anyway.
         if (ext === 'gltf' && /"uri"\s*:\s*"(?!data:)/.test(data)) throw new Error('it refers to external files');
-        await this.meshViewer.loadGltf(data);
+        await this.meshViewer.loadGltf(data, { autoplay: false });   // a still preview costs no CPU
       }
     } catch (error) {
       if (generation !== this.generation) return;

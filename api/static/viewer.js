@@ -65,8 +65,9 @@ export class Viewer {
     this.resize();
   }
 
-  /** Parse a GLB/glTF (ArrayBuffer or JSON text) and show it; resolves to facts about the scene. */
-  async loadGltf(data) {
+  /** Parse a GLB/glTF (ArrayBuffer or JSON text) and show it, playing its first clip when
+   * `autoplay`; resolves to facts about the scene. */
+  async loadGltf(data, { autoplay = true } = {}) {
     const gltf = await new GLTFLoader().parseAsync(data, '');
     const root = gltf.scene;
     const bones = new Set();
@@ -88,7 +89,7 @@ export class Viewer {
       this.duration = clips[0].duration;
     }
     this.frame(root, clips[0]);
-    this.play();
+    if (autoplay) this.play();
     return { jointCount: bones.size, duration: this.duration, clipCount: clips.length, vertexCount: vertices };
   }
 

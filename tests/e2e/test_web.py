@@ -24,6 +24,7 @@ pytestmark = [pytest.mark.browser, pytest.mark.services, pytest.mark.slow]
 
 OPTIONS = {"frames": 12, "optimize": {"iterations": 5}, "render": {"size": 96, "supersample": 1}}
 PROMPT = "a person dancing happily"   # a clip whose poses differ clearly (see the viewer test)
+BAD_FRAMES = 500   # AnimateOptions allows 8..240
 JOB_TIMEOUT_S = 120   # each of the two jobs; about 15 s on an idle 2-core machine
 VIEWER_BACKGROUND = (0xEE, 0xF0, 0xF4)   # viewer.js BACKGROUND
 BROWSER_TIMEOUT_S = 2 * JOB_TIMEOUT_S + 90
@@ -79,7 +80,10 @@ def session(live_service, web_toolchain, tmp_path_factory) -> dict:
         with invalid.open("rb") as handle:
             rejected = client.post("/v1/jobs", files={"sketch": (invalid.name, handle, "image/png")},
                                    data={"prompt": PROMPT})
+        out_of_range = client.post("/v1/jobs", files={"sketch": (drawing.name, drawing.read_bytes(), "image/png")},
+                                   data={"prompt": PROMPT, "options": json.dumps({"frames": BAD_FRAMES})})
     assert 400 <= rejected.status_code < 500, rejected.text
+    assert out_of_range.status_code == 422, out_of_range.text
     expected_error = rejected.json()
 
     config = {
@@ -88,7 +92,7 @@ def session(live_service, web_toolchain, tmp_path_factory) -> dict:
         "options": {"frames": OPTIONS["frames"], "iterations": OPTIONS["optimize"]["iterations"],
                     "renderSize": OPTIONS["render"]["size"],
                     "supersample": OPTIONS["render"]["supersample"]},
-        "outDir": str(ARTIFACTS), "jobTimeoutMs": JOB_TIMEOUT_S * 1000, "chromium": str(web_toolchain),
+        "badFrames": BAD_FRAMES, "outDir": str(ARTIFACTS), "jobTimeoutMs": JOB_TIMEOUT_S * 1000, "chromium": str(web_toolchain),
     }
     for old in ARTIFACTS.glob("*.png"):
         old.unlink()
@@ -118,8 +122,9 @@ def session(live_service, web_toolchain, tmp_path_factory) -> dict:
         with live_service.client() as client:
             mesh_job = client.get(f"/v1/jobs/{observed['meshJob']['id']}").json()
     return {"observed": observed, "expected_error": expected_error, "mesh_job": mesh_job,
+            "expected_option_error": out_of_range.json(),
             "rejected_status": rejected.status_code, "job": job, "artifacts": artifacts,
-            "diagnostics": live_service.diagnostics}
+            "diagnostics": live_service.diagnostics, "client": live_service.client}
 
 
 def _succeeded(session: dict) -> dict:
@@ -138,6 +143,26 @@ def test_invalid_upload_shows_the_api_message_next_to_its_field(session):
     assert seen["formError"] == ""
     assert seen["ariaInvalid"] == "true" and seen["focused"] == "upload"
     assert seen["jobCards"] == 0   # the rejected upload created no job
+
+
+def test_option_out_of_range_shows_the_api_message_next_to_its_input(session):
+    expected, seen = session["expected_option_error"], session["observed"]["invalidOption"]
+    assert expected["field"] == "options.frames"
+    assert seen["framesError"] == expected["message"]
+    assert seen["framesErrorCode"] == expected["code"] == "invalid_options"
+    assert seen["formError"] == ""
+    assert seen["ariaInvalid"] == "true" and seen["focused"] == "opt-frames"
+    assert seen["jobCards"] == 0
+
+
+def test_cancel_from_the_job_card(session):
+    _succeeded(session)
+    canceled = session["observed"]["canceled"]
+    assert canceled["status"] == "canceled" and canceled["badge"] == "canceled"
+    assert canceled["cancelHidden"] is True and canceled["openHidden"] is True
+    assert canceled["announced"].endswith("canceled.")
+    with session["client"]() as client:
+        assert client.get(f"/v1/jobs/{canceled['id']}").json()["status"] == "canceled"
 
 
 def test_progress_arrives_over_server_sent_events(session):
@@ -244,12 +269,15 @@ def test_no_console_errors(session):
     observed = session["observed"]
     assert observed["bootErrorVisible"] is False   # every module (three.js included) loaded
     assert observed["pageErrors"] == []
-    # Chromium itself logs every non-2xx response and every aborted request: the one rejected
-    # upload and the event streams the test blocked are expected.
-    rejected = f"the server responded with a status of {session['rejected_status']}"
+    # Chromium itself logs every non-2xx response and every aborted request: the two rejected
+    # submissions and the event streams the test blocked are expected, nothing else.
+    rejected = [f"the server responded with a status of {status}" for status in (session["rejected_status"], 422)]
 
     def expected(message: dict) -> bool:
-        return rejected in message["text"] or ("net::ERR_FAILED" in message["text"] and message["url"].endswith("/events"))
+        if message["url"].endswith("/v1/jobs") and any(text in message["text"] for text in rejected):
+            return True
+        return "net::ERR_FAILED" in message["text"] and message["url"].endswith("/events")
 
     errors = [m for m in observed["console"] if m["type"] == "error" and not expected(m)]
     assert errors == []
+    assert sum(m["url"].endswith("/v1/jobs") for m in observed["console"] if m["type"] == "error") == 2

@@ -73,6 +73,42 @@ async function submitInvalid(page) {
     focused: document.activeElement && document.activeElement.id,
     jobCards: document.querySelectorAll('#jobs .job').length,
   }));
+
+  step('option out of range');
+  await page.setInputFiles('#upload', config.drawing);
+  await page.click('#advanced summary');
+  await page.fill('#opt-frames', String(config.badFrames));
+  await page.click('#submit');
+  await page.waitForFunction(() => document.querySelector('#opt-frames-error').textContent.trim() !== ''
+    || document.querySelector('#form-error').textContent.trim() !== '', null, { timeout: 20000 });
+  result.invalidOption = await page.evaluate(() => ({
+    framesError: document.querySelector('#opt-frames-error').textContent.trim(),
+    framesErrorCode: document.querySelector('#opt-frames-error').dataset.code || '',
+    formError: document.querySelector('#form-error').textContent.trim(),
+    ariaInvalid: document.querySelector('#opt-frames').getAttribute('aria-invalid'),
+    focused: document.activeElement && document.activeElement.id,
+    jobCards: document.querySelectorAll('#jobs .job').length,
+  }));
+  await page.fill('#opt-frames', '');
+  await page.click('#advanced summary');   // closed again, as a fresh visitor would find it
+}
+
+/** Submit the drawing and cancel the job from its card at once. */
+async function cancelJob(page) {
+  step('cancel');
+  await page.setInputFiles('#upload', config.drawing);
+  await page.fill('#prompt', config.prompt);
+  const jobId = await submitJob(page);
+  await page.click(`#jobs .job[data-job-id="${jobId}"] .job-cancel`);
+  await page.waitForSelector(`#jobs .job[data-job-id="${jobId}"][data-status="canceled"]`, { timeout: 30000 });
+  result.canceled = await page.evaluate((id) => {
+    const card = document.querySelector(`#jobs .job[data-job-id="${id}"]`);
+    return {
+      id, status: card.dataset.status, badge: card.querySelector('.badge').textContent,
+      cancelHidden: card.querySelector('.job-cancel').hidden, openHidden: card.querySelector('.job-open').hidden,
+      announced: document.querySelector('#announcer').textContent,
+    };
+  }, jobId);
 }
 
 async function fillOptions(page) {
@@ -266,6 +302,7 @@ async function phoneSession(page, jobId, glbPath) {
   await page.screenshot({ path: path.join(config.outDir, 'phone.png'), fullPage: true });
   await page.locator('#result').screenshot({ path: path.join(config.outDir, 'phone-result.png') });
   await submitMesh(page, glbPath);
+  await cancelJob(page);
 }
 
 async function main() {
