@@ -382,7 +382,7 @@ def fly(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
         b.add(tail.joints, X, 0.1 * np.sin(2 * np.pi * u - 1.0))
     b.air += 0.25 * body.height * raised(b.s) + 0.02 * body.height * raised(u)   # rise and return: loops
     b.planted[:] = False
-    b.travel(1.2 if spec.direction != "backward" else -1.2)
+    b.travel(1.2)          # backwards (a hummingbird) keeps its forward wing beat
     _apply_direction(b, spec)
     return b.design(cyclic=spec.direction not in ("left", "right", "circle"))
 
