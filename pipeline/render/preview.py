@@ -34,6 +34,9 @@ SHEET_FRAMES = 8
 SHEET_COLUMNS = 4
 SHEET_TILE = 256
 SHADOW_CELLS = 160
+# Samples rasterized per pass: big passes mean fewer torch ops per frame (each op has a fixed
+# cost, high on a busy CPU); 8 Mi samples keep the z-buffer at 64 MiB.
+PREVIEW_SAMPLES_PER_PASS = 1 << 23
 
 
 @dataclass
@@ -165,7 +168,7 @@ def _blur(img: torch.Tensor, sigma: float) -> torch.Tensor:
     return Fn.conv2d(Fn.pad(img, (0, 0, radius, radius), mode="replicate"), k.view(1, 1, -1, 1))
 
 
-def render_preview_frames(animation: Animation, options: RenderOptions, *, chunk: int = 4,
+def render_preview_frames(animation: Animation, options: RenderOptions, *, chunk: int = 8,
                           device: str | torch.device = "cpu", progress: ProgressFn = null_progress):
     """Yield (frame index, (H, W, 3) uint8 RGB, character alpha (H, W) float) for every frame."""
     size = options.size + options.size % 2                              # yuv420p needs even sizes
@@ -186,7 +189,7 @@ def render_preview_frames(animation: Animation, options: RenderOptions, *, chunk
             layers = render_layers(verts[t0:t1], faces, cams, size, material=material,
                                    lighting=PREVIEW_LIGHTING, supersample=options.supersample,
                                    soft_edges=False, cull_backfaces=cull, keep_faces=False,
-                                   device=device)
+                                   device=device, max_pixels=PREVIEW_SAMPLES_PER_PASS)
         rgb, alpha = layers.rgb[:, 0].cpu(), layers.alpha[:, 0].cpu()
         n = stage.floor.shape[0]
         floor = stage.floor[t0:t1] if n > 1 else stage.floor.expand(t1 - t0, -1, -1, -1)

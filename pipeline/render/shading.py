@@ -15,6 +15,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 import torch.nn.functional as Fn
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from pipeline.render.camera import Cameras, project
 from pipeline.render.raster import EDGE_A, EDGE_B, rasterize, rasterize_compact, signed_area2
@@ -96,11 +99,16 @@ def vertex_normals(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
 
 def weld(positions: torch.Tensor, faces: torch.Tensor, tolerance: float = 1e-6) -> torch.Tensor:
     """Faces re-indexed so vertices at the same position share one index (UV seams and poles
-    duplicate vertices; topology should not see them). positions: (V, 3) → (F, 3)."""
-    scale = float(positions.detach().abs().max().clamp(min=1e-12)) * tolerance
-    keys = torch.round(positions.detach().double() / scale).long()
-    _, canon = torch.unique(keys, dim=0, return_inverse=True)
-    return canon[faces]
+    duplicate vertices; topology should not see them). Vertices closer than ``tolerance`` × the
+    bounding-box diagonal are merged (pairs from a k-d tree, so no grid cell boundary can split
+    two coincident vertices). positions: (V, 3) → (F, 3) on the faces' device."""
+    pts = positions.detach().cpu().double().numpy()
+    radius = tolerance * max(float(np.linalg.norm(pts.max(0) - pts.min(0))), 1e-12)
+    pairs = cKDTree(pts).query_pairs(radius, output_type="ndarray")
+    V = len(pts)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(V, V))
+    _, label = connected_components(graph, directed=False)
+    return torch.from_numpy(label.astype(np.int64)).to(faces.device)[faces]
 
 
 def face_adjacency(faces: torch.Tensor, positions: torch.Tensor | None = None) -> torch.Tensor:
@@ -293,8 +301,11 @@ def _surface_color(screen, faces, normals, frame, M, material, lighting, light, 
     px, py = p[:, 0], p[:, 1]
     E = (px - xa) * (yb - ya) - (py - ya) * (xb - xa)                  # edge k is opposite corner k
     area2 = (x[1] - x[0]) * (y[2] - y[0]) - (x[2] - x[0]) * (y[1] - y[0])
-    c = -E / (area2 * w)                                               # screen barycentrics / w
-    bary = c / c.sum(0)                                                # perspective-correct (3, N)
+    # Screen barycentrics, clamped onto the triangle (only the soft band's outside pixels are
+    # ever outside), then made perspective-correct.
+    b = (-E / area2).clamp(min=0)
+    c = b / (b.sum(0) * w)
+    bary = c / c.sum(0)                                                # (3, N)
     albedo = _albedo(material, corners, bary)                          # (3, N)
     n = (bary * att[3:]).sum(1)                                        # (4, N)
     # Two-sided: back faces (positive screen area) are lit from the side we see.
@@ -310,7 +321,10 @@ def _albedo(material, corners, bary):
     corners, bary: (3, N)."""
     if material.texture is not None and material.uv is not None:
         uv = (material.uv.T[:, corners] * bary).sum(1)                 # (2, N)
-        uv = uv - torch.floor(uv.detach())                             # glTF REPEAT wrapping
+        # glTF REPEAT wrapping, but only for coordinates really outside [0, 1]: an edge pixel
+        # at u = 1 + rounding must keep the last texel, not jump to the first.
+        outside = (uv < -1e-4) | (uv > 1 + 1e-4)
+        uv = torch.where(outside, uv - torch.floor(uv.detach()), uv)
         grid = (uv.T * 2 - 1).view(1, 1, -1, 2)                        # origin top-left, as glTF
         tex = Fn.grid_sample(material.texture[None], grid, mode="bilinear", padding_mode="border",
                              align_corners=False)
