@@ -102,6 +102,19 @@ def label_by_geometry(positions: np.ndarray, parents: np.ndarray, radius: np.nda
 
         head = max(cands, key=head_score)
         kinds[head] = "head"
+    if head is not None and radius is not None:
+        # A head drawn as a blob with pigtails or antennae has its skeleton junction at its
+        # centre: the junction is the head, the chain below it the neck, the thin ends hair.
+        hb = cs[head].base
+        separate = np.linalg.norm(P[hb] - P[0]) > r[0] + r[hb]  # a neck between body and head
+        if hb != 0 and P[hb, 1] > P[0, 1] and separate and r[hb] > 1.5 * r[cs[head].joints].mean():
+            below = [i for i, c in enumerate(cs) if c.joints[-1] == hb]
+            if below:
+                for i, c in enumerate(cs):
+                    if c.base == hb and kinds[i] != "leg":
+                        kinds[i] = "ear" if vec(c)[1] > 0.5 * np.linalg.norm(vec(c)) else "hair"
+                kinds[below[0]] = "head"
+                head = below[0]
     head_joints = set(cs[head].joints) if head is not None else set()
     head_dir = None
     if head is not None:
@@ -113,9 +126,15 @@ def label_by_geometry(positions: np.ndarray, parents: np.ndarray, radius: np.nda
             continue
         v = vec(c)
         length = float(np.linalg.norm(v))
-        if c.base in head_joints or (head is not None and c.base == cs[head].base
-                                     and P[c.joints[-1], 1] > P[cs[head].joints[-1], 1] - 0.05 * H
-                                     and length < 0.6 * np.linalg.norm(vec(cs[head]))):
+        # On the head: hanging from a head joint, or from a junction inside the head's blob
+        # (pigtails, ears, antennae), or a short sibling of the head rising as high.
+        in_head_blob = (radius is not None and head is not None and c.base == cs[head].base
+                        and np.linalg.norm(P[cs[head].joints[-1]] - P[c.base]) < 1.6 * r[c.base]
+                        and P[c.base, 1] > P[0, 1])
+        if c.base in head_joints or in_head_blob or (
+                head is not None and c.base == cs[head].base
+                and P[c.joints[-1], 1] > P[cs[head].joints[-1], 1] - 0.05 * H
+                and length < 0.6 * np.linalg.norm(vec(cs[head]))):
             kinds[i] = "ear" if v[1] > 0 else "hair"
         elif head_dir is not None and np.linalg.norm(head_dir) > 0.1 * size \
                 and (trunk_horizontal or _is_central(P, c, size)) \

@@ -106,3 +106,13 @@ def test_sketch_labels_make_sense(sketch_rigs):
     sk = sketch_rigs["six_armed"][1].rig.skeleton
     rom = dict(zip(sk.labels, sk.rom_limits()))
     assert rom["spine"] == pytest.approx(0.4) and rom["arm_lower"] == pytest.approx(1.5)
+
+
+def test_pigtails_on_a_blob_head_are_hair(real_rigs):
+    sk = real_rigs["char2"][1].rig.skeleton
+    c = Counter(zip(sk.labels, sk.sides))
+    assert c[("hair", "left")] >= 2 and c[("hair", "right")] >= 2
+    head = sk.labels.index("head")
+    # The head joint is the centre of the head blob, the parent of both pigtails.
+    hair_roots = [j for j in range(sk.num_joints) if sk.labels[j] == "hair" and sk.labels[sk.parents[j]] != "hair"]
+    assert all(sk.parents[j] == head for j in hair_roots)
