@@ -77,3 +77,21 @@ def test_deterministic(biped):
     a = init_motion(biped, "a man dancing happily", AnimateOptions())
     b = init_motion(biped, "a man dancing happily", AnimateOptions())
     assert torch.equal(a.nurbs.rot_ctrl, b.nurbs.rot_ctrl) and torch.equal(a.nurbs.root_ctrl, b.nurbs.root_ctrl)
+
+
+def test_contact_sheet_draws_the_motion(biped):
+    from pathlib import Path
+
+    from PIL import Image
+
+    from pipeline.motion.sheet import contact_sheet
+
+    init = init_motion(biped, "a man walking", AnimateOptions())
+    out = Path(__file__).resolve().parents[3] / "test-artifacts" / "motion" / "test_biped_walk.png"
+    contact_sheet(biped, init.motion_params(), out, "biped walk", planted=init.contacts.planted,
+                  foot_joints=init.contacts.foot_joints)
+    img = np.asarray(Image.open(out).convert("RGB")).astype(float)
+    assert img.shape[0] > 400 and img.shape[1] > 1000
+    red = (img[..., 0] > 200) & (img[..., 1] < 80) & (img[..., 2] < 80)     # planted-foot markers
+    blue = (img[..., 2] > 150) & (img[..., 0] < 100)                       # bones
+    assert red.sum() > 50 and blue.sum() > 500
