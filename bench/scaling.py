@@ -6,7 +6,8 @@ Stages are called directly (no job directory): init = drawing → rig (`rig_from
 set by ``rig.face_budget``, so its vertex axis reaches the ~30k vertices the budget allows) plus
 `init_motion`; optimize = `optimize_motion` (guidance none, ``--iterations`` iterations, so the
 exponent is that of one iteration); secondary = `simulate_secondary`; render = `write_preview`
-(MP4, thumbnail, contact sheet). Apart from init's vertex axis, the inputs are procedural tube
+(MP4, thumbnail, contact sheet; ``--render-size`` px without supersampling, so the curve is
+cheap to measure — the default preview is 512 px at 2× supersampling). Apart from init's vertex axis, the inputs are procedural tube
 characters (`pipeline.synthetic`) of the requested size: a quadruped for vertices and frames, a
 centipede of the requested joint count at ~5k vertices for joints. On the frames and joints axes
 "init" is `init_motion` alone (rigging a drawing does not depend on either).
@@ -102,11 +103,12 @@ def run_stages(rig, options: AnimateOptions, init_from_drawing: bool) -> dict[st
     return out
 
 
-def sweep(axis: str, points: list[int], iterations: int) -> list[dict]:
+def sweep(axis: str, points: list[int], iterations: int, render_size: int) -> list[dict]:
     rows = []
     for p in points:
         frames = p if axis == "frames" else 48
-        options = AnimateOptions.parse({"frames": frames, "optimize": {"iterations": iterations}})
+        options = AnimateOptions.parse({"frames": frames, "optimize": {"iterations": iterations},
+                                        "render": {"size": render_size, "supersample": 1}})
         if axis == "vertices":
             # Init rigs the drawing at a face budget of ~2 faces per vertex; the later stages use
             # a synthetic character of exactly this size.
@@ -172,12 +174,14 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="three points per axis")
     parser.add_argument("--iterations", type=int, default=40)
     parser.add_argument("--axes", nargs="*", default=["vertices", "frames", "joints"])
+    parser.add_argument("--render-size", type=int, default=256,
+                        help="preview size (no supersampling) for the render stage's curve")
     args = parser.parse_args()
     points = {"vertices": [2000, 5000, 10000, 20000, 50000], "frames": [24, 48, 96, 168, 240],
               "joints": [10, 20, 40, 70, 100]}
     if args.quick:
         points = {"vertices": [2000, 10000, 50000], "frames": [24, 96, 240], "joints": [10, 40, 100]}
-    results = {a: sweep(a, points[a], args.iterations) for a in args.axes}
+    results = {a: sweep(a, points[a], args.iterations, args.render_size) for a in args.axes}
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "scaling.md").write_text(tables(results) + "\n")
     plot(results, OUT / "scaling.png")
