@@ -3,7 +3,10 @@
     .venv/bin/python bench/render.py [--frames 48] [--size 512] [--supersample 2] [--device cpu]
 
 Prints one table. Throughput is pixel-samples × faces per second, so CPU and GPU runs (and
-other meshes) compare on one scale. When moderngl can open an offscreen EGL context, the same
+other meshes) compare on one scale; it is given per wall second and per CPU second of this
+process (on a shared machine the CPU time is the fair measure of the code's cost). For the
+OpenGL row the CPU column misses llvmpipe's own worker threads. On an oversubscribed CPU use
+``--threads 1``: torch's intra-op threads then mostly wait for each other. When moderngl can open an offscreen EGL context, the same
 posed mesh is also drawn with OpenGL (Mesa llvmpipe on a CPU-only machine) for comparison.
 """
 
@@ -178,14 +181,15 @@ def main() -> None:
         gl = bench_moderngl(anim, args.size, ss * ss, args.repeat)
         name = f"moderngl EGL {ss * ss}×MSAA (no floor/shadow) +encode"
         rows.append((name, gl, samples, None) if not isinstance(gl, str) else (f"{name}: {gl}", None, 0, None))
-    print(f"{'case':<50} {'wall s':>7} {'CPU s':>7} {'target':>7} {'Mpix·face/s (wall)':>19}")
+    print(f"{'case':<50} {'wall s':>7} {'CPU s':>7} {'target':>7} {'Gpix·face/s wall':>17} {'per CPU s':>10}")
     for name, t, px, target in rows:
         if t is None:
             print(name)
             continue
         wall, cpu = t
         goal = f"{target:.1f}" if target else ""
-        print(f"{name:<50} {wall:>7.2f} {cpu:>7.2f} {goal:>7} {px * F / wall / 1e6:>19.0f}")
+        print(f"{name:<50} {wall:>7.2f} {cpu:>7.2f} {goal:>7} {px * F / wall / 1e9:>17.1f} "
+              f"{px * F / max(cpu, 1e-9) / 1e9:>10.1f}")
 
 
 if __name__ == "__main__":

@@ -33,7 +33,7 @@ PREVIEW_LIGHTING = Lighting(ambient=0.42, diffuse=0.68, direction=(-0.45, 0.6, 0
 SHEET_FRAMES = 8
 SHEET_COLUMNS = 4
 SHEET_TILE = 256
-SHADOW_CELLS = 160
+SHADOW_CELLS = 128
 # Samples rasterized per pass: big passes mean fewer torch ops per frame (each op has a fixed
 # cost, high on a busy CPU); 8 Mi samples keep the z-buffer at 64 MiB.
 PREVIEW_SAMPLES_PER_PASS = 1 << 23

@@ -226,16 +226,33 @@ def _shade_chunk(screen, faces, normals, frame, M, material, lighting, light, ad
             pix, pface = torch.cat([pix, outer]), torch.cat([pface, out_face])
     img = pix // (H * W)
     p = _pixel_centres(pix, H, W, screen.dtype)
-    color = _surface_color(screen, faces, normals, frame, M, material, lighting, light, img, pface, p)
     # Average the s×s samples of each output pixel by accumulating into it.
     h, w = H // s, W // s
     rem = pix % (H * W)
     out_pix = img * (h * w) + (rem // W // s) * w + (rem % W) // s
     weight = alpha / (s * s)
+    if s > 1:
+        # Shade once per (output pixel, face) at the centroid of its samples, as MSAA does:
+        # coverage stays per sample, shading cost drops by up to s².
+        out_pix, img, pface, p, weight = _merge_samples(out_pix, pface, p, weight, h * w, faces.shape[0])
+    color = _surface_color(screen, faces, normals, frame, M, material, lighting, light, img, pface, p)
     out_rgb = torch.zeros(B * h * w, 3, dtype=screen.dtype, device=screen.device).index_add(
         0, out_pix, color * weight[:, None])
     out_alpha = torch.zeros(B * h * w, dtype=screen.dtype, device=screen.device).index_add(0, out_pix, weight)
     return out_rgb.view(B, h, w, 3), out_alpha.view(B, h, w), face
+
+
+def _merge_samples(out_pix, pface, p, weight, pixels_per_image, num_faces):
+    """Group samples by (output pixel, face): centroid position and summed weight per group."""
+    with torch.no_grad():
+        groups, member, count = torch.unique(out_pix * num_faces + pface, return_inverse=True,
+                                             return_counts=True)
+    n = len(groups)
+    centroid = torch.zeros(n, 2, dtype=p.dtype, device=p.device).index_add(0, member, p)
+    centroid = centroid / count[:, None].to(p.dtype)
+    total = torch.zeros(n, dtype=weight.dtype, device=weight.device).index_add(0, member, weight)
+    g_pix = groups // num_faces
+    return g_pix, g_pix // pixels_per_image, groups % num_faces, centroid, total
 
 
 def _pixel_centres(pix, H, W, dtype):
