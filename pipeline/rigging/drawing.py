@@ -117,7 +117,6 @@ def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | N
     lap("inflation")
     progress(0.55, "inflation")
 
-    rows = np.nonzero(mask_w.any(axis=1))[0]
     cols = np.nonzero(mask_w.any(axis=0))[0]
     v_top, v_bottom = inflated.vertices[:, 1].min(), inflated.vertices[:, 1].max()
     scale = ro.character_height / max(v_bottom - v_top, 1.0)
@@ -134,5 +133,4 @@ def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | N
     rig = skin_rig(mesh, skeleton, morph, conf, mask_inside_fn(mask_w, frame))
     lap("skinning")
     progress(1.0, "rigged")
-    del rows
     return DrawingRig(rig, work[..., :3].copy(), mask_w, tree.positions, s_in, timings)

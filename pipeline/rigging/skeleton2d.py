@@ -34,10 +34,9 @@ def silhouette_joint_tree(mask: np.ndarray, max_joints: int = 96) -> JointTree:
     # Fingers, crown spikes and stroke wobble shorter than a few % of the character are detail.
     alive, branches = prune_spurs(nbrs, coords, radius, min_length=0.04 * size)
     if not branches:  # a blob whose skeleton is one point: a single joint plus a stub
-        c = int(np.argmax(radius))
-        raise_if_empty = coords[c] if len(coords) else None
-        if raise_if_empty is None:
+        if len(coords) == 0:
             raise InputError("no_shape_found", "no skeleton found in the silhouette", field="file")
+        c = int(np.argmax(radius))
         p = coords[c]
         tree = JointTree(np.array([p, p - [radius[c], 0]]), np.array([-1, 0]),
                          np.array([radius[c]] * 2), np.array([-1, 0]), np.array([False, True]))

@@ -65,3 +65,19 @@ def test_a_cross_is_rooted_at_its_centre_with_four_limbs():
     assert (np.bincount(tree.parents[1:], minlength=len(tree.parents))[0]) == 4
     # Limbs are subdivided by length: each arm (≈ 0.45 of the size) has at least two bones.
     assert len(tree.parents) >= 1 + 4 * 2
+
+
+def test_max_joints_option_limits_the_skeleton():
+    from pipeline.config import AnimateOptions
+    from pipeline.rigging.drawing import rig_drawing
+    from tests.pipeline.rigging import sketches
+
+    dr = rig_drawing(sketches.six_armed().image, AnimateOptions.parse({"rig": {"max_joints": 12,
+                                                                              "face_budget": 1500}}))
+    sk = dr.rig.skeleton
+    assert sk.num_joints == 12
+    assert all(0 <= sk.parents[j] < j for j in range(1, 12))
+    # The joints kept are the ones nearest the root, so the body is still covered by the skin.
+    assert sk.depth().max() <= 3
+    np.testing.assert_allclose(dr.rig.skin_weights.sum(1), 1.0, atol=1e-5)
+    assert sk.labels.count("head") == 1
