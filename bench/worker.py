@@ -95,7 +95,7 @@ def main() -> None:
 
     from pipeline.config import AnimateOptions
     from tests.worker.conftest import PG_ADMIN_URL, ServiceEnv, _sqlalchemy_url
-    from worker.celery_app import reconfigure
+    from worker.celery_app import reconfigure, warm_up_producer
     from worker.db import dispose_engines, upgrade_database
 
     options = AnimateOptions.parse(SMALL if args.small else None)
@@ -109,6 +109,7 @@ def main() -> None:
     settings = env.settings()
     upgrade_database(settings.database_url)
     reconfigure(settings)
+    warm_up_producer()  # as a long-running sender (the API) would be
     upload, kind = _input(tmp)
     rows = []
     try:

@@ -85,6 +85,22 @@ def _preload_pipeline(**_) -> None:
 @worker_process_init.connect
 def _fresh_connections_in_child(**_) -> None:
     # Pooled database connections must not be shared across fork.
-    from worker.db import forget_engines_after_fork
+    from sqlalchemy.orm import configure_mappers
+
+    from worker.db import forget_engines_after_fork, get_engine
 
     forget_engines_after_fork()
+    # Pay the one-off costs (mapper set-up, the first connection) now, not in the first task's
+    # latency.
+    configure_mappers()
+    try:
+        with get_engine(get_settings().database_url).connect():
+            pass
+    except Exception:  # the database may be down at start; tasks retry on their own
+        pass
+
+
+def warm_up_producer() -> None:
+    """Open the broker connection a sender uses, so its first job is not slower (API start-up)."""
+    with app.producer_or_acquire() as producer:
+        producer.connection.ensure_connection(max_retries=1)
