@@ -216,7 +216,9 @@ def write_preview(animation: Animation, out_dir: Path | str, options: RenderOpti
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     T = animation.num_frames
-    sheet_ids = sorted({round(i * (T - 1) / SHEET_FRAMES) for i in range(SHEET_FRAMES)})
+    # Evenly spaced over [0, T): the last frame of a loop repeats the first, so it is left out.
+    n = min(SHEET_FRAMES, T)
+    sheet_ids = [i * T // n for i in range(n)]
     kept: dict[int, np.ndarray] = {}
     best = {"score": -1.0, "frame": None}
 
