@@ -81,7 +81,7 @@ PHRASES: list[tuple[tuple[str, ...], str, float | None, float | None]] = [
 ]
 
 # Ambiguous words whose action depends on the subject's body ("a dolphin gliding" swims).
-SUBJECT_OVERRIDES = {("fly", "aquatic"): "swim", ("swim", "flying"): "fly", ("walk", "aquatic"): "swim",
+SUBJECT_OVERRIDES = {("fly", "aquatic"): "swim", ("walk", "aquatic"): "swim",
                      ("run", "aquatic"): "swim"}
 AMBIGUOUS = {"glide", "float", "dive", "soar", "hover", "swoop", "wade", "paddle", "cruise"}
 

@@ -107,3 +107,20 @@ HELDOUT = [
     ("a lizard scuttling over the rocks", "run"), ("a ballerina leaping across the stage", "jump"),
     ("a bear greeting the visitors", "wave"),
 ]
+
+# A second untuned batch, written after the first held-out measurement.
+HELDOUT += [
+    ("a horse prancing in the meadow", "walk"), ("a boy skateboarding down the road", "walk"),
+    ("a cat pawing at a toy", "punch"), ("a giraffe bending down to drink", "sway"),
+    ("a parrot bobbing its head to music", "dance"), ("the shark circles its prey", "swim"),
+    ("a rooster strutting around the farm", "walk"), ("an excited dog leaping for a frisbee", "jump"),
+    ("a frog hopping from lily pad to lily pad", "hop"), ("a girl doing a cartwheel", "spin"),
+    ("a soldier standing at attention", "idle"), ("a moth fluttering around a lamp", "fly"),
+    ("a snake slithering through the grass", "crawl"), ("a baby waving its rattle", "wave"),
+    ("a cowboy riding into the sunset", "walk"), ("a boxer dodging and weaving", "sway"),
+    ("a grandma knitting in her chair", "idle"), ("a bull charging at the matador", "run"),
+    ("a duck paddling across the pond", "swim"), ("a happy dog greeting its owner", "wave"),
+    ("a pony kicking up its hind legs", "kick"), ("the robot bows to the crowd", "nod"),
+    ("a tree bending in a storm", "sway"), ("an ice skater twirling on the rink", "spin"),
+    ("a puppy tumbling down the hill", "spin"),
+]
