@@ -10,7 +10,7 @@ gradients also flow where the outline moves.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import torch

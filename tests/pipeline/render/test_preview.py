@@ -1,6 +1,5 @@
 """The preview artifacts: decode the MP4 again and look at what a viewer would see."""
 
-import math
 
 import numpy as np
 import pytest
