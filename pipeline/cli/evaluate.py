@@ -139,6 +139,19 @@ def run_case(case: Case, workdir: Path, options: AnimateOptions, progress_for=No
     return json.loads((workdir / "report.json").read_text())
 
 
+def case_physics_metrics(workdir: Path) -> dict[str, float]:
+    """physics_metrics of a finished job, secondary motion included (MLD and penetration must see
+    the spring-mass residuals, or the no-secondary ablation would be indistinguishable)."""
+    from pipeline.metrics import physics_metrics  # noqa: PLC0415
+    from pipeline.motion import MotionInit  # noqa: PLC0415
+    from pipeline.stages import load_animation  # noqa: PLC0415
+
+    anim = load_animation(workdir)
+    init = MotionInit.load(workdir / "init.npz")
+    return physics_metrics(anim.rig, anim.motion, anim.fps, contacts=init.contacts,
+                           cyclic=init.cyclic, secondary=anim.secondary)
+
+
 def render_views(workdir: Path, frames: int = 4, views: int = 4, size: int = 224,
                  elevation: float = 15.0) -> np.ndarray:
     """(frames, views, size, size, 3) uint8: the animation from K azimuths evenly around it,
@@ -215,7 +228,7 @@ def evaluate(cases: list[Case], out_dir: Path, base: AnimateOptions, variants: l
             t0 = time.perf_counter()
             try:
                 res.report = run_case(case, workdir, options)
-                res.metrics = {**res.report.get("metrics", {}), **scorer.score(workdir, case.prompt)}
+                res.metrics = {**case_physics_metrics(workdir), **scorer.score(workdir, case.prompt)}
             except InputError as exc:
                 res.error = f"{exc.code}: {exc.message}"
             except Exception as exc:  # noqa: BLE001 (one broken case must not stop the evaluation)
