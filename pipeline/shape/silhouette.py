@@ -28,6 +28,8 @@ class SilhouetteParams:
     min_thickness: float = 0.012      # strokes thinner than this are thickened to it
     outline_margin: float = 0.005     # how far the outline stroke's soft fringe may reach
     fringe: float = 0.25              # fraction of the ink threshold that still counts as fringe
+    join_fraction: float = 0.08       # other pieces this large (vs the largest) join the character
+    join_gap: float = 0.08            # ... when at most this far from it
     min_area: float = 0.01            # fraction of the image area; smaller shapes are rejected
 
 
@@ -159,6 +161,37 @@ def main_component(mask: np.ndarray) -> np.ndarray:
     return lab == best
 
 
+def join_components(mask: np.ndarray, min_fraction: float, max_gap: float, width: int) -> np.ndarray:
+    """Largest component plus every other component with at least ``min_fraction`` of its area
+    lying within ``max_gap`` pixels of it, joined to it by a bar of ``width`` pixels.
+
+    A head drawn apart from its body, or a hat floating above it, stays part of the character.
+    """
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if n <= 2:
+        return main_component(mask)
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    order = 1 + np.argsort(-areas)
+    main = lab == order[0]
+    out = main.astype(np.uint8)
+    for k in order[1:]:
+        if stats[k, cv2.CC_STAT_AREA] < min_fraction * areas.max():
+            break
+        # Distance from the current body to this piece, and the closest pair of pixels.
+        dist, labels = cv2.distanceTransformWithLabels((1 - out).astype(np.uint8), cv2.DIST_L2, 5,
+                                                       labelType=cv2.DIST_LABEL_PIXEL)
+        piece = lab == k
+        d_piece = np.where(piece, dist, np.inf)
+        v, u = np.unravel_index(int(np.argmin(d_piece)), d_piece.shape)
+        if d_piece[v, u] > max_gap:
+            continue
+        src = np.argwhere(out.astype(bool))
+        nearest = src[np.argmin(((src - [v, u]) ** 2).sum(1))]
+        cv2.line(out, (int(u), int(v)), (int(nearest[1]), int(nearest[0])), 1, thickness=width)
+        out |= piece.astype(np.uint8)
+    return out.astype(bool)
+
+
 def thicken_thin_parts(mask: np.ndarray, min_width: float) -> np.ndarray:
     """Grow only the parts of ``mask`` narrower than ``min_width`` pixels to that width.
 
@@ -200,7 +233,8 @@ def silhouette_from_rgba(image: np.ndarray, p: SilhouetteParams = SilhouettePara
                                   _disk(p.close_radius * long_side)).astype(bool)
         closed = bridge_gaps(closed, p.bridge_distance * long_side,
                              width=max(2, int(round(p.close_radius * long_side))))
-        filled = main_component(fill_exterior(closed))
+        filled = join_components(fill_exterior(closed), p.join_fraction, p.join_gap * long_side,
+                                 width=max(3, int(round(p.min_thickness * long_side))))
         filled = thicken_thin_parts(filled, p.min_thickness * long_side)
         # The outline stroke's soft, lighter fringe (blur, antialiasing) is part of the shape.
         near = cv2.dilate(filled.astype(np.uint8), _disk(p.outline_margin * long_side)).astype(bool)

@@ -117,3 +117,14 @@ def test_uploaded_mask_is_resized_and_read_white_inside(tmp_path):
     got = load_mask(path, (100, 160))
     assert got.shape == (100, 160)
     assert got.sum() == 60 * 80
+
+
+def test_a_head_drawn_apart_from_the_body_is_joined_but_specks_are_not():
+    img = np.full((800, 600, 3), 240, np.uint8)
+    cv2.circle(img, (300, 180), 90, (20, 20, 20), 4)                      # head
+    cv2.ellipse(img, (300, 480), (120, 190), 0, 0, 360, (20, 20, 20), 4)  # body, 20 px below
+    cv2.circle(img, (60, 60), 8, (20, 20, 20), 2)                         # a speck of dirt
+    mask = silhouette_from_rgba(np.dstack([img, np.full((800, 600), 255, np.uint8)]))
+    n, _ = cv2.connectedComponents(mask.astype(np.uint8))
+    assert n - 1 == 1
+    assert mask[180, 300] and mask[480, 300] and not mask[60, 60]
