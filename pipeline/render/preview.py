@@ -67,6 +67,11 @@ def posed_vertices(animation: Animation, device: str | torch.device = "cpu") -> 
     return verts
 
 
+def character_size(vertices: torch.Tensor) -> float:
+    """Largest extent of the character in any one frame (root travel excluded). (T, V, 3)."""
+    return max(float((vertices.amax(1) - vertices.amin(1)).amax()), 1e-3)
+
+
 def is_closed_and_oriented(faces: np.ndarray, vertices: np.ndarray | None = None) -> bool:
     """True when every edge is shared by exactly two faces with opposite directions, so back
     faces can never be seen and culling them is safe. With ``vertices`` (V, 3), coincident
@@ -88,7 +93,7 @@ def build_stage(vertices: torch.Tensor, size: int, options: RenderOptions) -> St
     cams = frame_cameras(vertices, options.view)
     pts = vertices.reshape(-1, 3)
     lo, hi = pts.amin(0), pts.amax(0)
-    h = float(hi[1].clamp(min=1e-3))
+    h = character_size(vertices)                     # sets floor grid and margins
     margin = 0.35 * h
     region = (float(lo[0]) - margin, float(lo[2]) - margin, float(hi[0]) + margin, float(hi[2]) + margin)
     centre = torch.tensor([(region[0] + region[2]) / 2, (region[1] + region[3]) / 2])
@@ -178,7 +183,7 @@ def render_preview_frames(animation: Animation, options: RenderOptions, *, chunk
     stage = build_stage(verts.cpu(), size, options)
     material = Material.from_mesh(animation.rig.mesh, device)
     cull = is_closed_and_oriented(animation.rig.mesh.faces, animation.rig.mesh.vertices)
-    height = max(float(verts[..., 1].max()), 1e-3)
+    height = character_size(verts)
     shadows = shadow_maps(verts.cpu(), faces.cpu(), stage.region, height)
     for t0 in range(0, T, chunk):
         t1 = min(T, t0 + chunk)
