@@ -5,29 +5,33 @@
 Prints one table. Throughput is pixel-samples × faces per second, so CPU and GPU runs (and
 other meshes) compare on one scale; it is given per wall second and per CPU second of this
 process (on a shared machine the CPU time is the fair measure of the code's cost). For the
-OpenGL row the CPU column misses llvmpipe's own worker threads. On an oversubscribed CPU use
-``--threads 1``: torch's intra-op threads then mostly wait for each other. When moderngl can open an offscreen EGL context, the same
+OpenGL row the CPU column misses llvmpipe's own worker threads. When moderngl can open an offscreen EGL context, the same
 posed mesh is also drawn with OpenGL (Mesa llvmpipe on a CPU-only machine) for comparison.
 """
 
 from __future__ import annotations
 
-import argparse
-import math
 import os
-import tempfile
-import time
-from pathlib import Path
 
-import numpy as np
-import torch
+# Before torch loads OpenMP: idle worker threads sleep instead of spinning. On a shared,
+# oversubscribed CPU spinning threads make torch ops 5–15× slower in wall time.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from pipeline.config import RenderOptions
-from pipeline.io.video import write_mp4
-from pipeline.render import Material, frame_cameras, render_frames
-from pipeline.render.preview import posed_vertices, write_preview
-from pipeline.synthetic import make_rig
-from pipeline.types import Animation, Mesh, MotionParams, Rig
+import argparse  # noqa: E402
+import math  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from pipeline.config import RenderOptions  # noqa: E402
+from pipeline.io.video import write_mp4  # noqa: E402
+from pipeline.render import Material, frame_cameras, render_frames  # noqa: E402
+from pipeline.render.preview import posed_vertices, write_preview  # noqa: E402
+from pipeline.synthetic import make_rig  # noqa: E402
+from pipeline.types import Animation, Mesh, MotionParams, Rig  # noqa: E402
 
 
 def textured_biped(rings: int = 16, segs: int = 20) -> Rig:
