@@ -7,19 +7,34 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from pipeline.kinematics import RigTensors, forward_kinematics, linear_blend_skinning, skinning_transforms
+from pipeline.kinematics import RigTensors, forward_kinematics, skinning_transforms
 
 
-def pose_root_free(rt: RigTensors, rot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def pose_root_free(rt: RigTensors, rot: np.ndarray, skin_indices: np.ndarray, skin_weights: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """rot (T, J, 3) with zero root translation → (joint positions (T, J, 3), lowest vertex
-    height (T,))."""
+    height (T,)).
+
+    Only the height of each skinned vertex is needed, so it is computed from the sparse top-4
+    skin directly: y_{t,i} = Σ_k w_ik · (G_{t,j_ik} B_{j_ik})[1, :] · [v_i, 1] — (T, V, 4) work
+    instead of the dense (T, V, J) blend.
+    """
     r = torch.as_tensor(rot, dtype=rt.vertices.dtype)
     T, J = r.shape[:2]
     zeros_root, zeros_off = torch.zeros(T, 3, dtype=r.dtype), torch.zeros(T, J, 3, dtype=r.dtype)
     with torch.no_grad():
         G = forward_kinematics(r, zeros_root, zeros_off, rt.rest_offsets, rt.parents)
-        verts = linear_blend_skinning(rt.vertices, rt.weights, skinning_transforms(G, rt.inverse_bind))
-    return G[:, :, :3, 3].numpy().astype(np.float64), verts[..., 1].min(1).values.numpy().astype(np.float64)
+        # float32 is ample for heights (µm) and halves the memory traffic of the gather
+        row_y = skinning_transforms(G, rt.inverse_bind)[:, :, 1, :].float()          # (T, J, 4)
+        idx = torch.as_tensor(skin_indices, dtype=torch.int64)                        # (V, 4)
+        w = torch.as_tensor(skin_weights, dtype=torch.float32)                        # (V, 4)
+        vh = torch.cat([rt.vertices.float(), torch.ones(len(rt.vertices), 1)], 1)     # (V, 4)
+        lowest = torch.empty(T, dtype=torch.float32)
+        for t0 in range(0, T, 32):                     # frame chunks keep the temporaries small
+            ry = row_y[t0:t0 + 32]
+            y = sum(w[:, k] * (ry[:, idx[:, k]] * vh).sum(-1) for k in range(idx.shape[1]))  # (t, V)
+            lowest[t0:t0 + 32] = y.min(1).values
+    return G[:, :, :3, 3].numpy().astype(np.float64), lowest.numpy().astype(np.float64)
 
 
 def yaw_matrix(theta: np.ndarray) -> np.ndarray:

@@ -167,7 +167,7 @@ def project(rig: Rig, body: Body, design: Design) -> NurbsMotion:
     ctrl = _limit_rom(ctrl, W, knots, T, limits)
     rot_fit = _evaluate(ctrl, W, knots, T).transpose(1, 0, 2)          # (T, J, 3)
     rt = RigTensors.from_rig(rig, dtype=torch.float64)
-    joints, lowest = pose_root_free(rt, rot_fit)
+    joints, lowest = pose_root_free(rt, rot_fit, rig.skin_indices, rig.skin_weights)
     root = derive_root(joints, lowest, body.contact_joints, design.planted, design.flight_step,
                        design.air, design.heading, design.cyclic)
     w_root = np.ones((1, N))
