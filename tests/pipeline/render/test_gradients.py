@@ -89,3 +89,29 @@ def test_frames_and_views_batch_like_single_renders_and_chunking_changes_nothing
     assert torch.allclose(batch[1, 1], single[0, 0], atol=1e-5)   # batched matmul rounding only
     chunked = render_frames(verts, f, cams, 40, material=mat, max_pixels=40 * 40)
     assert torch.allclose(batch, chunked, atol=1e-6)
+
+
+def test_silhouette_alone_carries_enough_gradient_to_fit_a_translation():
+    # Flat, unlit colour: the only signal is where the outline lies, so this fit works only if
+    # the soft silhouette passes gradients to the vertices.
+    from pipeline.render import Lighting
+    m = uv_sphere(radius=0.5, rings=12, segs=24)
+    v = torch.from_numpy(m.vertices)
+    f = torch.from_numpy(m.faces)
+    flat = Lighting(ambient=1.0, diffuse=0.0)
+    mat = Material(base_color=(0.2, 0.3, 0.8))
+    cam = front_camera(3.0)
+
+    def render(shift):
+        return render_frames((v + shift)[None], f, cam, 48, material=mat, lighting=flat, sigma=1.0)
+
+    goal = torch.tensor([0.25, -0.15, 0.0])
+    with torch.no_grad():
+        target = render(goal)
+    shift = torch.zeros(3, requires_grad=True)
+    opt = torch.optim.Adam([shift], lr=0.02)
+    for _ in range(60):
+        opt.zero_grad()
+        ((render(shift) - target) ** 2).mean().backward()
+        opt.step()
+    assert torch.allclose(shift.detach()[:2], goal[:2], atol=0.02)
