@@ -91,6 +91,7 @@ def serve_command(host: str, port: int, workers: int, with_worker: bool, log_lev
         # Migrate once here, not in each of several uvicorn processes.
         upgrade_database(settings.database_url)
         os.environ["S2M_MIGRATE_ON_START"] = "false"
+        get_api_settings.cache_clear()
         if with_worker:
             worker_proc = subprocess.Popen(
                 [sys.executable, "-c", "from pipeline.cli import main; main()", "worker"])

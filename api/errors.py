@@ -12,14 +12,15 @@ import logging
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
-from starlette.exceptions import HTTPException as StarletteHTTPException
-
-from pipeline.errors import InputError
 from redis.exceptions import ConnectionError as RedisConnectionError
 from redis.exceptions import TimeoutError as RedisTimeoutError
 from sqlalchemy.exc import InterfaceError, OperationalError
 from sqlalchemy.exc import TimeoutError as PoolTimeoutError
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from pipeline.errors import InputError
+
+# The database or Redis down or saturated: answered 503 with Retry-After, not 500.
 _UNAVAILABLE = (OperationalError, InterfaceError, PoolTimeoutError, RedisConnectionError,
                 RedisTimeoutError)
 

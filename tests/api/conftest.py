@@ -24,8 +24,10 @@ from PIL import Image
 
 REPO = Path(__file__).resolve().parents[2]
 PG_ADMIN_URL = os.environ.get("S2M_TEST_PG_ADMIN", "postgresql://postgres@127.0.0.1:5432/test")
-SMALL_OPTIONS = {"frames": 12, "optimize": {"iterations": 5},
-                 "render": {"size": 96, "supersample": 1}}
+# The smallest job that still exercises every stage (about 6 s of pipeline time here).
+SMALL_OPTIONS = {"frames": 8, "optimize": {"iterations": 3}, "secondary": {"substeps": 2},
+                 "rig": {"working_size": 256, "face_budget": 1500},
+                 "render": {"size": 64, "supersample": 1}}
 
 
 def free_port() -> int:

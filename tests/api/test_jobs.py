@@ -38,7 +38,7 @@ def test_submit_answers_202_with_location_and_a_queued_job(client, app, key, set
     with session_scope(settings.database_url) as session:
         queued = repository.count_jobs_by_status(session)["queued"]  # other tests' jobs too
     assert (body["status"], body["progress"], body["queue_position"]) == ("queued", 0.0, queued)
-    assert body["options"]["frames"] == 12 and body["options"]["render"]["size"] == 96
+    assert body["options"]["frames"] == 8 and body["options"]["render"]["size"] == 64
     assert body["input_kind"] == "sketch" and body["prompt"] == "a dog running happily"
     assert app.state.enqueue.job_ids == [uuid.UUID(body["id"])]
     # The row is committed with the upload in the job directory.

@@ -173,7 +173,7 @@ def test_drawing_upload_poll_download_with_sse_and_idempotency(live, tmp_path, g
         # Every stage ran once although the job was submitted twice.
         assert [s["stage"] for s in final["stages"]] == ["init", "optimize", "secondary", "render"]
         assert set(final["timings"]) == {"init", "optimize", "secondary", "render"}
-        check_downloads(client, final, tmp_path, gltf_validator, frames=12,
+        check_downloads(client, final, tmp_path, gltf_validator, frames=8,
                         keep_as=artifacts_dir / "api_live_drawing_contact_sheet.png")
 
 
@@ -183,12 +183,12 @@ def test_rigged_glb_upload_poll_download(live, tmp_path, gltf_validator, artifac
         final = wait_until(client, job["id"], finished, live=live)
         assert final["status"] == "succeeded", final
         assert final["input_kind"] == "mesh"
-        check_downloads(client, final, tmp_path, gltf_validator, frames=12,
+        check_downloads(client, final, tmp_path, gltf_validator, frames=8,
                         keep_as=artifacts_dir / "api_live_mesh_contact_sheet.png")
 
 
 def test_cancel_a_running_job(live):
-    options = {**SMALL_OPTIONS, "optimize": {"iterations": 3000}}
+    options = {**SMALL_OPTIONS, "optimize": {"iterations": 5000}}
     with live.client() as client:
         job = submit(client, drawing_png(), options=options)
         wait_until(client, job["id"], lambda j: j["stage"] == "optimize" or finished(j), live=live)

@@ -41,6 +41,13 @@ def test_readyz_reports_an_unreachable_database(settings):
     assert response.json()["checks"]["database"]["ok"] is False
 
 
+def test_v1_answers_503_not_500_when_the_database_is_gone(settings, key):
+    app = make_app(settings, database_url="postgresql+psycopg://postgres@127.0.0.1:1/none")
+    with TestClient(app) as client:
+        response = client.get("/v1/jobs", headers=key.headers)
+    assert (response.status_code, response.json()["code"]) == (503, "service_unavailable")
+
+
 def test_v1_answers_503_not_500_when_redis_is_gone(settings, key, tmp_path):
     redis = RedisServer(free_port(), tmp_path).start()
     app = make_app(settings, broker_url=redis.url)
