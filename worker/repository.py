@@ -285,6 +285,33 @@ def _stale(before: dt.datetime):
     return or_(and_(Job.enqueued_at.is_(None), Job.created_at < before), Job.enqueued_at < before)
 
 
+def stalled_running_jobs(session: Session, *, updated_before: dt.datetime, limit: int = 100) -> list[Job]:
+    """Running jobs between stages (no attempt running, no live lease) untouched since the given
+    time: their next stage's message may be lost."""
+    now = utcnow()
+    attempt_running = select(StageRun.id).where(StageRun.job_id == Job.id,
+                                                StageRun.outcome == StageOutcome.running.value).exists()
+    return list(session.scalars(select(Job).where(
+        Job.status == JobStatus.running.value, Job.updated_at < updated_before,
+        or_(Job.lease_token.is_(None), Job.lease_expires_at < now), ~attempt_running)
+        .order_by(Job.updated_at).limit(limit)))
+
+
+def claim_stalled_running(session: Session, *, job_id: uuid.UUID | str, updated_before: dt.datetime) -> bool:
+    """Take the right to re-enqueue a stalled running job; only one caller gets True."""
+    result = session.execute(update(Job).where(
+        Job.id == _uuid(job_id), Job.status == JobStatus.running.value,
+        Job.updated_at < updated_before).values(updated_at=utcnow()))
+    return result.rowcount == 1
+
+
+def finished_stages(session: Session, *, job_id: uuid.UUID | str) -> set[str]:
+    """Stages with a succeeded (or skipped: already done) attempt."""
+    return set(session.scalars(select(StageRun.stage).where(
+        StageRun.job_id == _uuid(job_id),
+        StageRun.outcome.in_([StageOutcome.succeeded.value, StageOutcome.skipped.value]))))
+
+
 def acquire_lease(session: Session, *, job_id: uuid.UUID | str, token: str, seconds: float) -> bool:
     """Take the job's lease unless a live one is held by someone else or the job has ended."""
     now = utcnow()

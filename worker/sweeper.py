@@ -3,6 +3,9 @@
 * A job left ``queued`` longer than ``queued_timeout_s`` whose messages are nowhere in the broker
   (its enqueue failed after the row was committed) is enqueued again. Only one sweeper wins the
   conditional update, so several workers may sweep at once.
+* A ``running`` job between stages (no attempt running, no live lease) untouched as long, whose
+  messages are gone too (the chain's next step was never sent), gets its remaining stages
+  enqueued again.
 * A ``running`` job whose current attempt outlived its stage's hard limit, whose lease nobody
   renews (no live worker) and whose message had time to be redelivered, is failed with
   ``stage_timeout``.
@@ -22,7 +25,7 @@ from worker import repository as repo
 from worker.artifacts import store_from_settings
 from worker.db import session_scope
 from worker.models import TERMINAL_STATUSES, StageOutcome, utcnow
-from worker.settings import Settings
+from worker.settings import STAGE_NAMES, Settings
 
 log = logging.getLogger(__name__)
 # kombu's Redis transport keeps messages of priority p > 0 under "<queue>\x06\x16<p>".
@@ -35,6 +38,7 @@ class SweepReport:
     requeued: list[str] = dataclasses.field(default_factory=list)
     timed_out: list[str] = dataclasses.field(default_factory=list)
     still_in_broker: list[str] = dataclasses.field(default_factory=list)
+    resumed: list[str] = dataclasses.field(default_factory=list)
 
 
 def broker_task_ids(settings: Settings) -> set[str]:
@@ -88,8 +92,32 @@ def sweep_once(settings: Settings, *, now: dt.datetime | None = None) -> SweepRe
         if claimed:
             enqueue_job(job_id, settings=settings)
             report.requeued.append(str(job_id))
+    report.resumed = resume_stalled(settings, cutoff=cutoff, in_broker=in_broker if stale else None)
     report.timed_out = fail_overdue(settings, now=now)
     return report
+
+
+def resume_stalled(settings: Settings, *, cutoff: dt.datetime, in_broker: set[str] | None) -> list[str]:
+    """Re-enqueue the remaining stages of running jobs whose next message went missing."""
+    from worker.tasks import enqueue_job
+
+    with session_scope(settings.database_url) as session:
+        stalled = [(job.id, list(job.task_ids or []), repo.finished_stages(session, job_id=job.id))
+                   for job in repo.stalled_running_jobs(session, updated_before=cutoff)]
+    if not stalled:
+        return []
+    in_broker = broker_task_ids(settings) if in_broker is None else in_broker
+    resumed = []
+    for job_id, task_ids, done in stalled:
+        remaining = tuple(s for s in STAGE_NAMES if s not in done)
+        if not remaining or in_broker.intersection(task_ids):
+            continue
+        with session_scope(settings.database_url) as session:
+            claimed = repo.claim_stalled_running(session, job_id=job_id, updated_before=cutoff)
+        if claimed:
+            enqueue_job(job_id, settings=settings, stages=remaining)
+            resumed.append(str(job_id))
+    return resumed
 
 
 def fail_overdue(settings: Settings, *, now: dt.datetime) -> list[str]:
@@ -115,8 +143,9 @@ def run_forever(settings: Settings, stop: threading.Event) -> None:
     while not stop.wait(settings.sweep_interval_s):
         try:
             report = sweep_once(settings)
-            if report.requeued or report.timed_out:
-                log.info("sweeper: requeued %s, timed out %s", report.requeued, report.timed_out)
+            if report.requeued or report.resumed or report.timed_out:
+                log.info("sweeper: requeued %s, resumed %s, timed out %s",
+                         report.requeued, report.resumed, report.timed_out)
         except Exception:
             log.warning("sweep failed", exc_info=True)
 

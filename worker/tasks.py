@@ -101,8 +101,10 @@ def stage_signatures(job_id: uuid.UUID | str, options: dict, settings: Settings,
     return signatures
 
 
-def enqueue_job(job_id: uuid.UUID | str, *, settings: Settings | None = None) -> list[str]:
-    """Send the job's stage chain to the broker and record its task ids on the row.
+def enqueue_job(job_id: uuid.UUID | str, *, settings: Settings | None = None,
+                stages: tuple[str, ...] = STAGE_NAMES) -> list[str]:
+    """Send the job's stage chain (all stages, or the given remaining ones) to the broker and
+    record its task ids on the row.
 
     Call only after the row is committed, so the worker is sure to find it.
     """
@@ -112,7 +114,7 @@ def enqueue_job(job_id: uuid.UUID | str, *, settings: Settings | None = None) ->
         if job is None:
             raise LookupError(f"no job {job_id}")
         options = dict(job.options or {})
-    signatures = stage_signatures(job_id, options, settings)
+    signatures = stage_signatures(job_id, options, settings, stages)
     chain(*signatures).apply_async()
     task_ids = [s.id for s in signatures]
     with session_scope(settings.database_url) as session:

@@ -233,6 +233,27 @@ def test_sweeper_requeues_a_job_whose_enqueue_was_lost(services, rigged_glb):
     assert [o for _, o, _ in _row(settings, job.id)[1]] == ["succeeded"] * 4
 
 
+def test_sweeper_resumes_a_job_whose_next_stage_message_was_lost(services, rigged_glb):
+    env, settings = services
+    job, _ = submit_job(upload=rigged_glb, kind="mesh", prompt="a dog walking", options=_options(),
+                        owner_id=None, settings=settings, enqueue=False)
+    enqueue_job(job.id, settings=settings, stages=("init",))  # the chain's continuation "lost"
+
+    def init_done():
+        history = _row(settings, job.id)[1]
+        return history == [("init", "succeeded", env.workers[0].name)]
+    _wait(init_done, 60, 0.05, "init to finish")
+    time.sleep(0.5)
+    assert _row(settings, job.id)[0].status == "running"  # stuck between stages
+    quick = settings.model_copy(update={"queued_timeout_s": 0.3})
+    report = sweep_once(quick)
+    assert report.resumed == [str(job.id)] and report.requeued == []
+    assert sweep_once(quick).resumed == []  # its messages are in the broker (or it is running)
+    final = _wait_done(settings, job.id, env=env)
+    assert final.status == "succeeded"
+    assert [(s, o) for s, o, _ in _row(settings, job.id)[1]] == [(s, "succeeded") for s in STAGES]
+
+
 def test_sigkill_of_the_worker_in_every_stage_still_finishes_whole(services, rigged_glb):
     env, settings = services
     for worker in env.workers:

@@ -222,3 +222,28 @@ def test_artifacts_are_upserted_and_jobs_deleted_with_their_rows(migrated_url):
         repo.delete_job(s, job_id=job.id)
     with session_scope(migrated_url) as s:
         assert repo.get_job(s, job_id=job.id) is None and repo.list_artifacts(s, job_id=job.id) == []
+
+
+def test_stalled_running_jobs_are_those_between_stages_with_no_live_lease(migrated_url):
+    now = utcnow()
+    old = now - dt.timedelta(minutes=5)
+    with session_scope(migrated_url) as s:
+        between = _job(s, None, status="running")
+        mid_stage = _job(s, None, status="running")
+        leased = _job(s, None, status="running")
+        for job, lease in [(between, -1), (mid_stage, -1), (leased, 600)]:
+            assert repo.acquire_lease(s, job_id=job.id, token="t", seconds=lease)
+            run = repo.start_stage(s, job_id=job.id, stage="init", worker_host="w", task_id=None,
+                                   progress=0.0, token="t")
+            if job is not mid_stage:
+                repo.finish_stage(s, run_id=run.id, outcome=StageOutcome.succeeded)
+        s.flush()
+        for job in (between, mid_stage, leased):
+            s.refresh(job)
+            job.updated_at = old
+    cutoff = now - dt.timedelta(minutes=1)
+    with session_scope(migrated_url) as s:
+        assert [j.id for j in repo.stalled_running_jobs(s, updated_before=cutoff)] == [between.id]
+        assert repo.finished_stages(s, job_id=between.id) == {"init"}
+        assert repo.claim_stalled_running(s, job_id=between.id, updated_before=cutoff)
+        assert not repo.claim_stalled_running(s, job_id=between.id, updated_before=cutoff)
