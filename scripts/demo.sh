@@ -7,7 +7,7 @@ bash scripts/setup.sh
 drawing=${1:-examples/drawings/dog.png}
 prompt=${2:-a dog running happily}
 out=out/demo
-export HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1
+export HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1 OMP_WAIT_POLICY=PASSIVE
 .venv/bin/sketch2motion animate "$drawing" --prompt "$prompt" --out "$out"
 echo
 echo "Results are in $(pwd)/$out — open $(pwd)/$out/report.html in a browser."

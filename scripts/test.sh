@@ -5,7 +5,7 @@ cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 if [ -f scripts/services.sh ]; then bash scripts/services.sh; fi
 if [ -f scripts/install_browser.sh ]; then bash scripts/install_browser.sh; fi
-export HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1
+export HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1 OMP_WAIT_POLICY=PASSIVE
 set +e
 .venv/bin/python -m pytest -q -p no:cacheprovider "$@"
 rc=$?

@@ -7,10 +7,16 @@ register their own commands (`worker`, `keys`, `gc`, `serve`).
 
 from __future__ import annotations
 
+import os
 import sys
 from importlib.metadata import entry_points
 
 import click
+
+# OpenMP threads that spin while idle make torch many times slower when the CPU is shared (a
+# worker beside the API, several workers on one machine). The commands are this process's
+# composition root, so they choose the passive policy before any command imports torch.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
 class _EntryPointGroup(click.Group):
