@@ -64,14 +64,17 @@ def noise_png(target_bytes: int) -> bytes:
     """A PNG of about ``target_bytes`` (noise does not compress), with a dark blob to rig."""
     from PIL import Image, ImageDraw
 
+    def make(side: int) -> bytes:
+        pixels = np.random.default_rng(0).integers(0, 256, (side, side, 3), dtype=np.uint8)
+        image = Image.fromarray(pixels)
+        ImageDraw.Draw(image).ellipse([side * 0.3, side * 0.4, side * 0.7, side * 0.6], fill=(30, 30, 30))
+        buffer = io.BytesIO()
+        image.save(buffer, "PNG", compress_level=1)
+        return buffer.getvalue()
+
     side = int((target_bytes / 3) ** 0.5)
-    rng = np.random.default_rng(0)
-    pixels = rng.integers(200, 256, (side, side, 3), dtype=np.uint8)
-    image = Image.fromarray(pixels)
-    ImageDraw.Draw(image).ellipse([side * 0.2, side * 0.3, side * 0.8, side * 0.7], fill=(30, 30, 30))
-    buffer = io.BytesIO()
-    image.save(buffer, "PNG", compress_level=1)
-    return buffer.getvalue()
+    first = make(side)
+    return make(int(side * (target_bytes / len(first)) ** 0.5))
 
 
 class Service:
