@@ -103,7 +103,8 @@ class RenderOptions(_Options):
     size: int = Field(512, ge=64, le=1080)
     supersample: int = Field(2, ge=1, le=4)
     background: tuple[float, float, float] = (0.93, 0.94, 0.96)
-    view: Literal["front", "three_quarter", "side", "orbit"] = "three_quarter"
+    view: Literal["auto", "front", "three_quarter", "side", "orbit"] = Field(
+        "auto", description="auto: the three-quarter view, or mostly the side for a profile drawing")
 
 
 class AnimateOptions(_Options):

@@ -13,7 +13,7 @@ import torch
 
 from pipeline.errors import InputError
 
-VIEWS = ("front", "three_quarter", "side", "orbit")
+VIEWS = ("auto", "front", "three_quarter", "side", "orbit")
 
 # (azimuth, elevation) in degrees; azimuth 0 looks at the character's front (camera on +Z),
 # 90 at its left side (camera on +X). A slight elevation keeps the ground plane in view.
@@ -83,6 +83,22 @@ def direction(azimuth_deg: torch.Tensor, elevation_deg: torch.Tensor) -> torch.T
     """Unit vectors from the target towards the camera. (...) degrees → (..., 3)."""
     az, el = torch.deg2rad(azimuth_deg), torch.deg2rad(elevation_deg)
     return torch.stack([torch.sin(az) * torch.cos(el), torch.sin(el), torch.cos(az) * torch.cos(el)], -1)
+
+
+# An inflated drawing is thin along its drawing's normal. When that normal is horizontal and
+# across the body (a profile drawing turned to face +Z), "auto" looks mostly from the side so
+# the person sees the drawing they made; otherwise it uses the three-quarter view.
+_PROFILE_THINNESS = 0.6
+_PROFILE_VIEW = (65.0, 14.0)
+
+
+def auto_angles(vertices: torch.Tensor) -> tuple[float, float]:
+    """(azimuth, elevation) in degrees for the "auto" view of a motion. vertices: (T, V, 3)."""
+    rest = vertices[0].to(torch.float64)
+    extent = rest.amax(0) - rest.amin(0)
+    if float(extent[0]) < _PROFILE_THINNESS * float(extent[2]):
+        return _PROFILE_VIEW
+    return VIEW_ANGLES["three_quarter"]
 
 
 def preset_angles(view: str, frames: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -158,7 +174,11 @@ def frame_cameras(vertices: torch.Tensor, view: str = "three_quarter", *, fov_y_
     never zooms and the character never leaves the frame.
     """
     T = vertices.shape[0]
-    az, el = preset_angles(view, T)
+    if view == "auto":
+        a, e = auto_angles(vertices)
+        az, el = torch.tensor([[a]], dtype=torch.float64), torch.tensor([[e]], dtype=torch.float64)
+    else:
+        az, el = preset_angles(view, T)
     return orbit_cameras(vertices, az, el, fov_y_deg=fov_y_deg, aspect=aspect, fill=fill)
 
 

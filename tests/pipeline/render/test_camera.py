@@ -35,7 +35,7 @@ def walking_vertices():
     return torch.from_numpy(v)
 
 
-@pytest.mark.parametrize("view", ["front", "three_quarter", "side", "orbit"])
+@pytest.mark.parametrize("view", ["auto", "front", "three_quarter", "side", "orbit"])
 def test_auto_framing_keeps_every_vertex_of_every_frame_in_view(view):
     v = walking_vertices()
     cams = frame_cameras(v, view)
@@ -49,6 +49,15 @@ def test_auto_framing_keeps_every_vertex_of_every_frame_in_view(view):
     # The ground is visible: the bottom centre ray goes down and hits y = 0 in front.
     rays = pixel_rays(cams.world_to_view, cams, 100, 100)
     assert float(rays[..., -1, 50, 1].max()) < 0
+
+
+def test_auto_view_looks_at_the_face_of_a_profile_drawing():
+    from pipeline.render.camera import auto_angles
+
+    # a flat slab facing +Z (front-view drawing) and one turned to face ±X (profile drawing)
+    slab = torch.tensor([[x, y, z] for x in (-0.4, 0.4) for y in (0.0, 1.0) for z in (-0.05, 0.05)])
+    assert auto_angles(slab[None]) == (35.0, 16.0)
+    assert auto_angles(slab[None][..., [2, 1, 0]]) == (65.0, 14.0)
 
 
 def test_orbit_loops_and_k_views_batch():
