@@ -45,9 +45,11 @@ SNAP_CLEARANCE = 1e-6
 # Extra stiffness of the horizontal root path against acceleration: fixing skating by making the
 # root stop and start trades one artefact for another (jitter of every joint).
 TRAVEL_SMOOTHING = 4.0
+# Learning-rate multiplier of physics-only refinement (guidance `none`).
+REFINE_LR_SCALE = 0.2
 LR_FLOOR = 0.1
 # Early stopping is only considered after this fraction of the iterations.
-MIN_ITERATION_FRACTION = 0.3
+MIN_ITERATION_FRACTION = 0.6
 
 
 @dataclass
@@ -245,7 +247,8 @@ def _physics_terms(pb: _Problem, rot, root, offsets, options: AnimateOptions, we
                 h = L.contact_indicator(foot - torch.stack([torch.zeros_like(pb.foot_rest_y), pb.foot_rest_y,
                                                             torch.zeros_like(pb.foot_rest_y)], -1) / pb.height,
                                         options.optimize.contact_threshold)
-            out["contact"] = L.contact_loss(foot, h)
+            # velocities in heights per second, so the weight does not depend on the frame rate
+            out["contact"] = L.contact_loss(foot * options.fps, h)
     if weights["offset"]:
         out["offset"] = L.offset_loss(offsets / pb.height, w.offset_temporal)
     if weights["prior"]:
@@ -364,10 +367,13 @@ def optimize_motion(rig: Rig, init: MotionInit, options: AnimateOptions, progres
     rot_ctrl = pb.rot_ctrl0.clone().requires_grad_(True)
     root_ctrl = pb.root_ctrl0.clone().requires_grad_(True)
     offsets = torch.zeros(T, J, 3, requires_grad=True)
+    # Adam steps ~lr whatever the gradient's size: fine against MoSDS's noisy pull, too coarse for
+    # polishing an initial motion that is already near its optimum
+    lr_scale = 1.0 if guided else REFINE_LR_SCALE
     adam = torch.optim.AdamW([
-        {"params": [rot_ctrl], "lr": opt.lr_rot},
-        {"params": [root_ctrl], "lr": opt.lr_root},
-        {"params": [offsets], "lr": opt.lr_offset},
+        {"params": [rot_ctrl], "lr": opt.lr_rot * lr_scale},
+        {"params": [root_ctrl], "lr": opt.lr_root * lr_scale},
+        {"params": [offsets], "lr": opt.lr_offset * lr_scale},
     ], weight_decay=opt.weight_decay)
     base = _term_weights(options, guided)
     history: dict[str, list[float]] = {"total": []}
@@ -397,11 +403,13 @@ def optimize_motion(rig: Rig, init: MotionInit, options: AnimateOptions, progres
             total.backward()
             adam.step()
         history["total"].append(float(total.detach()))
+        # plateau test on the unscheduled objective: λ(u) ramps would otherwise read as progress or regress
+        objective = sum(base[k] * float(v.detach()) for k, v in terms.items())
         for k, v in terms.items():
             history.setdefault(k, []).append(float(weights[k] * v.detach()))
         iterations = it + 1
         progress(iterations / max(opt.iterations, 1), f"iteration {iterations}/{opt.iterations}")
-        if plateau.update(history["total"][-1]) and iterations >= min_iterations:
+        if plateau.update(objective) and iterations >= min_iterations:
             break
     with torch.no_grad():
         rot = torch.einsum("jtn,jnd->tjd", pb.rot_basis, rot_ctrl)

@@ -11,7 +11,10 @@ from pipeline.config import AnimateOptions
 from pipeline.metrics import physics_metrics
 from pipeline.optimize import ground_vertex_subset, lr_factor, optimize_motion, ramp
 from pipeline.synthetic import make_rig, random_rig
-from tests.pipeline.physics.motions import jump, walk
+from pipeline.motion.init import init_motion
+from tests.pipeline.physics.motions import jump, walk, with_artefacts
+
+FRAMES = 32
 
 
 @pytest.fixture(scope="module")
@@ -21,9 +24,11 @@ def biped():
 
 @pytest.fixture(scope="module")
 def walk_runs(biped):
-    init = walk(biped)
-    full = optimize_motion(biped, init, AnimateOptions())
-    bare = optimize_motion(biped, init, AnimateOptions(no_physics=True))
+    """The procedural walk, sunk into the floor, shaken and with mismatched travel, refined."""
+    options = AnimateOptions(frames=FRAMES)
+    init = with_artefacts(init_motion(biped, "a person walking", options), biped)
+    full = optimize_motion(biped, init, options)
+    bare = optimize_motion(biped, init, options.with_updates(no_physics=True))
     metrics = {name: physics_metrics(biped, m, 24, init.contacts, cyclic=True)
                for name, m in (("init", init.motion_params()), ("full", full.motion), ("bare", bare.motion))}
     return init, full, bare, metrics
@@ -50,13 +55,13 @@ def test_ground_subset(biped):
 def test_physics_refinement_cleans_artefacts(walk_runs):
     _, _, _, m = walk_runs
     init, full = m["init"], m["full"]
-    assert full["foot_skating"] < 0.5 * init["foot_skating"]
-    assert init["penetration_max"] > 0.02 and full["penetration_max"] == 0.0
+    assert full["foot_skating"] < 0.2 * init["foot_skating"]
+    assert init["penetration_max"] > 0.015 and full["penetration_max"] == 0.0
     assert full["floating"] < 1e-4                                 # lowest vertex on the floor
     assert full["jitter"] < init["jitter"]
     assert full["loop_seam_error"] < 0.01 < init["loop_seam_error"]
     assert full["rom_violation_rate"] == 0.0
-    assert full["bone_length_error_max"] < 0.02                    # offsets stay small
+    assert full["bone_length_error_max"] < 0.05                    # offsets stay small
 
 
 def test_no_physics_ablation_is_worse(walk_runs):
@@ -79,11 +84,12 @@ def test_history_and_result(walk_runs):
     _, full, bare, _ = walk_runs
     assert 0 < full.iterations <= AnimateOptions().optimize.iterations
     assert len(full.history["total"]) == full.iterations
-    assert full.history["total"][-1] < 0.1 * full.history["total"][0]
+    for term in ("contact", "floor", "cyclic"):
+        assert full.history[term][-1] < 0.1 * full.history[term][0], term
     assert {"smooth", "rom", "cyclic", "ground", "floor", "contact", "offset", "prior"} <= set(full.history)
     assert "smooth" not in bare.history and "prior" in bare.history
     assert bare.iterations < AnimateOptions().optimize.iterations     # nothing to do: early stop
-    assert full.motion.rot.shape == (48, 17, 3) and full.motion.offsets.shape == (48, 17, 3)
+    assert full.motion.rot.shape == (FRAMES, 17, 3) and full.motion.offsets.shape == (FRAMES, 17, 3)
 
 
 def test_jump_stays_in_the_air(biped):

@@ -16,8 +16,8 @@ from pipeline.motion.types import ActionSpec, ContactSchedule, MotionInit, Nurbs
 from pipeline.types import Rig
 
 
-def walk(rig: Rig, frames: int = 48, cycles: int = 2, sink: float = 0.03, skate: float = 0.6,
-                  wobble: float = 0.03, num_ctrl: int = 24, seed: int = 0) -> MotionInit:
+def walk(rig: Rig, frames: int = 48, cycles: int = 2, sink: float = 0.03, skate: float = 1.1,
+                  wobble: float = 0.015, num_ctrl: int = 24, seed: int = 0) -> MotionInit:
     sk = rig.skeleton
     J = sk.num_joints
     rng = np.random.default_rng(seed)
@@ -75,3 +75,26 @@ def jump(rig: Rig, frames: int = 48, apex: float = 0.3, sink: float = 0.02, num_
                         fit_nurbs(root[None], w_root[None], knots)[0], w_root, knots)
     return MotionInit(ActionSpec("jump"), nurbs, ContactSchedule(feet, planted), cyclic=False, frames=frames,
                       morphology=rig.morphology)
+
+
+def with_artefacts(init: MotionInit, rig: Rig, sink: float = 0.02, wobble: float = 0.02,
+                   travel_scale: float = 0.9, num_ctrl: int = 24, seed: int = 0) -> MotionInit:
+    """A procedural initial motion spoiled the way a poor one is: sunk ``sink`` heights into the
+    floor, joint rotations shaken by ``wobble`` rad of noise (jitter), the root travel scaled by
+    ``travel_scale`` so planted feet skate. Refitted on ``num_ctrl`` control points so the noise
+    survives; the contact schedule and cyclicity are kept."""
+    m = init.motion_params()
+    T, J = m.rot.shape[:2]
+    rng = np.random.default_rng(seed)
+    rot = m.rot + wobble * rng.standard_normal(m.rot.shape) * (np.arange(J) > 0)[None, :, None]
+    if init.cyclic:
+        rot[-1] = rot[0]
+    root = m.root.copy()
+    root[:, [0, 2]] = root[0, [0, 2]] + travel_scale * (root[:, [0, 2]] - root[0, [0, 2]])
+    root[:, 1] -= sink * rig.mesh.height
+    knots = clamped_uniform_knots(num_ctrl)
+    w_rot, w_root = np.ones((J, num_ctrl)), np.ones(num_ctrl)
+    nurbs = NurbsMotion(fit_nurbs(rot.transpose(1, 0, 2), w_rot, knots), w_rot,
+                        fit_nurbs(root[None], w_root[None], knots)[0], w_root, knots)
+    return MotionInit(init.action, nurbs, init.contacts, init.cyclic, list(init.notes), T, init.fps,
+                      init.morphology)
