@@ -86,14 +86,14 @@ class GuidanceOptions(_Options):
 class SecondaryOptions(_Options):
     """Spring–mass secondary motion (pipeline.physics.secondary)."""
 
-    k_pos: float = Field(60.0, gt=0)
+    k_pos: float = Field(100.0, gt=0)
     k_struct: float = Field(200.0, ge=0)
-    damping: float = Field(4.0, ge=0)
+    damping: float = Field(8.0, ge=0)
     gravity: float = Field(9.81, ge=0)
     mass: float = Field(1.0, gt=0)
     substeps: int = Field(8, ge=1, le=64)
     v_max: float = Field(5.0, gt=0, description="m/s")
-    d_max: float = Field(0.08, gt=0, description="fraction of character height")
+    d_max: float = Field(0.2, gt=0, description="fraction of character height")
     morph_targets: int = Field(8, ge=1, le=64, description="K morph targets in the GLB")
 
 
