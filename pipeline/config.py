@@ -50,7 +50,7 @@ class LossWeights(_Options):
 class OptimizeOptions(_Options):
     """Algorithm 1's loop (pipeline.optimize)."""
 
-    iterations: int = Field(150, ge=0, le=5000)
+    iterations: int = Field(100, ge=0, le=5000)
     lr_rot: float = Field(1.5e-2, gt=0)
     lr_root: float = Field(2e-2, gt=0)
     lr_offset: float = Field(5e-3, gt=0)

@@ -37,7 +37,7 @@ GROUNDED_MORPHOLOGIES = ("biped", "quadruped", "non-living")
 # Terms the `no_physics` ablation switches off (the paper's "w/o physics-based regularization").
 PHYSICS_TERMS = ("smooth", "rom", "sym", "cyclic", "ground", "contact", "floor")
 # L_ground / L_floor on big meshes use at most this many vertices (chosen once, deterministically).
-GROUND_VERTEX_BUDGET = 2048
+GROUND_VERTEX_BUDGET = 1024
 # The floor term shares the ground term's weight (both are the paper's L_env ground part).
 FLOOR_WEIGHT_KEY = "ground"
 LR_WARMUP = 10
