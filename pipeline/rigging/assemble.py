@@ -21,10 +21,13 @@ def joint_names(labels: list[str], sides: list[str]) -> list[str]:
 
 
 def labelled_skeleton(positions: np.ndarray, parents: np.ndarray, radius: np.ndarray | None,
-                      morphology_override: str | None) -> tuple[Skeleton, str, float]:
-    """(J, 3) world joints → (Skeleton with labels, sides and names, morphology, confidence)."""
+                      morphology_override: str | None,
+                      silhouette: np.ndarray | None = None) -> tuple[Skeleton, str, float]:
+    """(J, 3) world joints → (Skeleton with labels, sides and names, morphology, confidence).
+
+    silhouette: the (H, W) bool drawing mask, when the skeleton comes from a drawing."""
     plain = Skeleton([f"j{j}" for j in range(len(parents))], parents, positions)
-    morph, conf = classify_morphology(plain, radius, override=morphology_override)
+    morph, conf = classify_morphology(plain, radius, override=morphology_override, silhouette=silhouette)
     geo = label_by_geometry(positions, parents, radius, morph)
     labels = list(geo.labels)
     if morph == "non-living":  # a lamp's stem is a spine, not a neck

@@ -1,9 +1,11 @@
 """Drawing → rigged character: silhouette, inflation, 2D skeleton lifted to 3D, labels, skinning.
 
-World frame: the drawing faces the viewer (+Z), so image column u grows with +X (the image's left
-is the character's right, −X), image row v grows downwards (−Y), the feet (lowest silhouette
-pixel) stand on y = 0 and the silhouette is scaled to ``options.rig.character_height`` metres.
-Joints lie on the inflation's mid-plane z = 0, which is inside the mesh wherever the silhouette is.
+World frame: the drawing is first laid on the X–Y plane facing the viewer (+Z), so image column u
+grows with +X (the image's left is the character's right, −X), image row v grows downwards (−Y),
+the feet (lowest silhouette pixel) stand on y = 0 and the silhouette is scaled to
+``options.rig.character_height`` metres. Joints lie on the inflation's mid-plane z = 0, which is
+inside the mesh wherever the silhouette is. A profile drawing (a dog, a fish, a bird seen from the
+side) is then turned about +Y so its head points +Z, the project's forward (`facing`).
 """
 
 from __future__ import annotations
@@ -16,12 +18,13 @@ import numpy as np
 
 from pipeline.config import AnimateOptions
 from pipeline.progress import Progress, null_progress
-from pipeline.rigging.assemble import labelled_skeleton, skin_rig
+from pipeline.rigging.assemble import joint_names, labelled_skeleton, skin_rig
+from pipeline.rigging.facing import face_forward, profile_heading, profile_sides
 from pipeline.rigging.skeleton2d import silhouette_joint_tree
 from pipeline.shape.image_io import resize_long_side
 from pipeline.shape.inflate import inflate
 from pipeline.shape.silhouette import check_mask_area, silhouette_from_rgba
-from pipeline.types import Mesh, Rig
+from pipeline.types import Mesh, Rig, Skeleton
 
 
 @dataclass(frozen=True)
@@ -127,10 +130,16 @@ def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | N
     joints_xy = frame.to_world(tree.positions)
     positions = np.column_stack([joints_xy, np.zeros(len(joints_xy))])
     skeleton, morph, conf = labelled_skeleton(positions, tree.parents, tree.radius * scale,
-                                              options.morphology)
+                                              options.morphology, silhouette=mask_w)
+    heading = profile_heading(skeleton, morph)
+    if heading:
+        sides = profile_sides(skeleton, heading)
+        skeleton = Skeleton(joint_names(skeleton.labels, sides), skeleton.parents, skeleton.rest_positions,
+                            skeleton.labels, sides)
     lap("labels")
     progress(0.7, "labels")
-    rig = skin_rig(mesh, skeleton, morph, conf, mask_inside_fn(mask_w, frame))
+    # Skinning sees the drawing plane (its visibility test reads the mask); the turn comes after.
+    rig = face_forward(skin_rig(mesh, skeleton, morph, conf, mask_inside_fn(mask_w, frame)), heading)
     lap("skinning")
     progress(1.0, "rigged")
     return DrawingRig(rig, work[..., :3].copy(), mask_w, tree.positions, s_in, timings)

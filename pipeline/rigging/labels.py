@@ -146,6 +146,11 @@ def label_by_geometry(positions: np.ndarray, parents: np.ndarray, radius: np.nda
             kinds[i] = "other"  # hangs below the pelvis without reaching the ground: a skirt, a base
         else:
             kinds[i] = "arm"
+    radial = radial_limbs(P, cs, kinds, r, head)
+    if morphology in ("quadruped", "aquatic") and radial_walker(P, cs, radial):
+        # A spider walks on all its legs; an octopus swims with all its arms (tail-like chains).
+        for i in radial:
+            kinds[i] = "leg" if morphology == "quadruped" else "tail"
     lateral = {"flying": ("wing", "wing", "wing"), "aquatic": ("fin", "fin", "fin")}
     arm_names = lateral.get(morphology or "", ("arm_upper", "arm_lower", "hand"))
     if morphology == "aquatic":  # what touches the bottom of a fish drawing is a fin
@@ -170,6 +175,59 @@ def label_by_geometry(positions: np.ndarray, parents: np.ndarray, radius: np.nda
             labels[j] = lab
     sides = mirror_sides(P, parents, cs, kinds, trunk_horizontal)
     return LabelResult(labels, sides, feet, kinds, cs)
+
+
+def chain_length(P: np.ndarray, c: Chain) -> float:
+    """Path length from the chain's base through its joints."""
+    pts = P[[c.base] + c.joints]
+    return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+
+
+def radial_limbs(P: np.ndarray, cs: list[Chain], kinds: list[str], r: np.ndarray,
+                 head: int | None) -> list[int]:
+    """End chains radiating from one body: long (> 0.25 of the size) and hanging from a joint
+    within half the size from the root (an octopus's outer arms branch off beside its mouth).
+    A fleshy head (thicker than 1.3× the limbs) is the body's, not a limb; a thin "head" picked
+    among a spider's legs is one more leg."""
+    size = max(float(np.ptp(P, axis=0).max()), 1e-9)
+    out = [i for i, c in enumerate(cs) if c.terminal and chain_length(P, c) > 0.25 * size
+           and np.linalg.norm(P[c.base] - P[0]) < 0.5 * size and kinds[i] not in ("ear", "hair")]
+    if head is not None and head in out:
+        others = [r[cs[i].joints].mean() for i in out if i != head]
+        if others and r[cs[head].joints].mean() > 1.3 * float(np.median(others)):
+            out.remove(head)
+    return out
+
+
+def limb_reaches_down(P: np.ndarray, c: Chain) -> bool:
+    """Tip well below the root (0.3 of the height) on a limb pointing mostly down."""
+    H = max(float(np.ptp(P[:, 1])), 1e-9)
+    v = P[c.joints[-1]] - P[c.base]
+    return bool(P[0, 1] - P[c.joints[-1], 1] > 0.3 * H and v[1] < -0.5 * np.linalg.norm(v))
+
+
+def radial_walker(P: np.ndarray, cs: list[Chain], radial: list[int]) -> bool:
+    """Six or more limbs radiating from the body, spread to both sides, three reaching down:
+    a spider or an octopus rather than a person with many arms (who stands on two)."""
+    if len(radial) < 6:
+        return False
+    dx = np.array([P[cs[i].joints[-1], 0] - P[0, 0] for i in radial])
+    size = max(float(np.ptp(P, axis=0).max()), 1e-9)
+    both_sides = (dx > 0.05 * size).sum() >= 2 and (dx < -0.05 * size).sum() >= 2
+    return bool(both_sides and sum(limb_reaches_down(P, cs[i]) for i in radial) >= 3)
+
+
+def limb_is_curved(P: np.ndarray, c: Chain, turn: float = np.radians(25)) -> bool:
+    """A tentacle bends all along (two or more joints turning by more than ``turn``, or 150° in
+    all); a jointed leg bends once, at its knee."""
+    pts = P[[c.base] + c.joints]
+    d = np.diff(pts, axis=0)
+    d = d[np.linalg.norm(d, axis=1) > 1e-9]
+    if len(d) < 3:
+        return False
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    angles = np.arccos(np.clip((d[1:] * d[:-1]).sum(1), -1.0, 1.0))
+    return bool((angles > turn).sum() >= 2 or angles.sum() > np.radians(150))
 
 
 def _is_central(P: np.ndarray, c: Chain, size: float) -> bool:

@@ -13,7 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pipeline.rigging.labels import _trunk_is_horizontal, label_by_geometry
+import cv2
+
+from pipeline.rigging.labels import (_trunk_is_horizontal, label_by_geometry, limb_is_curved, limb_reaches_down,
+                                     radial_limbs, radial_walker)
 from pipeline.types import MORPHOLOGIES, Skeleton
 
 
@@ -31,9 +34,19 @@ class MorphologyFeatures:
     has_head: bool
     has_tail: bool
     leg_spread: float = 0.0    # distance between the joints the legs hang from / height
+    radial_limbs: int = 0      # long limbs radiating from the body (see `labels.radial_limbs`)
+    radial_walker: bool = False  # ≥ 6 radial limbs spread to both sides, ≥ 3 reaching down
+    curved_fraction: float = 0.0  # radial limbs that bend all along (tentacles)
+    below_fraction: float = 0.0   # radial limbs whose tip is below the root
+    fleshy_head: bool = False  # the head end is thicker than the other limbs
+    straight_legs: bool = False  # every ground limb is a straight, vertical stick
+    rectilinear: float = 0.0   # silhouette outline share along two perpendicular directions
 
 
-def morphology_features(skeleton: Skeleton, radius: np.ndarray | None = None) -> MorphologyFeatures:
+def morphology_features(skeleton: Skeleton, radius: np.ndarray | None = None,
+                        rectilinear: float = 0.0) -> MorphologyFeatures:
+    """Structural features of a (J, 3) skeleton; ``radius`` (J,) thickness at each joint and the
+    silhouette's `outline_rectilinearity` when a drawing is at hand."""
     P = skeleton.rest_positions.astype(np.float64)
     parents = skeleton.parents
     geo = label_by_geometry(P, parents, radius)
@@ -59,6 +72,15 @@ def morphology_features(skeleton: Skeleton, radius: np.ndarray | None = None) ->
     # hanging from opposite ends of the body.
     hips = np.array([P[c.base] for c, k in zip(cs, kinds) if k == "leg"]).reshape(-1, 3)
     spread = float(np.linalg.norm(np.ptp(hips, axis=0))) / H if len(hips) >= 2 else 0.0
+    r = np.ones(len(P)) if radius is None else np.asarray(radius, np.float64)
+    head = kinds.index("head") if "head" in kinds else None
+    radial = radial_limbs(P, cs, kinds, r, head)
+    limb_r = [r[c.joints].mean() for c, k in zip(cs, kinds) if c.terminal and k not in ("head",)]
+    # The head joint sits at the centre of a head blob; a chair's backrest ends in a thin corner.
+    fleshy = (radius is not None and head is not None and bool(limb_r)
+              and r[cs[head].joints[-1]] > 1.4 * float(np.median(limb_r)))
+    legs = [c for c, k in zip(cs, kinds) if k == "leg"]
+    straight = bool(legs) and all(_is_straight_vertical(P, c) for c in legs)
     kids = np.bincount(parents[1:], minlength=len(parents))
     bone = np.linalg.norm(skeleton.rest_offsets[1:], axis=1) if len(parents) > 1 else np.zeros(1)
     return MorphologyFeatures(
@@ -74,7 +96,48 @@ def morphology_features(skeleton: Skeleton, radius: np.ndarray | None = None) ->
         has_head="head" in kinds,
         has_tail="tail" in kinds,
         leg_spread=spread,
+        radial_limbs=len(radial),
+        radial_walker=radial_walker(P, cs, radial),
+        curved_fraction=float(np.mean([limb_is_curved(P, cs[i]) for i in radial])) if radial else 0.0,
+        below_fraction=float(np.mean([P[cs[i].joints[-1], 1] < P[0, 1] for i in radial])) if radial else 0.0,
+        fleshy_head=bool(fleshy),
+        straight_legs=straight,
+        rectilinear=rectilinear,
     )
+
+
+def _is_straight_vertical(P: np.ndarray, c, tol_deg: float = 8.0) -> bool:
+    """A stick: joints on one line (chord ≥ 0.98 of the path) within ``tol_deg`` of vertical.
+    The junction it hangs from is left out: it may sit off the stick's axis (a chair's seat)."""
+    pts = P[c.joints] if len(c.joints) >= 2 else P[[c.base] + c.joints]
+    path = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+    v = pts[-1] - pts[0]
+    chord = float(np.linalg.norm(v))
+    return bool(path > 0 and chord >= 0.98 * path and abs(v[1]) >= np.cos(np.radians(tol_deg)) * chord)
+
+
+def outline_rectilinearity(mask: np.ndarray, tol_deg: float = 8.0) -> float:
+    """(H, W) bool silhouette → share of its outline running within ``tol_deg`` of one pair of
+    perpendicular directions (furniture, boxes, robots built of rectangles ≈ 0.7+; round, organic
+    outlines ≈ 0.1–0.5)."""
+    contours, _ = cv2.findContours(np.ascontiguousarray(mask, np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    segs = []
+    step = max(3, int(0.01 * max(mask.shape)))
+    for c in contours:
+        pts = c[:, 0, :].astype(np.float64)
+        if len(pts) > 2 * step:
+            segs.append(np.roll(pts, -step, axis=0) - pts)  # chords over `step` px smooth pixel stairs
+    if not segs:
+        return 0.0
+    d = np.vstack(segs)
+    w = np.linalg.norm(d, axis=1)
+    theta = np.arctan2(d[:, 1], d[:, 0])
+    # Orientation modulo 90°: the dominant axis pair is the weighted circular mean of 4θ.
+    z = (w * np.exp(4j * theta)).sum()
+    if abs(z) < 1e-9:
+        return 0.0
+    off = np.angle(np.exp(4j * theta) / np.exp(1j * np.angle(z))) / 4
+    return float(w[np.abs(off) < np.radians(tol_deg)].sum() / max(w.sum(), 1e-9))
 
 
 def morphology_scores(f: MorphologyFeatures) -> dict[str, float]:
@@ -87,8 +150,10 @@ def morphology_scores(f: MorphologyFeatures) -> dict[str, float]:
     s["biped"] = (2.5 * (legs == 2) + 1.0 * (not f.horizontal) + 0.5 * f.symmetry - 2.0 * profile
                   + 0.3 * (f.lateral_limbs >= 2) - 1.0 * (legs >= 3) - 1.5 * (f.lateral_span > 1.5))
     # Quadruped: three or more legs, or two legs under a horizontal body (a profile drawing).
-    s["quadruped"] = (2.5 * (legs >= 4) + 1.8 * (legs == 3) + 1.5 * (legs == 2 and f.horizontal)
-                      + 1.0 * f.horizontal + 0.3 * f.has_tail - 1.5 * (legs <= 1) + 1.0 * profile)
+    # (Two legs close together under a horizontal body are a bird's or a dinosaur's, seen from
+    # the side: the profile term, not the body axis alone, makes them a quadruped's.)
+    s["quadruped"] = (2.5 * (legs >= 4) + 1.8 * (legs == 3) + 2.5 * profile
+                      + 1.0 * f.horizontal + 0.3 * f.has_tail - 1.5 * (legs <= 1))
     # Flying: wide, long lateral limbs (wings) above at most two legs.
     s["flying"] = (2.5 * (f.lateral_span > 1.5) + 1.0 * (f.lateral_span > 2.2)
                    + 0.5 * (f.lateral_limbs >= 2) - 1.5 * (legs >= 3) + 0.3 * (legs == 2)
@@ -102,7 +167,31 @@ def morphology_scores(f: MorphologyFeatures) -> dict[str, float]:
     s["non-living"] = (1.5 * (legs <= 1) + 1.0 * (legs == 0 and not f.horizontal)
                        + 0.6 * (f.symmetry < 0.3) + 0.6 * (f.junctions >= 4 and legs <= 1)
                        - 0.8 * f.has_tail - 0.5 * f.horizontal - 0.8 * (legs >= 2))
+    # Many limbs radiating from one body, three or more reaching down: not a person (who stands
+    # on two). Tentacles that bend all along and hang below the body swim (an octopus); jointed
+    # legs walk (a spider, an insect), all of them.
+    octopus = f.radial_walker and f.below_fraction >= 0.75 and f.curved_fraction >= 0.5
+    if f.radial_walker:
+        s["biped"] -= 3.0
+        if octopus:  # arms that touch the ground are not legs: undo the ground-limb evidence
+            s["aquatic"] += 4.5 + 1.5 * (f.ground_limbs >= 2)
+            s["quadruped"] -= 2.5 * (f.ground_limbs >= 4)
+        else:
+            s["quadruped"] += 4.5
+    # Furniture: a rectilinear outline with no fleshy head and no tail; straight vertical sticks
+    # for legs make it surer. A rectilinear outline with a head or a tail (a robot, a boxy dog)
+    # only weakens the living classes, so the prompt can decide.
+    if f.rectilinear >= _RECTILINEAR:
+        if not f.fleshy_head and not f.has_tail:
+            s["non-living"] += 4.0 + 1.0 * f.straight_legs
+        else:
+            s["non-living"] += 1.5
     return s
+
+
+_RECTILINEAR = 0.6
+# Confidence stays below the prompt-override threshold when two classes both have strong evidence.
+_CONFLICT_MARGIN, _CONFLICT_CAP = 1.0, 0.7
 
 
 def joint_radius_from_mesh(positions: np.ndarray, vertices: np.ndarray) -> np.ndarray:
@@ -112,20 +201,33 @@ def joint_radius_from_mesh(positions: np.ndarray, vertices: np.ndarray) -> np.nd
 
 def classify_morphology(skeleton: Skeleton, radius: np.ndarray | None = None,
                         override: str | None = None,
-                        mesh_vertices: np.ndarray | None = None) -> tuple[str, float]:
+                        mesh_vertices: np.ndarray | None = None,
+                        silhouette: np.ndarray | None = None) -> tuple[str, float]:
     """(morphology, confidence in [0, 1]) of a skeleton.
 
     radius: (J,) optional thickness at each joint (found from ``mesh_vertices`` (V, 3) when
-    given instead). An ``override`` wins with confidence 1.
+    given instead); silhouette: optional (H, W) bool drawing mask (its outline's
+    rectilinearity tells furniture from animals). An ``override`` wins with confidence 1.
+    The confidence is the softmax probability of the winner, capped at 0.7 when the runner-up
+    scores within 1.0 of it (rules disagree: the prompt's subject may settle it).
     """
     if override is not None:
         return override, 1.0
     if radius is None and mesh_vertices is not None:
         radius = joint_radius_from_mesh(skeleton.rest_positions, mesh_vertices)
-    scores = morphology_scores(morphology_features(skeleton, radius))
+    rect = outline_rectilinearity(silhouette) if silhouette is not None else 0.0
+    return confidence_from_scores(morphology_scores(morphology_features(skeleton, radius, rect)))
+
+
+def confidence_from_scores(scores: dict[str, float]) -> tuple[str, float]:
+    """(winner, confidence): softmax of 2·score, capped at 0.7 when the runner-up is within 1.0."""
     names = list(scores)
-    z = np.array([scores[n] for n in names]) * 2.0
+    raw = np.array([scores[n] for n in names])
+    z = raw * 2.0
     p = np.exp(z - z.max())
     p /= p.sum()
     best = int(np.argmax(p))
-    return names[best], float(p[best])
+    conf = float(p[best])
+    if np.sort(raw)[-2] > raw[best] - _CONFLICT_MARGIN:
+        conf = min(conf, _CONFLICT_CAP)
+    return names[best], conf

@@ -1,6 +1,9 @@
 """Bone-heat skinning weights (Baran & Popović, "Automatic rigging and animation of 3D characters").
 
-Each joint owns the segments from it to its children (a leaf owns its own point). Every vertex is
+Each joint owns the segments from it to its children. A leaf joint (a hand, a foot, a head, a tail
+or wing tip) owns its extremity: the outer end of its last bone, from one limb radius before the
+joint (at most half the bone) to two radii past it, so rotating a hand moves the hand; its parent's
+segment stops where the leaf's begins. Every vertex is
 attached to the nearest bone it can *see* (the straight segment to the bone stays inside the
 shape), with heat H_i = c / d_i² where d_i is that distance. Weights of joint j solve
 (L + M H) w_j = M H p_j with the cotangent Laplacian L, lumped mass M and p_j the indicator of
@@ -16,28 +19,56 @@ from typing import Callable
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.spatial import cKDTree
 
 from pipeline.shape.inflate import cotangent_laplacian
 
 InsideFn = Callable[[np.ndarray], np.ndarray]  # (N, 3) points → (N,) bool inside the shape
 
 
-def joint_segments(positions: np.ndarray, parents: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Segments owned by each joint: (S, 3) starts, (S, 3) ends, (S,) owning joint."""
+def joint_segments(positions: np.ndarray, parents: np.ndarray, leaf_radius: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Segments owned by each joint: (S, 3) starts, (S, 3) ends, (S,) owning joint.
+
+    positions: (J, 3); parents: (J,); leaf_radius: (J,) local thickness at each joint. Without
+    it a leaf owns only its own point; with it a leaf owns its extremity (module docstring).
+    """
     J = len(positions)
-    starts, ends, owner = [], [], []
+    P = np.asarray(positions, np.float64)
     has_child = np.zeros(J, bool)
+    has_child[np.asarray(parents[1:], np.int64)] = True
+    starts, ends, owner = [], [], []
+    leaf_seg: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    for j in np.nonzero(~has_child)[0]:
+        p = int(parents[j])
+        bone = P[j] - P[p] if p >= 0 else np.zeros(3)
+        length = float(np.linalg.norm(bone))
+        if leaf_radius is None or length < 1e-9:
+            leaf_seg[int(j)] = (P[j], P[j])
+            continue
+        d, r = bone / length, float(leaf_radius[j])
+        leaf_seg[int(j)] = (P[j] - d * min(0.5 * length, r), P[j] + d * 2.0 * r)
     for c in range(1, J):
         p = int(parents[c])
-        has_child[p] = True
-        starts.append(positions[p])
-        ends.append(positions[c])
+        starts.append(P[p])
+        ends.append(leaf_seg[c][0] if c in leaf_seg else P[c])
         owner.append(p)
-    for j in np.nonzero(~has_child)[0]:
-        starts.append(positions[j])
-        ends.append(positions[j])
+    for j, (a, b) in leaf_seg.items():
+        starts.append(a)
+        ends.append(b)
         owner.append(j)
     return np.asarray(starts, np.float64), np.asarray(ends, np.float64), np.asarray(owner, np.int64)
+
+
+def limb_radius(vertices: np.ndarray, positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """(J,) thickness of the limb at each joint: distance to the nearest vertex (V, 3) from the
+    joint or from the middle of the bone into it, whichever is deeper — a hand or head joint
+    placed at the tip of its limb, near the surface, still gets the limb's thickness."""
+    P = np.asarray(positions, np.float64)
+    par = np.asarray(parents, np.int64)
+    mid = 0.5 * (P + P[np.maximum(par, 0)])
+    tree = cKDTree(vertices)
+    return np.maximum(tree.query(P)[0], tree.query(mid)[0])
 
 
 def point_segment_distance(x: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -75,8 +106,9 @@ def bone_heat_weights(vertices: np.ndarray, faces: np.ndarray, positions: np.nda
     V, J = len(vertices), len(positions)
     if J == 1:
         return np.ones((V, 1))
-    a, b, owner = joint_segments(positions, parents)
     X = vertices.astype(np.float64)
+    leaf_radius = limb_radius(X, positions, parents)
+    a, b, owner = joint_segments(positions, parents, leaf_radius)
     seg = np.zeros(V, np.int64)
     d = np.zeros(V)
     for lo in range(0, V, 8192):  # bounded memory: (chunk, S, 3) closest points at a time

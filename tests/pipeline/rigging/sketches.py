@@ -172,3 +172,100 @@ def tree(seed=5) -> Sketch:
 
 
 ALL = (quadruped, bird, fish, lamp, six_armed, tree)
+
+
+def _wavy_path(a, b, amplitude: float, waves: float, n: int = 24) -> np.ndarray:
+    """(n, 2) points from ``a`` to ``b`` swinging sideways by ``amplitude`` px, ``waves`` periods."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    d = b - a
+    normal = np.array([-d[1], d[0]]) / max(np.linalg.norm(d), 1e-9)
+    return a + t * d + amplitude * np.sin(2 * np.pi * waves * t) * np.sin(np.pi * t) * normal
+
+
+def spider(seed=6) -> Sketch:
+    """Front view: a small round body with eight jointed legs, knees up, all feet on the ground."""
+    c = _Canvas()
+    c.ellipse((512, 330), (95, 75))
+    c.ellipse((512, 245), (55, 45))
+    feet = []
+    for k in range(4):
+        for s in (-1, 1):
+            hip = (512 + s * 60, 300 + 18 * k)
+            knee = (512 + s * (130 + 60 * k), 190 + 30 * k)
+            foot = (512 + s * (230 + 90 * k), 725)
+            c.capsule(hip, knee, 11)
+            c.capsule(knee, foot, 10)
+            feet.append(foot)
+    c.detail_circle((495, 240), 7)
+    c.detail_circle((530, 240), 7)
+    img, mask = _render(c, seed)
+    return Sketch("spider", img, mask, {"foot": feet}, "quadruped")
+
+
+def _octopus(curved: bool, seed: int) -> tuple[np.ndarray, np.ndarray, list]:
+    c = _Canvas()
+    c.ellipse((512, 250), (190, 170))
+    tips = []
+    for k in range(8):
+        base = (512 + (k - 3.5) * 55, 380)
+        tip = (512 + (k - 3.5) * 125, 730 - 25 * abs(k - 3.5))
+        pts = _wavy_path(base, tip, 55.0 if curved else 0.0, 1.0)
+        r = np.linspace(16, 9, len(pts))
+        for p, q, rr in zip(pts[:-1], pts[1:], r):
+            c.capsule(p, q, rr)
+        tips.append(tuple(pts[-1]))
+    c.detail_circle((450, 220), 18)
+    c.detail_circle((574, 220), 18)
+    img, mask = _render(c, seed)
+    return img, mask, tips
+
+
+def octopus(seed=7) -> Sketch:
+    """Front view: a big round head with eight wavy tentacles hanging down and out."""
+    img, mask, tips = _octopus(True, seed)
+    return Sketch("octopus", img, mask, {"tail": tips}, "aquatic")
+
+
+def octopus_straight(seed=8) -> Sketch:
+    """The same body with eight straight, stiff limbs: walks like a spider (see `morphology`)."""
+    img, mask, tips = _octopus(False, seed)
+    return Sketch("octopus_straight", img, mask, {"foot": tips}, "quadruped")
+
+
+def chair(seed=9) -> Sketch:
+    """Front view of a chair: a slatted back on two posts, a seat, four straight vertical legs."""
+    c = _Canvas()
+    c.polygon([(330, 100), (362, 100), (362, 470), (330, 470)])     # back posts
+    c.polygon([(662, 100), (694, 100), (694, 470), (662, 470)])
+    c.polygon([(330, 120), (694, 120), (694, 165), (330, 165)])     # slats
+    c.polygon([(330, 260), (694, 260), (694, 290), (330, 290)])
+    c.polygon([(310, 430), (714, 430), (714, 480), (310, 480)])     # seat
+    feet = []
+    for x in (330, 430, 570, 670):
+        c.polygon([(x, 470), (x + 26, 470), (x + 26, 745), (x, 745)])
+        feet.append((x + 13, 745))
+    img, mask = _render(c, seed)
+    return Sketch("chair", img, mask, {"other": feet}, "non-living")
+
+
+def duck(seed=10) -> Sketch:
+    """Profile of a bird standing on two legs, head to the right, tail to the left."""
+    c = _Canvas()
+    c.ellipse((470, 440), (210, 110))
+    c.capsule((620, 390), (690, 250), 42)
+    c.ellipse((715, 215), (68, 56))
+    c.polygon([(765, 200), (860, 220), (765, 240)])                 # beak
+    c.polygon([(300, 400), (180, 330), (290, 470)])                 # tail
+    feet = [(440, 720), (545, 720)]
+    c.capsule((450, 530), feet[0], 13)
+    c.capsule((530, 530), feet[1], 13)
+    c.ellipse((455, 722), (30, 10))
+    c.ellipse((560, 722), (30, 10))
+    c.detail_circle((730, 200), 9)
+    img, mask = _render(c, seed)
+    return Sketch("duck", img, mask, {"foot": feet, "head": [(715, 215)]}, "biped")
+
+
+# Body plans that must not be read as a person standing on two legs.
+MORPHOLOGY = (spider, octopus, octopus_straight, chair)

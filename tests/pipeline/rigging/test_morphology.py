@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
 from pipeline.config import AnimateOptions
 from pipeline.rigging.drawing import rig_drawing
-from pipeline.rigging.morphology import classify_morphology, morphology_features
+from pipeline.rigging.morphology import (classify_morphology, confidence_from_scores, morphology_features,
+                                        outline_rectilinearity)
 from pipeline.synthetic import make_rig
 from pipeline.types import Skeleton
 from tests.pipeline.rigging import sketches
@@ -53,3 +55,84 @@ def test_override_wins_and_relabels_limbs():
     labels = dr.rig.skeleton.labels
     assert labels.count("wing") >= 6 and "hand" not in labels
     assert np.isin(["foot"], labels).all()
+
+
+# --- many limbs, furniture, conflicting evidence ---------------------------------------------
+
+@pytest.fixture(scope="module")
+def body_plan_rigs():
+    out = {}
+    for make in sketches.MORPHOLOGY:
+        sk = make()
+        out[sk.name] = (sk, rig_drawing(sk.image, AnimateOptions(rig={"face_budget": 2000})))
+    return out
+
+
+def test_many_limbed_and_furniture_sketches(body_plan_rigs):
+    for name, (sk, dr) in body_plan_rigs.items():
+        assert dr.rig.morphology == sk.morphology, (name, dr.rig.morphology)
+    spider = body_plan_rigs["spider"][1].rig.skeleton
+    assert spider.labels.count("foot") == 8            # walks on all its legs
+    stiff = body_plan_rigs["octopus_straight"][1].rig.skeleton
+    assert stiff.labels.count("foot") >= 6
+    octo = body_plan_rigs["octopus"][1].rig.skeleton
+    tail_tips = [j for j in range(octo.num_joints) if octo.labels[j] == "fin"
+                 and octo.labels[octo.parents[j]] == "tail"]
+    assert len(tail_tips) >= 6 and "foot" not in octo.labels  # swims with its arms
+    chair = body_plan_rigs["chair"][1].rig
+    assert chair.morphology == "non-living" and "head" not in chair.skeleton.labels
+
+
+def _star(limb_points: list[np.ndarray]) -> Skeleton:
+    """A body joint at the origin with one chain per (n, 3) array of limb joints."""
+    pos, parents = [np.zeros(3)], [-1]
+    for pts in limb_points:
+        parent = 0
+        for p in pts:
+            pos.append(p)
+            parents.append(parent)
+            parent = len(pos) - 1
+    P = np.array(pos) + [0, 1.0, 0]
+    P[:, 1] -= P[:, 1].min()
+    return Skeleton([f"j{j}" for j in range(len(P))], np.array(parents), P)
+
+
+def _radial_limbs(curved: bool) -> list[np.ndarray]:
+    limbs = []
+    for k in range(8):
+        a = np.radians(-160 + 140 * k / 7)              # all below and to the sides of the body
+        d, n = np.array([np.cos(a), np.sin(a), 0.0]), np.array([-np.sin(a), np.cos(a), 0.0])
+        t = np.linspace(0.25, 1.0, 5)[:, None]
+        bend = 0.12 * np.sin(2 * np.pi * t) if curved else 0.0 * t
+        limbs.append(t * d + bend * n)
+    return limbs
+
+
+def test_radial_limbs_walk_when_straight_and_swim_when_wavy():
+    straight = morphology_features(_star(_radial_limbs(False)))
+    assert straight.radial_limbs == 8 and straight.radial_walker and straight.curved_fraction == 0.0
+    assert classify_morphology(_star(_radial_limbs(False)))[0] == "quadruped"
+    wavy = morphology_features(_star(_radial_limbs(True)))
+    assert wavy.radial_walker and wavy.curved_fraction == 1.0 and wavy.below_fraction == 1.0
+    assert classify_morphology(_star(_radial_limbs(True)))[0] == "aquatic"
+
+
+def test_outline_rectilinearity_by_shape():
+    rect = np.zeros((400, 400), bool)
+    rect[100:300, 80:320] = True
+    assert outline_rectilinearity(rect) > 0.9
+    M = cv2.getRotationMatrix2D((200, 200), 30, 1.0)            # tilted: still two perpendicular axes
+    tilted = cv2.warpAffine(rect.astype(np.uint8), M, (400, 400), flags=cv2.INTER_NEAREST) > 0
+    assert outline_rectilinearity(tilted) > 0.85
+    disc = np.zeros((400, 400), np.uint8)
+    cv2.circle(disc, (200, 200), 150, 1, -1)
+    # No preferred directions: about 2·8° of every 90° (pixel stairs make it a little lumpy).
+    assert outline_rectilinearity(disc > 0) < 0.3
+
+
+def test_confidence_is_capped_when_classes_are_close():
+    name, conf = confidence_from_scores({"biped": 3.0, "quadruped": 2.5, "aquatic": -9.0})
+    assert name == "biped" and conf == pytest.approx(0.7)       # softmax alone would say 0.73
+    name, conf = confidence_from_scores({"biped": 3.0, "quadruped": 1.0, "aquatic": -9.0})
+    z = np.exp([0.0, -4.0, -24.0])
+    assert name == "biped" and conf == pytest.approx(z[0] / z.sum())

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline.rigging.skinning import bone_heat_weights, point_segment_distance, top4
+from pipeline.rigging.skinning import bone_heat_weights, limb_radius, point_segment_distance, top4
 
 
 def _tube():
@@ -34,9 +34,13 @@ def test_weights_are_a_smooth_partition_of_unity_along_a_tube():
     assert (W >= 0).all()
     np.testing.assert_allclose(W.sum(1), 1.0, atol=1e-9)
     x = V[:, 0]
-    # Joint 0 owns the first bone, joint 1 the second; the leaf joint 2 only its cap.
+    # Joint 0 owns the first bone, joint 1 the second; the leaf joint 2 its extremity: from one
+    # radius (0.5) before it to the cap, so rotating the leaf moves the end of the tube.
     assert W[x < 1.0, 0].min() > 0.9
-    assert W[(x > 3.0) & (x < 3.9), 1].min() > 0.8
+    assert W[(x > 2.5) & (x < 3.0), 1].min() > 0.75
+    assert W[x > 4.0, 2].min() > 0.8
+    assert W[(x > 3.6) & (x < 4.0), 2].min() > 0.5
+    assert W[x < 3.0, 2].max() < 0.2
     # Smooth: the weight of joint 0 falls monotonically across the elbow at x = 2.
     bins = np.linspace(1.0, 3.0, 9)
     mean_w0 = [W[(x >= a) & (x < b), 0].mean() for a, b in zip(bins[:-1], bins[1:])]
@@ -79,3 +83,35 @@ def test_rig_weights_are_top4_rows_summing_to_one(sketch_rigs):
         W = rig.dense_weights()
         e = rig.mesh.faces[:, :2]
         assert np.abs(W[e[:, 0]] - W[e[:, 1]]).sum(1).mean() < 0.25
+
+
+_EXTREMITIES = ("hand", "foot", "head", "tail", "wing", "fin")
+
+
+def test_every_extremity_owns_the_vertices_around_its_end(real_rigs, sketch_rigs):
+    """Rotating a leaf joint (a waving hand, a foot, a tail tip) moves its end of the body."""
+    from pipeline.kinematics import pose_numpy
+
+    rigs = [dr.rig for _, dr in real_rigs.values()] + [dr.rig for _, dr in sketch_rigs.values()]
+    for rig in rigs:
+        sk = rig.skeleton
+        W = rig.dense_weights()
+        has_child = np.zeros(sk.num_joints, bool)
+        has_child[sk.parents[1:]] = True
+        for j in np.nonzero(~has_child)[0]:
+            if sk.labels[j] not in _EXTREMITIES:
+                continue
+            owned = W[:, j] > 0.5
+            assert owned.sum() >= 5, (sk.names[j], int(owned.sum()))
+            # The 5 vertices nearest the joint belong mostly to it.
+            near = np.argsort(np.linalg.norm(rig.mesh.vertices - sk.rest_positions[j], axis=1))[:5]
+            assert W[near, j].mean() > 0.5, sk.names[j]
+            rot = np.zeros((1, sk.num_joints, 3))
+            bone = sk.rest_positions[j] - sk.rest_positions[sk.parents[j]]
+            axis = np.cross(bone, [0.0, 0.0, 1.0] if abs(bone[2]) < 0.9 * np.linalg.norm(bone) else [1.0, 0, 0])
+            rot[0, j] = 0.8 * axis / np.linalg.norm(axis)
+            verts, _ = pose_numpy(rig, rot, np.zeros((1, 3)), np.zeros((1, sk.num_joints, 3)))
+            moved = np.linalg.norm(verts[0] - rig.mesh.vertices, axis=1)
+            # A vertex one limb radius r away, fully owned, moves by 2·sin(0.4)·r ≈ 0.78·r.
+            r = limb_radius(rig.mesh.vertices, sk.rest_positions, sk.parents)[j]
+            assert moved.max() > 0.3 * r, sk.names[j]

@@ -80,7 +80,9 @@ def test_uploaded_mask_overrides_the_silhouette(six_armed_png, tmp_path):
     res = rig_from_upload(six_armed_png, AnimateOptions.parse(SMALL), mask_path=mpath)
     np.testing.assert_array_equal(res.mask, mask > 127)
     V = res.rig.mesh.vertices
-    assert np.ptp(V[:, 0]) / np.ptp(V[:, 1]) == pytest.approx(2.0, rel=0.03)
+    # The drawing's width lies along X, or along Z when a profile was turned to face +Z.
+    width = max(np.ptp(V[:, 0]), np.ptp(V[:, 2]))
+    assert width / np.ptp(V[:, 1]) == pytest.approx(2.0, rel=0.03)
 
 
 def test_real_drawing_pixels_are_input_pixels(real_rigs):
