@@ -97,7 +97,7 @@ def download_artifact(
     except (FileNotFoundError, ArtifactNotFound, ValueError):
         raise not_found("artifact") from None
     etag = f'"{row.checksum}"'
-    headers = {"ETag": etag, "Accept-Ranges": "bytes",
+    headers = {"ETag": etag, "Accept-Ranges": "bytes", "X-Content-Type-Options": "nosniff",
                "Cache-Control": ("private, max-age=31536000, immutable" if job.is_terminal
                                  else "private, no-cache")}
     if etag in [t.strip() for t in request.headers.get("if-none-match", "").split(",")]:

@@ -41,6 +41,7 @@ def test_artifacts_have_their_media_types_and_are_linked_from_the_job(client, ke
         assert response.headers["content-type"].split(";")[0] == media_type
         assert response.content == files[name]
         assert response.headers["cache-control"] == "private, max-age=31536000, immutable"
+        assert response.headers["x-content-type-options"] == "nosniff"
     job = client.get(f"/v1/jobs/{job_id}", headers=key.headers).json()
     assert job["status"] == "succeeded"
     assert job["links"]["artifacts"]["preview.mp4"] == url(job_id, "preview.mp4")
