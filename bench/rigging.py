@@ -7,8 +7,10 @@ Tables:
    mean / max distance from each annotated joint to the nearest extracted joint, worst distance
    from an annotated hand or foot to the nearest extracted *end* joint (all / character height);
 2. per programmatic sketch (open strokes, uneven light): IoU, expected vs found morphology,
-   watertightness;
-3. speed: each drawing resized to 1024 px on its long side → rigged GLB (`rig_from_upload` +
+   facing (the drawing normal: +Z front view, ∓X profile turned to face +Z), watertightness;
+3. per bundled example drawing (examples/drawings, not a test set): morphology, confidence,
+   facing, feet and the label counts;
+4. speed: each drawing resized to 1024 px on its long side → rigged GLB (`rig_from_upload` +
    `export_glb`), per-step seconds, median of ``--repeat`` runs.
 """
 
@@ -33,6 +35,7 @@ from pipeline.config import AnimateOptions  # noqa: E402
 from pipeline.io.gltf_export import export_glb  # noqa: E402
 from pipeline.rigging import rig_from_upload  # noqa: E402
 from pipeline.rigging.drawing import rig_drawing  # noqa: E402
+from pipeline.rigging.facing import drawing_normal  # noqa: E402
 from pipeline.shape.image_io import load_image, load_mask  # noqa: E402
 from pipeline.shape.silhouette import mask_iou  # noqa: E402
 from tests.pipeline.rigging import sketches  # noqa: E402
@@ -58,16 +61,36 @@ def accuracy_table() -> None:
 
 def sketch_table() -> None:
     rows = []
-    for make in sketches.ALL:
+    for make in sketches.ALL + sketches.MORPHOLOGY + (sketches.duck,):
         sk = make()
         dr = rig_drawing(sk.image, AnimateOptions())
         truth = cv2.dilate(sk.mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
         tm = trimesh.Trimesh(dr.rig.mesh.vertices, dr.rig.mesh.faces, process=False)
         rows.append([sk.name, mask_iou(dr.mask, truth), sk.morphology, dr.rig.morphology,
-                     dr.rig.morphology_confidence, dr.rig.skeleton.num_joints,
+                     dr.rig.morphology_confidence, facing(dr.rig), dr.rig.skeleton.num_joints,
                      "yes" if tm.is_watertight and tm.is_winding_consistent else "NO"])
-    print_table(["sketch", "IoU", "expected", "found", "confidence", "joints", "watertight"], rows,
-                "Programmatic sketches (open strokes, uneven lighting)")
+    print_table(["sketch", "IoU", "expected", "found", "confidence", "facing", "joints", "watertight"],
+                rows, "Programmatic sketches (open strokes, uneven lighting)")
+
+
+def facing(rig) -> str:
+    """'+Z' for a front view, '-X' / '+X' for a profile turned to face +Z."""
+    n = drawing_normal(rig)
+    k = int(np.argmax(np.abs(n)))
+    return f"{'+' if n[k] > 0 else '-'}{'XYZ'[k]}"
+
+
+def examples_table() -> None:
+    rows = []
+    for path in sorted((ROOT / "examples" / "drawings").glob("*.png")):
+        dr = rig_drawing(load_image(path), AnimateOptions())
+        labels = dr.rig.skeleton.labels
+        counts = {k: sum(l == k or l.startswith(k + "_") for l in labels)
+                  for k in ("foot", "hand", "wing", "fin", "tail", "head")}
+        rows.append([path.stem, dr.rig.morphology, dr.rig.morphology_confidence, facing(dr.rig),
+                     " ".join(f"{k}={v}" for k, v in counts.items() if v)])
+    print_table(["example", "morphology", "confidence", "facing", "end labels"], rows,
+                "Bundled example drawings (examples/drawings; a look, not a test set)")
 
 
 def speed_table(repeat: int) -> None:
@@ -102,6 +125,7 @@ def main() -> None:
     print(f"machine: {machine()}\n")
     accuracy_table()
     sketch_table()
+    examples_table()
     speed_table(args.repeat)
 
 

@@ -3,7 +3,18 @@
 Features: how many limbs reach the ground pointing down, whether the body's long axis is
 upright or horizontal, how wide the non-leg limbs spread compared with the height, left/right
 symmetry, branching and the spread of bone lengths. Each class gets a score from these; the
-confidence is the softmax probability of the winner.
+confidence is the softmax probability of the winner, capped at 0.7 when the runner-up is close
+(the init stage then lets the prompt's subject decide).
+
+Body plans beyond "count the legs":
+- many limbs radiating from one body (six or more long end chains, on both sides, three or more
+  reaching down) are not a person: jointed legs that bend once make a walker (spider, insect:
+  quadruped, animated with all its legs); limbs that bend all along and all hang below the body
+  make a swimmer (octopus: aquatic, the limbs labelled as tails). Straight limbs under a body as
+  big as an octopus's stay quadruped with a low confidence.
+- a rectilinear outline (most of it along two perpendicular directions) with no fleshy head and
+  no tail is furniture (non-living), surer when its legs are straight vertical sticks; with a
+  head or a tail (a robot, a boxy dog) it only weakens the living classes.
 """
 
 from __future__ import annotations
@@ -41,6 +52,7 @@ class MorphologyFeatures:
     fleshy_head: bool = False  # the head end is thicker than the other limbs
     straight_legs: bool = False  # every ground limb is a straight, vertical stick
     rectilinear: float = 0.0   # silhouette outline share along two perpendicular directions
+    body_to_limb: float = 0.0  # thickest body joint's radius / mean radial limb length
 
 
 def morphology_features(skeleton: Skeleton, radius: np.ndarray | None = None,
@@ -103,7 +115,20 @@ def morphology_features(skeleton: Skeleton, radius: np.ndarray | None = None,
         fleshy_head=bool(fleshy),
         straight_legs=straight,
         rectilinear=rectilinear,
+        body_to_limb=_body_to_limb(P, cs, kinds, r, radial) if radius is not None else 0.0,
     )
+
+
+def _body_to_limb(P: np.ndarray, cs, kinds: list[str], r: np.ndarray, radial: list[int]) -> float:
+    """How big the body is next to its radial limbs: an octopus's mantle is about half as wide
+    as its arms are long, a spider's body a small fraction of its legs."""
+    if not radial:
+        return 0.0
+    limb_joints = {j for i in radial for j in cs[i].joints}
+    body = [j for j in range(len(P)) if j not in limb_joints]
+    length = float(np.mean([np.linalg.norm(np.diff(P[[cs[i].base] + cs[i].joints], axis=0), axis=1).sum()
+                            for i in radial]))
+    return float(r[body].max() / max(length, 1e-9))
 
 
 def _is_straight_vertical(P: np.ndarray, c, tol_deg: float = 8.0) -> bool:
@@ -170,7 +195,10 @@ def morphology_scores(f: MorphologyFeatures) -> dict[str, float]:
     # Many limbs radiating from one body, three or more reaching down: not a person (who stands
     # on two). Tentacles that bend all along and hang below the body swim (an octopus); jointed
     # legs walk (a spider, an insect), all of them.
-    octopus = f.radial_walker and f.below_fraction >= 0.75 and f.curved_fraction >= 0.5
+    # Straight limbs under a big round body look like an octopus but walk like a spider: the
+    # drawing is ambiguous and its confidence drops, so a prompt naming the subject decides.
+    hanging = f.radial_walker and f.below_fraction >= 0.75
+    octopus = hanging and f.curved_fraction >= 0.5
     if f.radial_walker:
         s["biped"] -= 3.0
         if octopus:  # arms that touch the ground are not legs: undo the ground-limb evidence
@@ -178,6 +206,8 @@ def morphology_scores(f: MorphologyFeatures) -> dict[str, float]:
             s["quadruped"] -= 2.5 * (f.ground_limbs >= 4)
         else:
             s["quadruped"] += 4.5
+            if hanging and f.body_to_limb >= 0.3:
+                s["aquatic"] = max(s["aquatic"], s["quadruped"] - 0.5)
     # Furniture: a rectilinear outline with no fleshy head and no tail; straight vertical sticks
     # for legs make it surer. A rectilinear outline with a head or a tail (a robot, a boxy dog)
     # only weakens the living classes, so the prompt can decide.

@@ -73,8 +73,12 @@ def test_many_limbed_and_furniture_sketches(body_plan_rigs):
         assert dr.rig.morphology == sk.morphology, (name, dr.rig.morphology)
     spider = body_plan_rigs["spider"][1].rig.skeleton
     assert spider.labels.count("foot") == 8            # walks on all its legs
-    stiff = body_plan_rigs["octopus_straight"][1].rig.skeleton
-    assert stiff.labels.count("foot") >= 6
+    stiff = body_plan_rigs["octopus_straight"][1].rig
+    assert stiff.skeleton.labels.count("foot") >= 6
+    # An octopus's body on stiff legs: the rules disagree, so the prompt's subject may decide
+    # (stages override below 0.75); the spider is unambiguous.
+    assert stiff.morphology_confidence <= 0.7
+    assert body_plan_rigs["spider"][1].rig.morphology_confidence > 0.9
     octo = body_plan_rigs["octopus"][1].rig.skeleton
     tail_tips = [j for j in range(octo.num_joints) if octo.labels[j] == "fin"
                  and octo.labels[octo.parents[j]] == "tail"]
