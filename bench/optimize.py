@@ -116,37 +116,46 @@ def sway_init(rig: Rig, frames: int, num_ctrl: int = 12) -> MotionInit:
                       morphology=rig.morphology)
 
 
+def timed(fn):
+    """(result, wall seconds, CPU seconds of this process): CPU time tells a busy machine apart."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - w0, time.process_time() - c0
+
+
 def speed(options, repeats: int):
     print("\n## Speed (guidance `none`, default options, T = 48)\n")
-    print(row(["case", "V", "J", "iterations", "seconds", "ms / iteration"]))
-    print(row(["---"] * 6))
+    print(row(["case", "V", "J", "iterations", "wall s", "CPU s", "wall ms / iteration"]))
+    print(row(["---"] * 7))
     rig = standing(random_rig(40, 10_000, seed=0))
     init = sway_init(rig, options.frames)
     best = None
     for _ in range(repeats):
-        res = optimize_motion(rig, init, options)
-        best = res if best is None or res.seconds < best.seconds else best
-    print(row(["random tree, sway", 10_000, 40, best.iterations, f"{best.seconds:.2f}",
-               f"{1000 * best.seconds / best.iterations:.0f}"]))
+        res, wall, cpu = timed(lambda: optimize_motion(rig, init, options))
+        best = (res, wall, cpu) if best is None or wall < best[1] else best
+    res, wall, cpu = best
+    print(row(["random tree, sway", 10_000, 40, res.iterations, f"{wall:.2f}", f"{cpu:.2f}",
+               f"{1000 * wall / res.iterations:.0f}"]))
     dense = make_rig("many-limbed", rings=22, segs=16)
     init = init_motion(dense, PROMPTS["walk"], options)
-    res = optimize_motion(dense, init, options)
+    res, wall, cpu = timed(lambda: optimize_motion(dense, init, options))
     print(row(["many-limbed biped, walk", len(dense.mesh.vertices), dense.skeleton.num_joints, res.iterations,
-               f"{res.seconds:.2f}", f"{1000 * res.seconds / res.iterations:.0f}"]))
+               f"{wall:.2f}", f"{cpu:.2f}", f"{1000 * wall / res.iterations:.0f}"]))
+    secondary_speed(options, repeats)
 
+
+def secondary_speed(options, repeats: int):
     print("\n## Secondary motion speed (48 frames at 24 fps, default substeps)\n")
-    print(row(["rig", "V", "dynamic vertices", "seconds"]))
-    print(row(["---"] * 4))
+    print(row(["rig", "V", "dynamic vertices", "wall s", "CPU s"]))
+    print(row(["---"] * 5))
     for rings, segs in ((40, 26), (20, 12)):
         quad = make_rig("quadruped", rings=rings, segs=segs)
         init = init_motion(quad, PROMPTS["walk"], options)
         motion = init.motion_params()
-        times = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            sec = simulate_secondary(quad, motion, options)
-            times.append(time.perf_counter() - t0)
-        print(row([f"quadruped {rings}×{segs}", len(quad.mesh.vertices), len(sec.vertex_ids), f"{min(times):.2f}"]))
+        runs = [timed(lambda: simulate_secondary(quad, motion, options)) for _ in range(repeats)]
+        sec, wall, cpu = min(runs, key=lambda r: r[1])
+        print(row([f"quadruped {rings}×{segs}", len(quad.mesh.vertices), len(sec.vertex_ids), f"{wall:.2f}",
+                   f"{cpu:.2f}"]))
 
 
 def mosds_tiny(options):
@@ -173,7 +182,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="biped walk only, one repeat")
     ap.add_argument("--skip-mosds", action="store_true")
-    ap.add_argument("--only", choices=["quality", "ablation", "speed", "mosds"])
+    ap.add_argument("--only", choices=["quality", "ablation", "speed", "secondary", "mosds"])
     args = ap.parse_args()
     options = AnimateOptions()
     kinds = ["biped"] if args.quick else ["biped", "quadruped"]
@@ -185,6 +194,8 @@ def main() -> None:
         ablation(kinds, actions, options)
     if args.only in (None, "speed"):
         speed(options, 1 if args.quick else 2)
+    if args.only == "secondary":
+        secondary_speed(options, 1 if args.quick else 2)
     if args.only in (None, "mosds") and not args.skip_mosds:
         mosds_tiny(options)
 

@@ -109,6 +109,12 @@ def ground_vertex_subset(rig: Rig, budget: int = GROUND_VERTEX_BUDGET) -> np.nda
     return np.unique(np.concatenate([cand, lowest])).astype(np.int64)
 
 
+def stands_on_ground(rig: Rig, options: AnimateOptions) -> bool:
+    """Whether the body's lowest vertex must touch the floor (not for flying or aquatic bodies);
+    the ``morphology`` option overrides the rig's classification."""
+    return (options.morphology or rig.morphology) in GROUNDED_MORPHOLOGIES
+
+
 def _resample_rows(a: np.ndarray, frames: int) -> np.ndarray:
     """Nearest-frame resampling of a (T0, ...) schedule to (frames, ...)."""
     if len(a) == frames or len(a) == 0:
@@ -188,7 +194,7 @@ def _build_problem(rig: Rig, init: MotionInit, options: AnimateOptions) -> _Prob
     grounded = (low - low.min()) < tau
     if feet and planted.shape == (T, len(feet)):
         grounded |= torch.from_numpy(planted.any(1))
-    if rig.morphology not in GROUNDED_MORPHOLOGIES:
+    if not stands_on_ground(rig, options):
         grounded = torch.zeros(T, dtype=torch.bool)
     return _Problem(
         rt_ground=rt_ground, rt_full=rt_full, rot_basis=rot_b, root_basis=root_b,
@@ -422,7 +428,7 @@ def optimize_motion(rig: Rig, init: MotionInit, options: AnimateOptions, progres
             root[:, 1:2] = close_loop(root[:, 1:2])
             notes.append("loop seam closed exactly")
         if not options.no_physics:
-            root = _ground_snap(pb, rot, root, delta, stand=rig.morphology in GROUNDED_MORPHOLOGIES)
+            root = _ground_snap(pb, rot, root, delta, stand=stands_on_ground(rig, options))
             notes.append("root height snapped to the ground")
     progress(1.0, f"optimised in {iterations} iterations")
     return OptimizeResult(MotionParams(rot.numpy(), root.numpy(), delta.numpy()), history, iterations,
