@@ -3,8 +3,10 @@
 Geometry: the tree is split into chains at branching joints. End chains that reach the ground
 pointing down are legs; the thickest, highest remaining end chain is the neck and head; an end chain
 leaving the trunk opposite the head is a tail; small chains on the head are ears; other end chains
-are arms (wings on flying characters, fins on aquatic ones). Sides come from mirror symmetry about
-the body's vertical mid-plane (x = root x): the character's left is +X.
+are arms (wings on flying characters, fins on aquatic ones). Many limbs radiating from one body
+(`radial_walker`: a spider, an octopus) are all legs of a quadruped or all tails of a swimmer.
+Sides come from mirror symmetry about the body's vertical mid-plane (x = root x): the character's
+left is +X. (Profile drawings are re-sided by `facing.profile_sides`.)
 """
 
 from __future__ import annotations

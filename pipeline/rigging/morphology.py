@@ -21,13 +21,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-import cv2
-
-from pipeline.rigging.labels import (_trunk_is_horizontal, label_by_geometry, limb_is_curved, limb_reaches_down,
-                                     radial_limbs, radial_walker)
+from pipeline.rigging.labels import (_trunk_is_horizontal, label_by_geometry, limb_is_curved, radial_limbs,
+                                     radial_walker)
 from pipeline.types import MORPHOLOGIES, Skeleton
 
 
@@ -145,7 +144,8 @@ def outline_rectilinearity(mask: np.ndarray, tol_deg: float = 8.0) -> float:
     """(H, W) bool silhouette → share of its outline running within ``tol_deg`` of one pair of
     perpendicular directions (furniture, boxes, robots built of rectangles ≈ 0.7+; round, organic
     outlines ≈ 0.1–0.5)."""
-    contours, _ = cv2.findContours(np.ascontiguousarray(mask, np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    contours, _ = cv2.findContours(np.ascontiguousarray(mask, np.uint8), cv2.RETR_EXTERNAL,
+                                   cv2.CHAIN_APPROX_NONE)
     segs = []
     step = max(3, int(0.01 * max(mask.shape)))
     for c in contours:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from pipeline.kinematics import pose_numpy
 from pipeline.rigging.skinning import bone_heat_weights, limb_radius, point_segment_distance, top4
 
 
@@ -90,8 +91,6 @@ _EXTREMITIES = ("hand", "foot", "head", "tail", "wing", "fin")
 
 def test_every_extremity_owns_the_vertices_around_its_end(real_rigs, sketch_rigs):
     """Rotating a leaf joint (a waving hand, a foot, a tail tip) moves its end of the body."""
-    from pipeline.kinematics import pose_numpy
-
     rigs = [dr.rig for _, dr in real_rigs.values()] + [dr.rig for _, dr in sketch_rigs.values()]
     for rig in rigs:
         sk = rig.skeleton
@@ -108,7 +107,8 @@ def test_every_extremity_owns_the_vertices_around_its_end(real_rigs, sketch_rigs
             assert W[near, j].mean() > 0.5, sk.names[j]
             rot = np.zeros((1, sk.num_joints, 3))
             bone = sk.rest_positions[j] - sk.rest_positions[sk.parents[j]]
-            axis = np.cross(bone, [0.0, 0.0, 1.0] if abs(bone[2]) < 0.9 * np.linalg.norm(bone) else [1.0, 0, 0])
+            across = [0.0, 0.0, 1.0] if abs(bone[2]) < 0.9 * np.linalg.norm(bone) else [1.0, 0.0, 0.0]
+            axis = np.cross(bone, across)
             rot[0, j] = 0.8 * axis / np.linalg.norm(axis)
             verts, _ = pose_numpy(rig, rot, np.zeros((1, 3)), np.zeros((1, sk.num_joints, 3)))
             moved = np.linalg.norm(verts[0] - rig.mesh.vertices, axis=1)
