@@ -12,6 +12,8 @@ Body plans beyond "count the legs":
   quadruped, animated with all its legs); limbs that bend all along and all hang below the body
   make a swimmer (octopus: aquatic, the limbs labelled as tails). Straight limbs under a body as
   big as an octopus's stay quadruped with a low confidence.
+- two legs close together under a horizontal body (a bird or a dinosaur in profile) are a biped
+  with a low confidence: it may as well be a bird that flies, which the prompt settles.
 - a rectilinear outline (most of it along two perpendicular directions) with no fleshy head and
   no tail is furniture (non-living), surer when its legs are straight vertical sticks; with a
   head or a tail (a robot, a boxy dog) it only weakens the living classes.
@@ -208,6 +210,10 @@ def morphology_scores(f: MorphologyFeatures) -> dict[str, float]:
             s["quadruped"] += 4.5
             if hanging and f.body_to_limb >= 0.3:
                 s["aquatic"] = max(s["aquatic"], s["quadruped"] - 0.5)
+    # Two legs close together under a horizontal body: a bird or a dinosaur seen from the side.
+    # It walks like a biped, but whether it also flies only the prompt can say.
+    if legs == 2 and f.horizontal and not profile:
+        s["flying"] = max(s["flying"], s["biped"] - 0.5)
     # Furniture: a rectilinear outline with no fleshy head and no tail; straight vertical sticks
     # for legs make it surer. A rectilinear outline with a head or a tail (a robot, a boxy dog)
     # only weakens the living classes, so the prompt can decide.

@@ -114,3 +114,11 @@ def test_drawing_normal_without_texture_is_the_thin_axis():
     assert rig.mesh.uv is None
     np.testing.assert_allclose(drawing_normal(rig), [0, 0, 1])
     np.testing.assert_allclose(drawing_normal(face_forward(rig, 1)), [1, 0, 0], atol=1e-9)
+
+
+def test_a_side_view_two_legged_animal_is_an_uncertain_biped(duck_rig):
+    """Bird or dinosaur? It walks on two legs; whether it flies is the prompt's to say (the init
+    stage lets a named subject win below 0.75)."""
+    rig = duck_rig[1].rig
+    assert rig.morphology == "biped" and rig.morphology_confidence <= 0.7
+    assert sorted(rig.skeleton.sides[j] for j, l in enumerate(rig.skeleton.labels) if l == "foot") == ["left", "right"]
