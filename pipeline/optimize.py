@@ -29,6 +29,7 @@ from pipeline.kinematics import RigTensors
 from pipeline.motion.nurbs import evaluate_nurbs, sample_times
 from pipeline.motion.types import MotionInit
 from pipeline.physics import losses as L
+from pipeline.physics.secondary import torch_threads
 from pipeline.progress import Progress, null_progress
 from pipeline.types import MotionParams, Rig
 
@@ -357,13 +358,22 @@ def optimize_motion(rig: Rig, init: MotionInit, options: AnimateOptions, progres
 
     guidance: a backend from `pipeline.guidance.registry.make_guidance`; None builds the one
     ``options.guidance.backend`` names. Returns the dense motion, per-iteration loss curves (weighted
-    terms, ``total``), the number of iterations run and the wall time.
+    terms, ``total``), the number of iterations run and the wall time. Physics-only runs use one
+    intra-op thread (small ops; see `torch_threads`); guided runs keep the caller's setting.
     """
-    t_start = time.perf_counter()
     if guidance is None:
         from pipeline.guidance.registry import make_guidance  # noqa: PLC0415
 
         guidance = make_guidance(options.guidance.backend, options.guidance)
+    if guidance.needs_frames:
+        return _optimize(rig, init, options, progress, prompt, guidance)
+    with torch_threads(1):
+        return _optimize(rig, init, options, progress, prompt, guidance)
+
+
+def _optimize(rig: Rig, init: MotionInit, options: AnimateOptions, progress: Progress,
+              prompt: str, guidance: Guidance) -> OptimizeResult:
+    t_start = time.perf_counter()
     guided = guidance.needs_frames
     opt = options.optimize
     torch.manual_seed(options.seed)  # nothing here draws from the global RNG; a safety net for backends

@@ -20,6 +20,7 @@ vertices, E springs.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,6 +40,21 @@ REGION_STIFFNESS = {"tail": 1.0, "ear": 0.8, "hair": 0.6, "wing": 1.6, "fin": 1.
 # A vertex is dynamic when at least this share of its skinning weight is on dynamic joints.
 DYNAMIC_SHARE = 0.5
 MAX_STRETCH = 0.3
+
+
+@contextmanager
+def torch_threads(n: int):
+    """Run a block with ``n`` intra-op threads, restoring the previous count afterwards.
+
+    The simulator and the optimizer issue thousands of small tensor ops; splitting each over
+    threads costs more in hand-offs than it gains (4-6x slower measured on a busy 2-core box).
+    """
+    previous = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
 
 
 @dataclass
@@ -294,7 +310,7 @@ def simulate_secondary(rig: Rig, motion: MotionParams, options: AnimateOptions,
     rt = RigTensors.from_rig(rig)
     p = SpringParams.from_options(options.secondary, options.fps, max(rig.mesh.height, 1e-3))
     progress(0.1, f"simulating {regions.num_dynamic} soft vertices")
-    with torch.no_grad():
+    with torch.no_grad(), torch_threads(1):
         res = secondary_residuals(rt, regions, torch.from_numpy(motion.rot), torch.from_numpy(motion.root),
                                   torch.from_numpy(motion.offsets), p, warmup=_is_looping(motion))
     progress(1.0, "secondary motion done")
