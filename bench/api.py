@@ -6,6 +6,7 @@ process, then measures from this (separate) process:
 1. ``GET /v1/jobs/{id}`` at a fixed arrival rate (default 200/s for 30 s), open loop: latency is
    counted from each request's scheduled start, so a slow server cannot hide queueing delay.
 2. ``POST /v1/jobs`` with a 2 MB PNG drawing (sequential), p50 / p99.
+   wrk (``apt-get install wrk``) is used when present: the Python client cannot send 200/s here.
 3. SSE: the time from committing a progress write to the job row until that event reaches an
    open ``/v1/jobs/{id}/events`` stream.
 
@@ -170,6 +171,42 @@ async def fixed_rate_reads(service: Service, job_id: str, rate: float, seconds: 
             "p99_ms": p99, "max_ms": worst, "errors": errors}
 
 
+_WRK_SCRIPT = """
+wrk.method = "GET"
+wrk.headers["Authorization"] = "Bearer %(token)s"
+function delay() return %(delay_ms)d end
+done = function(summary, latency, requests)
+  local e = summary.errors
+  io.write(string.format("WRK %%d %%d %%d %%d %%d %%d\\n", summary.requests,
+    latency:percentile(50), latency:percentile(99), latency.max,
+    e.connect + e.read + e.write + e.timeout + e.status, summary.duration))
+end
+"""
+
+
+def wrk_reads(service: Service, job_id: str, rate: float, seconds: float,
+              connections: int = 40, calibrate: bool = True) -> dict:
+    """The same load from wrk (C, Debian package), paced per connection by a Lua delay().
+
+    Each connection waits `delay` after each answer, so it sends 1 / (delay + latency) per
+    second; a 5 s calibration run measures the latency to subtract. The achieved rate is
+    reported.
+    """
+    latency_ms = 3.0
+    if calibrate:
+        latency_ms = wrk_reads(service, job_id, rate, 5, connections, calibrate=False)["p50_ms"]
+    delay_ms = max(int(1000 * connections / rate - latency_ms), 0)
+    script = service.tmp / "reads.lua"
+    script.write_text(_WRK_SCRIPT % {"token": service.token, "delay_ms": delay_ms})
+    out = subprocess.run(["wrk", "-t2", f"-c{connections}", f"-d{int(seconds)}s", "--latency",
+                          "-s", str(script), f"{service.base_url}/v1/jobs/{job_id}"],
+                         capture_output=True, text=True, check=True).stdout
+    line = next(l for l in out.splitlines() if l.startswith("WRK "))
+    requests, p50, p99, worst, errors, duration = map(int, line.split()[1:])
+    return {"requests": requests, "achieved_rps": requests / (duration / 1e6),
+            "p50_ms": p50 / 1000, "p99_ms": p99 / 1000, "max_ms": worst / 1000, "errors": errors}
+
+
 def uploads(service: Service, count: int) -> dict:
     png = noise_png(2 * 1024 * 1024)
     times = []
@@ -245,7 +282,11 @@ def main() -> None:
         from tests.api.conftest import drawing_png
 
         job_id = create_job(service, drawing_png())
-        reads = asyncio.run(fixed_rate_reads(service, job_id, args.rate, args.seconds))
+        if shutil.which("wrk"):
+            reads, client = wrk_reads(service, job_id, args.rate, args.seconds), "wrk"
+        else:  # the Python client is CPU-bound near 100 requests/s here: numbers are a floor
+            reads = asyncio.run(fixed_rate_reads(service, job_id, args.rate, args.seconds))
+            client = "httpx (open loop)"
         ups = uploads(service, args.uploads)
         sse = sse_latency(service, create_job(service, drawing_png()), args.sse)
     finally:
@@ -256,7 +297,7 @@ def main() -> None:
     print("| --- | ---: | ---: | ---: | ---: | --- |")
     print(f"| GET /v1/jobs/{{id}} at {args.rate:.0f}/s for {args.seconds:.0f} s | {reads['requests']} | "
           f"{reads['p50_ms']:.1f} | {reads['p99_ms']:.1f} | {reads['max_ms']:.1f} | "
-          f"achieved {reads['achieved_rps']:.0f}/s, errors {reads['errors']} |")
+          f"{client}: achieved {reads['achieved_rps']:.0f}/s, errors {reads['errors']} |")
     print(f"| POST /v1/jobs, {ups['bytes'] / 1e6:.1f} MB PNG | {ups['uploads']} | {ups['p50_ms']:.1f} | "
           f"{ups['p99_ms']:.1f} | {ups['max_ms']:.1f} | sequential |")
     print(f"| SSE: progress commit → event at client | {sse['delivered']}/{sse['writes']} | "
