@@ -208,7 +208,7 @@ def _run_init(workdir: Path, progress: Progress) -> list[str]:
     mask = workdir / "input" / job["mask"] if job.get("mask") else None
     result = rig_from_upload(upload, options, mask_path=mask, progress=sub_progress(progress, 0, 0.8))
     progress(0.8, "reading the prompt")
-    note = _morphology_from_prompt(result.rig, job["prompt"], options)
+    result.rig, note = _morphology_from_prompt(result.rig, job["prompt"], options)
     init = init_motion(result.rig, job["prompt"], options)
     if note:
         init.notes.insert(0, note)
@@ -236,20 +236,24 @@ def _run_init(workdir: Path, progress: Progress) -> list[str]:
 _PROMPT_SUBJECT_WINS_BELOW = 0.75
 
 
-def _morphology_from_prompt(rig, prompt: str, options: AnimateOptions) -> str | None:
-    """Let a prompt naming the subject ("a dog ...") settle an uncertain body class, in place."""
+def _morphology_from_prompt(rig, prompt: str, options: AnimateOptions):
+    """Let a prompt naming the subject ("a dog ...") settle an uncertain body class.
+
+    Returns (rig, note): the rig, relabelled when its class changed, and a note for the report.
+    """
     from pipeline.motion.prompt import subject_morphology, tokenize  # noqa: PLC0415
+    from pipeline.rigging.upload import with_morphology  # noqa: PLC0415
 
     if options.morphology is not None:
-        rig.morphology, rig.morphology_confidence = options.morphology, 1.0
-        return None
+        if options.morphology == rig.morphology:
+            return rig, None
+        return with_morphology(rig, options.morphology, 1.0), None
     subject = subject_morphology(tokenize(prompt or ""))
     if subject is None or subject == rig.morphology or rig.morphology_confidence >= _PROMPT_SUBJECT_WINS_BELOW:
-        return None
+        return rig, None
     note = (f"body class {rig.morphology} ({rig.morphology_confidence:.2f}) from the drawing "
             f"replaced by {subject}, the prompt's subject")
-    rig.morphology, rig.morphology_confidence = subject, _PROMPT_SUBJECT_WINS_BELOW
-    return note
+    return with_morphology(rig, subject, _PROMPT_SUBJECT_WINS_BELOW), note
 
 
 def _run_optimize(workdir: Path, progress: Progress) -> list[str]:

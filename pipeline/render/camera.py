@@ -92,12 +92,17 @@ _PROFILE_THINNESS = 0.6
 _PROFILE_VIEW = (65.0, 14.0)
 
 
-def auto_angles(vertices: torch.Tensor) -> tuple[float, float]:
-    """(azimuth, elevation) in degrees for the "auto" view of a motion. vertices: (T, V, 3)."""
+def auto_angles(vertices: torch.Tensor, facing=None) -> tuple[float, float]:
+    """(azimuth, elevation) in degrees for the "auto" view of a motion.
+
+    vertices: (T, V, 3); facing: optional (3,) normal of the drawing's front face (which side of
+    a turned profile shows the drawing the right way round); without it the +X side is used.
+    """
     rest = vertices[0].to(torch.float64)
     extent = rest.amax(0) - rest.amin(0)
     if float(extent[0]) < _PROFILE_THINNESS * float(extent[2]):
-        return _PROFILE_VIEW
+        side = -1.0 if facing is not None and float(facing[0]) < 0 else 1.0
+        return side * _PROFILE_VIEW[0], _PROFILE_VIEW[1]
     return VIEW_ANGLES["three_quarter"]
 
 
@@ -167,7 +172,7 @@ def _framing_points(vertices: torch.Tensor, limit: int = 100_000) -> torch.Tenso
 
 
 def frame_cameras(vertices: torch.Tensor, view: str = "three_quarter", *, fov_y_deg: float = 35.0,
-                  aspect: float = 1.0, fill: float = 0.85) -> Cameras:
+                  aspect: float = 1.0, fill: float = 0.85, facing=None) -> Cameras:
     """One preset view framed on the whole motion. vertices: (T, V, 3) → Cameras (N, 1).
 
     The distance is fixed over the clip (computed for the worst frame/azimuth), so the camera
@@ -175,7 +180,7 @@ def frame_cameras(vertices: torch.Tensor, view: str = "three_quarter", *, fov_y_
     """
     T = vertices.shape[0]
     if view == "auto":
-        a, e = auto_angles(vertices)
+        a, e = auto_angles(vertices, facing)
         az, el = torch.tensor([[a]], dtype=torch.float64), torch.tensor([[e]], dtype=torch.float64)
     else:
         az, el = preset_angles(view, T)

@@ -27,6 +27,7 @@ from pipeline.render.camera import Cameras, frame_cameras, pixel_rays
 from pipeline.render.frames import render_layers
 from pipeline.render.raster import rasterize
 from pipeline.render.shading import Lighting, Material, weld
+from pipeline.rigging.facing import drawing_normal
 from pipeline.types import Animation
 
 PREVIEW_LIGHTING = Lighting(ambient=0.42, diffuse=0.68, direction=(-0.45, 0.6, 0.66), sky=0.45)
@@ -87,10 +88,11 @@ def is_closed_and_oriented(faces: np.ndarray, vertices: np.ndarray | None = None
     return bool(np.isin(b.astype(np.int64) * n + a, directed).all())
 
 
-def build_stage(vertices: torch.Tensor, size: int, options: RenderOptions) -> Stage:
-    """Cameras framed on the motion and the floor image as seen by them."""
+def build_stage(vertices: torch.Tensor, size: int, options: RenderOptions, facing=None) -> Stage:
+    """Cameras framed on the motion and the floor image as seen by them. ``facing``: (3,) normal
+    of the drawing's front face, for the "auto" view."""
     T = vertices.shape[0]
-    cams = frame_cameras(vertices, options.view)
+    cams = frame_cameras(vertices, options.view, facing=facing)
     pts = vertices.reshape(-1, 3)
     lo, hi = pts.amin(0), pts.amax(0)
     h = character_size(vertices)                     # sets floor grid and margins
@@ -180,7 +182,7 @@ def render_preview_frames(animation: Animation, options: RenderOptions, *, chunk
     verts = posed_vertices(animation, device)
     T = verts.shape[0]
     faces = torch.from_numpy(animation.rig.mesh.faces).to(device)
-    stage = build_stage(verts.cpu(), size, options)
+    stage = build_stage(verts.cpu(), size, options, facing=drawing_normal(animation.rig))
     material = Material.from_mesh(animation.rig.mesh, device)
     cull = is_closed_and_oriented(animation.rig.mesh.faces, animation.rig.mesh.vertices)
     height = character_size(verts)

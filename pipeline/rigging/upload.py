@@ -112,6 +112,17 @@ def relabel_rig(rig: Rig, options: AnimateOptions) -> Rig:
     return Rig(rig.mesh, skel, rig.skin_indices, rig.skin_weights, rig.inverse_bind, morph, conf)
 
 
+def with_morphology(rig: Rig, morphology: str, confidence: float) -> Rig:
+    """The rig with another body class; flying and aquatic bodies get their limbs relabelled
+    (wings, fins, tails) since those labels decide how the limbs move."""
+    skel = rig.skeleton
+    if morphology in ("flying", "aquatic"):
+        radius = joint_radius_from_mesh(skel.rest_positions, rig.mesh.vertices)
+        skel = label_skeleton(skel, radius, morphology)
+    return Rig(rig.mesh, skel, rig.skin_indices, rig.skin_weights, rig.inverse_bind, morphology,
+               confidence)
+
+
 def skeleton_overlay(result: RigResult) -> np.ndarray:
     """(H, W, 3) uint8: the drawing with its silhouette outlined and the skeleton drawn on it.
 

@@ -58,6 +58,7 @@ def test_auto_view_looks_at_the_face_of_a_profile_drawing():
     slab = torch.tensor([[x, y, z] for x in (-0.4, 0.4) for y in (0.0, 1.0) for z in (-0.05, 0.05)])
     assert auto_angles(slab[None]) == (35.0, 16.0)
     assert auto_angles(slab[None][..., [2, 1, 0]]) == (65.0, 14.0)
+    assert auto_angles(slab[None][..., [2, 1, 0]], facing=torch.tensor([-1.0, 0, 0])) == (-65.0, 14.0)
 
 
 def test_orbit_loops_and_k_views_batch():

@@ -1,0 +1,63 @@
+"""Stage orchestration: skipping done stages, invalidation, the prompt's say on the body class."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from pipeline.config import AnimateOptions
+from pipeline.io.gltf_export import export_glb
+from pipeline.stages import (_morphology_from_prompt, prepare_job_dir, run_stage, stage_is_done,
+                             stage_record)
+from pipeline.synthetic import make_rig
+from pipeline.types import Rig, Skeleton
+
+
+def _uncertain(kind: str, confidence: float, morphology: str | None = None) -> Rig:
+    """A synthetic rig with unlabelled, unnamed joints (as a drawing's skeleton starts out)."""
+    r = make_rig(kind)
+    s = r.skeleton
+    bare = Skeleton([f"j{i}" for i in range(s.num_joints)], s.parents, s.rest_positions)
+    return Rig(r.mesh, bare, r.skin_indices, r.skin_weights, morphology=morphology or r.morphology,
+               morphology_confidence=confidence)
+
+
+def test_prompt_subject_settles_an_uncertain_body_class():
+    rig, note = _morphology_from_prompt(_uncertain("aquatic", 0.5), "a whale swimming", AnimateOptions())
+    assert rig.morphology == "aquatic" and note is None             # agrees: nothing to say
+    rig, note = _morphology_from_prompt(_uncertain("flying", 0.5, "biped"), "a bird flapping its wings",
+                                        AnimateOptions())
+    assert rig.morphology == "flying" and "biped (0.50)" in note
+    assert rig.skeleton.labels.count("wing") == 6                    # limbs relabelled for flight
+    rig, note = _morphology_from_prompt(_uncertain("biped", 0.9), "a dog running", AnimateOptions())
+    assert rig.morphology == "biped" and note is None                # confident drawing wins
+    rig, note = _morphology_from_prompt(_uncertain("biped", 0.9), "a dog running",
+                                        AnimateOptions(morphology="quadruped"))
+    assert (rig.morphology, rig.morphology_confidence, note) == ("quadruped", 1.0, None)
+
+
+@pytest.mark.slow
+def test_done_stage_is_skipped_and_changed_inputs_rerun_it(tmp_path):
+    glb = tmp_path / "dog.glb"
+    export_glb(make_rig("quadruped"), glb)
+    job = tmp_path / "job"
+    opts = AnimateOptions.parse({"frames": 12})
+    prepare_job_dir(job, glb, "mesh", "a dog walking", opts)
+    assert not stage_is_done("init", job)
+    first = run_stage("init", job)
+    assert stage_is_done("init", job) and set(first) >= {"rig.glb", "init.npz", "init.json"}
+    stamp = (job / "init.npz").stat().st_mtime_ns
+    seen = []
+    assert run_stage("init", job, lambda f, m="": seen.append(m)) == first
+    assert seen == ["already done"] and (job / "init.npz").stat().st_mtime_ns == stamp
+    assert json.loads((job / "init.json").read_text())["action"] == "walk"
+    prepare_job_dir(job, glb, "mesh", "a dog jumping", opts)       # new prompt: init is stale
+    assert not stage_is_done("init", job)
+    run_stage("init", job)
+    assert json.loads((job / "init.json").read_text())["action"] == "jump"
+    assert stage_record("init", job)["seconds"] > 0
+    (job / "init.npz").unlink()                                      # a lost output: not done
+    assert not stage_is_done("init", job)
+    with pytest.raises(FileNotFoundError, match="needs init.npz"):
+        run_stage("optimize", job)
