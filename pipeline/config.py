@@ -35,7 +35,7 @@ class LossWeights(_Options):
 
     smooth: float = Field(1.0, ge=0)
     vel: float = Field(0.05, ge=0)
-    acc: float = Field(0.25, ge=0)
+    acc: float = Field(1.0, ge=0)
     rom: float = Field(10.0, ge=0)
     sym: float = Field(0.5, ge=0)
     cyclic: float = Field(100.0, ge=0)
