@@ -170,17 +170,22 @@ def linear_blend_skinning(rest_vertices: torch.Tensor, weights: torch.Tensor,
     """Skinned vertices v_{t,i} = Σ_j w_ij (A_{t,j} v_i).
 
     rest_vertices: (V, 3); weights: (V, J) dense, rows sum to 1; transforms: (T, J, 4, 4), A = G·B.
-    Returns (T, V, 3). The per-vertex blended matrix is formed first (one (V,J)×(J,12) matmul per
-    frame), which is far cheaper than transforming every vertex by every joint.
+    Returns (T, V, 3). The per-vertex blended matrix is formed first, which is far cheaper than
+    transforming every vertex by every joint.
     """
     T, J = transforms.shape[:2]
     V = rest_vertices.shape[0]
     check_shape("rest_vertices", rest_vertices.shape, (V, 3))
     check_shape("weights", weights.shape, (V, J))
-    A = transforms[:, :, :3, :].reshape(T, J, 12)
-    blended = torch.matmul(weights, A).reshape(T, V, 3, 4)    # (V, J) × (T, J, 12) → (T, V, 3, 4)
-    # einsum, not a batched (3×3)·(3×1) matmul: the latter is ~10× slower on CPU, backward included
-    return torch.einsum("tvij,vj->tvi", blended[..., :3], rest_vertices) + blended[..., 3]
+    # One (V, J) × (J, T·12) GEMM blends every frame's matrices at once: far faster than T small
+    # (V, J) × (J, 12) products.
+    A = transforms[:, :, :3, :].permute(1, 0, 2, 3).reshape(J, T * 12)
+    blended = (weights @ A).reshape(V, T, 3, 4)                # (V, J) × (J, T·12) → (V, T, 3, 4)
+    # Apply to homogeneous vertices as multiply-and-sum: on CPU its backward is several times
+    # cheaper than a batched (3×4)·(4×1) matmul or an einsum.
+    ones = torch.ones(V, 1, dtype=rest_vertices.dtype, device=rest_vertices.device)
+    vh = torch.cat([rest_vertices, ones], 1)                   # (V, 4)
+    return (blended * vh[:, None, None, :]).sum(-1).transpose(0, 1)   # (T, V, 3)
 
 
 @dataclass
