@@ -41,14 +41,15 @@ def child(drawing: Path, prompt: str, frames: int, iterations: int | None) -> No
         work = Path(tmp)
         t0 = time.perf_counter()
         prepare_job_dir(work, drawing, "sketch", prompt, options)
-        seconds = {}
+        seconds, cpu = {}, {}
         for stage in STAGES:
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             run_stage(stage, work)
             seconds[stage] = time.perf_counter() - t
+            cpu[stage] = time.process_time() - c   # all threads; steadier than wall on a busy host
         wall = time.perf_counter() - t0
         info = json.loads((work / "init.json").read_text())
-    print(json.dumps({"seconds": seconds, "wall": wall, "peak_mb": peak_rss_mb(),
+    print(json.dumps({"seconds": seconds, "cpu": cpu, "wall": wall, "peak_mb": peak_rss_mb(),
                       "vertices": info["vertices"], "faces": info["faces"], "joints": info["joints"],
                       "morphology": info["morphology"], "action": info["action"]}))
 
@@ -114,12 +115,15 @@ def main() -> None:
         print(f"{name}: {r['wall']:.1f} s, {r['peak_mb']:.0f} MiB", flush=True)
     if not rows:
         sys.exit("nothing ran")
-    header = ["drawing", "morphology / action", "V", "F", "J", *STAGES, "total s", "peak RSS MiB"]
+    header = ["drawing", "morphology / action", "V", "F", "J", *STAGES, "total s", "CPU s",
+              "peak RSS MiB"]
     table = [[r["name"], f"{r['morphology']} / {r['action']}", r["vertices"], r["faces"], r["joints"],
-              *[r["seconds"][s] for s in STAGES], r["wall"], r["peak_mb"]] for r in rows]
+              *[r["seconds"][s] for s in STAGES], r["wall"], sum(r["cpu"].values()), r["peak_mb"]]
+             for r in rows]
     n = len(rows)
     table.append(["mean (RSS: max)", "", "", "", "", *[sum(r["seconds"][s] for r in rows) / n for s in STAGES],
-                  sum(r["wall"] for r in rows) / n, max(r["peak_mb"] for r in rows)])
+                  sum(r["wall"] for r in rows) / n, sum(sum(r["cpu"].values()) for r in rows) / n,
+                  max(r["peak_mb"] for r in rows)])
     text = print_table(header, table, f"End to end, {args.frames} frames, default options, "
                                       f"guidance none — machine: {machine()}")
     (OUT / "e2e.md").write_text(text + "\n")
