@@ -57,7 +57,7 @@ def build_report(workdir: Path, job: dict, options: AnimateOptions, anim: Animat
     opt = json.loads((workdir / "optimize.json").read_text())
     init = MotionInit.load(workdir / "init.npz")
     metrics = physics_metrics(anim.rig, anim.motion, anim.fps, contacts=init.contacts,
-                              cyclic=init.cyclic)
+                              cyclic=init.cyclic, secondary=anim.secondary)
     timings = _stage_seconds(workdir)
     if render_seconds is not None:
         timings["render"] = render_seconds

@@ -181,10 +181,68 @@ def frame_cameras(vertices: torch.Tensor, view: str = "three_quarter", *, fov_y_
     T = vertices.shape[0]
     if view == "auto":
         a, e = auto_angles(vertices, facing)
+        if _travels(vertices):
+            return follow_cameras(vertices, a, e, fov_y_deg=fov_y_deg, aspect=aspect, fill=fill)
         az, el = torch.tensor([[a]], dtype=torch.float64), torch.tensor([[e]], dtype=torch.float64)
     else:
         az, el = preset_angles(view, T)
     return orbit_cameras(vertices, az, el, fov_y_deg=fov_y_deg, aspect=aspect, fill=fill)
+
+
+# "auto" follows a character whose path is longer than this many of its own sizes, so a
+# running dog stays big in the frame instead of crossing a wide, fixed shot.
+_FOLLOW_TRAVEL = 0.75
+
+
+def _centres(vertices: torch.Tensor) -> torch.Tensor:
+    """(T, 3) centre of each frame's bounding box. vertices: (T, V, 3)."""
+    v = vertices.detach().to(torch.float64).cpu()
+    return 0.5 * (v.amin(1) + v.amax(1))
+
+
+def _travels(vertices: torch.Tensor) -> bool:
+    c = _centres(vertices)[:, [0, 2]]
+    path = float((c.amax(0) - c.amin(0)).norm())
+    v = vertices[0].detach().to(torch.float64).cpu()
+    size = float((v.amax(0) - v.amin(0)).norm())
+    return path > _FOLLOW_TRAVEL * max(size, 1e-9)
+
+
+def follow_cameras(vertices: torch.Tensor, azimuth_deg: float, elevation_deg: float, *,
+                   fov_y_deg: float = 35.0, aspect: float = 1.0, fill: float = 0.85,
+                   per_frame_points: int = 4000) -> Cameras:
+    """One view per frame that tracks the character horizontally. vertices: (T, V, 3) →
+    Cameras (T, 1).
+
+    The target follows each frame's box centre in x and z (smoothed over a few frames, no
+    vertical bob); the distance is the largest any frame needs, so the character never leaves
+    the frame and the camera never zooms.
+    """
+    v = vertices.detach().to(torch.float64).cpu()
+    T = v.shape[0]
+    c = _centres(v)
+    kernel = torch.ones(1, 1, 5, dtype=torch.float64) / 5
+    padded = torch.nn.functional.pad(c.T[:, None], (2, 2), mode="replicate")   # (3, 1, T+4)
+    smooth = torch.nn.functional.conv1d(padded, kernel)[:, 0].T                # (T, 3)
+    lo_y = min(float(v[..., 1].min()), 0.0)
+    target = smooth.clone()
+    target[:, 1] = 0.5 * (lo_y + float(v[..., 1].max()))
+    d = direction(torch.tensor(azimuth_deg, dtype=torch.float64),
+                  torch.tensor(elevation_deg, dtype=torch.float64))            # (3,)
+    idx = torch.linspace(0, v.shape[1] - 1, min(per_frame_points, v.shape[1])).long()
+    fov = math.radians(fov_y_deg)
+    dist = torch.zeros(())
+    for t in range(T):
+        pts = v[t, idx]
+        lo, hi = v[t].amin(0), v[t].amax(0)
+        ground = torch.tensor([[lo[0], 0.0, lo[2]], [lo[0], 0.0, hi[2]], [hi[0], 0.0, lo[2]],
+                               [hi[0], 0.0, hi[2]]], dtype=torch.float64)
+        need = fit_distance(torch.cat([pts, ground]), target[t], d, fov, aspect, fill)
+        dist = torch.maximum(dist, need)
+    eye = target + d * dist                                                    # (T, 3)
+    M = look_at(eye, target)                                                   # (T, 4, 4)
+    dev, dt = vertices.device, vertices.dtype if vertices.dtype.is_floating_point else torch.float32
+    return Cameras(M[:, None].to(dev, dt), eye[:, None].to(dev, dt), fov, aspect)
 
 
 def orbit_cameras(vertices: torch.Tensor, azimuth_deg: torch.Tensor, elevation_deg: torch.Tensor,

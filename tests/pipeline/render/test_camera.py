@@ -39,7 +39,8 @@ def walking_vertices():
 def test_auto_framing_keeps_every_vertex_of_every_frame_in_view(view):
     v = walking_vertices()
     cams = frame_cameras(v, view)
-    assert cams.world_to_view.shape[0] == (len(v) if view == "orbit" else 1)
+    # the walk travels 1.5 character heights, so "auto" follows it with one view per frame
+    assert cams.world_to_view.shape[0] == (len(v) if view in ("orbit", "auto") else 1)
     s = project(v, cams.for_frames(len(v)), cams, 100, 100)
     assert float(s[..., 2].min()) > 0
     assert float(s[..., :2].min()) >= 0 and float(s[..., :2].max()) <= 100
@@ -59,6 +60,18 @@ def test_auto_view_looks_at_the_face_of_a_profile_drawing():
     assert auto_angles(slab[None]) == (35.0, 16.0)
     assert auto_angles(slab[None][..., [2, 1, 0]]) == (65.0, 14.0)
     assert auto_angles(slab[None][..., [2, 1, 0]], facing=torch.tensor([-1.0, 0, 0])) == (-65.0, 14.0)
+
+
+def test_auto_view_follows_a_travelling_character():
+    v = walking_vertices()
+    cams = frame_cameras(v, "auto")
+    target_z = (cams.eye[:, 0] - 0).detach()
+    # the camera moves with the walker (1.5 m along +Z) but stays at one distance from it
+    assert float(target_z[-1, 2] - target_z[0, 2]) > 1.0
+    s = project(v, cams.for_frames(len(v)), cams, 100, 100)
+    assert float(s[..., :2].min()) >= 0 and float(s[..., :2].max()) <= 100
+    still = frame_cameras(v[:1].expand(len(v), -1, -1), "auto")
+    assert still.world_to_view.shape[0] == 1                         # standing still: one view
 
 
 def test_orbit_loops_and_k_views_batch():
