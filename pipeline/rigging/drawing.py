@@ -24,6 +24,7 @@ from pipeline.rigging.skeleton2d import silhouette_joint_tree
 from pipeline.shape.image_io import resize_long_side
 from pipeline.shape.inflate import inflate
 from pipeline.shape.silhouette import check_mask_area, silhouette_from_rgba
+from pipeline.shape.texture import rim_clean_texture
 from pipeline.types import Mesh, Rig, Skeleton
 
 
@@ -126,7 +127,8 @@ def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | N
     frame = PixelFrame(scale, 0.5 * (cols[0] + cols[-1]), float(v_bottom))
     xy = frame.to_world(inflated.vertices[:, :2])
     vertices = np.column_stack([xy, inflated.vertices[:, 2] * scale])
-    mesh = Mesh(vertices, inflated.faces, uv=inflated.uv, texture=work[..., :3])
+    # The rim samples the outline stroke; its texture holds the interior colour there instead.
+    mesh = Mesh(vertices, inflated.faces, uv=inflated.uv, texture=rim_clean_texture(work[..., :3], mask_w))
     joints_xy = frame.to_world(tree.positions)
     positions = np.column_stack([joints_xy, np.zeros(len(joints_xy))])
     skeleton, morph, conf = labelled_skeleton(positions, tree.parents, tree.radius * scale,
