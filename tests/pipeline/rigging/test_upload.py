@@ -60,7 +60,11 @@ def test_mesh_carries_the_drawing_as_texture(six_armed_png):
     mesh = res.rig.mesh
     assert mesh.texture.shape[:2] == res.image.shape[:2]  # 1024 px: no resizing needed here
     assert mesh.uv.min() >= 0 and mesh.uv.max() <= 1
-    np.testing.assert_array_equal(mesh.texture, res.image)
+    # The drawing itself, except the outline band along the silhouette (3 % of the long side)
+    # and the exterior, which hold the interior colour so the rim shows no dark seam.
+    depth = cv2.distanceTransform(res.mask.astype(np.uint8), cv2.DIST_L2, 5)
+    deep = depth > 0.03 * max(res.mask.shape) + 2
+    np.testing.assert_array_equal(mesh.texture[deep], res.image[deep])
     # The uv of a vertex is the drawing pixel it came from: world (x, y) is an exact similarity of
     # (u, v) with one scale and y pointing up (v down), on the front and the back alike.
     A = np.column_stack([mesh.uv[:, 0], np.ones(len(mesh.uv))])
