@@ -221,3 +221,44 @@ def test_waveforms():
     assert np.abs(np.diff(v)).max() < 0.5          # C¹: no velocity jumps at the junctions
     b = swing_bump(u, 0.6)
     assert np.all(b[stance] == 0) and b.max() == pytest.approx(1.0, abs=1e-3)
+
+
+def test_wing_flap_stays_straight_and_clear_of_the_body(rigs):
+    """The wing chord (shoulder → tip) swings about ±40–50° around a little above horizontal; the
+    tip never crosses the body's mid-plane nor drops below the tucked feet."""
+    rig = rigs["flying"]
+    init = _init(rig, "fly")
+    m = init.motion_params()
+    _, G = pose_numpy(rig, m.rot, m.root, m.offsets)
+    joints = G[:, :, :3, 3]
+    feet = joints[:, analyse_body(rig).contact_joints, 1].min(1)
+    for wing in analyse_body(rig).limbs_of("wing"):
+        chord = joints[:, wing.end] - joints[:, wing.joints[0]]
+        angle = np.degrees(np.arctan2(chord[:, 1], np.abs(chord[:, 0])))
+        assert 40.0 <= np.ptp(angle) / 2 <= 60.0
+        assert -45.0 <= angle.min() and angle.max() <= 70.0
+        side = np.sign(joints[:, wing.end, 0] - joints[:, 0, 0])
+        assert np.all(side == wing.sign)
+        assert np.all(joints[:, wing.end, 1] > feet)
+        tip_rot = m.rot[:, wing.joints[1:], 2] * wing.sign        # distal joints bend gently
+        assert np.abs(tip_rot).max() < 0.35
+
+
+def test_swim_is_a_travelling_body_wave(rigs):
+    """Tail tip swings 0.15–0.25 body length (peak to peak), the head little, and the wave lags
+    from the root to the tail tip."""
+    rig = rigs["aquatic"]
+    init = _init(rig, "swim")
+    m = init.motion_params()
+    _, G = pose_numpy(rig, m.rot, m.root, m.offsets)
+    joints = G[:, :, :3, 3]
+    body = analyse_body(rig)
+    tail = body.limbs_of("tail")[0]
+    length = np.ptp(rig.mesh.vertices[:, 2])
+    tip = joints[:, tail.end, 0] - joints[:, 0, 0]
+    head = joints[:, body.head[0], 0] - joints[:, 0, 0]
+    assert 0.15 <= np.ptp(tip) / length <= 0.25
+    assert np.ptp(head) < 0.3 * np.ptp(tip)
+    first, last = m.rot[:-1, tail.joints[0], 1], m.rot[:-1, tail.joints[-1], 1]
+    lag = np.argmax([np.dot(first, np.roll(last, -k)) for k in range(len(first))])
+    assert 0 < lag < len(first) / init.action.speed / 2          # the tail follows, not leads
