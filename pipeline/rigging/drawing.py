@@ -20,6 +20,7 @@ from pipeline.config import AnimateOptions
 from pipeline.progress import Progress, null_progress
 from pipeline.rigging.assemble import joint_names, labelled_skeleton, skin_rig
 from pipeline.rigging.facing import face_forward, profile_heading, profile_sides
+from pipeline.rigging.grounding import root_at_ground_contact
 from pipeline.rigging.skeleton2d import silhouette_joint_tree
 from pipeline.shape.image_io import resize_long_side
 from pipeline.shape.inflate import inflate
@@ -133,6 +134,13 @@ def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | N
     positions = np.column_stack([joints_xy, np.zeros(len(joints_xy))])
     skeleton, morph, conf = labelled_skeleton(positions, tree.parents, tree.radius * scale,
                                               options.morphology, silhouette=mask_w)
+    joint_pixels = tree.positions
+    grounded = root_at_ground_contact(positions, tree.parents) if morph == "non-living" else None
+    if grounded is not None:  # a tree or a lamp bends about its base
+        keep, parents = grounded
+        positions, joint_pixels = positions[keep], joint_pixels[keep]
+        skeleton, _, _ = labelled_skeleton(positions, parents, tree.radius[keep] * scale, morph,
+                                           silhouette=mask_w)
     heading = profile_heading(skeleton, morph)
     if heading:
         sides = profile_sides(skeleton, heading)
@@ -144,4 +152,4 @@ def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | N
     rig = face_forward(skin_rig(mesh, skeleton, morph, conf, mask_inside_fn(mask_w, frame)), heading)
     lap("skinning")
     progress(1.0, "rigged")
-    return DrawingRig(rig, work[..., :3].copy(), mask_w, tree.positions, s_in, timings)
+    return DrawingRig(rig, work[..., :3].copy(), mask_w, joint_pixels, s_in, timings)
