@@ -155,6 +155,7 @@ class Gait:
     lean: float          # forward lean per spine joint
     pelvis_yaw: float
     pattern: str         # alternate | lateral | trot
+    leg_lift: float = 0.3   # swing-phase raise about the lift axis (sideways legs)
 
 
 GAITS = {
@@ -166,14 +167,34 @@ GAITS = {
 
 def leg_phase(leg: Limb, body: Body, pattern: str) -> float:
     """Cycle offset of a leg. Bipeds alternate; quadrupeds walk in the lateral sequence
-    (LH 0, LF ¼, RH ½, RF ¾) and run at a trot (diagonal pairs together)."""
+    (LH 0, LF ¼, RH ½, RF ¾) and run at a trot (diagonal pairs together); with more than two
+    legs a side, every other leg of a side and the in-between legs of the other side step
+    together (an insect's tripod, a spider's tetrapod)."""
     quad = any(l.front for l in body.legs)
     right = 0.5 if leg.sign < 0 else 0.0
+    if max(sum(l.side == side for l in body.legs) for side in ("left", "right")) > 2:
+        return (right + 0.5 * (leg.order % 2)) % 1.0   # many legs: alternating tetrapods
     if not quad:
         return (right + 0.5 * (leg.order % 2)) % 1.0
     if pattern == "trot":
         return (right + (0.5 if leg.front else 0.0)) % 1.0
     return (right + (0.25 if leg.front else 0.0)) % 1.0
+
+
+MIN_STRIDE = 0.05      # hip swing at least this fraction of the body height at the foot (short legs)
+MAX_HIP_SWING = 0.6
+
+
+def leg_axes(body: Body, leg: Limb) -> tuple[np.ndarray, np.ndarray]:
+    """(swing, lift) rotation axes of a leg's top joint: a rotation about ``swing`` moves the foot
+    forwards (−X for a leg hanging straight down), one about ``lift`` raises it (zero for a
+    hanging leg, about ±Z for a spider's sideways leg, where an X rotation would only twist it)."""
+    d = body.rest[leg.end] - body.rest[leg.joints[0]]
+    d = d / max(np.linalg.norm(d), 1e-9)
+    swing = np.cross(d, [0.0, 0.0, 1.0])
+    swing = swing / np.linalg.norm(swing) if np.linalg.norm(swing) > 1e-6 else np.array([-1.0, 0, 0])
+    lift = np.cross(d, [0.0, 1.0, 0.0])
+    return swing, lift
 
 
 def gait(body: Body, spec: ActionSpec, frames: int, fps: int, name: str) -> Design:
@@ -186,7 +207,11 @@ def gait(body: Body, spec: ActionSpec, frames: int, fps: int, name: str) -> Desi
     for leg in body.legs:
         u = b.phase(leg_phase(leg, body, g.pattern))
         top, rest = leg.joints[0], leg.joints[1:]
-        b.add(top, X, -g.hip * a * gait_wave(u, g.duty) + g.hip_bias)
+        swing, lift = leg_axes(body, leg)
+        hip = max(g.hip, min(MIN_STRIDE * body.height / leg.length, MAX_HIP_SWING)) * a
+        b.rot[:, top] += np.outer(hip * gait_wave(u, g.duty), swing)
+        b.rot[:, top] += np.outer(g.leg_lift * a * swing_bump(u, g.duty), lift)
+        b.add(top, X, g.hip_bias)
         if rest:
             b.add(rest[0], X, g.knee_stance + g.knee_swing * a * swing_bump(u, g.duty))
         b.unplant(leg.end, ~(np.mod(u, 1.0) < g.duty))
@@ -254,8 +279,8 @@ def crouch(body: Body, depth: float) -> np.ndarray:
     for arm in body.arms:
         p[arm.joints[0], X] += 0.5 * depth
     for k, j in enumerate(body.spine):
-        if not body.legs:      # a legless chain (a lamp) folds in a zig-zag
-            p[j, X] += (0.35 if k % 2 == 0 else -0.35) * depth
+        if not body.legs:      # a legless chain (a lamp) folds in a zig-zag: its squash
+            p[j, X] += (0.6 if k % 2 == 0 else -0.6) * depth
         elif upright(body):
             p[j, X] += 0.3 * depth
     for j in body.head:
@@ -304,6 +329,9 @@ def _airborne(b: _Builder, s: np.ndarray, start: float, end: float, height: floa
     return inside
 
 
+HOP_HEIGHT = 0.22   # apex of a hop above the ground, fraction of the body height at intensity 1
+
+
 def hop(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
     """Repeated two-footed (or all-footed, or base) hops: crouch, push off, fly, land, absorb."""
     b = _Builder(body, spec, frames, fps)
@@ -314,7 +342,7 @@ def hop(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
              extend(body, 0.2 * a), crouch(body, 0.45 * a), pose(body)]
     u = b.phase()
     b.rot += keyed(keys, poses, u, periodic=True)
-    flying = _airborne(b, u, 0.38, 0.78, 0.12 * body.height * min(a, 1.6))
+    flying = _airborne(b, u, 0.38, 0.78, HOP_HEIGHT * body.height * min(a, 1.6))
     for j in body.contact_joints:
         b.unplant(j, flying)
     b.travel(0.35 * body.height * 2.5)   # about a third of the body height per hop

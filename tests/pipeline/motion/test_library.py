@@ -262,3 +262,65 @@ def test_swim_is_a_travelling_body_wave(rigs):
     first, last = m.rot[:-1, tail.joints[0], 1], m.rot[:-1, tail.joints[-1], 1]
     lag = np.argmax([np.dot(first, np.roll(last, -k)) for k in range(len(first))])
     assert 0 < lag < len(first) / init.action.speed / 2          # the tail follows, not leads
+
+
+def test_hop_lifts_the_whole_object(rigs):
+    """A lamp's hop clears the ground by 0.15–0.3 of its height, after a crouch of its chain."""
+    rig = rigs["non-living"]
+    init = _init(rig, "hop")
+    m = init.motion_params()
+    verts, _ = pose_numpy(rig, m.rot, m.root, m.offsets)
+    clearance = verts[..., 1].min(1) / rig.mesh.height
+    assert 0.15 <= clearance.max() <= 0.3
+    spine = analyse_body(rig).spine
+    assert np.abs(m.rot[:, spine, 0]).max() > 0.2          # the chain bends: squash before take-off
+
+
+def _sideways_legs_body(per_side=4):
+    """A spider-like body: legs reaching out sideways (±X) and down, four a side."""
+    from pipeline.motion.body import Body, Limb
+
+    rest, labels, parents, legs = [[0.0, 0.5, 0.0]], ["root"], [-1], []
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        for k in range(per_side):
+            z = 0.3 - 0.2 * k
+            top, end = len(rest), len(rest) + 1
+            rest += [[sign * 0.1, 0.5, z], [sign * 0.6, 0.0, z]]
+            labels += ["leg_upper", "foot"]
+            parents += [0, top]
+            legs.append(Limb("leg", side, [top, end], sign, length=0.7, order=k))
+    body = Body(labels, ["center"] + [l.side for l in legs for _ in (0, 1)], np.array(parents),
+                np.array(rest), 1.0, "quadruped", limbs=legs)
+    body.contact_joints = [l.end for l in legs]
+    return body
+
+
+def test_many_legs_step_in_alternating_groups():
+    from pipeline.motion.library import leg_phase
+
+    body = _sideways_legs_body()
+    phase = {(l.side, l.order): leg_phase(l, body, "lateral") for l in body.legs}
+    assert [phase["left", k] for k in range(4)] == [0.0, 0.5, 0.0, 0.5]
+    assert [phase["right", k] for k in range(4)] == [0.5, 0.0, 0.5, 0.0]
+
+
+def test_sideways_legs_swing_forwards_and_lift():
+    """An X rotation only twists a leg that reaches out along X; the gait swings it about an axis
+    that moves the foot forwards and lifts it during the swing."""
+    from pipeline.motion.library import generate, leg_axes
+    from pipeline.motion.types import ActionSpec
+
+    body = _sideways_legs_body()
+    left = body.legs[0]
+    swing, lift = leg_axes(body, left)
+    d = body.rest[left.end] - body.rest[left.joints[0]]
+    assert np.cross(swing, d)[2] / np.linalg.norm(d) > 0.99   # the foot moves straight forwards
+    assert np.cross(lift, d)[1] / np.linalg.norm(d) > 0.3     # and up about the lift axis
+    biped = analyse_body(make_rig("biped"))
+    hang_swing, hang_lift = leg_axes(biped, biped.legs[0])
+    assert hang_swing == pytest.approx([-1.0, 0.0, 0.0], abs=0.05)   # a hanging leg: −X, as before
+    assert np.linalg.norm(hang_lift) < 0.05
+    design = generate(body, ActionSpec("crawl"), 48, 24)
+    for leg in body.legs:
+        r = design.rot[:, leg.joints[0]]
+        assert np.ptp(r @ swing if leg is left else r @ leg_axes(body, leg)[0]) > 0.4
