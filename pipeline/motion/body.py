@@ -138,8 +138,10 @@ def analyse_body(rig: Rig, morphology: str | None = None) -> Body:
         tops_z = np.array([rest[l.joints[0], 2] for l in legs])
         mid = 0.5 * (tops_z.max() + tops_z.min())
         spread = tops_z.max() - tops_z.min()
+        # one leg a side (a profile bird drawn with its legs staggered) has no front and hind
+        paired = max(sum(l.side == side for l in legs) for side in ("left", "right", "center")) >= 2
         for l, z in zip(legs, tops_z):
-            l.front = bool(spread > 0.1 * body.height and z > mid)
+            l.front = bool(paired and spread > 0.1 * body.height and z > mid)
     for kind in ("leg", "arm", "wing", "fin"):
         for side in ("left", "right", "center"):
             group = [l for l in body.limbs_of(kind) if l.side == side]

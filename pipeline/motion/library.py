@@ -181,6 +181,7 @@ def leg_phase(leg: Limb, body: Body, pattern: str) -> float:
     return (right + (0.25 if leg.front else 0.0)) % 1.0
 
 
+WADDLE_ROLL = 0.12     # side-to-side roll (rad) of a walking bird's body
 MIN_STRIDE = 0.05      # hip swing at least this fraction of the body height at the foot (short legs)
 MAX_HIP_SWING = 0.6
 
@@ -230,6 +231,11 @@ def gait(body: Body, spec: ActionSpec, frames: int, fps: int, name: str) -> Desi
     if body.spine and body.arms:
         b.add(0, Y, -yaw)                                  # pelvis turns with the forward leg
         b.add(body.spine, Y, 2 * yaw / len(body.spine))   # shoulders counter-rotate
+    if upright(body) and not body.arms and len(body.legs) == 2:
+        # a bird waddles: the body rolls over the planted foot, the neck rights the head
+        roll = WADDLE_ROLL * a * np.cos(2 * np.pi * (left_u - g.duty / 2))
+        b.add(0, Z, -roll)
+        b.add(body.neck[:1] or body.head[:1], Z, roll)
     lean = g.lean if upright(body) else 0.0
     b.add(body.spine, X, lean)
     for j in body.neck + body.head:                        # a small head bob, twice per cycle

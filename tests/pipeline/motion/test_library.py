@@ -324,3 +324,20 @@ def test_sideways_legs_swing_forwards_and_lift():
     for leg in body.legs:
         r = design.rot[:, leg.joints[0]]
         assert np.ptp(r @ swing if leg is left else r @ leg_axes(body, leg)[0]) > 0.4
+
+
+def test_walking_bird_waddles_without_skating(rigs):
+    rig = rigs["flying"]
+    init = _init(rig, "walk")
+    rot = init.motion_params().rot
+    assert np.ptp(rot[:, 0, 2]) > 0.15                     # the body rolls side to side
+    r = evaluate_init(rig, init)
+    assert r["skate"] < 0.02 and r["rom"] <= 1.0 and r["seam"] <= 1e-3 and r["ground0"] <= 0.01
+
+
+def test_one_leg_a_side_is_never_front_and_hind():
+    """A profile bird drawn with staggered legs keeps a biped's alternating gait."""
+    rig = make_rig("flying")
+    legs = [l.joints for l in analyse_body(rig).legs]
+    rig.skeleton.rest_positions[legs[0], 2] += 0.2             # stagger the legs along Z
+    assert not any(l.front for l in analyse_body(rig).legs)
