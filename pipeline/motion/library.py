@@ -182,7 +182,7 @@ def leg_phase(leg: Limb, body: Body, pattern: str) -> float:
 
 
 WADDLE_ROLL = 0.12     # side-to-side roll (rad) of a walking bird's body
-MIN_STRIDE = 0.05      # hip swing at least this fraction of the body height at the foot (short legs)
+MIN_STRIDE = 0.08      # hip swing at least this fraction of the body height at the foot (short legs)
 MAX_HIP_SWING = 0.6
 
 
@@ -275,6 +275,18 @@ def upright(body: Body) -> bool:
     return bool(body.legs) and not any(l.front for l in body.legs)
 
 
+def chain_bend_axis(body: Body) -> np.ndarray:
+    """Unit axis a legless chain folds about: the normal of the plane its rest joints lie in (a
+    lamp drawn flat folds in the drawing's plane, where the fold shows), X when they span no
+    clear plane (a straight pole, a solid object)."""
+    pts = body.rest - body.rest.mean(0)
+    vals, vecs = np.linalg.eigh(pts.T @ pts)              # ascending
+    if vals[1] < 4.0 * vals[0] + 1e-12:
+        return np.array([1.0, 0.0, 0.0])
+    n = vecs[:, 0]
+    return n if n[np.argmax(np.abs(n))] > 0 else -n
+
+
 def crouch(body: Body, depth: float) -> np.ndarray:
     """Legs folded (feet stay under the hips), torso forward, arms back, chains compressed."""
     p = pose(body)
@@ -284,9 +296,10 @@ def crouch(body: Body, depth: float) -> np.ndarray:
             p[leg.joints[1], X] += 1.1 * depth
     for arm in body.arms:
         p[arm.joints[0], X] += 0.5 * depth
+    bend = chain_bend_axis(body)
     for k, j in enumerate(body.spine):
         if not body.legs:      # a legless chain (a lamp) folds in a zig-zag: its squash
-            p[j, X] += (0.6 if k % 2 == 0 else -0.6) * depth
+            p[j] += (0.6 if k % 2 == 0 else -0.6) * depth * bend
         elif upright(body):
             p[j, X] += 0.3 * depth
     for j in body.head:
@@ -306,9 +319,10 @@ def extend(body: Body, amount: float) -> np.ndarray:
         p[leg.joints[0], X] += 0.1 * amount
     for arm in body.arms:
         p[arm.joints[0], X] -= 1.2 * amount
+    bend = chain_bend_axis(body)
     for k, j in enumerate(body.spine):
         if not body.legs:
-            p[j, X] += (-0.15 if k % 2 == 0 else 0.15) * amount
+            p[j] += (-0.15 if k % 2 == 0 else 0.15) * amount * bend
         elif upright(body):
             p[j, X] -= 0.08 * amount
     for wing in body.limbs_of("wing"):

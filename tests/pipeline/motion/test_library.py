@@ -341,3 +341,14 @@ def test_one_leg_a_side_is_never_front_and_hind():
     legs = [l.joints for l in analyse_body(rig).legs]
     rig.skeleton.rest_positions[legs[0], 2] += 0.2             # stagger the legs along Z
     assert not any(l.front for l in analyse_body(rig).legs)
+
+
+def test_flat_chain_folds_in_its_own_plane():
+    """A lamp drawn flat (joints in the X–Y plane) squashes about Z, where the fold shows; a
+    straight pole falls back to X."""
+    from pipeline.motion.library import chain_bend_axis
+
+    body = analyse_body(make_rig("non-living"))
+    assert chain_bend_axis(body) == pytest.approx([1.0, 0.0, 0.0])
+    body.rest = np.array([[-0.15, 0.06, 0], [-0.16, 0.35, 0], [-0.2, 0.62, 0], [0.02, 0.81, 0], [0.21, 0.73, 0.01]])
+    assert chain_bend_axis(body) == pytest.approx([0.0, 0.0, 1.0], abs=0.02)
