@@ -350,5 +350,5 @@ def test_flat_chain_folds_in_its_own_plane():
 
     body = analyse_body(make_rig("non-living"))
     assert chain_bend_axis(body) == pytest.approx([1.0, 0.0, 0.0])
-    body.rest = np.array([[-0.15, 0.06, 0], [-0.16, 0.35, 0], [-0.2, 0.62, 0], [0.02, 0.81, 0], [0.21, 0.73, 0.01]])
+    body.rest = np.array([[-0.15, 0.06, 0], [-0.16, 0.35, 0], [-0.2, 0.62, 0], [0.02, 0.81, 0], [0.21, 0.73, 0.0]])
     assert chain_bend_axis(body) == pytest.approx([0.0, 0.0, 1.0], abs=0.02)
