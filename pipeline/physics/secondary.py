@@ -289,7 +289,18 @@ def secondary_residuals(rt: RigTensors, regions: DynamicRegions, rot: torch.Tens
     stiffness[:D] = torch.from_numpy(regions.stiffness).to(dev, dtype)
     q = simulate(targets, pinned, edges, rest_len, stiffness, p, warmup=warmup)
     blend = torch.from_numpy(regions.blend).to(dev, dtype)
-    return blend[None, :, None] * (q[:, :D] - targets[:, :D])
+    res = blend[None, :, None] * (q[:, :D] - targets[:, :D])
+    return _above_ground(res, targets[:, :D])
+
+
+def _above_ground(res: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """The ground (y = 0) stops soft parts: a residual may lift a vertex but never push it below
+    the floor, nor further below than its skinned target already is.
+
+    res, targets: (T, D, 3). Returns (T, D, 3) with r_y ≥ −max(target_y, 0).
+    """
+    floor = -torch.relu(targets[..., 1])
+    return torch.cat([res[..., :1], torch.maximum(res[..., 1:2], floor[..., None]), res[..., 2:]], -1)
 
 
 def simulate_secondary(rig: Rig, motion: MotionParams, options: AnimateOptions,

@@ -169,3 +169,14 @@ def test_gradcheck_tiny_chain():
     p = params(k_pos=20.0, k_struct=30.0, damping=1.0, gravity=9.81, dt=1 / 48, substeps=2)
     assert torch.autograd.gradcheck(lambda x: simulate(x, pinned, edges, rest, torch.ones(3, dtype=torch.float64), p),
                                     (targets,))
+
+
+def test_soft_parts_never_sink_below_the_floor():
+    from pipeline.physics.secondary import _above_ground
+
+    targets = torch.tensor([[[0.0, 0.05, 0.0], [0.0, -0.02, 0.0], [0.0, 0.5, 0.0]]])
+    res = torch.tensor([[[0.01, -0.2, 0.03], [0.0, -0.1, 0.0], [0.0, -0.1, 0.0]]])
+    out = _above_ground(res, targets)
+    # first vertex stops at the floor; second (already below) is not pushed further;
+    # third has room to sag; x and z are untouched
+    assert torch.allclose(out, torch.tensor([[[0.01, -0.05, 0.03], [0.0, 0.0, 0.0], [0.0, -0.1, 0.0]]]))
