@@ -5,6 +5,11 @@ cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 if [ -f scripts/services.sh ]; then bash scripts/services.sh; fi
 if [ -f scripts/install_browser.sh ]; then bash scripts/install_browser.sh; fi
+# The deployment test checks docker-compose.yml with Debian's docker-compose (no engine needed).
+if ! command -v docker-compose >/dev/null 2>&1 && ! docker compose version >/dev/null 2>&1; then
+  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq docker-compose >/dev/null) \
+    || echo "test: docker-compose could not be installed; the compose check will be skipped" >&2
+fi
 export HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1 OMP_WAIT_POLICY=PASSIVE
 set +e
 .venv/bin/python -m pytest -q -p no:cacheprovider "$@"
