@@ -108,6 +108,10 @@ def _fmt(v) -> str:
         return f"{v:.4g}"
     if isinstance(v, dict):
         return ", ".join(f"{k}={_fmt(x)}" for k, x in v.items())
+    if isinstance(v, (list, tuple)):
+        return "; ".join(_fmt(x) for x in v) or "—"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
     return str(v)
 
 
