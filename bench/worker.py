@@ -29,7 +29,7 @@ SMALL = {"frames": 12, "optimize": {"iterations": 5}, "render": {"size": 96, "su
 
 def _input(tmp: Path) -> tuple[Path, str]:
     for candidate in [REPO / "examples" / "drawings" / "dog.png",
-                      Path("/work/shared/data/drawings/char1/texture.png")]:
+                      REPO.parent / "shared" / "data" / "drawings" / "char1" / "texture.png"]:
         if candidate.exists():
             return candidate, "sketch"
     from pipeline.io.gltf_export import export_glb

@@ -30,7 +30,7 @@ pytestmark = [pytest.mark.services, pytest.mark.slow]
 
 SMALL = {"frames": 12, "optimize": {"iterations": 5}, "render": {"size": 96, "supersample": 1},
          "rig": {"working_size": 256, "face_budget": 1500}}
-SHARED_DRAWING = Path("/work/shared/data/drawings/char1/texture.png")
+SHARED_DRAWING = Path(__file__).resolve().parents[3] / "shared" / "data" / "drawings" / "char1" / "texture.png"
 
 
 def _options(**changes) -> AnimateOptions:
