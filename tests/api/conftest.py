@@ -151,17 +151,22 @@ class Key:
         return {"Authorization": f"Bearer {self.token}"}
 
 
-@pytest.fixture
-def make_key(settings):
+def key_maker(settings, default_name: str):
+    """A function that creates an API key in the test database and returns it as a `Key`."""
     from worker import repository
     from worker.db import session_scope
 
-    def make(name: str = "test") -> Key:
+    def make(name: str = default_name) -> Key:
         with session_scope(settings.database_url) as session:
             row, token = repository.create_api_key(session, name=name)
             return Key(row.id, token)
 
     return make
+
+
+@pytest.fixture
+def make_key(settings):
+    return key_maker(settings, "test")
 
 
 @pytest.fixture

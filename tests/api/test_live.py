@@ -80,16 +80,9 @@ def live(settings, tmp_path_factory, make_key_module):
 
 @pytest.fixture(scope="module")
 def make_key_module(settings):
-    from tests.api.conftest import Key
-    from worker import repository
-    from worker.db import session_scope
+    from tests.api.conftest import key_maker
 
-    def make(name: str = "live") -> Key:
-        with session_scope(settings.database_url) as session:
-            row, token = repository.create_api_key(session, name=name)
-            return Key(row.id, token)
-
-    return make
+    return key_maker(settings, "live")
 
 
 def submit(client: httpx.Client, upload: bytes, field: str = "sketch", prompt="a dog running happily",
