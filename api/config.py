@@ -7,6 +7,7 @@ import functools
 from pydantic import Field
 
 from api.uploads import UploadLimits
+from worker.db import POOL_SIZE
 from worker.settings import Settings
 
 
@@ -26,8 +27,9 @@ class ApiSettings(Settings):
     events_poll_s: float = Field(0.1, gt=0, description="how often an SSE stream re-reads its job")
     events_heartbeat_s: float = Field(15.0, gt=0)
     ready_timeout_s: float = Field(2.0, gt=0)
-    db_sessions: int = Field(8, ge=1, description="concurrent request sessions per process; keep "
-                             "it below the connection pool (5 + 5 overflow)")
+    db_sessions: int = Field(8, ge=1, le=POOL_SIZE,
+                             description="concurrent database reads and sessions per process, "
+                                         "within the connection pool (worker.db.POOL_SIZE)")
     migrate_on_start: bool = Field(True, description="run `alembic upgrade head` when the app starts")
 
     def upload_limits(self) -> UploadLimits:

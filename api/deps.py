@@ -1,28 +1,33 @@
 """Dependencies shared by the routes, as ``Annotated`` aliases.
 
-`CurrentKey` authenticates the bearer token and counts the request against the key's rate limit;
-`OwnedJob` is the one ownership check: a job of another key is answered exactly like a job that
-does not exist (404), so ids do not leak.
+`CurrentKey` authenticates the bearer token and counts the request against the key's rate limit.
+`OwnedJob` is the one ownership check of every ``/v1/jobs/{id}`` route: the token, the key's
+revocation and the job's owner are checked by the same query that reads the job (the hot path of
+polling clients: two statements on one autocommit connection, one threadpool hop, one Redis
+call), and a job of another key is answered exactly like a job that does not exist (404), so ids
+do not leak.
 """
 
 from __future__ import annotations
 
 import asyncio
 import uuid
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from typing import Annotated
 
 from fastapi import Depends, Path, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session
 
 from api.config import ApiSettings
 from api.errors import ApiError, not_found
 from api.ratelimit import RateLimiter
 from worker import repository
-from worker.db import get_session_factory
-from worker.models import ApiKey, Job
+from worker.db import get_session_factory, read_only_engine
+from worker.models import ApiKey
+from worker.repository import JobRecord
 
 _bearer = HTTPBearer(auto_error=False, description="an API key from `sketch2motion keys create`")
 
@@ -70,38 +75,101 @@ def _unauthorized(code: str, message: str) -> ApiError:
     return ApiError(401, code, message, headers={"WWW-Authenticate": "Bearer"})
 
 
-def authenticate(session: SessionDep,
-                 credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> ApiKey:
+Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
+
+
+def _token_hash(credentials: HTTPAuthorizationCredentials | None) -> str:
     if credentials is None or credentials.scheme.lower() != "bearer" or not credentials.credentials:
         raise _unauthorized("unauthorized", "send `Authorization: Bearer <api key>`")
+    return repository.hash_token(credentials.credentials)
+
+
+def _invalid_key() -> ApiError:
+    return _unauthorized("invalid_api_key", "the API key is unknown or revoked")
+
+
+def _with_session(url: str, read: Callable, *args):
+    session = get_session_factory(url)()
     try:
-        key = repository.authenticate_api_key(session, token=credentials.credentials)
-    except OperationalError:
-        raise ApiError(503, "service_unavailable", "the database is unreachable; try again shortly",
-                       headers={"Retry-After": "5"}) from None
-    if key is None:
-        raise _unauthorized("invalid_api_key", "the API key is unknown or revoked")
-    session.expunge(key)
-    return key
+        return read(session, *args)
+    finally:
+        session.close()
 
 
-async def rate_limited_key(request: Request, key: Annotated[ApiKey, Depends(authenticate)]) -> ApiKey:
+async def run_in_session(request: Request, read: Callable, *args):
+    """``read(session, *args)`` on the threadpool with its own session: one thread hop for the
+    whole database part of a request. Sessions are rationed below the connection pool's size
+    (`_db_slots`), waiting on the event loop, so threads never queue for pooled connections."""
+    async with _db_slots(request):
+        return await run_in_threadpool(_with_session, request.app.state.settings.database_url,
+                                       read, *args)
+
+
+async def _count_request(request: Request, key_id) -> None:
     limiter: RateLimiter = request.app.state.rate_limiter
     bucket = "read" if request.method in ("GET", "HEAD") else "write"
-    await limiter.hit(str(key.id), bucket)
+    await limiter.hit(str(key_id), bucket)
+
+
+def _read_key(session: Session, key_hash: str) -> ApiKey | None:
+    key = repository.get_active_key(session, key_hash=key_hash)
+    if key is not None:
+        session.expunge(key)
     return key
 
 
-CurrentKey = Annotated[ApiKey, Depends(rate_limited_key)]
+async def authenticate(request: Request, credentials: Credentials) -> ApiKey:
+    """The caller's active key (401 otherwise), counted against its rate limit."""
+    key = await run_in_session(request, _read_key, _token_hash(credentials))
+    if key is None:
+        raise _invalid_key()
+    await _count_request(request, key.id)
+    return key
 
 
-def owned_job(job_id: Annotated[uuid.UUID, Path(description="the job's id", openapi_examples={
-        "job": {"value": "0b9a2c3e-5d1f-4f6a-9c1e-2a7f3d4b5c6d"}})], key: CurrentKey,
-              session: SessionDep) -> Job:
-    job = repository.get_job_details(session, job_id=job_id, owner_id=key.id)
+CurrentKey = Annotated[ApiKey, Depends(authenticate)]
+
+
+def _with_connection(url: str, read: Callable, *args):
+    try:
+        with read_only_engine(url).connect() as connection:
+            return read(connection, *args)
+    except DBAPIError as exc:  # a pooled connection the server closed (restart, idle timeout)
+        if not exc.connection_invalidated:
+            raise
+    with read_only_engine(url).connect() as connection:
+        return read(connection, *args)
+
+
+async def run_read(request: Request, read: Callable, *args):
+    """``read(connection, *args)`` on the threadpool with a pooled autocommit connection (no
+    BEGIN/ROLLBACK or ping round trips around single-snapshot reads; a read that finds its
+    connection dead runs once more on a fresh one), under the same ration. ``read`` must be a
+    pure read: it may run twice."""
+    async with _db_slots(request):
+        return await run_in_threadpool(_with_connection, request.app.state.settings.database_url,
+                                       read, *args)
+
+
+def _read_owned_job(connection, job_id: uuid.UUID, key_hash: str):
+    return repository.read_owned_job(connection, job_id=job_id, key_hash=key_hash)
+
+
+JobId = Annotated[uuid.UUID, Path(description="the job's id", openapi_examples={
+    "job": {"value": "0b9a2c3e-5d1f-4f6a-9c1e-2a7f3d4b5c6d"}})]
+
+
+async def owned_job(request: Request, job_id: JobId, credentials: Credentials) -> JobRecord:
+    """The caller's job (its artifacts, stage runs and queue position included); 401 for a bad
+    key, 404 for a job that does not exist or belongs to another key (after counting the
+    request against the key's rate limit, like every authenticated request)."""
+    owner_id, job = await run_read(request, _read_owned_job, job_id, _token_hash(credentials))
+    if owner_id is None:
+        raise _invalid_key()
+    await _count_request(request, owner_id)
     if job is None:
         raise not_found("job")
     return job
 
 
-OwnedJob = Annotated[Job, Depends(owned_job)]
+OwnedJob = Annotated[JobRecord, Depends(owned_job)]

@@ -7,6 +7,7 @@ from sqlalchemy.orm import Session
 from api.schemas import ArtifactOut, JobError, JobLinks, JobOut, StageTiming
 from worker import repository
 from worker.models import Job
+from worker.repository import JobRecord
 
 API_PREFIX = "/v1"
 
@@ -19,25 +20,24 @@ def artifact_url(job_id, name: str) -> str:
     return f"{job_url(job_id)}/artifacts/{name}"
 
 
-def job_out(session: Session, job: Job, *, with_history: bool = True) -> JobOut:
-    """The response body; loads ``job.artifacts`` and ``job.stage_runs`` unless already loaded."""
+def job_out(job: JobRecord) -> JobOut:
+    """The response body of a job."""
     artifacts = [ArtifactOut(name=a.name, size=a.size, media_type=a.media_type,
                              checksum=a.checksum, url=artifact_url(job.id, a.name))
                  for a in job.artifacts]
-    runs = sorted(job.stage_runs, key=lambda r: r.id) if with_history else []
-    timings = {run.stage: round(run.seconds, 3) for run in runs
+    timings = {run.stage: round(run.seconds, 3) for run in job.stage_runs
                if run.outcome in ("succeeded", "skipped") and run.seconds is not None}
     error = (JobError(code=job.error_code, message=job.error_message or job.error_code)
              if job.error_code else None)
     return JobOut(
         id=job.id, status=job.status, stage=job.stage, progress=min(max(job.progress, 0.0), 1.0),
-        message=job.message, queue_position=repository.queue_position(session, job=job),
+        message=job.message, queue_position=job.queue_position,
         prompt=job.prompt, input_kind=job.input_kind, options=job.options or {},
         attempts=job.attempts, created_at=job.created_at, started_at=job.started_at,
         finished_at=job.finished_at, timings=timings,
         stages=[StageTiming(stage=r.stage, attempt=r.attempt, outcome=r.outcome,
                             seconds=None if r.seconds is None else round(r.seconds, 3))
-                for r in runs],
+                for r in job.stage_runs],
         error=error, artifacts=artifacts,
         links=JobLinks(self=job_url(job.id), events=f"{job_url(job.id)}/events",
                        artifacts={a.name: a.url for a in artifacts}))

@@ -1,22 +1,25 @@
 """HTTP API benchmark: job reads under a fixed request rate, 2 MB uploads, SSE delivery latency.
 
 Starts its own PostgreSQL database (on the local server), Redis server and `sketch2motion serve`
-process, then measures from this (separate) process:
+process, then measures from other processes:
 
-1. ``GET /v1/jobs/{id}`` at a fixed arrival rate (default 200/s for 30 s), open loop: latency is
-   counted from each request's scheduled start, so a slow server cannot hide queueing delay.
+1. ``GET /v1/jobs/{id}`` at a fixed arrival rate (default 200/s for 30 s after a 5 s warm-up),
+   from `bench/loadgen.py`: Poisson arrivals, open loop, latency counted from each request's
+   scheduled start, so a slow server cannot hide queueing delay. Two jobs are read: a running
+   one with stage history (what polling clients mostly see) and a queued one (its queue position
+   is one more count). The per-key rate limiter stays on (with a limit the run cannot reach), so
+   its Redis call is part of every request. (wrk's per-connection ``delay()`` pacing is not used:
+   it keeps the connections in step, so "200/s" arrives as bursts of all connections at once.)
 2. ``POST /v1/jobs`` with a 2 MB PNG drawing (sequential), p50 / p99.
-   wrk (``apt-get install wrk``) is used when present: the Python client cannot send 200/s here.
 3. SSE: the time from committing a progress write to the job row until that event reaches an
    open ``/v1/jobs/{id}/events`` stream.
 
-    .venv/bin/python bench/api.py [--rate 200] [--seconds 30] [--uploads 40] [--sse 40]
+    .venv/bin/python bench/api.py [--rate 200] [--seconds 30] [--uploads 40] [--sse 40] [--workers 1]
 """
 
 from __future__ import annotations
 
 import argparse
-import asyncio
 import io
 import json
 import os
@@ -99,7 +102,8 @@ class Service:
         env = {**os.environ, "S2M_DATABASE_URL": self.database_url,
                "S2M_BROKER_URL": f"redis://127.0.0.1:{self.redis_port}/0",
                "S2M_ARTIFACT_ROOT": str(self.tmp / "artifacts"), "S2M_QUEUE_PREFIX": "bench.",
-               "S2M_RATE_LIMIT_READS_PER_MINUTE": "0", "S2M_RATE_LIMIT_WRITES_PER_MINUTE": "0",
+               "S2M_RATE_LIMIT_READS_PER_MINUTE": str(10**9),
+               "S2M_RATE_LIMIT_WRITES_PER_MINUTE": str(10**9),
                "S2M_MAX_ACTIVE_JOBS": "0", "S2M_EVENTS_POLL_S": "0.1"}
         os.environ.update({k: v for k, v in env.items() if k.startswith("S2M_")})
         self.server = subprocess.Popen(
@@ -140,71 +144,46 @@ def create_job(service: Service, png: bytes) -> str:
     return response.json()["id"]
 
 
-async def fixed_rate_reads(service: Service, job_id: str, rate: float, seconds: float) -> dict:
-    limits = httpx.Limits(max_connections=64, max_keepalive_connections=64)
-    latencies: list[float] = []
-    errors = 0
-    async with httpx.AsyncClient(base_url=service.base_url, headers=service.headers,
-                                 limits=limits, timeout=10) as client:
-        async def one(scheduled: float) -> None:
-            nonlocal errors
-            try:
-                response = await client.get(f"/v1/jobs/{job_id}")
-                if response.status_code != 200:
-                    errors += 1
-            except httpx.HTTPError:
-                errors += 1
-            latencies.append(time.perf_counter() - scheduled)
+def server_cpu_seconds(service: Service) -> float:
+    import psutil
 
-        start = time.perf_counter()
-        tasks = []
-        for i in range(int(rate * seconds)):
-            scheduled = start + i / rate
-            delay = scheduled - time.perf_counter()
-            if delay > 0:
-                await asyncio.sleep(delay)
-            tasks.append(asyncio.create_task(one(scheduled)))
-        await asyncio.gather(*tasks)
-        elapsed = time.perf_counter() - start
-    p50, p99, worst = percentiles(latencies)
-    return {"requests": len(latencies), "achieved_rps": len(latencies) / elapsed, "p50_ms": p50,
-            "p99_ms": p99, "max_ms": worst, "errors": errors}
+    root = psutil.Process(service.server.pid)
+    return sum(sum(p.cpu_times()[:2]) for p in [root, *root.children(recursive=True)])
 
 
-_WRK_SCRIPT = """
-wrk.method = "GET"
-wrk.headers["Authorization"] = "Bearer %(token)s"
-function delay() return %(delay_ms)d end
-done = function(summary, latency, requests)
-  local e = summary.errors
-  io.write(string.format("WRK %%d %%d %%d %%d %%d %%d\\n", summary.requests,
-    latency:percentile(50), latency:percentile(99), latency.max,
-    e.connect + e.read + e.write + e.timeout + e.status, summary.duration))
-end
-"""
+def reads(service: Service, job_id: str, rate: float, seconds: float, warmup: float = 5.0) -> dict:
+    """``GET /v1/jobs/{id}`` from `bench/loadgen.py` in its own process: Poisson arrivals at
+    ``rate``, open loop, latency from each request's scheduled start; plus the API's CPU time
+    per request."""
+    before = server_cpu_seconds(service)
+    out = subprocess.run(
+        [sys.executable, str(REPO / "bench" / "loadgen.py"), "--url",
+         f"{service.base_url}/v1/jobs/{job_id}", "--rate", str(rate), "--seconds", str(seconds),
+         "--warmup", str(warmup), "--header", f"Authorization: Bearer {service.token}"],
+        capture_output=True, text=True, check=True).stdout
+    result = json.loads(out.strip().splitlines()[-1])
+    result["server_cpu_ms"] = 1000 * (server_cpu_seconds(service) - before) / (rate * (seconds + warmup))
+    return result
 
 
-def wrk_reads(service: Service, job_id: str, rate: float, seconds: float,
-              connections: int = 40, calibrate: bool = True) -> dict:
-    """The same load from wrk (C, Debian package), paced per connection by a Lua delay().
+def running_job(service: Service, png: bytes) -> str:
+    """A job in the middle of its pipeline, as polling clients mostly see one: running, its
+    first stage done, the second in progress."""
+    from worker import repository
+    from worker.db import session_scope
+    from worker.models import StageOutcome
 
-    Each connection waits `delay` after each answer, so it sends 1 / (delay + latency) per
-    second; a 5 s calibration run measures the latency to subtract. The achieved rate is
-    reported.
-    """
-    latency_ms = 3.0
-    if calibrate:
-        latency_ms = wrk_reads(service, job_id, rate, 5, connections, calibrate=False)["p50_ms"]
-    delay_ms = max(int(1000 * connections / rate - latency_ms), 0)
-    script = service.tmp / "reads.lua"
-    script.write_text(_WRK_SCRIPT % {"token": service.token, "delay_ms": delay_ms})
-    out = subprocess.run(["wrk", "-t2", f"-c{connections}", f"-d{int(seconds)}s", "--latency",
-                          "-s", str(script), f"{service.base_url}/v1/jobs/{job_id}"],
-                         capture_output=True, text=True, check=True).stdout
-    line = next(l for l in out.splitlines() if l.startswith("WRK "))
-    requests, p50, p99, worst, errors, duration = map(int, line.split()[1:])
-    return {"requests": requests, "achieved_rps": requests / (duration / 1e6),
-            "p50_ms": p50 / 1000, "p99_ms": p99 / 1000, "max_ms": worst / 1000, "errors": errors}
+    job_id = create_job(service, png)
+    with session_scope(service.database_url) as session:
+        repository.acquire_lease(session, job_id=job_id, token="bench", seconds=3600)
+        done = repository.start_stage(session, job_id=job_id, stage="init", worker_host="bench",
+                                      task_id=None, progress=0.0, token="bench")
+        repository.finish_stage(session, run_id=done.id, outcome=StageOutcome.succeeded)
+        repository.start_stage(session, job_id=job_id, stage="optimize", worker_host="bench",
+                               task_id=None, progress=0.3, token="bench")
+        repository.write_progress(session, job_id=job_id, token="bench", progress=0.4,
+                                  message="optimize: iteration 40/100", lease_seconds=3600)
+    return job_id
 
 
 def uploads(service: Service, count: int) -> dict:
@@ -281,12 +260,8 @@ def main() -> None:
     try:
         from tests.api.conftest import drawing_png
 
-        job_id = create_job(service, drawing_png())
-        if shutil.which("wrk"):
-            reads, client = wrk_reads(service, job_id, args.rate, args.seconds), "wrk"
-        else:  # the Python client is CPU-bound near 100 requests/s here: numbers are a floor
-            reads = asyncio.run(fixed_rate_reads(service, job_id, args.rate, args.seconds))
-            client = "httpx (open loop)"
+        running = reads(service, running_job(service, drawing_png()), args.rate, args.seconds)
+        queued = reads(service, create_job(service, drawing_png()), args.rate, args.seconds)
         ups = uploads(service, args.uploads)
         sse = sse_latency(service, create_job(service, drawing_png()), args.sse)
     finally:
@@ -295,9 +270,11 @@ def main() -> None:
           "PostgreSQL + Redis on localhost\n")
     print("| measurement | n | p50 ms | p99 ms | max ms | other |")
     print("| --- | ---: | ---: | ---: | ---: | --- |")
-    print(f"| GET /v1/jobs/{{id}} at {args.rate:.0f}/s for {args.seconds:.0f} s | {reads['requests']} | "
-          f"{reads['p50_ms']:.1f} | {reads['p99_ms']:.1f} | {reads['max_ms']:.1f} | "
-          f"{client}: achieved {reads['achieved_rps']:.0f}/s, errors {reads['errors']} |")
+    for label, r in (("running", running), ("queued", queued)):
+        print(f"| GET /v1/jobs/{{id}} ({label} job) at {args.rate:.0f}/s for {args.seconds:.0f} s | "
+              f"{r['requests']} | {r['p50_ms']:.1f} | {r['p99_ms']:.1f} | {r['max_ms']:.1f} | "
+              f"achieved {r['achieved_rps']:.0f}/s, errors {r['errors']}, API CPU "
+              f"{r['server_cpu_ms']:.2f} ms/request |")
     print(f"| POST /v1/jobs, {ups['bytes'] / 1e6:.1f} MB PNG | {ups['uploads']} | {ups['p50_ms']:.1f} | "
           f"{ups['p99_ms']:.1f} | {ups['max_ms']:.1f} | sequential |")
     print(f"| SSE: progress commit → event at client | {sse['delivered']}/{sse['writes']} | "

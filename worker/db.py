@@ -17,9 +17,15 @@ from sqlalchemy.orm import Session, sessionmaker
 
 MIGRATIONS_DIR = Path(__file__).resolve().parent.parent / "migrations"
 _upgrade_lock = threading.Lock()
+# Connections kept open per process, and extra ones opened (then closed) under bursts. The API's
+# request sessions stay within POOL_SIZE (`db_sessions`), so a busy API never pays for new
+# PostgreSQL backends; the overflow serves the API's background reads (metrics, SSE).
+POOL_SIZE = 10
+POOL_OVERFLOW = 5
 _engines_lock = threading.Lock()
 _engines: dict[str, Engine] = {}
 _factories: dict[str, sessionmaker] = {}
+_readers: dict[str, Engine] = {}
 
 
 def _prepare_sqlite_file(url: str) -> None:
@@ -44,7 +50,7 @@ def _new_engine(url: str) -> Engine:
         engine = create_engine(url, connect_args={"timeout": 10, "check_same_thread": False})
         event.listen(engine, "connect", _sqlite_pragmas)
         return engine
-    return create_engine(url, pool_pre_ping=True, pool_size=5, max_overflow=5,
+    return create_engine(url, pool_pre_ping=True, pool_size=POOL_SIZE, max_overflow=POOL_OVERFLOW,
                          connect_args={"connect_timeout": 5})
 
 
@@ -54,6 +60,24 @@ def get_engine(url: str) -> Engine:
         if url not in _engines:
             _engines[url] = _new_engine(url)
         return _engines[url]
+
+
+def read_only_engine(url: str) -> Engine:
+    """An autocommit engine for reads that are one snapshot each: no BEGIN/ROLLBACK round trips
+    around them, and (PostgreSQL) no liveness ping before each checkout. Its own pool; callers
+    retry a read once when the connection turns out dead (`DBAPIError.connection_invalidated`,
+    after which the pool has dropped every connection older than the failure)."""
+    with _engines_lock:
+        reader = _readers.get(url)
+    if reader is not None:
+        return reader
+    if url.startswith("sqlite"):  # one engine per file: SQLite's locking is per connection
+        reader = get_engine(url).execution_options(isolation_level="AUTOCOMMIT")
+    else:
+        reader = create_engine(url, isolation_level="AUTOCOMMIT", pool_size=POOL_SIZE,
+                               max_overflow=POOL_OVERFLOW, connect_args={"connect_timeout": 5})
+    with _engines_lock:
+        return _readers.setdefault(url, reader)  # a racing loser was never connected
 
 
 def get_session_factory(url: str) -> sessionmaker[Session]:
@@ -110,9 +134,10 @@ def downgrade_database(url: str, revision: str) -> None:
 def dispose_engines() -> None:
     """Close pooled connections and forget the engines (after a fork, or between tests)."""
     with _engines_lock:
-        engines = list(_engines.values())
+        engines = list(_engines.values()) + list(_readers.values())
         _engines.clear()
         _factories.clear()
+        _readers.clear()
     for engine in engines:
         engine.dispose()
 
@@ -120,8 +145,9 @@ def dispose_engines() -> None:
 def forget_engines_after_fork() -> None:
     """In a forked child: drop inherited pools without closing the parent's connections."""
     with _engines_lock:
-        engines = list(_engines.values())
+        engines = list(_engines.values()) + list(_readers.values())
         _engines.clear()
         _factories.clear()
+        _readers.clear()
     for engine in engines:
         engine.dispose(close=False)

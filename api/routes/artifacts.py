@@ -8,10 +8,9 @@ from typing import Annotated
 from fastapi import APIRouter, Path, Request
 from fastapi.responses import Response, StreamingResponse
 
-from api.deps import OwnedJob, SessionDep
+from api.deps import OwnedJob
 from api.errors import ApiError, not_found
 from api.schemas import AUTH_ERRORS, error_responses
-from worker import repository
 from worker.artifacts import ARTIFACT_NAME, ArtifactNotFound
 
 router = APIRouter(prefix="/v1/jobs", tags=["artifacts"])
@@ -78,7 +77,7 @@ def _read_span(path, start: int, end: int):
                304: {"description": "not modified (If-None-Match matched the ETag)"},
                **error_responses(404, 416, 422, *AUTH_ERRORS)})
 def download_artifact(
-    job: OwnedJob, session: SessionDep, request: Request,
+    job: OwnedJob, request: Request,
     name: Annotated[str, Path(pattern=ARTIFACT_NAME.pattern, max_length=57,
                               description="e.g. animation.glb, preview.mp4, thumbnail.png, "
                                           "contact_sheet.png, report.json",
@@ -87,7 +86,7 @@ def download_artifact(
 ) -> Response:
     """`animation.glb` (model/gltf-binary), `preview.mp4` (video/mp4, byte ranges for seeking),
     PNG pictures and JSON reports. Finished jobs' files are immutable and cacheable by ETag."""
-    row = repository.get_artifact(session, job_id=job.id, name=name)
+    row = next((a for a in job.artifacts if a.name == name), None)
     if row is None:
         raise not_found("artifact")
     store = request.app.state.store

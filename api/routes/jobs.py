@@ -21,6 +21,7 @@ from api.submit import submit
 from api.uploads import check_contents, check_form, read_job_form
 from worker import jobs, repository
 from worker.db import session_scope
+from worker.repository import JobRecord
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
@@ -70,7 +71,8 @@ async def create_job(
 
 def _read_job_out(database_url: str, job_id) -> JobOut:
     with session_scope(database_url) as session:
-        return job_out(session, repository.get_job_details(session, job_id=job_id))
+        job = repository.get_job_details(session, job_id=job_id)
+        return job_out(JobRecord.from_job(job, repository.queue_position(session, job=job)))
 
 
 @router.get("", response_model=JobList, summary="List this key's jobs, newest first",
@@ -93,22 +95,23 @@ def list_jobs(
     except ValueError:
         raise ApiError(422, "invalid_cursor", "the cursor is not one this API returned",
                        field="cursor") from None
-    return JobList(data=[job_out(session, job, with_history=False) for job in page.jobs],
+    return JobList(data=[job_out(JobRecord.from_job(job, repository.queue_position(session, job=job),
+                                                    with_history=False)) for job in page.jobs],
                    next_cursor=page.next_cursor)
 
 
 @router.get("/{job_id}", response_model=JobOut, summary="Status, progress, timings, artifacts",
             responses=error_responses(404, 422, *AUTH_ERRORS))
-def get_job(job: OwnedJob, session: SessionDep) -> JobOut:
-    return job_out(session, job)
+async def get_job(job: OwnedJob) -> JobOut:
+    return job_out(job)
 
 
 @router.delete("/{job_id}", response_model=JobOut, summary="Cancel a job",
                responses=error_responses(404, 422, *AUTH_ERRORS))
-def cancel_job(job: OwnedJob, key: CurrentKey, settings: SettingsDep) -> JobOut:
+def cancel_job(job: OwnedJob, settings: SettingsDep) -> JobOut:
     """A queued job never starts; a running one stops at its next progress report. Canceling a
     finished job changes nothing and answers its current state."""
-    jobs.cancel(job_id=job.id, owner_id=key.id, settings=settings)
+    jobs.cancel(job_id=job.id, owner_id=job.owner_id, settings=settings)
     return _read_job_out(settings.database_url, job.id)
 
 

@@ -360,3 +360,21 @@ def test_unknown_routes_and_methods_answer_json_errors(client, key):
     assert (wrong.status_code, wrong.json()["code"]) == (405, "method_not_allowed")
     bad_id = client.get("/v1/jobs/not-a-uuid", headers=key.headers)
     assert (bad_id.status_code, bad_id.json()["code"], bad_id.json()["field"]) == (422, "invalid_request", "job_id")
+
+
+def test_job_reads_survive_the_database_closing_their_connections(client, key, settings):
+    """The read path skips the liveness ping; a connection the server killed is retried once."""
+    import psycopg
+    from sqlalchemy.engine import make_url
+
+    job = post_job(client, key).json()
+    assert client.get(f"/v1/jobs/{job['id']}", headers=key.headers).status_code == 200
+    url = make_url(settings.database_url)
+    with psycopg.connect(host=url.host, port=url.port, user=url.username, dbname="postgres",
+                         autocommit=True) as admin:
+        killed = admin.execute("SELECT count(pg_terminate_backend(pid)) FROM pg_stat_activity "
+                               "WHERE datname = %s AND pid <> pg_backend_pid()",
+                               (url.database,)).fetchone()[0]
+    assert killed >= 1
+    response = client.get(f"/v1/jobs/{job['id']}", headers=key.headers)
+    assert response.status_code == 200 and response.json()["id"] == job["id"]

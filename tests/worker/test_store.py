@@ -247,3 +247,52 @@ def test_stalled_running_jobs_are_those_between_stages_with_no_live_lease(migrat
         assert repo.finished_stages(s, job_id=between.id) == {"init"}
         assert repo.claim_stalled_running(s, job_id=between.id, updated_before=cutoff)
         assert not repo.claim_stalled_running(s, job_id=between.id, updated_before=cutoff)
+
+
+def test_read_owned_job_matches_the_orm_rows_and_checks_the_key(migrated_url):
+    """The API's Core read path gives what the ORM gives, with auth and ownership in one read."""
+    from worker.artifacts import ArtifactInfo
+    from worker.db import read_only_engine
+
+    t0 = utcnow() - dt.timedelta(minutes=5)
+    with session_scope(migrated_url) as s:
+        alice, alice_token = repo.create_api_key(s, name="alice")
+        bob, bob_token = repo.create_api_key(s, name="bob")
+        revoked, revoked_token = repo.create_api_key(s, name="gone")
+        older = _job(s, bob.id, created_at=t0)
+        queued = _job(s, alice.id, created_at=t0 + dt.timedelta(seconds=1))
+        running = _job(s, alice.id, created_at=t0 + dt.timedelta(seconds=2))
+        ids = {"older": older.id, "queued": queued.id, "running": running.id}
+        repo.acquire_lease(s, job_id=running.id, token="w", seconds=60)
+        first = repo.start_stage(s, job_id=running.id, stage="init", worker_host="h",
+                                 task_id=None, progress=0.0, token="w")
+        repo.finish_stage(s, run_id=first.id, outcome=StageOutcome.succeeded)
+        repo.start_stage(s, job_id=running.id, stage="optimize", worker_host="h", task_id=None,
+                         progress=0.3, token="w")
+        repo.record_artifacts(s, job_id=running.id, stage="init", infos=[
+            ArtifactInfo("rig.glb", 10, "model/gltf-binary", "a" * 64, 0.0),
+            ArtifactInfo("init.json", 3, "application/json", "b" * 64, 0.0)])
+        repo.revoke_api_key(s, key=str(revoked.id))
+    alice_hash = repo.hash_token(alice_token)
+    with read_only_engine(migrated_url).connect() as c:
+        owner, record = repo.read_owned_job(c, job_id=ids["running"], key_hash=alice_hash)
+        _, waiting = repo.read_owned_job(c, job_id=ids["queued"], key_hash=alice_hash)
+        foreign = repo.read_owned_job(c, job_id=ids["older"], key_hash=alice_hash)
+        missing = repo.read_owned_job(c, job_id=uuid.uuid4(), key_hash=alice_hash)
+        bad_key = repo.read_owned_job(c, job_id=ids["running"], key_hash=repo.hash_token("s2m_x"))
+        gone = repo.read_owned_job(c, job_id=ids["running"], key_hash=repo.hash_token(revoked_token))
+        _, bobs = repo.read_owned_job(c, job_id=ids["older"], key_hash=repo.hash_token(bob_token))
+    with session_scope(migrated_url) as s:
+        row = repo.get_job_details(s, job_id=ids["running"])
+        expected = repo.JobRecord.from_job(row, None)
+    assert owner == alice.id and record == expected
+    assert [a.name for a in record.artifacts] == ["init.json", "rig.glb"]
+    assert [(r.stage, r.outcome) for r in record.stage_runs] == [("init", "succeeded"),
+                                                                  ("optimize", "running")]
+    assert record.stage_runs[0].seconds >= 0 and record.stage_runs[1].seconds is None
+    assert record.created_at.tzinfo is not None and record.status == "running"
+    assert record.queue_position is None
+    assert waiting.queue_position == 2 and bobs.queue_position == 1  # bob's job is older
+    assert waiting.artifacts == () and waiting.stage_runs == ()
+    assert foreign == (alice.id, None) and missing == (alice.id, None)  # a 404, not a 401
+    assert bad_key == (None, None) and gone == (None, None)              # 401
