@@ -273,7 +273,7 @@ def build_joint_tree(branches: list[Branch], root: int, radius: np.ndarray, size
             L = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
             fr: list[float] = []
             if terminal:
-                base = _exit_fraction(pts, rad[0])
+                base = _limb_base_fraction(pts, rad, min_length=0.15 * size)
                 rest = L * (1 - base)
                 n = int(np.clip(round(rest / (bone_length * size)), 1, 4))
                 if rest > 1.2 * bone_length * size:
@@ -331,6 +331,36 @@ def _exit_fraction(pts: np.ndarray, r0: float) -> float:
     if len(out) == 0 or arc[-1] <= 0:
         return 0.0
     return float(min(arc[out[0]] / arc[-1], 0.6))
+
+
+def _limb_base_fraction(pts: np.ndarray, rad: np.ndarray, min_length: float) -> float:
+    """Arc-length fraction of an end branch's base joint (a shoulder, a hip, a tail's root).
+
+    Normally where the branch leaves its junction's inscribed ball. A round body is wider than
+    that ball, though (a child's belly, an egg-shaped bird): when the limb's outer part has an
+    even thickness and the skeleton at the ball's edge is still much thicker than that, the base
+    moves out to where the thickness comes down to the limb's, i.e. where the limb leaves the
+    body; otherwise an arm pivots at the belly's centre and drags the belly along. Tapering
+    branches (tails, tentacles) have no even outer part and keep the ball's edge; so do branches
+    shorter than ``min_length`` (fingers, ears: no body to leave).
+    """
+    base = _exit_fraction(pts, rad[0])
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    if arc[-1] < max(min_length, 1e-9):
+        return base
+    frac = arc / arc[-1]
+    outer = rad[(frac >= 0.7) & (frac <= 0.95)]
+    if len(outer) < 3:
+        return base
+    limb_radius = float(np.median(outer))
+    spread = np.percentile(outer, 90) - np.percentile(outer, 10)
+    even = spread < 0.5 * limb_radius
+    at_base = rad[min(int(np.searchsorted(frac, base)), len(rad) - 1)]
+    if not even or at_base <= 1.6 * limb_radius:
+        return base
+    outside = np.nonzero((frac >= base) & (rad <= 1.3 * limb_radius))[0]
+    return float(min(frac[outside[0]], 0.75)) if len(outside) else base
 
 
 def _limit_joints(tree: JointTree, max_joints: int) -> JointTree:

@@ -20,7 +20,7 @@ from pipeline.config import AnimateOptions
 from pipeline.progress import Progress, null_progress
 from pipeline.rigging.assemble import joint_names, labelled_skeleton, skin_rig
 from pipeline.rigging.facing import face_forward, profile_heading, profile_sides
-from pipeline.rigging.grounding import root_at_ground_contact
+from pipeline.rigging.grounding import root_at_ground_contact, root_at_hips
 from pipeline.rigging.skeleton2d import silhouette_joint_tree
 from pipeline.shape.image_io import resize_long_side
 from pipeline.shape.inflate import inflate
@@ -135,8 +135,13 @@ def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | N
     skeleton, morph, conf = labelled_skeleton(positions, tree.parents, tree.radius * scale,
                                               options.morphology, silhouette=mask_w)
     joint_pixels = tree.positions
-    grounded = root_at_ground_contact(positions, tree.parents) if morph == "non-living" else None
-    if grounded is not None:  # a tree or a lamp bends about its base
+    if morph == "non-living":  # a tree or a lamp bends about its base
+        grounded = root_at_ground_contact(positions, tree.parents)
+    elif morph == "biped":  # a person bends about the hips
+        grounded = root_at_hips(skeleton.labels, skeleton.parents)
+    else:
+        grounded = None
+    if grounded is not None:
         keep, parents = grounded
         positions, joint_pixels = positions[keep], joint_pixels[keep]
         skeleton, _, _ = labelled_skeleton(positions, parents, tree.radius[keep] * scale, morph,

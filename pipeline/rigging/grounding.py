@@ -1,4 +1,4 @@
-"""Rooting a non-living body at its ground contact.
+"""Rooting a non-living body at its ground contact, and a biped at its hips.
 
 A tree, a lamp or a post bends about where it stands, so its root joint belongs at the base of the
 trunk or stand, not at the thickest junction up in the crown (which would swing the base across the
@@ -87,3 +87,21 @@ def root_at_ground_contact(positions: np.ndarray, parents: np.ndarray,
     remap[keep] = np.arange(len(keep))
     kept_parents = np.array([remap[new_parents[k]] if k else -1 for k in keep], np.int64)
     return order[keep], kept_parents
+
+
+def root_at_hips(labels: list[str], parents: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(J,) joint labels, (J,) topological parents → (order (J,) old indices in the new
+    topological order, new parents (J,)), or None when the legs already hang from the root.
+
+    The skeleton of a round-bodied biped is rooted at its thickest junction, which can be up in
+    the belly where the arms meet, with the legs hanging from a joint further down. The body
+    then bends about the belly: the walk's pelvis sway shears it along the arms' line. Rooting
+    at the joint both upper legs hang from puts the pelvis where the legs are.
+    """
+    hips = {int(parents[j]) for j, label in enumerate(labels) if label == "leg_upper"}
+    if len(hips) != 1:
+        return None
+    hip = hips.pop()
+    if hip <= 0:
+        return None
+    return reroot(np.asarray(parents, np.int64), hip)

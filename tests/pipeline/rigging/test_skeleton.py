@@ -81,3 +81,27 @@ def test_max_joints_option_limits_the_skeleton():
     assert sk.depth().max() <= 3
     np.testing.assert_allclose(dr.rig.skin_weights.sum(1), 1.0, atol=1e-5)
     assert sk.labels.count("head") == 1
+
+
+def _straight_path(radius: np.ndarray, length: float) -> np.ndarray:
+    return np.stack([np.linspace(0.0, length, len(radius)), np.zeros(len(radius))], axis=1)
+
+
+def test_a_limb_leaving_a_round_body_gets_its_base_where_it_leaves_the_body():
+    from pipeline.rigging.curve_skeleton import _exit_fraction, _limb_base_fraction
+
+    # Thickness 40 at the junction, falling linearly to the arm's 10 at 60 % of the branch, then
+    # even: the ball of radius 40 is left at 36 % (0.9 × 40 of 100), still at thickness 22.
+    t = np.linspace(0.0, 1.0, 101)
+    body_arm = np.where(t < 0.6, 40.0 - 50.0 * t, 10.0)
+    pts = _straight_path(body_arm, 100.0)
+    assert _exit_fraction(pts, 40.0) == pytest.approx(0.36, abs=0.011)
+    # First thickness ≤ 1.3 × 10 is at t = 0.54.
+    assert _limb_base_fraction(pts, body_arm, min_length=20.0) == pytest.approx(0.54, abs=0.011)
+    # A tail tapering to a point keeps the ball's edge, and so does a short branch (a finger).
+    taper = 40.0 * (1.0 - t) + 1.0
+    assert _limb_base_fraction(pts, taper, min_length=20.0) == pytest.approx(0.36, abs=0.011)
+    assert _limb_base_fraction(pts, body_arm, min_length=150.0) == pytest.approx(0.36, abs=0.011)
+    # An arm that is already thin at the ball's edge keeps it too.
+    stick = np.where(t < 0.3, 40.0 - 100.0 * t, 10.0)
+    assert _limb_base_fraction(pts, stick, min_length=20.0) == pytest.approx(0.36, abs=0.011)
