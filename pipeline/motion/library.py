@@ -406,21 +406,23 @@ def backbone(body: Body) -> list[int]:
 def swim(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
     """A travelling body wave: joint yaw grows from the head to the tail and lags with the
     distance along the backbone, so the tail tip swings far while the head barely turns (the
-    root yaws against the tail to keep the head on course); fins stroke."""
+    root yaws against the tail to keep the head on course); fins stroke. A vertical stroke
+    (whales) is the same wave in pitch: the flukes beat up and down."""
     b = _Builder(body, spec, frames, fps)
+    beat_axis = X if spec.stroke == "vertical" else Y
     b.set_cycles(1.2)
     a = spec.intensity
     u = b.phase()
     chain = backbone(body)
     front = max(body.rest[:, Z].max(), body.rest[0, Z] + 1e-6)
     length = max(front - body.rest[:, Z].min(), 1e-6)
-    b.add(0, Y, 0.07 * a * np.sin(2 * np.pi * u + np.pi))
+    b.add(0, beat_axis, 0.07 * a * np.sin(2 * np.pi * u + np.pi))
     for j in body.head:
-        b.add(j, Y, -0.05 * a * np.sin(2 * np.pi * u + np.pi))
+        b.add(j, beat_axis, -0.05 * a * np.sin(2 * np.pi * u + np.pi))
     for j in chain:
         x = np.clip((front - body.rest[int(body.parents[j]), Z]) / length, 0.0, 1.0)   # 0 head, 1 tail
         amp = SWIM_AMPLITUDE * a * (0.15 + 0.85 * x ** 1.5) / max(len(chain) / 3, 1.0) ** 0.5
-        b.add(j, Y, amp * np.sin(2 * np.pi * (u - x / SWIM_WAVELENGTH)))
+        b.add(j, beat_axis, amp * np.sin(2 * np.pi * (u - x / SWIM_WAVELENGTH)))
     for fin in body.limbs_of("fin"):
         if fin.sign:
             b.add(fin.joints[0], Z, fin.sign * (0.1 + 0.35 * a * np.sin(2 * np.pi * u)))
@@ -435,8 +437,10 @@ def swim(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
 
 
 FLAP_SHARE = (0.7, 0.2, 0.1)   # flap per wing joint, shoulder to tip: the wing stays nearly straight
-FLAP_CENTRE = 0.2              # radians above horizontal the chord of the wing oscillates about
-FLAP_AMPLITUDE = 0.95          # radians of shoulder-joint-equivalent swing either way at intensity 1
+# The chord beats from ~25° below the horizontal to ~60° above at intensity 1: a bird's
+# downstroke ends not far below the body, its upstroke goes high.
+FLAP_CENTRE = 0.3              # radians above horizontal the chord of the wing oscillates about
+FLAP_AMPLITUDE = 0.9           # radians of shoulder-joint-equivalent swing either way at intensity 1
 
 
 def _wing_elevation(body: Body, wing: Limb) -> float:
@@ -452,13 +456,15 @@ def fly(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
     about FLAP_CENTRE whatever the drawn wing's rest angle."""
     b = _Builder(body, spec, frames, fps)
     b.set_cycles(2.5)
-    amp = FLAP_AMPLITUDE * min(spec.intensity, 1.25)
+    amp = FLAP_AMPLITUDE * min(spec.intensity, 1.15)
     u = b.phase() if spec.direction != "backward" else b.cycles * b.s
     beat = np.sin(2 * np.pi * u)
     for wing in body.limbs_of("wing"):
         share = np.array([FLAP_SHARE[k] if k < len(FLAP_SHARE) else 0.0 for k in range(len(wing.joints))])
         share /= share.sum()
-        b.add(wing.joints[0], Z, wing.sign * (FLAP_CENTRE - _wing_elevation(body, wing)))
+        # A stronger beat reaches higher, not lower: the downstroke's end stays put.
+        centre = FLAP_CENTRE - FLAP_AMPLITUDE + amp
+        b.add(wing.joints[0], Z, wing.sign * (centre - _wing_elevation(body, wing)))
         for k, j in enumerate(wing.joints):
             b.add(j, Z, wing.sign * share[k] * amp * beat)
     for leg in body.legs:

@@ -372,6 +372,11 @@ def _from_embedding(text: str, action: str, sim: float) -> ActionSpec:
                       evidence + [f"sentence embedding nearest to '{action}' (similarity {sim:.2f})"])
 
 
+# Mammals of the sea swim with vertical strokes of the tail; fish, sharks and eels sideways.
+VERTICAL_SWIMMERS = {"whale", "whales", "dolphin", "dolphins", "porpoise", "porpoises", "orca",
+                     "orcas", "narwhal", "beluga", "manatee", "dugong", "otter"}
+
+
 def parse_prompts(texts: list[str], use_model: bool = True) -> list[ActionSpec]:
     """Batch `parse_prompt`: the model (loaded once) encodes every prompt the rules miss in one go."""
     cleaned = [check_prompt(t) for t in texts]
@@ -383,6 +388,10 @@ def parse_prompts(texts: list[str], use_model: bool = True) -> list[ActionSpec]:
     for i in missing:
         if out[i] is None:
             out[i] = _from_embedding(cleaned[i], "idle", 0.0)
+    for text, spec in zip(cleaned, out):
+        if VERTICAL_SWIMMERS.intersection(tokenize(text)):
+            spec.stroke = "vertical"
+            spec.evidence.append("a cetacean beats its flukes up and down")
     return out  # type: ignore[return-value]
 
 

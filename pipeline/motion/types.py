@@ -23,7 +23,9 @@ class ActionSpec:
 
     action: canonical action name (see `pipeline.motion.prompt.ACTIONS`); speed and intensity:
     multipliers around 1.0 (frequency and amplitude); direction: one of `DIRECTIONS`;
-    confidence in [0, 1]; evidence: short human-readable reasons (matched words, similarity).
+    confidence in [0, 1]; evidence: short human-readable reasons (matched words, similarity);
+    stroke: the plane a swimming body beats in, "lateral" (fish: side to side) or "vertical"
+    (whales, dolphins: flukes up and down).
     """
 
     action: str
@@ -32,6 +34,7 @@ class ActionSpec:
     direction: str = "forward"
     confidence: float = 1.0
     evidence: list[str] = field(default_factory=list)
+    stroke: str = "lateral"
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -39,7 +42,7 @@ class ActionSpec:
     @classmethod
     def from_dict(cls, d: dict) -> "ActionSpec":
         return cls(**{k: d[k] for k in ("action", "speed", "intensity", "direction", "confidence",
-                                        "evidence") if k in d})
+                                        "evidence", "stroke") if k in d})
 
 
 @dataclass

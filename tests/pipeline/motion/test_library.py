@@ -236,7 +236,7 @@ def test_wing_flap_stays_straight_and_clear_of_the_body(rigs):
         chord = joints[:, wing.end] - joints[:, wing.joints[0]]
         angle = np.degrees(np.arctan2(chord[:, 1], np.abs(chord[:, 0])))
         assert 40.0 <= np.ptp(angle) / 2 <= 60.0
-        assert -45.0 <= angle.min() and angle.max() <= 70.0
+        assert -35.0 <= angle.min() and angle.max() <= 70.0    # the downstroke stays short
         side = np.sign(joints[:, wing.end, 0] - joints[:, 0, 0])
         assert np.all(side == wing.sign)
         assert np.all(joints[:, wing.end, 1] > feet)
@@ -262,6 +262,23 @@ def test_swim_is_a_travelling_body_wave(rigs):
     first, last = m.rot[:-1, tail.joints[0], 1], m.rot[:-1, tail.joints[-1], 1]
     lag = np.argmax([np.dot(first, np.roll(last, -k)) for k in range(len(first))])
     assert 0 < lag < len(first) / init.action.speed / 2          # the tail follows, not leads
+
+
+def test_a_whale_beats_its_tail_up_and_down(rigs):
+    """The same travelling wave in pitch for a cetacean: the tail tip moves vertically about as
+    far as a fish's moves sideways, and hardly sideways at all."""
+    rig = rigs["aquatic"]
+    init = init_motion(rig, "a whale swimming", AnimateOptions(action="swim"))
+    assert init.action.stroke == "vertical"
+    m = init.motion_params()
+    _, G = pose_numpy(rig, m.rot, m.root, m.offsets)
+    joints = G[:, :, :3, 3]
+    tail = analyse_body(rig).limbs_of("tail")[0]
+    length = np.ptp(rig.mesh.vertices[:, 2])
+    up = joints[:, tail.end, 1] - joints[:, 0, 1]
+    side = joints[:, tail.end, 0] - joints[:, 0, 0]
+    assert 0.15 <= np.ptp(up) / length <= 0.3
+    assert np.ptp(side) < 0.02 * length
 
 
 def test_hop_lifts_the_whole_object(rigs):

@@ -125,3 +125,11 @@ def test_cli_single_and_batch(model_load_seconds):
     assert lines[2]["error"]["code"] == "prompt_too_long"
     r = runner.invoke(command, [" "])
     assert r.exit_code == 2
+
+
+@pytest.mark.parametrize("text, stroke", [
+    ("a whale swimming slowly", "vertical"), ("two dolphins leaping through waves", "vertical"),
+    ("a fish swimming fast", "lateral"), ("a shark swimming", "lateral"),
+    ("a dog running happily", "lateral")])
+def test_cetaceans_swim_with_vertical_strokes(text, stroke):
+    assert parse_prompt(text, use_model=False).stroke == stroke
