@@ -131,23 +131,23 @@ def downgrade_database(url: str, revision: str) -> None:
         command.downgrade(alembic_config(url), revision)
 
 
-def dispose_engines() -> None:
-    """Close pooled connections and forget the engines (after a fork, or between tests)."""
+def _forget_engines() -> list[Engine]:
+    """Empty the per-URL caches; returns the engines they held (session and read-only ones)."""
     with _engines_lock:
         engines = list(_engines.values()) + list(_readers.values())
         _engines.clear()
         _factories.clear()
         _readers.clear()
-    for engine in engines:
+    return engines
+
+
+def dispose_engines() -> None:
+    """Close pooled connections and forget the engines (after a fork, or between tests)."""
+    for engine in _forget_engines():
         engine.dispose()
 
 
 def forget_engines_after_fork() -> None:
     """In a forked child: drop inherited pools without closing the parent's connections."""
-    with _engines_lock:
-        engines = list(_engines.values()) + list(_readers.values())
-        _engines.clear()
-        _factories.clear()
-        _readers.clear()
-    for engine in engines:
+    for engine in _forget_engines():
         engine.dispose(close=False)

@@ -68,8 +68,8 @@ def authenticate_api_key(session: Session, *, token: str, touch: bool = False) -
     """The active (not revoked) key whose token this is, else None."""
     if not token:
         return None
-    key = session.scalar(select(ApiKey).where(ApiKey.key_hash == hash_token(token)))
-    if key is None or not key.is_active:
+    key = get_active_key(session, key_hash=hash_token(token))
+    if key is None:
         return None
     if touch:
         key.last_used_at = utcnow()
