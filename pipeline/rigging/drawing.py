@@ -138,7 +138,7 @@ def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | N
     if morph == "non-living":  # a tree or a lamp bends about its base
         grounded = root_at_ground_contact(positions, tree.parents)
     elif morph == "biped":  # a person bends about the hips
-        grounded = root_at_hips(skeleton.labels, skeleton.parents)
+        grounded = root_at_hips(skeleton.labels, skeleton.parents, positions)
     else:
         grounded = None
     if grounded is not None:

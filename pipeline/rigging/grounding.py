@@ -89,19 +89,26 @@ def root_at_ground_contact(positions: np.ndarray, parents: np.ndarray,
     return order[keep], kept_parents
 
 
-def root_at_hips(labels: list[str], parents: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """(J,) joint labels, (J,) topological parents → (order (J,) old indices in the new
-    topological order, new parents (J,)), or None when the legs already hang from the root.
+def root_at_hips(labels: list[str], parents: np.ndarray, positions: np.ndarray,
+                 min_hip_height: float = 0.2) -> tuple[np.ndarray, np.ndarray] | None:
+    """(J,) joint labels, (J,) topological parents, (J, 3) joints (Y up) → (order (J,) old
+    indices in the new topological order, new parents (J,)), or None when the legs already hang
+    from the root or the "hips" are too low to be hips.
 
     The skeleton of a round-bodied biped is rooted at its thickest junction, which can be up in
     the belly where the arms meet, with the legs hanging from a joint further down. The body
     then bends about the belly: the walk's pelvis sway shears it along the arms' line. Rooting
-    at the joint both upper legs hang from puts the pelvis where the legs are.
+    at the joint both upper legs hang from puts the pelvis where the legs are. A junction below
+    ``min_hip_height`` of the height (legs drawn as one block that splits only at the feet) is
+    where the toes part, not a pelvis: the body keeps its root.
     """
     hips = {int(parents[j]) for j, label in enumerate(labels) if label == "leg_upper"}
     if len(hips) != 1:
         return None
     hip = hips.pop()
     if hip <= 0:
+        return None
+    y = np.asarray(positions, np.float64)[:, 1]
+    if y[hip] - y.min() < min_hip_height * max(float(np.ptp(y)), 1e-9):
         return None
     return reroot(np.asarray(parents, np.int64), hip)

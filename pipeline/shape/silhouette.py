@@ -31,6 +31,7 @@ class SilhouetteParams:
     join_fraction: float = 0.08       # other pieces this large (vs the largest) join the character
     join_gap: float = 0.08            # ... when at most this far from it
     min_area: float = 0.01            # fraction of the image area; smaller shapes are rejected
+    keep_open_fraction: float = 0.85  # closing at stroke ends only must keep this much of the shape
 
 
 def _disk(radius: float) -> np.ndarray:
@@ -142,6 +143,26 @@ def bridge_gaps(ink: np.ndarray, max_distance: float, width: int, cone_deg: floa
     return out.astype(bool)
 
 
+def close_at_stroke_ends(ink: np.ndarray, radius: float) -> np.ndarray:
+    """Morphological closing of ``ink`` that only adds pixels near a stroke end.
+
+    A broken or grainy pencil line has ends on both sides of each break, so its breaks close.
+    Two finished strokes that merely pass close to each other (feet drawn almost touching, an arm
+    held near the body) have no end there, and the paper between them stays open.
+    """
+    closed = cv2.morphologyEx(ink.astype(np.uint8), cv2.MORPH_CLOSE, _disk(radius)).astype(bool)
+    added = closed & ~ink
+    if not added.any():
+        return closed
+    coords, ends, _ = _stroke_ends(ink, back=1)
+    if len(ends) == 0:
+        return ink.copy()
+    seeds = np.zeros(ink.shape, np.uint8)
+    seeds[tuple(coords[ends].T)] = 1
+    near_end = cv2.dilate(seeds, _disk(2 * radius)).astype(bool)
+    return ink | (added & near_end)
+
+
 def fill_exterior(closed: np.ndarray) -> np.ndarray:
     """(H, W) bool strokes → (H, W) bool everything not reachable from the border."""
     h, w = closed.shape
@@ -214,6 +235,19 @@ def smooth_mask(mask: np.ndarray, sigma: float) -> np.ndarray:
     return blurred > 0.5
 
 
+def _enclosed_by_strokes(ink: np.ndarray, p: SilhouetteParams, long_side: int,
+                         at_ends_only: bool) -> np.ndarray:
+    """(H, W) bool ink → (H, W) bool character: strokes closed, gaps bridged, interior filled."""
+    radius = p.close_radius * long_side
+    if at_ends_only:
+        closed = close_at_stroke_ends(ink, radius)
+    else:
+        closed = cv2.morphologyEx(ink.astype(np.uint8), cv2.MORPH_CLOSE, _disk(radius)).astype(bool)
+    closed = bridge_gaps(closed, p.bridge_distance * long_side, width=max(2, int(round(radius))))
+    return join_components(fill_exterior(closed), p.join_fraction, p.join_gap * long_side,
+                           width=max(3, int(round(p.min_thickness * long_side))))
+
+
 def silhouette_from_rgba(image: np.ndarray, p: SilhouetteParams = SilhouetteParams()) -> np.ndarray:
     """(H, W, 4) uint8 drawing → (H, W) bool silhouette of the main character.
 
@@ -229,12 +263,13 @@ def silhouette_from_rgba(image: np.ndarray, p: SilhouetteParams = SilhouettePara
     else:
         darkness, thresh = ink_darkness(image[..., :3], p)
         ink = _clean(darkness > thresh)
-        closed = cv2.morphologyEx(ink.astype(np.uint8), cv2.MORPH_CLOSE,
-                                  _disk(p.close_radius * long_side)).astype(bool)
-        closed = bridge_gaps(closed, p.bridge_distance * long_side,
-                             width=max(2, int(round(p.close_radius * long_side))))
-        filled = join_components(fill_exterior(closed), p.join_fraction, p.join_gap * long_side,
-                                 width=max(3, int(round(p.min_thickness * long_side))))
+        filled = _enclosed_by_strokes(ink, p, long_side, at_ends_only=True)
+        # Closing only at stroke ends leaves the paper between strokes that nearly touch open (feet
+        # drawn almost together). Losing much of the shape means the outline has gaps that are not
+        # between stroke ends (a stroke stopping short of another's side): close everywhere.
+        everywhere = _enclosed_by_strokes(ink, p, long_side, at_ends_only=False)
+        if filled.sum() < p.keep_open_fraction * everywhere.sum():
+            filled = everywhere
         filled = thicken_thin_parts(filled, p.min_thickness * long_side)
         # The outline stroke's soft, lighter fringe (blur, antialiasing) is part of the shape.
         near = cv2.dilate(filled.astype(np.uint8), _disk(p.outline_margin * long_side)).astype(bool)

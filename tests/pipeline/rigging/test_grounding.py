@@ -51,12 +51,20 @@ def test_a_biped_with_legs_below_its_root_is_rerooted_at_the_hips():
     # chest(0) → neck(1) → head(2); chest → arm(3); chest → belly(4) → leg(5) → foot(6), leg(7).
     labels = ["root", "neck", "head", "arm_upper", "spine", "leg_upper", "foot", "leg_upper"]
     parents = np.array([-1, 0, 1, 0, 0, 4, 5, 4])
-    order, new_parents = root_at_hips(labels, parents)
+    P = np.array([[0, 1.2, 0], [0, 1.5, 0], [0, 1.8, 0], [0.4, 1.2, 0], [0, 0.9, 0],
+                  [0.1, 0.5, 0], [0.1, 0.0, 0], [-0.1, 0.0, 0]])
+    order, new_parents = root_at_hips(labels, parents, P)
     assert order[0] == 4 and sorted(order.tolist()) == list(range(8))
     old_parent = {int(order[k]): (int(order[p]) if p >= 0 else -1) for k, p in enumerate(new_parents)}
     # Same edges, hanging the other way up from the hips: the chest is now the belly's child.
     assert old_parent == {4: -1, 0: 4, 5: 4, 7: 4, 1: 0, 3: 0, 2: 1, 6: 5}
     assert all(p < k for k, p in enumerate(new_parents))
     # Legs already on the root, or legs from two different joints: nothing to do.
-    assert root_at_hips(["root", "leg_upper", "leg_upper"], np.array([-1, 0, 0])) is None
-    assert root_at_hips(["root", "spine", "leg_upper", "leg_upper"], np.array([-1, 0, 1, 0])) is None
+    assert root_at_hips(["root", "leg_upper", "leg_upper"], np.array([-1, 0, 0]), P[:3]) is None
+    assert root_at_hips(["root", "spine", "leg_upper", "leg_upper"], np.array([-1, 0, 1, 0]),
+                        P[:4]) is None
+    # Legs drawn as one block parting only at the feet: the "hips" (0.1 of the height up) are
+    # where the toes split, and the body keeps its root.
+    low = P.copy()
+    low[4, 1] = 0.18
+    assert root_at_hips(labels, parents, low) is None

@@ -128,3 +128,32 @@ def test_a_head_drawn_apart_from_the_body_is_joined_but_specks_are_not():
     n, _ = cv2.connectedComponents(mask.astype(np.uint8))
     assert n - 1 == 1
     assert mask[180, 300] and mask[480, 300] and not mask[60, 60]
+
+
+def test_feet_drawn_almost_touching_leave_the_paper_between_the_legs_open():
+    # One outline around a body, two legs and two feet whose toes are 10 px apart: the 4 px pen
+    # leaves ~6 px of paper between them, less than the closing radius (6 px at 1024).
+    shape = np.zeros((768, 1024), np.uint8)
+    cv2.ellipse(shape, (512, 300), (200, 120), 0, 0, 360, 1, -1)
+    cv2.rectangle(shape, (440, 380), (470, 600), 1, -1)
+    cv2.rectangle(shape, (554, 380), (584, 600), 1, -1)
+    cv2.rectangle(shape, (400, 600), (507, 630), 1, -1)     # left foot, toes at x = 507
+    cv2.rectangle(shape, (517, 600), (624, 630), 1, -1)     # right foot, heel at x = 517
+    contours, _ = cv2.findContours(shape, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    page = np.full((768, 1024, 3), 235, np.uint8)
+    cv2.drawContours(page, contours, -1, (40, 40, 60), 4)
+    mask = silhouette_from_rgba(np.dstack([page, np.full((768, 1024), 255, np.uint8)]))
+    between_legs = (slice(420, 590), slice(485, 540))
+    assert mask[between_legs].mean() < 0.05
+    assert mask[500, 455] and mask[500, 569] and mask[300, 512]     # both legs and the body
+    truth = cv2.dilate(shape, np.ones((3, 3), np.uint8)).astype(bool)
+    assert mask_iou(mask, truth) >= 0.93
+
+
+def test_a_pencil_line_broken_into_dashes_still_encloses_its_shape():
+    # Every break has a stroke end on each side, so closing at stroke ends seals it.
+    page = np.full((600, 600, 3), 235, np.uint8)
+    for a0 in range(0, 360, 12):                            # 9° dashes, 3° (≈ 10 px) breaks
+        cv2.ellipse(page, (300, 300), (200, 200), 0, a0, a0 + 9, (60, 60, 60), 3)
+    mask = silhouette_from_rgba(np.dstack([page, np.full((600, 600), 255, np.uint8)]))
+    assert mask.sum() == pytest.approx(np.pi * 201 ** 2, rel=0.05)
