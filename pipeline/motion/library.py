@@ -184,18 +184,32 @@ def leg_phase(leg: Limb, body: Body, pattern: str) -> float:
 WADDLE_ROLL = 0.12     # side-to-side roll (rad) of a walking bird's body
 MIN_STRIDE = 0.08      # hip swing at least this fraction of the body height at the foot (short legs)
 MAX_HIP_SWING = 0.6
+SPLAYED_KNEE_LIFT = 0.2   # rad the knee of a splayed leg adds to the hip's lift in the swing
 
 
 def leg_axes(body: Body, leg: Limb) -> tuple[np.ndarray, np.ndarray]:
     """(swing, lift) rotation axes of a leg's top joint: a rotation about ``swing`` moves the foot
     forwards (−X for a leg hanging straight down), one about ``lift`` raises it (zero for a
-    hanging leg, about ±Z for a spider's sideways leg, where an X rotation would only twist it)."""
+    hanging leg, about ±Z for a spider's sideways leg, where an X rotation would only twist it).
+    A splayed leg (see `leg_hangs`) swings about the vertical, which sweeps its foot forwards
+    at a constant height: about a tilted axis the planted foot would rise and fall with the
+    swing, and with eight feet taking turns the body would bob and sink into the floor."""
     d = body.rest[leg.end] - body.rest[leg.joints[0]]
     d = d / max(np.linalg.norm(d), 1e-9)
+    lift = np.cross(d, [0.0, 1.0, 0.0])
+    if not leg_hangs(body, leg):
+        return np.array([0.0, -1.0 if d[0] >= 0 else 1.0, 0.0]), lift
     swing = np.cross(d, [0.0, 0.0, 1.0])
     swing = swing / np.linalg.norm(swing) if np.linalg.norm(swing) > 1e-6 else np.array([-1.0, 0, 0])
-    lift = np.cross(d, [0.0, 1.0, 0.0])
     return swing, lift
+
+
+def leg_hangs(body: Body, leg: Limb) -> bool:
+    """Does the leg hang under the body (within 50° of straight down, hip to tip)? A person's,
+    a dog's, a bird's legs and a spider's drawn from the front do; a spider's stood up from a
+    drawing seen from above splay out sideways."""
+    d = body.rest[leg.end] - body.rest[leg.joints[0]]
+    return bool(d[1] < -np.cos(np.radians(50)) * np.linalg.norm(d))
 
 
 def gait(body: Body, spec: ActionSpec, frames: int, fps: int, name: str) -> Design:
@@ -212,9 +226,15 @@ def gait(body: Body, spec: ActionSpec, frames: int, fps: int, name: str) -> Desi
         hip = max(g.hip, min(MIN_STRIDE * body.height / leg.length, MAX_HIP_SWING)) * a
         b.rot[:, top] += np.outer(hip * gait_wave(u, g.duty), swing)
         b.rot[:, top] += np.outer(g.leg_lift * a * swing_bump(u, g.duty), lift)
-        b.add(top, X, g.hip_bias)
-        if rest:
-            b.add(rest[0], X, g.knee_stance + g.knee_swing * a * swing_bump(u, g.duty))
+        if leg_hangs(body, leg):
+            b.add(top, X, g.hip_bias)
+            if rest:
+                b.add(rest[0], X, g.knee_stance + g.knee_swing * a * swing_bump(u, g.duty))
+        elif rest:
+            # A splayed leg (a spider stood on its legs) keeps the bend of its rest pose; an X
+            # rotation would twist it. Its tip lifts clear during the swing.
+            b.rot[:, rest[0]] += np.outer(SPLAYED_KNEE_LIFT * a * swing_bump(u, g.duty),
+                                          lift / max(np.linalg.norm(lift), 1e-9))
         b.unplant(leg.end, ~(np.mod(u, 1.0) < g.duty))
         if not leg.front and leg.order == 0:
             leg_u.setdefault(leg.side, u)

@@ -22,6 +22,7 @@ from pipeline.rigging.assemble import joint_names, labelled_skeleton, skin_rig
 from pipeline.rigging.facing import face_forward, profile_heading, profile_sides
 from pipeline.rigging.grounding import root_at_ground_contact, root_at_hips
 from pipeline.rigging.skeleton2d import silhouette_joint_tree
+from pipeline.rigging.top_view import is_top_view, lay_flat, stand_on_legs
 from pipeline.shape.image_io import resize_long_side
 from pipeline.shape.inflate import inflate
 from pipeline.shape.silhouette import check_mask_area, silhouette_from_rgba
@@ -146,7 +147,8 @@ def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | N
         positions, joint_pixels = positions[keep], joint_pixels[keep]
         skeleton, _, _ = labelled_skeleton(positions, parents, tree.radius[keep] * scale, morph,
                                            silhouette=mask_w)
-    heading = profile_heading(skeleton, morph)
+    top_view = is_top_view(skeleton)
+    heading = 0 if top_view else profile_heading(skeleton, morph)
     if heading:
         sides = profile_sides(skeleton, heading)
         skeleton = Skeleton(joint_names(skeleton.labels, sides), skeleton.parents, skeleton.rest_positions,
@@ -154,7 +156,8 @@ def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | N
     lap("labels")
     progress(0.7, "labels")
     # Skinning sees the drawing plane (its visibility test reads the mask); the turn comes after.
-    rig = face_forward(skin_rig(mesh, skeleton, morph, conf, mask_inside_fn(mask_w, frame)), heading)
+    rig = skin_rig(mesh, skeleton, morph, conf, mask_inside_fn(mask_w, frame))
+    rig = stand_on_legs(lay_flat(rig)) if top_view else face_forward(rig, heading)
     lap("skinning")
     progress(1.0, "rigged")
     return DrawingRig(rig, work[..., :3].copy(), mask_w, joint_pixels, s_in, timings)

@@ -149,7 +149,8 @@ def label_by_geometry(positions: np.ndarray, parents: np.ndarray, radius: np.nda
         else:
             kinds[i] = "arm"
     radial = radial_limbs(P, cs, kinds, r, head)
-    if morphology in ("quadruped", "aquatic") and radial_walker(P, cs, radial):
+    fleshy_head = upright_head(P, cs, head, radial)
+    if morphology in ("quadruped", "aquatic") and radial_walker(P, cs, radial, fleshy_head):
         # A spider walks on all its legs; an octopus swims with all its arms (tail-like chains).
         for i in radial:
             kinds[i] = "leg" if morphology == "quadruped" else "tail"
@@ -208,15 +209,27 @@ def limb_reaches_down(P: np.ndarray, c: Chain) -> bool:
     return bool(P[0, 1] - P[c.joints[-1], 1] > 0.3 * H and v[1] < -0.5 * np.linalg.norm(v))
 
 
-def radial_walker(P: np.ndarray, cs: list[Chain], radial: list[int]) -> bool:
-    """Six or more limbs radiating from the body, spread to both sides, three reaching down:
-    a spider or an octopus rather than a person with many arms (who stands on two)."""
+def upright_head(P: np.ndarray, cs: list[Chain], head: int | None, radial: list[int]) -> bool:
+    """A fleshy head (not counted among the radial limbs) above the root, as a person's is. The
+    round abdomen at the bottom of a spider drawn from above may pass for a fleshy head."""
+    return bool(head is not None and head not in radial and P[cs[head].joints[-1], 1] > P[0, 1])
+
+
+def radial_walker(P: np.ndarray, cs: list[Chain], radial: list[int], fleshy_head: bool = False) -> bool:
+    """Six or more limbs radiating from the body, spread to both sides, and either three
+    reaching down (a spider or an octopus seen from the front) or, with no head of its own,
+    radiating all round, two or more ending well above the root and two well below (a spider
+    seen from above). A person with many arms stands on two legs and has a head."""
     if len(radial) < 6:
         return False
     dx = np.array([P[cs[i].joints[-1], 0] - P[0, 0] for i in radial])
     size = max(float(np.ptp(P, axis=0).max()), 1e-9)
-    both_sides = (dx > 0.05 * size).sum() >= 2 and (dx < -0.05 * size).sum() >= 2
-    return bool(both_sides and sum(limb_reaches_down(P, cs[i]) for i in radial) >= 3)
+    if not ((dx > 0.05 * size).sum() >= 2 and (dx < -0.05 * size).sum() >= 2):
+        return False
+    if sum(limb_reaches_down(P, cs[i]) for i in radial) >= 3:
+        return True
+    dy = np.array([P[cs[i].joints[-1], 1] - P[0, 1] for i in radial])
+    return bool(not fleshy_head and (dy > 0.1 * size).sum() >= 2 and (dy < -0.1 * size).sum() >= 2)
 
 
 def limb_is_curved(P: np.ndarray, c: Chain, turn: float = np.radians(25)) -> bool:

@@ -28,7 +28,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from pipeline.rigging.labels import (_trunk_is_horizontal, label_by_geometry, limb_is_curved, radial_limbs,
-                                     radial_walker)
+                                     radial_walker, upright_head)
 from pipeline.types import MORPHOLOGIES, Skeleton
 
 
@@ -47,7 +47,7 @@ class MorphologyFeatures:
     has_tail: bool
     leg_spread: float = 0.0    # distance between the joints the legs hang from / height
     radial_limbs: int = 0      # long limbs radiating from the body (see `labels.radial_limbs`)
-    radial_walker: bool = False  # ≥ 6 radial limbs spread to both sides, ≥ 3 reaching down
+    radial_walker: bool = False  # ≥ 6 radial limbs to both sides, reaching down or all round
     curved_fraction: float = 0.0  # radial limbs that bend all along (tentacles)
     below_fraction: float = 0.0   # radial limbs whose tip is below the root
     fleshy_head: bool = False  # the head end is thicker than the other limbs
@@ -110,7 +110,7 @@ def morphology_features(skeleton: Skeleton, radius: np.ndarray | None = None,
         has_tail="tail" in kinds,
         leg_spread=spread,
         radial_limbs=len(radial),
-        radial_walker=radial_walker(P, cs, radial),
+        radial_walker=radial_walker(P, cs, radial, upright_head(P, cs, head, radial)),
         curved_fraction=float(np.mean([limb_is_curved(P, cs[i]) for i in radial])) if radial else 0.0,
         below_fraction=float(np.mean([P[cs[i].joints[-1], 1] < P[0, 1] for i in radial])) if radial else 0.0,
         fleshy_head=bool(fleshy),

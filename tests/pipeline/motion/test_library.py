@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import torch
 
 from pipeline.config import AnimateOptions
 from pipeline.kinematics import pose_numpy
@@ -369,3 +370,25 @@ def test_flat_chain_folds_in_its_own_plane():
     assert chain_bend_axis(body) == pytest.approx([1.0, 0.0, 0.0])
     body.rest = np.array([[-0.15, 0.06, 0], [-0.16, 0.35, 0], [-0.2, 0.62, 0], [0.02, 0.81, 0], [0.21, 0.73, 0.0]])
     assert chain_bend_axis(body) == pytest.approx([0.0, 0.0, 1.0], abs=0.02)
+
+
+def test_splayed_legs_sweep_about_the_vertical_and_keep_their_feet_on_the_floor():
+    """A spider stood up from a top view has legs reaching out more than down: their swing axis
+    is vertical, so a planted foot sweeps forwards at a constant height (about the tilted axis of
+    a hanging leg it would rise by |d_y|·(1 − cos θ))."""
+    from pipeline.kinematics import axis_angle_to_matrix
+    from pipeline.motion.library import leg_axes, leg_hangs
+
+    body = _sideways_legs_body()
+    for leg in body.legs:
+        hip = body.rest[leg.joints[0]]
+        body.rest[leg.end] = hip + [0.9 * leg.sign, -0.3, 0.0]          # 72° from straight down
+    for leg in body.legs:
+        assert not leg_hangs(body, leg)
+        swing, lift = leg_axes(body, leg)
+        d = body.rest[leg.end] - body.rest[leg.joints[0]]
+        R = axis_angle_to_matrix(torch.as_tensor(0.3 * swing)).numpy()
+        moved = R @ d
+        assert moved[1] == pytest.approx(d[1], abs=1e-12)               # the foot stays down
+        assert moved[2] == pytest.approx(0.9 * np.sin(0.3), abs=1e-9)  # and goes forwards
+        assert (axis_angle_to_matrix(torch.as_tensor(0.3 * lift)).numpy() @ d)[1] > d[1]  # lift raises it

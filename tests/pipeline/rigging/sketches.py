@@ -203,6 +203,28 @@ def spider(seed=6) -> Sketch:
     return Sketch("spider", img, mask, {"foot": feet}, "quadruped")
 
 
+def spider_from_above(seed=11) -> Sketch:
+    """Top view: head at the top of the page, a round abdomen below, eight legs radiating with a
+    knee each, the front pairs reaching up the page and the hind pairs down it."""
+    c = _Canvas()
+    c.ellipse((512, 330), (62, 55))                                  # cephalothorax
+    c.ellipse((512, 470), (95, 110))                                 # abdomen
+    feet = []
+    for k, angle in enumerate((55, 20, -15, -50)):                   # degrees above horizontal
+        for s in (-1, 1):
+            a = np.radians(angle)
+            hip = (512 + s * 50, 330 - 20 * np.sin(a))
+            knee = (hip[0] + s * 150 * np.cos(a + 0.25), hip[1] - 150 * np.sin(a + 0.25))
+            foot = (knee[0] + s * 170 * np.cos(a - 0.3), knee[1] - 170 * np.sin(a - 0.3))
+            c.capsule(hip, knee, 11)
+            c.capsule(knee, foot, 9)
+            feet.append(foot)
+    c.detail_circle((490, 300), 8)
+    c.detail_circle((534, 300), 8)
+    img, mask = _render(c, seed)
+    return Sketch("spider_from_above", img, mask, {"foot": feet}, "quadruped")
+
+
 def _octopus(curved: bool, seed: int) -> tuple[np.ndarray, np.ndarray, list]:
     c = _Canvas()
     c.ellipse((512, 250), (190, 170))
