@@ -664,6 +664,9 @@ def sway(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
         b.add(body.neck + body.head, Y, 0.25 * a * np.sin(2 * np.pi * u))
     else:
         chain = body.spine + body.head
+        on_trunk = [j for j in chain if j in trunk(body)]
+        if len(on_trunk) >= 2:       # a trunk under a crown; a chair forks at once and rocks whole
+            chain = on_trunk
         for k, j in enumerate(chain):
             b.add(j, Z, 0.25 * a * np.sin(2 * np.pi * (u - 0.08 * k)))
         if not chain:
@@ -672,6 +675,20 @@ def sway(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
         for k, j in enumerate(tail.joints):
             b.add(j, Y, 0.3 * a * np.sin(2 * np.pi * (u - 0.1 * (k + 1))))
     return b.design(cyclic=True)
+
+
+def trunk(body: Body) -> set[int]:
+    """Joints from the root up to the first fork (a tree's trunk up to its crown, a lamp's whole
+    arm). Above a fork the branches ride on it: swaying each with its own lag would fold a
+    crown drawn as one round blob."""
+    children = [[] for _ in range(body.num_joints)]
+    for j in range(1, body.num_joints):
+        children[int(body.parents[j])].append(j)
+    out, j = {0}, 0
+    while len(children[j]) == 1:
+        j = children[j][0]
+        out.add(j)
+    return out
 
 
 def _sway_unlabelled(b: _Builder, body: Body, u: np.ndarray, amp: float) -> None:

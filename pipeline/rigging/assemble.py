@@ -30,8 +30,10 @@ def labelled_skeleton(positions: np.ndarray, parents: np.ndarray, radius: np.nda
     morph, conf = classify_morphology(plain, radius, override=morphology_override, silhouette=silhouette)
     geo = label_by_geometry(positions, parents, radius, morph)
     labels = list(geo.labels)
-    if morph == "non-living":  # a lamp's stem is a spine, not a neck
-        labels = ["spine" if l == "neck" else l for l in labels]
+    if morph == "non-living":
+        # A lamp's stem is a spine, not a neck; a lobe of a tree's crown beside the "head" is
+        # a branch, not hair or an ear (which secondary motion would let float).
+        labels = ["spine" if l == "neck" else "other" if l in ("hair", "ear") else l for l in labels]
     skel = Skeleton(joint_names(labels, geo.sides), parents, positions, labels, geo.sides)
     return skel, morph, conf
 

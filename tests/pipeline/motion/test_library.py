@@ -392,3 +392,22 @@ def test_splayed_legs_sweep_about_the_vertical_and_keep_their_feet_on_the_floor(
         assert moved[1] == pytest.approx(d[1], abs=1e-12)               # the foot stays down
         assert moved[2] == pytest.approx(0.9 * np.sin(0.3), abs=1e-9)  # and goes forwards
         assert (axis_angle_to_matrix(torch.as_tensor(0.3 * lift)).numpy() @ d)[1] > d[1]  # lift raises it
+
+
+def test_a_crown_rides_on_its_trunk_when_a_tree_sways():
+    """Only the trunk (root up to the first fork) sways with a lag; the branches of the crown add
+    no rotation of their own, so a crown drawn as one blob does not fold."""
+    from pipeline.motion.body import Body
+    from pipeline.motion.library import generate, trunk
+    from pipeline.motion.types import ActionSpec
+
+    # root → trunk 1 → trunk 2 → fork 3 → {branch 4 (spine) → tip 5 (head), branch 6 (hair)}
+    rest = np.array([[0, 0.1, 0], [0, 0.3, 0], [0, 0.5, 0], [0, 0.7, 0], [0.2, 0.7, 0], [0.35, 0.7, 0],
+                     [-0.2, 0.7, 0]], float)
+    labels = ["root", "spine", "spine", "spine", "spine", "head", "hair"]
+    body = Body(labels, ["center"] * 7, np.array([-1, 0, 1, 2, 3, 4, 3]), rest, 1.0, "non-living",
+                spine=[1, 2, 3, 4], head=[5])
+    assert trunk(body) == {0, 1, 2, 3}
+    rot = generate(body, ActionSpec("sway"), 48, 24).rot
+    assert np.abs(rot[:, [1, 2, 3], 2]).max(0).min() > 0.2          # the trunk sways
+    assert np.abs(rot[:, [4, 5, 6]]).max() < 1e-12                   # the crown rides on it

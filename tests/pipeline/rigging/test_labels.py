@@ -116,3 +116,19 @@ def test_pigtails_on_a_blob_head_are_hair(real_rigs):
     # The head joint is the centre of the head blob, the parent of both pigtails.
     hair_roots = [j for j in range(sk.num_joints) if sk.labels[j] == "hair" and sk.labels[sk.parents[j]] != "hair"]
     assert all(sk.parents[j] == head for j in hair_roots)
+
+
+def test_a_tree_crowns_lobes_are_branches_not_hair():
+    """The joints of the example tree (trunk, a fork in the crown, a lobe either side): as a
+    character the left lobe would be hair beside the head; as an object it is a branch."""
+    from pipeline.rigging.assemble import labelled_skeleton
+
+    P = np.array([[-0.01, 0.097, 0], [-0.015, 0.264, 0], [-0.014, 0.431, 0], [-0.021, 0.598, 0],
+                  [-0.01, 0.763, 0], [-0.128, 0.709, 0], [0.104, 0.712, 0], [-0.219, 0.708, 0],
+                  [0.192, 0.712, 0]])
+    parents = np.array([-1, 0, 1, 2, 3, 4, 4, 5, 6])
+    radius = np.array([0.05, 0.05, 0.05, 0.06, 0.15, 0.1, 0.1, 0.08, 0.08])
+    as_object, morph, _ = labelled_skeleton(P, parents, radius, "non-living")
+    assert morph == "non-living"
+    assert not {"hair", "ear", "neck"} & set(as_object.labels)
+    assert as_object.labels[5] == as_object.labels[7] == "other"
