@@ -284,6 +284,16 @@ class Rig:
         if self.morphology not in MORPHOLOGIES:
             raise InputError(code, f"unknown morphology {self.morphology!r}")
 
+    def joint_girth(self) -> np.ndarray:
+        """(J,) float64 distance from each rest joint to the nearest mesh vertex: the body's
+        local half-thickness, since drawn rigs put their joints on the medial axis. A joint
+        inside a blob (a tree's crown) has a large girth, one in a stalk or a tail a small one."""
+        from scipy.spatial import cKDTree
+
+        dist, _ = cKDTree(self.mesh.vertices.astype(np.float64)).query(
+            self.skeleton.rest_positions.astype(np.float64))
+        return np.asarray(dist, dtype=np.float64)
+
     def dense_weights(self) -> np.ndarray:
         """(V, J) float32 skinning weight matrix."""
         V = len(self.skin_indices)

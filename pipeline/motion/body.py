@@ -70,6 +70,7 @@ class Body:
     head: list[int] = field(default_factory=list)
     limbs: list[Limb] = field(default_factory=list)
     contact_joints: list[int] = field(default_factory=list)
+    girth: np.ndarray | None = None   # (J,) joint-to-surface distance (`Rig.joint_girth`)
 
     @property
     def num_joints(self) -> int:
@@ -115,7 +116,8 @@ def analyse_body(rig: Rig, morphology: str | None = None) -> Body:
     morph = morphology or rig.morphology
     J = sk.num_joints
     children = [sk.children(j) for j in range(J)]
-    body = Body(labels, sides, parents, rest, max(rig.mesh.height, 1e-6), morph)
+    body = Body(labels, sides, parents, rest, max(rig.mesh.height, 1e-6), morph,
+                girth=rig.joint_girth())
     body.spine = [j for j in range(J) if labels[j] == "spine"]
     body.neck = [j for j in range(J) if labels[j] == "neck"]
     body.head = [j for j in range(J) if labels[j] == "head"]

@@ -666,7 +666,7 @@ def sway(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
         chain = body.spine + body.head
         on_trunk = [j for j in chain if j in trunk(body)]
         if len(on_trunk) >= 2:       # a trunk under a crown; a chair forks at once and rocks whole
-            chain = on_trunk
+            chain = slender(body, on_trunk)
         for k, j in enumerate(chain):
             b.add(j, Z, 0.25 * a * np.sin(2 * np.pi * (u - 0.08 * k)))
         if not chain:
@@ -689,6 +689,19 @@ def trunk(body: Body) -> set[int]:
         j = children[j][0]
         out.add(j)
     return out
+
+
+SLENDER_RATIO = 1.6   # a joint this much thicker than the chain's thinnest is inside a blob
+
+
+def slender(body: Body, chain: list[int]) -> list[int]:
+    """The joints of ``chain`` where the body is thin (girth within `SLENDER_RATIO` of the
+    chain's thinnest). A tree bends in its trunk: trunk joints that run up into the crown bend
+    it like a sheet, so they ride on the last thin joint instead."""
+    if body.girth is None or not chain:
+        return chain
+    g = body.girth[chain]
+    return [j for j, gj in zip(chain, g) if gj <= SLENDER_RATIO * max(float(g.min()), 1e-9)]
 
 
 def _sway_unlabelled(b: _Builder, body: Body, u: np.ndarray, amp: float) -> None:

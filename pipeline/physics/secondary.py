@@ -37,6 +37,9 @@ SOFT_LABELS = ("tail", "ear", "hair")
 TIP_LABELS = ("wing", "fin", "other")
 # Stiffness multiplier per region label: hair floats, wing tips are stiff feathers.
 REGION_STIFFNESS = {"tail": 1.0, "ear": 0.8, "hair": 0.6, "wing": 1.6, "fin": 1.2, "other": 1.0}
+# An "other" chain (antenna, cord, crown lobe) is soft only when the body around it is thinner
+# than this share of its length: a lobe of a blob that sprang on its own would shear the blob.
+OTHER_MAX_GIRTH = 0.35
 # A vertex is dynamic when at least this share of its skinning weight is on dynamic joints.
 DYNAMIC_SHARE = 0.5
 MAX_STRETCH = 0.3
@@ -107,6 +110,7 @@ def dynamic_joints(rig: Rig) -> tuple[np.ndarray, np.ndarray]:
     soft = np.array([l in SOFT_LABELS or (l in TIP_LABELS and height[j] <= 1 and j > 0)
                      for j, l in enumerate(labels)])
     soft[0] = False
+    soft &= ~_blob_lobes(rig)
     region = np.full(sk.num_joints, -1, dtype=np.int64)
     depth = np.zeros(sk.num_joints, dtype=np.int64)
     for j in range(1, sk.num_joints):
@@ -120,6 +124,34 @@ def dynamic_joints(rig: Rig) -> tuple[np.ndarray, np.ndarray]:
         members = region == r
         level[members] = depth[members] / depth[members].max()
     return region, level
+
+
+def _blob_lobes(rig: Rig) -> np.ndarray:
+    """(J,) bool: "other" joints whose chain is fat for its length (`OTHER_MAX_GIRTH`).
+
+    A chain runs from the first "other" joint below a differently labelled parent to its
+    deepest tip; its length counts the bone from that parent too.
+    """
+    sk = rig.skeleton
+    labels, parents, rest = sk.labels, sk.parents, sk.rest_positions.astype(np.float64)
+    J = sk.num_joints
+    bone = np.zeros(J)
+    bone[1:] = np.linalg.norm(rest[1:] - rest[parents[1:]], axis=1)
+    start = np.arange(J)
+    for j in range(1, J):                       # topological order: parents come first
+        if labels[j] == "other" and labels[parents[j]] == "other":
+            start[j] = start[parents[j]]
+    reach = bone.copy()                         # longest path from a chain start to each joint
+    for j in range(1, J):
+        if start[j] != j:
+            reach[j] = reach[parents[j]] + bone[j]
+    length = np.zeros(J)
+    for j in range(J):
+        if labels[j] == "other":
+            length[start[j]] = max(length[start[j]], reach[j])
+    girth = rig.joint_girth()
+    other = np.array([l == "other" for l in labels])
+    return other & (girth > OTHER_MAX_GIRTH * np.maximum(length[start], 1e-9))
 
 
 def _mesh_edges(faces: np.ndarray) -> np.ndarray:

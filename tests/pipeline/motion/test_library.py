@@ -411,3 +411,26 @@ def test_a_crown_rides_on_its_trunk_when_a_tree_sways():
     rot = generate(body, ActionSpec("sway"), 48, 24).rot
     assert np.abs(rot[:, [1, 2, 3], 2]).max(0).min() > 0.2          # the trunk sways
     assert np.abs(rot[:, [4, 5, 6]]).max() < 1e-12                   # the crown rides on it
+
+
+def test_trunk_joints_inside_a_crown_ride_on_the_thin_trunk():
+    """A trunk drawn into its crown has joints deep inside the blob (girth 3× the trunk's): they
+    add no sway of their own, so the crown does not bend like a sheet; the thin joints do."""
+    from pipeline.motion.body import Body
+    from pipeline.motion.library import SLENDER_RATIO, generate, slender
+    from pipeline.motion.types import ActionSpec
+
+    # root 0 → trunk 1 → trunk 2 → (into the crown) 3 → fork 4 → {5 (head), 6 (hair)}
+    rest = np.array([[0, 0.05, 0], [0, 0.2, 0], [0, 0.4, 0], [0, 0.55, 0], [0, 0.7, 0], [0.2, 0.7, 0],
+                     [-0.2, 0.7, 0]], float)
+    girth = np.array([0.05, 0.05, 0.06, 0.15, 0.2, 0.12, 0.12])
+    labels = ["root", "spine", "spine", "spine", "spine", "head", "hair"]
+    body = Body(labels, ["center"] * 7, np.array([-1, 0, 1, 2, 3, 4, 4]), rest, 1.0, "non-living",
+                spine=[1, 2, 3, 4], head=[5], girth=girth)
+    assert 0.06 / 0.05 < SLENDER_RATIO < 0.15 / 0.05
+    assert slender(body, [1, 2, 3, 4]) == [1, 2]
+    rot = generate(body, ActionSpec("sway"), 48, 24).rot
+    assert np.abs(rot[:, [1, 2], 2]).max(0).min() > 0.2              # the thin trunk sways
+    assert np.abs(rot[:, 3:]).max() < 1e-12                           # the crown rides on it
+    body.girth = None                                                 # girth unknown: all bend
+    assert slender(body, [1, 2, 3, 4]) == [1, 2, 3, 4]

@@ -180,3 +180,47 @@ def test_soft_parts_never_sink_below_the_floor():
     # first vertex stops at the floor; second (already below) is not pushed further;
     # third has room to sag; x and z are untouched
     assert torch.allclose(out, torch.tensor([[[0.01, -0.05, 0.03], [0.0, 0.0, 0.0], [0.0, -0.1, 0.0]]]))
+
+
+def _ball_on_stalk(tip_radius):
+    """A stalk (root 0 → joint 1 at y = 0.5) carrying an "other" chain 2 → 3 along +x, whose
+    flesh is a capsule of ``tip_radius`` about the chain: a crown lobe when fat, a knob when thin."""
+    import trimesh
+
+    from pipeline.types import Mesh, Rig, Skeleton
+
+    stalk = trimesh.creation.cylinder(radius=0.03, height=0.5)
+    stalk.apply_translation([0, 0.25, 0])
+    ball = trimesh.creation.capsule(height=0.15, radius=tip_radius, count=[16, 16])
+    ball.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
+    ball.apply_translation([0.225, 0.5, 0])             # axis from x = 0.15 to 0.3
+    V = np.concatenate([stalk.vertices, ball.vertices])
+    F = np.concatenate([stalk.faces, ball.faces + len(stalk.vertices)])
+    sk = Skeleton(["root", "stalk", "knob", "knob_tip"], np.array([-1, 0, 1, 2]),
+                  np.array([[0, 0, 0], [0, 0.5, 0], [0.15, 0.5, 0], [0.3, 0.5, 0]], np.float32),
+                  labels=["root", "spine", "other", "other"], sides=["center"] * 4)
+    idx = np.zeros((len(V), 4), np.int64)
+    idx[len(stalk.vertices):, 0] = 2
+    w = np.zeros((len(V), 4), np.float32)
+    w[:, 0] = 1
+    return Rig(Mesh(V, F), sk, idx, w, morphology="non-living")
+
+
+def test_joint_girth_is_the_distance_to_the_surface():
+    rig = _ball_on_stalk(0.12)
+    g = rig.joint_girth()
+    assert g[2] == pytest.approx(0.12, rel=0.02)          # on the capsule's axis: its radius
+    assert g[1] == pytest.approx(0.03, rel=0.05)          # the stalk's top rim
+
+
+def test_a_thin_knob_springs_but_a_fat_lobe_rides_rigidly():
+    """girth / chain length: 0.03 / 0.3 = 0.1 is a knob (soft); 0.12 / 0.3 = 0.4 is a lobe of a
+    blob (`OTHER_MAX_GIRTH` = 0.35), which would shear its blob if it sprang on its own."""
+    from pipeline.physics.secondary import OTHER_MAX_GIRTH, dynamic_joints
+
+    assert 0.1 < OTHER_MAX_GIRTH < 0.4
+    region, _ = dynamic_joints(_ball_on_stalk(0.03))
+    assert region.tolist() == [-1, -1, 2, 2]
+    region, _ = dynamic_joints(_ball_on_stalk(0.12))
+    assert region.tolist() == [-1, -1, -1, -1]
+    assert find_dynamic_regions(_ball_on_stalk(0.12)).num_dynamic == 0
