@@ -195,12 +195,12 @@ def morphology_scores(f: MorphologyFeatures) -> dict[str, float]:
                        + 0.6 * (f.symmetry < 0.3) + 0.6 * (f.junctions >= 4 and legs <= 1)
                        - 0.8 * f.has_tail - 0.5 * f.horizontal - 0.8 * (legs >= 2))
     # Many limbs radiating from one body, three or more reaching down: not a person (who stands
-    # on two). Tentacles that bend all along and hang below the body swim (an octopus); jointed
-    # legs walk (a spider, an insect), all of them.
+    # on two). Tentacles that bend all along swim (an octopus, hanging below its body or seen
+    # from above with its arms all round); jointed legs walk (a spider, an insect), all of them.
     # Straight limbs under a big round body look like an octopus but walk like a spider: the
     # drawing is ambiguous and its confidence drops, so a prompt naming the subject decides.
     hanging = f.radial_walker and f.below_fraction >= 0.75
-    octopus = hanging and f.curved_fraction >= 0.5
+    octopus = f.radial_walker and f.curved_fraction >= 0.5
     if f.radial_walker:
         s["biped"] -= 3.0
         if octopus:  # arms that touch the ground are not legs: undo the ground-limb evidence

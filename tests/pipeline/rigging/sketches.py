@@ -255,6 +255,25 @@ def octopus_straight(seed=8) -> Sketch:
     return Sketch("octopus_straight", img, mask, {"foot": tips}, "quadruped")
 
 
+def octopus_from_above(seed=12) -> Sketch:
+    """Top view: a round mantle with eight wavy arms radiating all round (none hangs down)."""
+    c = _Canvas()
+    c.ellipse((512, 400), (130, 120))
+    tips = []
+    for k in range(8):
+        a = 2 * np.pi * (k + 0.5) / 8
+        base = (512 + 100 * np.cos(a), 400 + 95 * np.sin(a))
+        tip = (512 + 360 * np.cos(a), 400 + 315 * np.sin(a))
+        pts = _wavy_path(base, tip, 45.0, 1.0)
+        for p, q, rr in zip(pts[:-1], pts[1:], np.linspace(18, 9, len(pts))):
+            c.capsule(p, q, rr)
+        tips.append(tuple(pts[-1]))
+    c.detail_circle((470, 370), 15)
+    c.detail_circle((554, 370), 15)
+    img, mask = _render(c, seed)
+    return Sketch("octopus_from_above", img, mask, {"tail": tips}, "aquatic")
+
+
 def chair(seed=9) -> Sketch:
     """Front view of a chair: a slatted back on two posts, a seat, four straight vertical legs."""
     c = _Canvas()

@@ -107,12 +107,15 @@ def test_a_spider_drawn_from_above_stands_on_eight_feet(spider_from_above):
     assert np.corrcoef(uv[:, 0], rig.mesh.vertices[:, 0])[0, 1] < -0.9
 
 
-@pytest.mark.parametrize("make", [sketches.spider, sketches.octopus_straight, sketches.six_armed],
-                         ids=lambda f: f.__name__)
+@pytest.mark.parametrize("make", [sketches.spider, sketches.octopus_straight, sketches.six_armed,
+                                  sketches.octopus_from_above], ids=lambda f: f.__name__)
 def test_front_views_are_not_laid_flat(make):
     """The spider drawn from the front (knees up, feet on the ground), the stiff octopus and the
-    six-armed person stay upright in the drawing plane."""
-    rig = rig_drawing(make().image, AnimateOptions(rig={"face_budget": 2000})).rig
+    six-armed person stay upright in the drawing plane; so does an octopus drawn from above,
+    whose wavy arms swim rather than stand."""
+    sketch = make()
+    rig = rig_drawing(sketch.image, AnimateOptions(rig={"face_budget": 2000})).rig
+    assert rig.morphology == sketch.morphology
     assert not is_top_view(rig.skeleton)
     # Upright, the drawing's height is the character's (a creature laid flat is a third of it).
     assert np.ptp(rig.mesh.vertices[:, 1]) == pytest.approx(AnimateOptions().rig.character_height, rel=1e-3)
