@@ -193,8 +193,11 @@ def radial_limbs(P: np.ndarray, cs: list[Chain], kinds: list[str], r: np.ndarray
     A fleshy head (thicker than 1.3× the limbs) is the body's, not a limb; a thin "head" picked
     among a spider's legs is one more leg."""
     size = max(float(np.ptp(P, axis=0).max()), 1e-9)
+    # Ears and hair are the head's, unless the "head" is a fork inside the body that legs leave.
+    fork = cs[head].joints[-1] if head_inside_body(P, cs, head) else None
     out = [i for i, c in enumerate(cs) if c.terminal and chain_length(P, c) > 0.25 * size
-           and np.linalg.norm(P[c.base] - P[0]) < 0.5 * size and kinds[i] not in ("ear", "hair")]
+           and np.linalg.norm(P[c.base] - P[0]) < 0.5 * size
+           and (kinds[i] not in ("ear", "hair") or c.base == fork)]
     if head is not None and head in out:
         others = [r[cs[i].joints].mean() for i in out if i != head]
         if others and r[cs[head].joints].mean() > 1.3 * float(np.median(others)):
@@ -209,10 +212,21 @@ def limb_reaches_down(P: np.ndarray, c: Chain) -> bool:
     return bool(P[0, 1] - P[c.joints[-1], 1] > 0.3 * H and v[1] < -0.5 * np.linalg.norm(v))
 
 
+def head_inside_body(P: np.ndarray, cs: list[Chain], head: int | None) -> bool:
+    """The chain picked as the head ends in a fork within 0.15 of the size from the root: a
+    joint inside the body from which limbs leave (a long-legged spider seen from above), not a
+    head on a neck, which stands clear of the body (a bunny's, with its ears)."""
+    if head is None or cs[head].terminal:
+        return False
+    size = max(float(np.ptp(P, axis=0).max()), 1e-9)
+    return bool(np.linalg.norm(P[cs[head].joints[-1]] - P[0]) < 0.15 * size)
+
+
 def upright_head(P: np.ndarray, cs: list[Chain], head: int | None, radial: list[int]) -> bool:
     """A fleshy head (not counted among the radial limbs) above the root, as a person's is. The
     round abdomen at the bottom of a spider drawn from above may pass for a fleshy head."""
-    return bool(head is not None and head not in radial and P[cs[head].joints[-1], 1] > P[0, 1])
+    return bool(head is not None and head not in radial and P[cs[head].joints[-1], 1] > P[0, 1]
+                and not head_inside_body(P, cs, head))
 
 
 def radial_walker(P: np.ndarray, cs: list[Chain], radial: list[int], fleshy_head: bool = False) -> bool:
@@ -243,6 +257,19 @@ def limb_is_curved(P: np.ndarray, c: Chain, turn: float = np.radians(25)) -> boo
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     angles = np.arccos(np.clip((d[1:] * d[:-1]).sum(1), -1.0, 1.0))
     return bool((angles > turn).sum() >= 2 or angles.sum() > np.radians(150))
+
+
+def limb_is_wavy(P: np.ndarray, c: Chain, turn: float = np.radians(25)) -> bool:
+    """A tentacle seen from above snakes (it turns both ways by more than ``turn``) or curls
+    (150° in one sense); a spider's leg folds one way only, at its knee and ankle. Turning is
+    measured in the drawing plane (x, y), signed."""
+    pts = P[[c.base] + c.joints][:, :2]
+    d = np.diff(pts, axis=0)
+    d = d[np.linalg.norm(d, axis=1) > 1e-9]
+    if len(d) < 3:
+        return False
+    signed = np.arctan2(d[:-1, 0] * d[1:, 1] - d[:-1, 1] * d[1:, 0], (d[:-1] * d[1:]).sum(1))
+    return bool((signed.max() > turn and signed.min() < -turn) or abs(signed.sum()) > np.radians(150))
 
 
 def _is_central(P: np.ndarray, c: Chain, size: float) -> bool:

@@ -27,8 +27,8 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pipeline.rigging.labels import (_trunk_is_horizontal, label_by_geometry, limb_is_curved, radial_limbs,
-                                     radial_walker, upright_head)
+from pipeline.rigging.labels import (_trunk_is_horizontal, label_by_geometry, limb_is_curved, limb_is_wavy,
+                                     radial_limbs, radial_walker, upright_head)
 from pipeline.types import MORPHOLOGIES, Skeleton
 
 
@@ -49,6 +49,7 @@ class MorphologyFeatures:
     radial_limbs: int = 0      # long limbs radiating from the body (see `labels.radial_limbs`)
     radial_walker: bool = False  # ≥ 6 radial limbs to both sides, reaching down or all round
     curved_fraction: float = 0.0  # radial limbs that bend all along (tentacles)
+    wavy_fraction: float = 0.0    # radial limbs that snake or curl (tentacles seen from above)
     below_fraction: float = 0.0   # radial limbs whose tip is below the root
     fleshy_head: bool = False  # the head end is thicker than the other limbs
     straight_legs: bool = False  # every ground limb is a straight, vertical stick
@@ -112,6 +113,7 @@ def morphology_features(skeleton: Skeleton, radius: np.ndarray | None = None,
         radial_limbs=len(radial),
         radial_walker=radial_walker(P, cs, radial, upright_head(P, cs, head, radial)),
         curved_fraction=float(np.mean([limb_is_curved(P, cs[i]) for i in radial])) if radial else 0.0,
+        wavy_fraction=float(np.mean([limb_is_wavy(P, cs[i]) for i in radial])) if radial else 0.0,
         below_fraction=float(np.mean([P[cs[i].joints[-1], 1] < P[0, 1] for i in radial])) if radial else 0.0,
         fleshy_head=bool(fleshy),
         straight_legs=straight,
@@ -195,12 +197,13 @@ def morphology_scores(f: MorphologyFeatures) -> dict[str, float]:
                        + 0.6 * (f.symmetry < 0.3) + 0.6 * (f.junctions >= 4 and legs <= 1)
                        - 0.8 * f.has_tail - 0.5 * f.horizontal - 0.8 * (legs >= 2))
     # Many limbs radiating from one body, three or more reaching down: not a person (who stands
-    # on two). Tentacles that bend all along swim (an octopus, hanging below its body or seen
-    # from above with its arms all round); jointed legs walk (a spider, an insect), all of them.
+    # on two). Tentacles swim: bending all along below the body (an octopus from the front), or
+    # snaking and curling all round it (from above, where a spider's legs also bend, but each
+    # folds one way only). Jointed legs walk (a spider, an insect), all of them.
     # Straight limbs under a big round body look like an octopus but walk like a spider: the
     # drawing is ambiguous and its confidence drops, so a prompt naming the subject decides.
     hanging = f.radial_walker and f.below_fraction >= 0.75
-    octopus = f.radial_walker and f.curved_fraction >= 0.5
+    octopus = f.radial_walker and ((hanging and f.curved_fraction >= 0.5) or f.wavy_fraction >= 0.5)
     if f.radial_walker:
         s["biped"] -= 3.0
         if octopus:  # arms that touch the ground are not legs: undo the ground-limb evidence

@@ -225,6 +225,43 @@ def spider_from_above(seed=11) -> Sketch:
     return Sketch("spider_from_above", img, mask, {"foot": feet}, "quadruped")
 
 
+def bunny(seed=14) -> Sketch:
+    """Front view of a standing rabbit: round head on the body with two long ears, two arms,
+    two legs (six long limbs: the head and ears must not make it a radial walker)."""
+    c = _Canvas()
+    c.ellipse((512, 470), (110, 150))                                 # body
+    c.ellipse((512, 250), (80, 75))                                   # head
+    for s in (-1, 1):
+        c.capsule((512 + s * 35, 200), (512 + s * 75, 40), 24)        # ears
+        c.capsule((512 + s * 90, 400), (512 + s * 220, 470), 20)      # arms
+        c.capsule((512 + s * 55, 590), (512 + s * 80, 730), 26)       # legs
+    c.detail_circle((485, 240), 8)
+    c.detail_circle((539, 240), 8)
+    img, mask = _render(c, seed)
+    return Sketch("bunny", img, mask, {"foot": [(432, 730), (592, 730)]}, "biped")
+
+
+def harvestman_from_above(seed=13) -> Sketch:
+    """Top view: a small body with eight long legs radiating all round, each folding one way at
+    its knee and again at its ankle (34° each): bent legs, not snaking tentacles."""
+    c = _Canvas()
+    c.ellipse((512, 400), (70, 60))
+    feet = []
+    for k, angle in enumerate((60, 25, -20, -55)):
+        for s in (-1, 1):
+            a = np.radians(angle)
+            p = np.array([512 + s * 45, 400 - 30 * np.sin(a)])
+            for bend, length, r in ((0.6, 120, 10), (0.0, 110, 9), (-0.6, 100, 8)):
+                q = p + [s * length * np.cos(a + bend), -length * np.sin(a + bend)]
+                c.capsule(p, q, r)
+                p = q
+            feet.append(tuple(p))
+    c.detail_circle((495, 385), 7)
+    c.detail_circle((529, 385), 7)
+    img, mask = _render(c, seed)
+    return Sketch("harvestman_from_above", img, mask, {"foot": feet}, "quadruped")
+
+
 def _octopus(curved: bool, seed: int) -> tuple[np.ndarray, np.ndarray, list]:
     c = _Canvas()
     c.ellipse((512, 250), (190, 170))

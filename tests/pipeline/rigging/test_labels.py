@@ -132,3 +132,33 @@ def test_a_tree_crowns_lobes_are_branches_not_hair():
     assert morph == "non-living"
     assert not {"hair", "ear", "neck"} & set(as_object.labels)
     assert as_object.labels[5] == as_object.labels[7] == "other"
+
+
+def _polyline_chain(turns_deg):
+    """Joints 0..n along unit steps from the origin, turning by each signed angle in turn
+    (counter-clockwise positive in the drawing's x, y) → (P (n+1, 3), Chain from joint 0)."""
+    from pipeline.rigging.labels import Chain
+
+    heading, p, pts = 0.0, np.zeros(2), [np.zeros(2)]
+    for t in [0.0] + list(turns_deg):
+        heading += np.radians(t)
+        p = p + [np.cos(heading), np.sin(heading)]
+        pts.append(p)
+    P = np.column_stack([np.array(pts), np.zeros(len(pts))])
+    return P, Chain(list(range(1, len(P))), 0, True)
+
+
+@pytest.mark.parametrize("turns, wavy", [
+    ([30, -40], True),            # snakes both ways: a tentacle
+    ([-30, 40, 10], True),
+    ([60, 60, 40], True),         # curls 160° one way
+    ([37, 38, 35, 4], False),     # a spider's leg from above: folds one way only (114°)
+    ([40, 10, -20], False),       # the back-turn is under 25°
+    ([30], False),                # one knee: too few segments to tell
+])
+def test_a_tentacle_snakes_or_curls_and_a_leg_folds_one_way(turns, wavy):
+    from pipeline.rigging.labels import limb_is_wavy
+
+    P, chain = _polyline_chain(turns)
+    assert limb_is_wavy(P, chain) is wavy
+    assert limb_is_wavy(P * [-1, 1, 1], chain) is wavy          # mirrored: the same answer

@@ -107,12 +107,27 @@ def test_a_spider_drawn_from_above_stands_on_eight_feet(spider_from_above):
     assert np.corrcoef(uv[:, 0], rig.mesh.vertices[:, 0])[0, 1] < -0.9
 
 
+def test_long_legs_folding_twice_and_leaving_from_a_fork_still_stand():
+    """A harvestman from above: each leg folds one way at knee and ankle (not a tentacle), and
+    two legs leave from a fork inside the small body that the labeller first takes for a head
+    with ears. All eight are legs; it is laid flat and stands on them."""
+    rig = rig_drawing(sketches.harvestman_from_above().image, AnimateOptions(rig={"face_budget": 2000})).rig
+    sk = rig.skeleton
+    assert rig.morphology == "quadruped"
+    feet = [j for j, lab in enumerate(sk.labels) if lab == "foot"]
+    assert len(feet) == 8 and sum(sk.sides[j] == "left" for j in feet) == 4
+    P = sk.rest_positions
+    assert np.ptp(P[feet, 1]) < 0.005 and P[0, 1] > 0.1
+    extent = np.ptp(rig.mesh.vertices, axis=0)
+    assert extent[1] < 0.5 * min(extent[0], extent[2])
+
+
 @pytest.mark.parametrize("make", [sketches.spider, sketches.octopus_straight, sketches.six_armed,
-                                  sketches.octopus_from_above], ids=lambda f: f.__name__)
+                                  sketches.octopus_from_above, sketches.bunny], ids=lambda f: f.__name__)
 def test_front_views_are_not_laid_flat(make):
     """The spider drawn from the front (knees up, feet on the ground), the stiff octopus and the
-    six-armed person stay upright in the drawing plane; so does an octopus drawn from above,
-    whose wavy arms swim rather than stand."""
+    six-armed person stay upright in the drawing plane; so do an octopus drawn from above,
+    whose wavy arms swim rather than stand, and a rabbit, whose ears leave a head on a neck."""
     sketch = make()
     rig = rig_drawing(sketch.image, AnimateOptions(rig={"face_budget": 2000})).rig
     assert rig.morphology == sketch.morphology
