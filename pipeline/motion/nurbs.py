@@ -90,6 +90,29 @@ def rational_basis(weights: np.ndarray, knots: np.ndarray, s: np.ndarray, degree
     return Bw / Bw.sum(-1, keepdims=True)
 
 
+def normal_equations(R: np.ndarray, sw: np.ndarray, values: np.ndarray, degree: int = 3
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted least-squares normal equations H = Σ_t w_t R_t R_tᵀ, g = Σ_t w_t R_t v_tᵀ.
+
+    R: (M, T, N) basis, nonzero on at most ``degree`` + 1 consecutive columns per row (a
+    sample lies in one knot span); sw: (M, T); values: (M, T, D) → H (M, N, N), g (M, N, D).
+    Only those columns are visited: O(M·T·(degree+1)²) instead of O(M·T·N²), which matters
+    because N grows with T (control points per cycle, cycles per clip).
+    """
+    M, T, N = R.shape
+    k = degree + 1
+    first = np.minimum(np.argmax(R[0] > 0, axis=1), N - k)             # (T,) span start
+    cols = first[:, None] + np.arange(k)                                # (T, k)
+    Rl = np.take_along_axis(R, np.broadcast_to(cols, (M, T, k)), axis=2) * sw[..., None]  # (M, T, k)
+    Rr = np.take_along_axis(R, np.broadcast_to(cols, (M, T, k)), axis=2)
+    H = np.zeros((M, N * N))
+    flat = (cols[:, :, None] * N + cols[:, None, :]).reshape(-1)        # (T·k·k,)
+    np.add.at(H, (slice(None), flat), (Rl[..., :, None] * Rr[..., None, :]).reshape(M, -1))
+    g = np.zeros((M, N, values.shape[2]))
+    np.add.at(g, (slice(None), cols.reshape(-1)), (Rl[..., None] * values[:, :, None, :]).reshape(M, T * k, -1))
+    return H.reshape(M, N, N), g
+
+
 def fit_nurbs(values: np.ndarray, weights: np.ndarray, knots: np.ndarray,
               constraints: list[tuple[np.ndarray, np.ndarray]] | None = None,
               smoothing: float = 1e-6, degree: int = 3, sample_weights: np.ndarray | None = None
@@ -109,8 +132,8 @@ def fit_nurbs(values: np.ndarray, weights: np.ndarray, knots: np.ndarray,
     R = rational_basis(weights, knots, sample_times(T), degree)         # (M, T, N)
     D2 = np.diff(np.eye(N), 2, axis=0)                                  # (N-2, N)
     sw = np.ones((M, T)) if sample_weights is None else np.asarray(sample_weights, np.float64)
-    H = np.einsum("mtn,mt,mtk->mnk", R, sw, R) + smoothing * sw.sum(1)[:, None, None] * (D2.T @ D2)[None]
-    g = np.einsum("mtn,mt,mtd->mnd", R, sw, values)
+    H, g = normal_equations(R, sw, values, degree)
+    H += smoothing * sw.sum(1)[:, None, None] * (D2.T @ D2)[None]
     constraints = constraints or []
     C = len(constraints)
     if C == 0:

@@ -91,6 +91,22 @@ def test_fit_reproduces_a_spline_exactly_and_honours_loop_constraints():
     assert np.abs(out - sine[0]).max() < 0.05       # and still follows the sinusoid
 
 
+@pytest.mark.parametrize("T, N", [(49, 16), (37, 9), (240, 84)])
+def test_banded_normal_equations_match_the_dense_sums(T, N):
+    """Visiting only each sample's knot span gives the dense Σ_t w_t R_t R_tᵀ and Σ_t w_t R_t v_t
+    exactly, also where a sample falls on a knot (T = 49, N = 16: s = k/48 hits 1/13 of them)."""
+    from pipeline.motion.nurbs import normal_equations, rational_basis
+
+    rng = np.random.default_rng(T)
+    knots = clamped_uniform_knots(N)
+    R = rational_basis(rng.uniform(0.5, 3.0, (3, N)), knots, sample_times(T))
+    sw = rng.uniform(0.0, 100.0, (3, T))
+    v = rng.normal(size=(3, T, 3))
+    H, g = normal_equations(R, sw, v)
+    np.testing.assert_allclose(H, np.einsum("mtn,mt,mtk->mnk", R, sw, R), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(g, np.einsum("mtn,mt,mtd->mnd", R, sw, v), rtol=1e-12, atol=1e-12)
+
+
 def test_motion_init_round_trip(tmp_path):
     J, N, T = 4, 10, 12
     rng = np.random.default_rng(5)
