@@ -288,11 +288,7 @@ class Rig:
         """(J,) float64 distance from each rest joint to the nearest mesh vertex: the body's
         local half-thickness, since drawn rigs put their joints on the medial axis. A joint
         inside a blob (a tree's crown) has a large girth, one in a stalk or a tail a small one."""
-        from scipy.spatial import cKDTree
-
-        dist, _ = cKDTree(self.mesh.vertices.astype(np.float64)).query(
-            self.skeleton.rest_positions.astype(np.float64))
-        return np.asarray(dist, dtype=np.float64)
+        return joint_radius_from_mesh(self.skeleton.rest_positions, self.mesh.vertices)
 
     def dense_weights(self) -> np.ndarray:
         """(V, J) float32 skinning weight matrix."""
@@ -301,6 +297,13 @@ class Rig:
         np.add.at(W, (np.repeat(np.arange(V), 4), self.skin_indices.reshape(-1)),
                   self.skin_weights.reshape(-1))
         return W
+
+
+def joint_radius_from_mesh(positions: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """(J, 3) joints, (V, 3) surface vertices → (J,) float64 distance to the nearest vertex."""
+    from scipy.spatial import cKDTree
+
+    return cKDTree(np.asarray(vertices, np.float64)).query(np.asarray(positions, np.float64))[0]
 
 
 def rest_inverse_bind(rest_positions: np.ndarray) -> np.ndarray:

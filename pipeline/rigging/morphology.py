@@ -25,11 +25,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.spatial import cKDTree
 
 from pipeline.rigging.labels import (_trunk_is_horizontal, label_by_geometry, limb_is_curved, limb_is_wavy,
                                      radial_limbs, radial_walker, upright_head)
-from pipeline.types import MORPHOLOGIES, Skeleton
+from pipeline.types import MORPHOLOGIES, Skeleton, joint_radius_from_mesh
 
 
 @dataclass
@@ -231,11 +230,6 @@ def morphology_scores(f: MorphologyFeatures) -> dict[str, float]:
 _RECTILINEAR = 0.6
 # Confidence stays below the prompt-override threshold when two classes both have strong evidence.
 _CONFLICT_MARGIN, _CONFLICT_CAP = 1.0, 0.7
-
-
-def joint_radius_from_mesh(positions: np.ndarray, vertices: np.ndarray) -> np.ndarray:
-    """(J, 3) joints, (V, 3) surface vertices → (J,) distance to the nearest vertex (thickness)."""
-    return cKDTree(np.asarray(vertices, np.float64)).query(np.asarray(positions, np.float64))[0]
 
 
 def classify_morphology(skeleton: Skeleton, radius: np.ndarray | None = None,

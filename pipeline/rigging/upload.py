@@ -16,10 +16,10 @@ from pipeline.progress import Progress, null_progress, sub_progress
 from pipeline.rigging.drawing import rig_drawing
 from pipeline.rigging.labels import label_skeleton
 from pipeline.rigging.mesh_rig import rig_mesh
-from pipeline.rigging.morphology import classify_morphology, joint_radius_from_mesh
+from pipeline.rigging.morphology import classify_morphology
 from pipeline.rigging.overlay import draw_skeleton, mask_tint, render_mesh
 from pipeline.shape.image_io import load_image, load_mask
-from pipeline.types import Rig
+from pipeline.types import Rig, joint_radius_from_mesh
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".webp", ".bmp", ".gif", ".tif", ".tiff"}
 MESH_SUFFIXES = {".obj", ".ply", ".glb", ".gltf", ".stl", ".off"}

@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 
 from pipeline.rigging.labels import chains, label_by_geometry, label_from_name, label_skeleton, side_from_name
-from pipeline.rigging.morphology import joint_radius_from_mesh
 from pipeline.synthetic import make_rig
-from pipeline.types import Skeleton
+from pipeline.types import Skeleton, joint_radius_from_mesh
 
 NAMES = [
     ("mixamorig:Hips", "root", None), ("mixamorig:LeftUpLeg", "leg_upper", "left"),
