@@ -314,6 +314,7 @@ def pixel_rays(world_to_view: torch.Tensor, cameras: Cameras, height: int, width
     ys = (1 - (torch.arange(height, device=dev, dtype=dt) + 0.5) / height * 2) / fy
     d_view = torch.stack(torch.broadcast_tensors(xs[None, :], ys[:, None],
                                                  -torch.ones((), device=dev, dtype=dt)), -1)  # (H, W, 3)
+    # Normalised before the rotation, which keeps lengths: once per image, not once per view.
+    d_view = d_view * torch.rsqrt((d_view * d_view).sum(-1, keepdim=True))
     R = world_to_view[..., :3, :3]
-    d = torch.einsum("nkji,hwj->nkhwi", R, d_view)                      # R^T · d_view
-    return torch.nn.functional.normalize(d, dim=-1)
+    return d_view @ R[..., None, :, :]                                  # R^T · d_view per pixel

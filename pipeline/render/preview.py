@@ -42,16 +42,45 @@ PREVIEW_SAMPLES_PER_PASS = 1 << 23
 
 @dataclass
 class Stage:
-    """Everything that stays fixed over the clip: cameras, floor, shadow map placement.
+    """Everything that stays fixed over the clip: cameras, floor look, shadow map placement.
 
-    floor: (N, H, W, 3) floor/background colour; floor_xz: (N, H, W, 2) shadow-map coordinates
-    of each floor pixel in [−1, 1] (outside = no floor); N = 1 or T (orbit).
+    cameras: N = 1 view, or T (orbit, follow); the floor each view sees is computed per chunk of
+    frames (`floor`), so memory does not grow with the clip.
     """
 
     cameras: Cameras
-    floor: torch.Tensor
-    floor_xz: torch.Tensor
     region: tuple[float, float, float, float]       # x0, z0, x1, z1 of the shadow map
+    size: int                                       # image side in pixels
+    height: float                                   # character size: grid spacing, fades
+    background: tuple[float, float, float]
+
+    @property
+    def num_views(self) -> int:
+        return int(self.cameras.world_to_view.shape[0])
+
+    def floor(self, v0: int, v1: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Views v0..v1−1 → (floor/background colour (n, H, W, 3), shadow-map coordinates of
+        each floor pixel (n, H, W, 2) in [−1, 1], 9 where no floor is seen)."""
+        cams = self.cameras
+        view = Cameras(cams.world_to_view[v0:v1], cams.eye[v0:v1], cams.fov_y, cams.aspect)
+        rays = pixel_rays(view.world_to_view[:, :1], view, self.size, self.size)[:, 0]  # (n, H, W, 3)
+        eye = view.eye[:, 0][:, None, None, :]
+        down = rays[..., 1] < -1e-4
+        t = torch.where(down, -eye[..., 1] / rays[..., 1].clamp(max=-1e-4), torch.zeros_like(rays[..., 1]))
+        xz = (eye + t[..., None] * rays)[..., [0, 2]]                  # (n, H, W, 2) on y = 0
+        h = self.height
+        bg = torch.tensor(self.background, dtype=torch.float32)
+        lines = _grid_lines(xz, spacing=_nice_spacing(h / 2), width=0.012 * h)
+        floor = bg * 0.94 * (1 - 0.10 * lines[..., None])
+        # Fade the floor into the background away from the character: a studio cyclorama look.
+        x0, z0, x1, z1 = self.region
+        centre = torch.tensor([(x0 + x1) / 2, (z0 + z1) / 2])
+        reach = 0.5 * math.hypot(x1 - x0, z1 - z0)
+        fade = ((torch.hypot(xz[..., 0] - centre[0], xz[..., 1] - centre[1]) - reach) / (2.5 * h)).clamp(0, 1)
+        fade = torch.where(down, fade * fade * (3 - 2 * fade), torch.ones_like(fade))
+        floor = floor * (1 - fade[..., None]) + bg * fade[..., None]
+        uv = torch.stack([(xz[..., 0] - x0) / (x1 - x0) * 2 - 1, (xz[..., 1] - z0) / (z1 - z0) * 2 - 1], -1)
+        return floor, torch.where(down[..., None], uv, torch.full_like(uv, 9.0))
 
 
 def posed_vertices(animation: Animation, device: str | torch.device = "cpu") -> torch.Tensor:
@@ -89,37 +118,15 @@ def is_closed_and_oriented(faces: np.ndarray, vertices: np.ndarray | None = None
 
 
 def build_stage(vertices: torch.Tensor, size: int, options: RenderOptions, facing=None) -> Stage:
-    """Cameras framed on the motion and the floor image as seen by them. ``facing``: (3,) normal
+    """Cameras framed on the motion and the floor region around it. ``facing``: (3,) normal
     of the drawing's front face, for the "auto" view."""
-    T = vertices.shape[0]
     cams = frame_cameras(vertices, options.view, facing=facing)
     pts = vertices.reshape(-1, 3)
     lo, hi = pts.amin(0), pts.amax(0)
     h = character_size(vertices)                     # sets floor grid and margins
     margin = 0.35 * h
     region = (float(lo[0]) - margin, float(lo[2]) - margin, float(hi[0]) + margin, float(hi[2]) + margin)
-    centre = torch.tensor([(region[0] + region[2]) / 2, (region[1] + region[3]) / 2])
-    reach = 0.5 * math.hypot(region[2] - region[0], region[3] - region[1])
-    rays = pixel_rays(cams.world_to_view[:, :1], cams, size, size)[:, 0]   # (N, H, W, 3)
-    eye = cams.eye[:, 0][:, None, None, :]
-    down = rays[..., 1] < -1e-4
-    t = torch.where(down, -eye[..., 1] / rays[..., 1].clamp(max=-1e-4), torch.zeros_like(rays[..., 1]))
-    hit = eye + t[..., None] * rays                                     # (N, H, W, 3) on y = 0
-    xz = hit[..., [0, 2]]
-    bg = torch.tensor(options.background, dtype=torch.float32)
-    floor_rgb = bg * 0.94
-    lines = _grid_lines(xz, spacing=_nice_spacing(h / 2), width=0.012 * h)
-    floor = floor_rgb * (1 - 0.10 * lines[..., None])
-    # Fade the floor into the background away from the character: a studio cyclorama look.
-    dist = (xz - centre).norm(dim=-1)
-    fade = ((dist - reach) / (2.5 * h)).clamp(0, 1)
-    fade = fade * fade * (3 - 2 * fade)
-    fade = torch.where(down, fade, torch.ones_like(fade))
-    floor = floor * (1 - fade[..., None]) + bg * fade[..., None]
-    x0, z0, x1, z1 = region
-    uv = torch.stack([(xz[..., 0] - x0) / (x1 - x0) * 2 - 1, (xz[..., 1] - z0) / (z1 - z0) * 2 - 1], -1)
-    uv = torch.where(down[..., None], uv, torch.full_like(uv, 9.0))
-    return Stage(cams, floor, uv, region)
+    return Stage(cams, region, size, h, tuple(options.background))
 
 
 def _nice_spacing(x: float) -> float:
@@ -187,20 +194,21 @@ def render_preview_frames(animation: Animation, options: RenderOptions, *, chunk
     cull = is_closed_and_oriented(animation.rig.mesh.faces, animation.rig.mesh.vertices)
     height = character_size(verts)
     shadows = shadow_maps(verts.cpu(), faces.cpu(), stage.region, height)
+    fixed_floor = stage.floor(0, 1) if stage.num_views == 1 else None
     for t0 in range(0, T, chunk):
         t1 = min(T, t0 + chunk)
         cams = stage.cameras
-        if cams.world_to_view.shape[0] > 1:                             # orbit: per-frame views
+        if fixed_floor is None:                                         # orbit, follow: per-frame views
             cams = Cameras(cams.world_to_view[t0:t1], cams.eye[t0:t1], cams.fov_y, cams.aspect)
+            floor, grid = stage.floor(t0, t1)
+        else:
+            floor, grid = (x.expand(t1 - t0, -1, -1, -1) for x in fixed_floor)
         with torch.no_grad():
             layers = render_layers(verts[t0:t1], faces, cams, size, material=material,
                                    lighting=PREVIEW_LIGHTING, supersample=options.supersample,
                                    soft_edges=False, cull_backfaces=cull, keep_faces=False,
                                    device=device, max_pixels=PREVIEW_SAMPLES_PER_PASS)
         rgb, alpha = layers.rgb[:, 0].cpu(), layers.alpha[:, 0].cpu()
-        n = stage.floor.shape[0]
-        floor = stage.floor[t0:t1] if n > 1 else stage.floor.expand(t1 - t0, -1, -1, -1)
-        grid = stage.floor_xz[t0:t1] if n > 1 else stage.floor_xz.expand(t1 - t0, -1, -1, -1)
         shade = Fn.grid_sample(shadows[t0:t1], grid, mode="bilinear", padding_mode="zeros",
                                align_corners=False)[:, 0]
         ground = floor * (1 - 0.5 * shade[..., None])

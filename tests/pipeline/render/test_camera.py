@@ -50,6 +50,11 @@ def test_auto_framing_keeps_every_vertex_of_every_frame_in_view(view):
     # The ground is visible: the bottom centre ray goes down and hits y = 0 in front.
     rays = pixel_rays(cams.world_to_view, cams, 100, 100)
     assert float(rays[..., -1, 50, 1].max()) < 0
+    # Unit rays; between the four centre pixels they average to the view axis (−Z of the view).
+    torch.testing.assert_close(rays.norm(dim=-1), torch.ones(rays.shape[:-1]), atol=1e-5, rtol=0)
+    centre = torch.nn.functional.normalize(rays[..., 49:51, 49:51, :].mean((-3, -2)), dim=-1)
+    axis = -cams.world_to_view[..., 2, :3]                             # view −Z in world coords
+    torch.testing.assert_close(centre, axis, atol=1e-5, rtol=0)
 
 
 def test_auto_view_looks_at_the_face_of_a_profile_drawing():

@@ -108,3 +108,28 @@ def test_mp4_writer_rejects_bad_frames_and_keeps_exact_frame_count(tmp_path):
     with pytest.raises(ExportError):
         write_mp4([], tmp_path / "c.mp4", 24)
     assert not list(tmp_path.glob(".*tmp"))
+
+
+def test_a_following_camera_gets_its_floor_per_chunk_and_the_floor_slides_under_it():
+    """One view per frame (the camera follows a walk): each view's floor is computed on demand,
+    the same alone as in any batch, and the grid moves past the camera as the walk goes on. A
+    fixed camera has one view and one floor."""
+    from pipeline.render.preview import build_stage
+    from tests.pipeline.render.test_camera import walking_vertices
+
+    v = walking_vertices()                                              # (12, V, 3), 1.5 m forward
+    stage = build_stage(v, 64, RenderOptions(view="auto"))
+    assert stage.num_views == len(v)
+    floor, uv = stage.floor(0, len(v))
+    assert floor.shape == (len(v), 64, 64, 3) and uv.shape == (len(v), 64, 64, 2)
+    parts = [stage.floor(a, min(a + 5, len(v))) for a in range(0, len(v), 5)]
+    torch.testing.assert_close(torch.cat([p[0] for p in parts]), floor, atol=1e-6, rtol=0)
+    torch.testing.assert_close(torch.cat([p[1] for p in parts]), uv, atol=1e-6, rtol=0)
+    seen = uv[..., 0] < 9                                               # pixels that see the floor
+    assert seen.float().mean() > 0.2
+    # The camera travels with the character: the shadow-map point under a fixed pixel moves
+    # forward (+z, uv's second axis grows) by about the 1.5 m walked, over a 1.5 m + margin map.
+    x0, z0, x1, z1 = stage.region
+    dz = float((uv[-1, 60, 32, 1] - uv[0, 60, 32, 1]) * (z1 - z0) / 2)
+    assert dz == pytest.approx(1.5, rel=0.15)
+    assert build_stage(v[:1].expand(4, -1, -1), 64, RenderOptions(view="auto")).num_views == 1
