@@ -47,7 +47,8 @@ def textured_biped(rings: int = 16, segs: int = 20) -> Rig:
     return Rig(mesh, rig.skeleton, rig.skin_indices, rig.skin_weights, rig.inverse_bind, rig.morphology)
 
 
-def walk(rig: Rig, frames: int) -> MotionParams:
+def walk(rig: Rig, frames: int, travel: float = 0.5) -> MotionParams:
+    """Legs and arms swinging while the root moves ``travel`` m forward (+Z)."""
     J = rig.skeleton.num_joints
     s = np.arange(frames) / (frames - 1)
     rot = np.zeros((frames, J, 3), np.float32)
@@ -58,7 +59,7 @@ def walk(rig: Rig, frames: int) -> MotionParams:
         if label == "arm_upper":
             rot[:, j, 0] = -0.5 * sign * np.sin(2 * np.pi * s)
     root = np.zeros((frames, 3), np.float32)
-    root[:, 2] = 0.5 * s
+    root[:, 2] = travel * s
     return MotionParams(rot, root, np.zeros((frames, J, 3)))
 
 
@@ -178,6 +179,10 @@ def main() -> None:
     samples = args.frames * (args.size * ss) ** 2
     rows = [(f"preview {args.size}² ×{ss * ss} spp, render+encode",
              bench_preview(anim, args.size, ss, args.repeat, args.device), samples, 6.0),
+            # 3 m is well past the "auto" view's follow threshold: one camera per frame.
+            (f"preview {args.size}² ×{ss * ss} spp, camera following a 3 m walk",
+             bench_preview(Animation(rig, walk(rig, args.frames, travel=3.0), fps=24), args.size, ss,
+                           args.repeat, args.device), samples, None),
             (f"differentiable fwd+bwd {args.diff_size}² × {args.diff_frames} frames",
              bench_differentiable(anim, args.diff_size, args.diff_frames, args.repeat, args.device),
              args.diff_frames * args.diff_size ** 2, 4.0)]

@@ -10,7 +10,10 @@ exponent is that of one iteration); secondary = `simulate_secondary`; render = `
 cheap to measure — the default preview is 512 px at 2× supersampling). Apart from init's vertex axis, the inputs are procedural tube
 characters (`pipeline.synthetic`) of the requested size: a quadruped for vertices and frames, a
 centipede of the requested joint count at ~5k vertices for joints. On the frames and joints axes
-"init" is `init_motion` alone (rigging a drawing does not depend on either).
+"init" is `init_motion` alone (rigging a drawing does not depend on either). The preview uses
+the fixed three-quarter view: the default "auto" view follows a character once its walk is
+long enough, which a longer clip would switch on part-way along the frames axis, mixing two
+per-frame costs into one exponent (the following view is measured by `bench/e2e.py`).
 
 Prints one table per axis with the fitted growth exponent k (t ∝ size^k) and the peak RSS of
 each stage, and saves bench/out/scaling.png and bench/out/scaling.md.
@@ -108,7 +111,8 @@ def sweep(axis: str, points: list[int], iterations: int, render_size: int) -> li
     for p in points:
         frames = p if axis == "frames" else 48
         options = AnimateOptions.parse({"frames": frames, "optimize": {"iterations": iterations},
-                                        "render": {"size": render_size, "supersample": 1}})
+                                        "render": {"size": render_size, "supersample": 1,
+                                                   "view": "three_quarter"}})
         if axis == "vertices":
             # Init rigs the drawing at a face budget of ~2 faces per vertex; the later stages use
             # a synthetic character of exactly this size.
