@@ -166,6 +166,54 @@ def _resample_path(points: np.ndarray, radius: np.ndarray, fractions: np.ndarray
     return P, np.interp(t, arc, radius)
 
 
+MAX_BONES_PER_BRANCH = 10   # a long snake or tentacle; a straight limb keeps at most 4
+
+
+def split_at_bends(points: np.ndarray, radius: np.ndarray, fractions: list[float], size: float,
+                   start: float = 0.0, keep_last: bool = False) -> list[float]:
+    """Add joints where a bone would cut a corner of its path.
+
+    points: (P, D) path, radius: (P,) local half-width along it; ``fractions``: sorted arc-length
+    fractions of the joints after ``start``. A bone whose path strays from its chord by more than
+    0.6 of the local half-width (the chord leaves the body) or 0.03·``size`` is split at the point
+    farthest from it, until none does or the branch has `MAX_BONES_PER_BRANCH` bones. Both new
+    bones must be at least two half-widths and 0.05·``size`` long. With ``keep_last`` the bone
+    ending at the limb's tip stays whole: the tip joint owns the end of the body only when the
+    bone before it reaches that far (a foot turned sideways stays the foot). Straight limbs are
+    left as they are; a wavy snake gets a joint in every bend.
+    """
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    if arc[-1] <= 0:
+        return fractions
+    f = arc / arc[-1]
+    out = sorted(fractions)
+    while len(out) < MAX_BONES_PER_BRANCH:
+        worst, where = 0.0, None
+        bones = list(zip([start] + out[:-1], out))
+        for a, b in bones[:-1] if keep_last else bones:
+            inside = np.nonzero((f > a) & (f < b))[0]
+            if len(inside) == 0:
+                continue
+            (pa, pb), _ = _resample_path(points, radius, np.array([a, b]))
+            d = pb - pa
+            t = np.clip(((points[inside] - pa) @ d) / max(float(d @ d), 1e-12), 0.0, 1.0)
+            off = np.linalg.norm(points[inside] - (pa + t[:, None] * d), axis=1)
+            r = float(np.median(radius[inside]))
+            limit = max(0.6 * r, 0.03 * size)
+            shortest = max(2.0 * r, 0.05 * size) / arc[-1]
+            ok = (f[inside] - a >= shortest) & (b - f[inside] >= shortest)
+            if not ok.any():
+                continue
+            k = int(np.argmax(np.where(ok, off, -1.0)))
+            if off[k] > limit and off[k] / limit > worst:
+                worst, where = off[k] / limit, float(f[inside[k]])
+        if where is None:
+            return out
+        out = sorted(out + [where])
+    return out
+
+
 def _smooth_path(points: np.ndarray, window: int = 5) -> np.ndarray:
     """Moving-average a grid path (keeping its ends) so joints do not sit on pixel stairs."""
     if len(points) <= 2 or window < 2:
@@ -284,6 +332,7 @@ def build_joint_tree(branches: list[Branch], root: int, radius: np.ndarray, size
             else:
                 n = int(np.clip(round(L / (bone_length * size)), 1, 4))
                 fr = list(np.arange(1, n + 1) / n)
+            fr = split_at_bends(pts, rad, fr, size, keep_last=terminal)
             P, R = _resample_path(pts, rad, np.array(fr))
             parent = joint
             for k in range(len(fr)):

@@ -225,6 +225,18 @@ def spider_from_above(seed=11) -> Sketch:
     return Sketch("spider_from_above", img, mask, {"foot": feet}, "quadruped")
 
 
+def snake(seed=15) -> Sketch:
+    """A snake lying in one and a half waves, thickening from the tail to the head."""
+    c = _Canvas()
+    pts = _wavy_path((150, 450), (850, 450), 80.0, 1.5, 60)
+    for p, q, r in zip(pts[:-1], pts[1:], np.linspace(18, 38, len(pts) - 1)):
+        c.capsule(p, q, r)
+    c.ellipse((880, 440), (60, 42))
+    c.detail_circle((895, 425), 7)
+    img, mask = _render(c, seed)
+    return Sketch("snake", img, mask, {"tail": [(150, 450)], "head": [(930, 440)]}, "aquatic")
+
+
 def bunny(seed=14) -> Sketch:
     """Front view of a standing rabbit: round head on the body with two long ears, two arms,
     two legs (six long limbs: the head and ears must not make it a radial walker)."""

@@ -110,3 +110,54 @@ def test_a_limb_leaving_a_round_body_gets_its_base_where_it_leaves_the_body():
     # An arm that is already thin at the ball's edge keeps it too.
     stick = np.where(t < 0.3, 40.0 - 100.0 * t, 10.0)
     assert _limb_base_fraction(pts, stick, min_length=20.0) == pytest.approx(0.36, abs=0.011)
+
+
+def _bone_samples_inside(dr, n: int = 25) -> np.ndarray:
+    """(bones,) share of n points along each drawn bone that fall inside the silhouette."""
+    P, parents = dr.joint_pixels, dr.rig.skeleton.parents
+    h, w = dr.mask.shape
+    t = np.linspace(0, 1, n)[:, None]
+    out = []
+    for j in range(1, len(parents)):
+        pts = P[parents[j]] + t * (P[j] - P[parents[j]])
+        u = np.clip(np.round(pts[:, 0]).astype(int), 0, w - 1)
+        v = np.clip(np.round(pts[:, 1]).astype(int), 0, h - 1)
+        out.append(dr.mask[v, u].mean())
+    return np.array(out)
+
+
+def test_bones_follow_a_winding_body_instead_of_cutting_across_the_paper():
+    """A snake in one and a half waves is one long branch: bones of a fixed count would cut
+    across its bends, outside the body. Every bone stays inside, with a joint in each bend."""
+    from pipeline.config import AnimateOptions
+    from pipeline.rigging.drawing import rig_drawing
+    from tests.pipeline.rigging import sketches
+
+    dr = rig_drawing(sketches.snake().image, AnimateOptions(rig={"face_budget": 2000}))
+    inside = _bone_samples_inside(dr)
+    assert inside.min() >= 0.95, inside.round(2)
+    assert dr.rig.skeleton.num_joints >= 7
+
+
+def test_sketch_bones_stay_inside_their_bodies(sketch_rigs):
+    for name, (_, dr) in sketch_rigs.items():
+        assert _bone_samples_inside(dr).min() >= 0.8, name
+
+
+def test_split_at_bends_adds_a_joint_at_a_corner_and_leaves_straight_limbs_alone():
+    from pipeline.rigging.curve_skeleton import split_at_bends
+
+    s = np.linspace(0, 1, 101)[:, None]
+    straight = np.hstack([100 * s, 0 * s])
+    r = np.full(101, 5.0)
+    assert split_at_bends(straight, r, [0.5, 1.0], size=100) == [0.5, 1.0]
+    # An L of two 50 px arms: one bone from end to end strays 35 px from its chord → a joint at
+    # the corner, half way along; the two arms are then straight.
+    ell = np.vstack([np.hstack([100 * s[:51], 0 * s[:51]]), np.hstack([50 + 0 * s[1:51], 100 * s[1:51]])])
+    rr = np.full(len(ell), 5.0)
+    out = split_at_bends(ell, rr, [1.0], size=100)
+    assert len(out) == 2 and out[0] == pytest.approx(0.5, abs=0.02) and out[1] == 1.0
+    # The bone ending at a limb's tip is kept whole when asked (the tip joint owns the end).
+    assert split_at_bends(ell, rr, [1.0], size=100, keep_last=True) == [1.0]
+    # Too short to split: pieces must be two half-widths and 5 % of the size long.
+    assert split_at_bends(ell, np.full(len(ell), 30.0), [1.0], size=100) == [1.0]
