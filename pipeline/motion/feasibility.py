@@ -46,7 +46,8 @@ def feasible_action(body: Body, action: str) -> tuple[str, str | None]:
     """(action to perform, note explaining a substitution or None)."""
     sub = SUBSTITUTES.get((body.morphology, action))
     if sub is not None and _can(body, sub):
-        return sub, f"a {body.morphology} character cannot {action}; performing '{sub}' instead"
+        article = "an" if body.morphology[0] in "aeiou" else "a"
+        return sub, f"{article} {body.morphology} character cannot {action}; performing '{sub}' instead"
     if _can(body, action):
         return action, None
     sub = _fallback(body, action)

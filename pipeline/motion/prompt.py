@@ -95,7 +95,9 @@ SUBJECTS = {
     "flying": "bird eagle parrot owl duck chicken pigeon crow seagull hawk bat butterfly bee "
               "dragon penguin swan goose sparrow robin hummingbird flamingo falcon",
     "aquatic": "fish shark dolphin whale octopus goldfish salmon tuna squid seal jellyfish eel "
-               "turtle crab orca carp trout",
+               "turtle crab orca carp trout "
+               # limbless: they move by the body wave the swim gait sends down them
+               "snake serpent worm cobra python viper",
     "non-living": "lamp chair table box car cup teapot kettle bottle plant tree flower sock "
                   "book pencil balloon broom clock phone umbrella vase toaster candle",
 }

@@ -158,6 +158,11 @@ def label_by_geometry(positions: np.ndarray, parents: np.ndarray, radius: np.nda
     arm_names = lateral.get(morphology or "", ("arm_upper", "arm_lower", "hand"))
     if morphology == "aquatic":  # what touches the bottom of a fish drawing is a fin
         kinds = ["arm" if k == "leg" else k for k in kinds]
+        # A "fin" holding most of the skeleton is the body of a snake or an eel: it swims with
+        # a wave down it, as a tail does.
+        total = sum(chain_length(P, c) for c in cs)
+        kinds = ["tail" if k == "arm" and c.terminal and chain_length(P, c) > 0.5 * total else k
+                 for c, k in zip(cs, kinds)]
     feet: list[int] = []
     for c, kind in zip(cs, kinds):
         n = len(c.joints)

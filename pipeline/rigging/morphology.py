@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from pipeline.rigging.labels import (_trunk_is_horizontal, label_by_geometry, limb_is_curved, limb_is_wavy,
-                                     radial_limbs, radial_walker, upright_head)
+from pipeline.rigging.labels import (_trunk_is_horizontal, chain_length, label_by_geometry, limb_is_curved,
+                                     limb_is_wavy, radial_limbs, radial_walker, upright_head)
 from pipeline.types import MORPHOLOGIES, Skeleton, joint_radius_from_mesh
 
 
@@ -49,6 +49,7 @@ class MorphologyFeatures:
     radial_walker: bool = False  # ≥ 6 radial limbs to both sides, reaching down or all round
     curved_fraction: float = 0.0  # radial limbs that bend all along (tentacles)
     wavy_fraction: float = 0.0    # radial limbs that snake or curl (tentacles seen from above)
+    serpentine: bool = False      # no limbs, the body one long winding chain (a snake, a worm)
     below_fraction: float = 0.0   # radial limbs whose tip is below the root
     fleshy_head: bool = False  # the head end is thicker than the other limbs
     straight_legs: bool = False  # every ground limb is a straight, vertical stick
@@ -96,6 +97,13 @@ def morphology_features(skeleton: Skeleton, radius: np.ndarray | None = None,
     straight = bool(legs) and all(_is_straight_vertical(P, c) for c in legs)
     kids = np.bincount(parents[1:], minlength=len(parents))
     bone = np.linalg.norm(skeleton.rest_offsets[1:], axis=1) if len(parents) > 1 else np.zeros(1)
+    # A snake is all one chain: two ends at most, much longer than it is high, winding.
+    ends = [c for c in cs if c.terminal]
+    body_len = sum(chain_length(P, c) for c in cs)
+    winding = any(chain_length(P, c) > 0.5 * body_len and (limb_is_wavy(P, c) or limb_is_curved(P, c))
+                  for c in ends)
+    serpentine = bool(len(ends) <= 2 and horiz_extent > 3.0 * H and winding
+                      and not any(k == "leg" for k in kinds))
     return MorphologyFeatures(
         ground_limbs=sum(k == "leg" for k in kinds),
         horizontal=_trunk_is_horizontal(P, parents, cs, kinds),
@@ -113,6 +121,7 @@ def morphology_features(skeleton: Skeleton, radius: np.ndarray | None = None,
         radial_walker=radial_walker(P, cs, radial, upright_head(P, cs, head, radial)),
         curved_fraction=float(np.mean([limb_is_curved(P, cs[i]) for i in radial])) if radial else 0.0,
         wavy_fraction=float(np.mean([limb_is_wavy(P, cs[i]) for i in radial])) if radial else 0.0,
+        serpentine=serpentine,
         below_fraction=float(np.mean([P[cs[i].joints[-1], 1] < P[0, 1] for i in radial])) if radial else 0.0,
         fleshy_head=bool(fleshy),
         straight_legs=straight,
@@ -212,6 +221,11 @@ def morphology_scores(f: MorphologyFeatures) -> dict[str, float]:
             s["quadruped"] += 4.5
             if hanging and f.body_to_limb >= 0.3:
                 s["aquatic"] = max(s["aquatic"], s["quadruped"] - 0.5)
+    # A limbless winding body moves by the wave the swim gait sends down it; its one long chain
+    # is no wing, however far it spans.
+    if f.serpentine:
+        s["aquatic"] += 3.0
+        s["flying"] -= 2.5
     # Two legs close together under a horizontal body: a bird or a dinosaur seen from the side.
     # It walks like a biped, but whether it also flies only the prompt can say.
     if legs == 2 and f.horizontal and not profile:

@@ -140,3 +140,19 @@ def test_confidence_is_capped_when_classes_are_close():
     name, conf = confidence_from_scores({"biped": 3.0, "quadruped": 1.0, "aquatic": -9.0})
     z = np.exp([0.0, -4.0, -24.0])
     assert name == "biped" and conf == pytest.approx(z[0] / z.sum())
+
+
+def test_a_snake_is_one_winding_body_that_swims_and_a_pencil_is_not():
+    """A limbless winding body (the root in its head, one long chain) is no wing however far it
+    spans: it is aquatic, its body labelled tail so the swim wave runs down it. A straight
+    limbless stick of the same length does not wind and is not a snake."""
+    rig = rig_drawing(sketches.snake().image, AnimateOptions(rig={"face_budget": 2000})).rig
+    assert rig.morphology == "aquatic"
+    labels = rig.skeleton.labels
+    assert labels.count("tail") >= 4 and "wing" not in labels
+    c = sketches._Canvas()
+    c.capsule((150, 420), (850, 420), 22)
+    c.polygon([(850, 398), (930, 420), (850, 442)])
+    pencil, _ = sketches._render(c, 16)
+    f = morphology_features(rig_drawing(pencil, AnimateOptions(rig={"face_budget": 2000})).rig.skeleton)
+    assert not f.serpentine
