@@ -244,6 +244,7 @@ def morphology_scores(f: MorphologyFeatures) -> dict[str, float]:
 _RECTILINEAR = 0.6
 # Confidence stays below the prompt-override threshold when two classes both have strong evidence.
 _CONFLICT_MARGIN, _CONFLICT_CAP = 1.0, 0.7
+_WEAK_EVIDENCE = 3.0
 
 
 def classify_morphology(skeleton: Skeleton, radius: np.ndarray | None = None,
@@ -267,7 +268,9 @@ def classify_morphology(skeleton: Skeleton, radius: np.ndarray | None = None,
 
 
 def confidence_from_scores(scores: dict[str, float]) -> tuple[str, float]:
-    """(winner, confidence): softmax of 2·score, capped at 0.7 when the runner-up is within 1.0."""
+    """(winner, confidence): softmax of 2·score, capped at 0.7 when the runner-up is within 1.0
+    or when the winner itself scores under 3.0 (no strong rule fired: a butterfly whose wings
+    merge into one blob wins 'aquatic' with 2.7 against 0.8, on no real evidence)."""
     names = list(scores)
     raw = np.array([scores[n] for n in names])
     z = raw * 2.0
@@ -275,6 +278,6 @@ def confidence_from_scores(scores: dict[str, float]) -> tuple[str, float]:
     p /= p.sum()
     best = int(np.argmax(p))
     conf = float(p[best])
-    if np.sort(raw)[-2] > raw[best] - _CONFLICT_MARGIN:
+    if np.sort(raw)[-2] > raw[best] - _CONFLICT_MARGIN or raw[best] < _WEAK_EVIDENCE:
         conf = min(conf, _CONFLICT_CAP)
     return names[best], conf

@@ -140,6 +140,10 @@ def test_confidence_is_capped_when_classes_are_close():
     name, conf = confidence_from_scores({"biped": 3.0, "quadruped": 1.0, "aquatic": -9.0})
     z = np.exp([0.0, -4.0, -24.0])
     assert name == "biped" and conf == pytest.approx(z[0] / z.sum())
+    # Far ahead, but on weak evidence (under 3): capped, so a prompt naming the subject decides.
+    name, conf = confidence_from_scores({"aquatic": 2.7, "non-living": 0.8, "biped": 0.0})
+    z = np.exp([0.0, -3.8, -5.4])
+    assert name == "aquatic" and z[0] / z.sum() > 0.97 and conf == pytest.approx(0.7)
 
 
 def test_a_snake_is_one_winding_body_that_swims_and_a_pencil_is_not():
