@@ -13,13 +13,14 @@ from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
 from pipeline.io.gltf_import import DEFAULT_MAX_FACES, DEFAULT_MAX_VERTICES, load_asset
 from pipeline.progress import Progress, null_progress, sub_progress
+from pipeline.rigging.assemble import joint_names
 from pipeline.rigging.drawing import rig_drawing
 from pipeline.rigging.labels import label_skeleton
 from pipeline.rigging.mesh_rig import rig_mesh
 from pipeline.rigging.morphology import classify_morphology
 from pipeline.rigging.overlay import draw_skeleton, mask_tint, render_mesh
 from pipeline.shape.image_io import load_image, load_mask
-from pipeline.types import Rig, joint_radius_from_mesh
+from pipeline.types import Rig, Skeleton, joint_radius_from_mesh
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".webp", ".bmp", ".gif", ".tif", ".tiff"}
 MESH_SUFFIXES = {".obj", ".ply", ".glb", ".gltf", ".stl", ".off"}
@@ -118,7 +119,15 @@ def with_morphology(rig: Rig, morphology: str, confidence: float) -> Rig:
     skel = rig.skeleton
     if morphology in ("flying", "aquatic"):
         radius = joint_radius_from_mesh(skel.rest_positions, rig.mesh.vertices)
-        skel = label_skeleton(skel, radius, morphology)
+        if skel.names == joint_names(skel.labels, skel.sides):
+            # Names we made from the old labels (a drawing's rig) are no evidence of their own:
+            # read the limbs again from geometry alone and name them after the new labels.
+            bare = Skeleton([f"j{j}" for j in range(skel.num_joints)], skel.parents, skel.rest_positions)
+            labels = label_skeleton(bare, radius, morphology).labels
+            skel = Skeleton(joint_names(labels, skel.sides), skel.parents, skel.rest_positions, labels,
+                            skel.sides)
+        else:
+            skel = label_skeleton(skel, radius, morphology)
     return Rig(rig.mesh, skel, rig.skin_indices, rig.skin_weights, rig.inverse_bind, morphology,
                confidence)
 

@@ -30,6 +30,22 @@ def test_prompt_subject_settles_an_uncertain_body_class():
                                         AnimateOptions())
     assert rig.morphology == "flying" and "biped (0.50)" in note
     assert rig.skeleton.labels.count("wing") == 6                    # limbs relabelled for flight
+    # A drawing's rig is named after its labels: those names are not evidence, and the arms of
+    # a bird first read as a person's are relabelled (and renamed) as wings too.
+    from pipeline.rigging.assemble import joint_names
+    from pipeline.rigging.labels import label_skeleton
+
+    bare = _uncertain("flying", 0.5, "biped")
+    as_biped = label_skeleton(bare.skeleton, morphology="biped")
+    named = Skeleton(joint_names(as_biped.labels, as_biped.sides), as_biped.parents,
+                     as_biped.rest_positions, as_biped.labels, as_biped.sides)
+    assert "wing" not in named.labels
+    drawn = Rig(bare.mesh, named, bare.skin_indices, bare.skin_weights, morphology="biped",
+                morphology_confidence=0.5)
+    rig, note = _morphology_from_prompt(drawn, "a bird flapping its wings", AnimateOptions())
+    assert rig.skeleton.labels.count("wing") == 6
+    assert all(n.endswith(("wing", "wing_2", "wing_3")) for n, l in zip(rig.skeleton.names, rig.skeleton.labels)
+               if l == "wing")
     rig, note = _morphology_from_prompt(_uncertain("biped", 0.9), "a dog running", AnimateOptions())
     assert rig.morphology == "biped" and note is None                # confident drawing wins
     rig, note = _morphology_from_prompt(_uncertain("biped", 0.9), "a dog running",
