@@ -127,14 +127,38 @@ def _branches(nbrs: list[list[int]], coords: np.ndarray, radius: np.ndarray, ali
 
 
 def prune_spurs(nbrs: list[list[int]], coords: np.ndarray, radius: np.ndarray,
-                ratio: float = 0.6, min_length: float = 3.0) -> tuple[np.ndarray, list[Branch]]:
+                ratio: float = 0.6, min_length: float = 3.0, mirror_col: float | None = None
+                ) -> tuple[np.ndarray, list[Branch]]:
     """Remove end branches that barely leave their junction's inscribed ball.
 
     An end branch of length L ending with radius r at a junction of radius R sticks out of that
     ball by L + r − R; it is kept when that exceeds ``ratio``·R (and ``min_length`` cells).
-    Returns (alive (N,) bool, branches of the pruned tree).
+    With ``mirror_col`` (the column of a symmetric shape's axis) a pruned branch whose mirror
+    image is a kept one is put back: a pair of flippers that both barely clear a round body
+    must not lose one of them to stroke noise. Returns (alive (N,) bool, branches of the tree).
     """
+    alive, branches, pruned = _prune(nbrs, coords, radius, ratio, min_length)
+    if mirror_col is None or not pruned:
+        return alive, branches
+    ends = [i for i in np.nonzero(alive)[0] if sum(alive[n] for n in nbrs[i]) == 1]
+    tips = coords[ends].astype(np.float64).reshape(-1, coords.shape[1])
+    restored = False
+    for tip, idx, length in pruned:
+        mirrored = np.array([tip[0], 2 * mirror_col - tip[1]])
+        if abs(tip[1] - mirror_col) < 0.25 * length or len(tips) == 0:
+            continue                                   # on the axis itself: no partner to match
+        if np.linalg.norm(tips - mirrored, axis=1).min() <= max(0.35 * length, 2.0):
+            alive[idx] = True
+            restored = True
+    return (alive, _branches(nbrs, coords, radius, alive)) if restored else (alive, branches)
+
+
+def _prune(nbrs: list[list[int]], coords: np.ndarray, radius: np.ndarray, ratio: float,
+           min_length: float) -> tuple[np.ndarray, list[Branch], list[tuple[np.ndarray, np.ndarray, float]]]:
+    """The pruning loop of `prune_spurs`; also returns each pruned spur as (tip coords, point
+    indices removed, length)."""
     alive = np.ones(len(coords), bool)
+    pruned: list[tuple[np.ndarray, np.ndarray, float]] = []
     for _ in range(50):
         branches = _branches(nbrs, coords, radius, alive)
         deg = np.array([sum(alive[n] for n in nb) if alive[i] else 0 for i, nb in enumerate(nbrs)])
@@ -149,11 +173,13 @@ def prune_spurs(nbrs: list[list[int]], coords: np.ndarray, radius: np.ndarray,
             if score < 0 and score < worst_score:
                 worst, worst_score = b, score
         if worst is None:
-            return alive, branches
+            return alive, branches, pruned
         tip_first = worst.end if deg[worst.end] == 1 else worst.start
         # Remove every point of the spur except the junction it hangs from.
-        alive[worst.idx[1:] if tip_first == worst.end else worst.idx[:-1]] = False
-    return alive, _branches(nbrs, coords, radius, alive)
+        removed = worst.idx[1:] if tip_first == worst.end else worst.idx[:-1]
+        alive[removed] = False
+        pruned.append((coords[tip_first].astype(np.float64), removed, float(worst.length)))
+    return alive, _branches(nbrs, coords, radius, alive), pruned
 
 
 def _resample_path(points: np.ndarray, radius: np.ndarray, fractions: np.ndarray

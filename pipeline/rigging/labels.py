@@ -130,9 +130,11 @@ def label_by_geometry(positions: np.ndarray, parents: np.ndarray, radius: np.nda
         length = float(np.linalg.norm(v))
         # On the head: hanging from a head joint, or from a junction inside the head's blob
         # (pigtails, ears, antennae), or a short sibling of the head rising as high.
+        # (The junction must clear the root's own ball: a penguin's flipper leaving beside
+        # the root from the junction its head chain starts at is an arm.)
         in_head_blob = (radius is not None and head is not None and c.base == cs[head].base
                         and np.linalg.norm(P[cs[head].joints[-1]] - P[c.base]) < 1.6 * r[c.base]
-                        and P[c.base, 1] > P[0, 1])
+                        and P[c.base, 1] > P[0, 1] + r[0])
         if c.base in head_joints or in_head_blob or (
                 head is not None and c.base == cs[head].base
                 and P[c.joints[-1], 1] > P[cs[head].joints[-1], 1] - 0.05 * H

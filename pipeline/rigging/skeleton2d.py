@@ -13,6 +13,27 @@ from pipeline.rigging.curve_skeleton import (JointTree, build_joint_tree, choose
 _SKELETON_LONG_SIDE = 384  # resolution of the medial axis; joints need no more
 
 
+MIRROR_IOU = 0.8   # a silhouette this close to its mirror image is drawn symmetric
+
+
+def symmetry_axis(mask: np.ndarray) -> float | None:
+    """Column of the vertical mirror axis of a left–right symmetric (H, W) bool mask (through
+    its centre of mass), or None when the mask and its mirror image overlap less than
+    `MIRROR_IOU` (a profile, a pose with one arm up)."""
+    cols = np.nonzero(mask.any(axis=0))[0]
+    if len(cols) == 0:
+        return None
+    c = float(np.nonzero(mask)[1].mean())
+    w = mask.shape[1]
+    src = np.arange(w)
+    mirrored = np.zeros_like(mask)
+    target = np.round(2 * c - src).astype(int)
+    ok = (target >= 0) & (target < w)
+    mirrored[:, target[ok]] = mask[:, src[ok]]
+    inter, union = np.logical_and(mask, mirrored).sum(), np.logical_or(mask, mirrored).sum()
+    return c if union and inter / union >= MIRROR_IOU else None
+
+
 def silhouette_joint_tree(mask: np.ndarray, max_joints: int = 96) -> JointTree:
     """(H, W) bool silhouette → `JointTree` with positions (J, 2) in (u, v) pixels of ``mask``.
 
@@ -32,7 +53,8 @@ def silhouette_joint_tree(mask: np.ndarray, max_joints: int = 96) -> JointTree:
     rows, cols = np.nonzero(small)
     size = float(max(np.ptp(rows), np.ptp(cols)) + 1)
     # Fingers, crown spikes and stroke wobble shorter than a few % of the character are detail.
-    alive, branches = prune_spurs(nbrs, coords, radius, min_length=0.04 * size)
+    alive, branches = prune_spurs(nbrs, coords, radius, min_length=0.04 * size,
+                                  mirror_col=symmetry_axis(small))
     if not branches:  # a blob whose skeleton is one point: a single joint plus a stub
         if len(coords) == 0:
             raise InputError("no_shape_found", "no skeleton found in the silhouette", field="file")

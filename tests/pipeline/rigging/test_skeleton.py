@@ -161,3 +161,25 @@ def test_split_at_bends_adds_a_joint_at_a_corner_and_leaves_straight_limbs_alone
     assert split_at_bends(ell, rr, [1.0], size=100, keep_last=True) == [1.0]
     # Too short to split: pieces must be two half-widths and 5 % of the size long.
     assert split_at_bends(ell, np.full(len(ell), 30.0), [1.0], size=100) == [1.0]
+
+
+def test_symmetry_axis_of_a_mirrored_shape_and_none_for_a_lopsided_one():
+    from pipeline.rigging.skeleton2d import symmetry_axis
+
+    m = np.zeros((100, 120), bool)
+    m[20:80, 40:70] = True                         # body, centre column 54.5
+    m[30:36, 20:40] = m[30:36, 70:90] = True       # two arms
+    assert symmetry_axis(m) == pytest.approx(54.5, abs=0.01)
+    m[30:36, 70:90] = False
+    m[0:30, 64:70] = True                          # one arm raised instead: not symmetric
+    assert symmetry_axis(m) is None
+
+
+def test_a_pruned_limb_whose_mirror_image_survived_is_put_back(sketch_rigs):
+    """The penguin's flippers both barely clear its round body; pruning alone keeps one of them
+    (stroke noise decides which). On a symmetric shape the other is put back: two arms."""
+    dr = sketch_rigs["penguin"][1]
+    labels = dr.rig.skeleton.labels
+    assert labels.count("hand") == 2 and labels.count("foot") == 2
+    hands = [j for j, lab in enumerate(labels) if lab == "hand"]
+    assert sorted(dr.rig.skeleton.sides[j] for j in hands) == ["left", "right"]
