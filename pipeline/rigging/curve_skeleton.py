@@ -147,8 +147,10 @@ def prune_spurs(nbrs: list[list[int]], coords: np.ndarray, radius: np.ndarray,
         mirrored = np.array([tip[0], 2 * mirror_col - tip[1]])
         if abs(tip[1] - mirror_col) < 0.25 * length or len(tips) == 0:
             continue                                   # on the axis itself: no partner to match
-        if np.linalg.norm(tips - mirrored, axis=1).min() <= max(0.35 * length, 2.0):
-            alive[idx] = True
+        removed = set(idx.tolist())
+        attached = any(alive[n] for i in removed for n in nbrs[i] if n not in removed)
+        if attached and np.linalg.norm(tips - mirrored, axis=1).min() <= max(0.35 * length, 2.0):
+            alive[idx] = True       # (only while the junction it hung from is still there)
             restored = True
     return (alive, _branches(nbrs, coords, radius, alive)) if restored else (alive, branches)
 
@@ -196,11 +198,11 @@ MAX_BONES_PER_BRANCH = 10   # a long snake or tentacle; a straight limb keeps at
 
 
 def split_at_bends(points: np.ndarray, radius: np.ndarray, fractions: list[float], size: float,
-                   start: float = 0.0, keep_last: bool = False) -> list[float]:
+                   keep_last: bool = False) -> list[float]:
     """Add joints where a bone would cut a corner of its path.
 
     points: (P, D) path, radius: (P,) local half-width along it; ``fractions``: sorted arc-length
-    fractions of the joints after ``start``. A bone whose path strays from its chord by more than
+    fractions of the joints after the path's start (its parent joint). A bone whose path strays from its chord by more than
     0.6 of the local half-width (the chord leaves the body) or 0.03·``size`` is split at the point
     farthest from it, until none does or the branch has `MAX_BONES_PER_BRANCH` bones. Both new
     bones must be at least two half-widths and 0.05·``size`` long. With ``keep_last`` the bone
@@ -216,7 +218,7 @@ def split_at_bends(points: np.ndarray, radius: np.ndarray, fractions: list[float
     out = sorted(fractions)
     while len(out) < MAX_BONES_PER_BRANCH:
         worst, where = 0.0, None
-        bones = list(zip([start] + out[:-1], out))
+        bones = list(zip([0.0] + out[:-1], out))
         for a, b in bones[:-1] if keep_last else bones:
             inside = np.nonzero((f > a) & (f < b))[0]
             if len(inside) == 0:

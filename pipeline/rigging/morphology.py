@@ -257,7 +257,8 @@ def classify_morphology(skeleton: Skeleton, radius: np.ndarray | None = None,
     given instead); silhouette: optional (H, W) bool drawing mask (its outline's
     rectilinearity tells furniture from animals). An ``override`` wins with confidence 1.
     The confidence is the softmax probability of the winner, capped at 0.7 when the runner-up
-    scores within 1.0 of it (rules disagree: the prompt's subject may settle it).
+    scores within 1.0 of it (rules disagree) or the winner scores under 3.0 (no rule is sure):
+    the prompt's subject may then settle it.
     """
     if override is not None:
         return override, 1.0

@@ -20,8 +20,7 @@ def symmetry_axis(mask: np.ndarray) -> float | None:
     """Column of the vertical mirror axis of a left–right symmetric (H, W) bool mask (through
     its centre of mass), or None when the mask and its mirror image overlap less than
     `MIRROR_IOU` (a profile, a pose with one arm up)."""
-    cols = np.nonzero(mask.any(axis=0))[0]
-    if len(cols) == 0:
+    if not mask.any():
         return None
     c = float(np.nonzero(mask)[1].mean())
     w = mask.shape[1]
