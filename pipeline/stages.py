@@ -123,8 +123,12 @@ def load_job(workdir: Path) -> tuple[dict, AnimateOptions]:
 
 
 def _fingerprint(stage: str, workdir: Path) -> str:
-    """Hash of job.json and the stage's input artifacts."""
-    h = hashlib.sha256((Path(workdir) / "job.json").read_bytes())
+    """Hash of the pipeline's version, job.json and the stage's input artifacts: a job folder
+    kept across an upgrade is computed again rather than served from the old code's results."""
+    import pipeline  # noqa: PLC0415
+
+    h = hashlib.sha256(pipeline.__version__.encode())
+    h.update((Path(workdir) / "job.json").read_bytes())
     for name in STAGE_INPUTS[stage]:
         p = Path(workdir) / name
         h.update(name.encode() + (_sha256(p).encode() if p.exists() else b"-"))

@@ -68,6 +68,15 @@ def test_done_stage_is_skipped_and_changed_inputs_rerun_it(tmp_path):
     assert run_stage("init", job, lambda f, m="": seen.append(m)) == first
     assert seen == ["already done"] and (job / "init.npz").stat().st_mtime_ns == stamp
     assert json.loads((job / "init.json").read_text())["action"] == "walk"
+    import pipeline
+
+    real = pipeline.__version__
+    try:                                                              # another release: stale too
+        pipeline.__version__ = real + ".post1"
+        assert not stage_is_done("init", job)
+    finally:
+        pipeline.__version__ = real
+    assert stage_is_done("init", job)
     prepare_job_dir(job, glb, "mesh", "a dog jumping", opts)       # new prompt: init is stale
     assert not stage_is_done("init", job)
     run_stage("init", job)
