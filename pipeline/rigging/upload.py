@@ -15,7 +15,7 @@ from pipeline.io.gltf_import import DEFAULT_MAX_FACES, DEFAULT_MAX_VERTICES, loa
 from pipeline.progress import Progress, null_progress, sub_progress
 from pipeline.rigging.assemble import joint_names
 from pipeline.rigging.drawing import rig_drawing
-from pipeline.rigging.labels import label_skeleton
+from pipeline.rigging.labels import label_by_geometry, label_skeleton
 from pipeline.rigging.mesh_rig import rig_mesh
 from pipeline.rigging.morphology import classify_morphology
 from pipeline.rigging.overlay import draw_skeleton, mask_tint, render_mesh
@@ -122,8 +122,7 @@ def with_morphology(rig: Rig, morphology: str, confidence: float) -> Rig:
         if skel.names == joint_names(skel.labels, skel.sides):
             # Names we made from the old labels (a drawing's rig) are no evidence of their own:
             # read the limbs again from geometry alone and name them after the new labels.
-            bare = Skeleton([f"j{j}" for j in range(skel.num_joints)], skel.parents, skel.rest_positions)
-            labels = label_skeleton(bare, radius, morphology).labels
+            labels = label_by_geometry(skel.rest_positions, skel.parents, radius, morphology).labels
             skel = Skeleton(joint_names(labels, skel.sides), skel.parents, skel.rest_positions, labels,
                             skel.sides)
         else:

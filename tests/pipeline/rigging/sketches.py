@@ -223,6 +223,17 @@ def spider(seed=6) -> Sketch:
     return Sketch("spider", img, mask, {"foot": feet}, "quadruped")
 
 
+def _jointed_leg(c: _Canvas, hip, side: int, angle: float, segments) -> tuple[float, float]:
+    """Draw a leg leaving ``hip`` towards ``side`` (±1) at ``angle`` rad above the horizontal,
+    one capsule per (bend from ``angle`` in rad, length px, radius px) segment; returns the tip."""
+    p = np.asarray(hip, np.float64)
+    for bend, length, r in segments:
+        q = p + [side * length * np.cos(angle + bend), -length * np.sin(angle + bend)]
+        c.capsule(p, q, r)
+        p = q
+    return tuple(p)
+
+
 def spider_from_above(seed=11) -> Sketch:
     """Top view: head at the top of the page, a round abdomen below, eight legs radiating with a
     knee each, the front pairs reaching up the page and the hind pairs down it."""
@@ -233,12 +244,8 @@ def spider_from_above(seed=11) -> Sketch:
     for k, angle in enumerate((55, 20, -15, -50)):                   # degrees above horizontal
         for s in (-1, 1):
             a = np.radians(angle)
-            hip = (512 + s * 50, 330 - 20 * np.sin(a))
-            knee = (hip[0] + s * 150 * np.cos(a + 0.25), hip[1] - 150 * np.sin(a + 0.25))
-            foot = (knee[0] + s * 170 * np.cos(a - 0.3), knee[1] - 170 * np.sin(a - 0.3))
-            c.capsule(hip, knee, 11)
-            c.capsule(knee, foot, 9)
-            feet.append(foot)
+            feet.append(_jointed_leg(c, (512 + s * 50, 330 - 20 * np.sin(a)), s, a,
+                                     ((0.25, 150, 11), (-0.3, 170, 9))))
     c.detail_circle((490, 300), 8)
     c.detail_circle((534, 300), 8)
     img, mask = _render(c, seed)
@@ -282,12 +289,8 @@ def harvestman_from_above(seed=13) -> Sketch:
     for k, angle in enumerate((60, 25, -20, -55)):
         for s in (-1, 1):
             a = np.radians(angle)
-            p = np.array([512 + s * 45, 400 - 30 * np.sin(a)])
-            for bend, length, r in ((0.6, 120, 10), (0.0, 110, 9), (-0.6, 100, 8)):
-                q = p + [s * length * np.cos(a + bend), -length * np.sin(a + bend)]
-                c.capsule(p, q, r)
-                p = q
-            feet.append(tuple(p))
+            feet.append(_jointed_leg(c, (512 + s * 45, 400 - 30 * np.sin(a)), s, a,
+                                     ((0.6, 120, 10), (0.0, 110, 9), (-0.6, 100, 8))))
     c.detail_circle((495, 385), 7)
     c.detail_circle((529, 385), 7)
     img, mask = _render(c, seed)
