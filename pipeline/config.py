@@ -115,6 +115,9 @@ class AnimateOptions(_Options):
     seed: int = Field(0, ge=0, le=2**31 - 1)
     morphology: Morphology | None = Field(None, description="override the automatic classification")
     action: str | None = Field(None, description="override the action read from the prompt")
+    crop: tuple[int, int, int, int] | None = Field(
+        None, description="(x, y, width, height) of the drawing in the upload's displayed pixels "
+                          "(after EXIF orientation); only that part is used")
     no_motion_init: bool = Field(False, description="ablation: start from the rest pose")
     no_physics: bool = Field(False, description="ablation: no physics regularisation")
     no_secondary: bool = Field(False, description="ablation: no spring–mass secondary motion")
@@ -123,6 +126,12 @@ class AnimateOptions(_Options):
     guidance: GuidanceOptions = GuidanceOptions()
     secondary: SecondaryOptions = SecondaryOptions()
     render: RenderOptions = RenderOptions()
+
+    @model_validator(mode="after")
+    def _crop_size(self):
+        if self.crop is not None and (self.crop[2] <= 0 or self.crop[3] <= 0 or min(self.crop[:2]) < 0):
+            raise ValueError("crop is (x, y, width, height) with x, y ≥ 0 and a positive width and height")
+        return self
 
     @classmethod
     def parse(cls, data: dict | str | None) -> "AnimateOptions":

@@ -11,7 +11,7 @@ side) is then turned about +Y so its head points +Z, the project's forward (`fac
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -23,9 +23,9 @@ from pipeline.rigging.facing import face_forward, profile_heading, profile_sides
 from pipeline.rigging.grounding import root_at_ground_contact, root_at_hips
 from pipeline.rigging.skeleton2d import silhouette_joint_tree
 from pipeline.rigging.top_view import is_top_view, lay_flat, stand_on_legs
-from pipeline.shape.image_io import resize_long_side
 from pipeline.shape.inflate import inflate
-from pipeline.shape.silhouette import check_mask_area, silhouette_from_rgba
+from pipeline.shape.photo import PhotoFrame, prepare_photo
+from pipeline.shape.silhouette import check_mask_area, find_silhouette
 from pipeline.shape.texture import rim_clean_texture
 from pipeline.types import Mesh, Rig, Skeleton
 
@@ -53,8 +53,18 @@ class DrawingRig:
     image: np.ndarray          # (H, W, 3) uint8 working-resolution drawing
     mask: np.ndarray           # (H, W) bool working-resolution silhouette
     joint_pixels: np.ndarray   # (J, 2) (u, v) in the working image
-    input_scale: float         # working pixels per input pixel
+    frame: PhotoFrame          # working pixels ↔ the input's displayed pixels (sheet, crop)
     timings: dict[str, float]
+    left_out: list[tuple[int, int, int, int]] = field(default_factory=list)  # marks not used (x, y, w, h), working px
+
+    @property
+    def input_scale(self) -> float:
+        """Working pixels per input pixel (on average, when the sheet was rectified)."""
+        return self.frame.scale
+
+    def input_joint_pixels(self) -> np.ndarray:
+        """(J, 2) (x, y) of each joint in the input's displayed pixels."""
+        return self.frame.working_to_displayed(self.joint_pixels)
 
 
 def mask_inside_fn(mask: np.ndarray, frame: PixelFrame):
@@ -106,13 +116,15 @@ def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | N
         timings[name] = now - t
         t = now
 
-    work, s_in = resize_long_side(image, ro.working_size)
+    # A photo's sheet is found and rectified, the crop applied; a scan is only resized.
+    work, photo = prepare_photo(image, ro.working_size, crop=options.crop)
+    left_out: list[tuple[int, int, int, int]] = []
     if mask is not None:
-        mask_w = cv2.resize(mask.astype(np.uint8), (work.shape[1], work.shape[0]),
-                            interpolation=cv2.INTER_NEAREST).astype(bool)
+        mask_w = photo.mask_to_working(mask)
         check_mask_area(mask_w)
     else:
-        mask_w = silhouette_from_rgba(work)
+        found = find_silhouette(work)
+        mask_w, left_out = found.mask, found.left_out
     lap("silhouette")
     progress(0.2, "silhouette")
     tree = silhouette_joint_tree(mask_w, max_joints=ro.max_joints)
@@ -160,4 +172,4 @@ def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | N
     rig = stand_on_legs(lay_flat(rig)) if top_view else face_forward(rig, heading)
     lap("skinning")
     progress(1.0, "rigged")
-    return DrawingRig(rig, work[..., :3].copy(), mask_w, joint_pixels, s_in, timings)
+    return DrawingRig(rig, work[..., :3].copy(), mask_w, joint_pixels, photo, timings, left_out)

@@ -88,3 +88,19 @@ def render_mesh(mesh: Mesh, size: int = 512, yaw: float = 0.5, skeleton: Skeleto
         img = draw_skeleton(img, project(skeleton.rest_positions.astype(np.float64) @ R.T), skeleton,
                             radius=max(2, size // 170))
     return img
+
+
+def draw_photo_frame(image: np.ndarray, sheet: np.ndarray | None, crop: tuple[int, int, int, int] | None,
+                     left_out: list[tuple[int, int, int, int]] = ()) -> np.ndarray:
+    """(H, W, 3) overlay with what was used of a photo drawn on it (copy): the sheet found
+    ((4, 2) corners, green), the crop (blue) and the marks left out (orange boxes)."""
+    out = np.ascontiguousarray(image.copy())
+    t = max(2, max(out.shape[:2]) // 300)
+    if sheet is not None:
+        cv2.polylines(out, [np.round(sheet).astype(np.int32)], True, (40, 200, 60), t, cv2.LINE_AA)
+    if crop is not None:
+        x, y, w, h = crop
+        cv2.rectangle(out, (x, y), (x + w - 1, y + h - 1), (40, 110, 255), t)
+    for x, y, w, h in left_out:
+        cv2.rectangle(out, (x, y), (x + w - 1, y + h - 1), (255, 150, 0), max(1, t // 2))
+    return out

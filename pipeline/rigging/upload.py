@@ -6,7 +6,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from pipeline.config import AnimateOptions
@@ -18,11 +17,12 @@ from pipeline.rigging.drawing import rig_drawing
 from pipeline.rigging.labels import label_by_geometry, label_skeleton
 from pipeline.rigging.mesh_rig import rig_mesh
 from pipeline.rigging.morphology import classify_morphology
-from pipeline.rigging.overlay import draw_skeleton, mask_tint, render_mesh
+from pipeline.rigging.overlay import draw_photo_frame, draw_skeleton, mask_tint, render_mesh
 from pipeline.shape.image_io import load_image, load_mask
+from pipeline.shape.photo import PhotoFrame
 from pipeline.types import Rig, Skeleton, joint_radius_from_mesh
 
-IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".webp", ".bmp", ".gif", ".tif", ".tiff"}
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".webp", ".bmp", ".gif", ".tif", ".tiff", ".heic", ".heif"}
 MESH_SUFFIXES = {".obj", ".ply", ".glb", ".gltf", ".stl", ".off"}
 MAX_MESH_VERTICES = DEFAULT_MAX_VERTICES
 MAX_MESH_FACES = DEFAULT_MAX_FACES
@@ -32,8 +32,11 @@ MAX_MESH_FACES = DEFAULT_MAX_FACES
 class RigResult:
     """What the init stage needs from an upload.
 
-    image: (H, W, 3) uint8 input drawing (None for meshes); mask: (H, W) bool silhouette in the
-    same pixels; joint_pixels: (J, 2) float (column, row) of each joint in the input drawing.
+    image: (H, W, 3) uint8 input drawing, upright (None for meshes); mask: (H, W) bool silhouette
+    in the same pixels; joint_pixels: (J, 2) float (column, row) of each joint in the input
+    drawing; frame: the sheet and crop found (working ↔ displayed pixels); left_out: boxes
+    (x, y, w, h) of marks on the sheet that were not taken as part of the character.
+    All pixels are the upload's *displayed* pixels (after EXIF orientation).
     """
 
     rig: Rig
@@ -41,10 +44,14 @@ class RigResult:
     mask: np.ndarray | None = None
     joint_pixels: np.ndarray | None = None
     timings: dict[str, float] = field(default_factory=dict)
+    frame: PhotoFrame | None = None
+    left_out: list[tuple[int, int, int, int]] = field(default_factory=list)
 
 
 def _looks_like_image(path: Path) -> bool:
     head = path.read_bytes()[:16] if path.is_file() else b""
+    if head[4:12] in (b"ftypheic", b"ftypheix", b"ftypmif1", b"ftypmsf1", b"ftypheif", b"ftyphevc"):
+        return True  # HEIC/HEIF: an ISO media file whose brand is an image
     return head.startswith((b"\x89PNG", b"\xff\xd8\xff", b"GIF8", b"BM", b"RIFF", b"II*\x00", b"MM\x00*"))
 
 
@@ -84,12 +91,18 @@ def _rig_image(path: Path, options: AnimateOptions, mask_path: Path | None, prog
     mask = load_mask(mask_path, image.shape[:2], options.rig.max_image_pixels) if mask_path else None
     load_s = time.perf_counter() - t
     dr = rig_drawing(image, options, mask, sub_progress(progress, 0.0, 1.0))
-    # Working-image pixels → input-image pixels (pixel centres line up).
-    joint_pixels = (dr.joint_pixels + 0.5) / dr.input_scale - 0.5
-    full_mask = mask if mask is not None else cv2.resize(
-        dr.mask.astype(np.uint8), (image.shape[1], image.shape[0]), interpolation=cv2.INTER_NEAREST).astype(bool)
-    return RigResult(dr.rig, image[..., :3].copy(), full_mask, joint_pixels,
-                     {"load": load_s, **dr.timings})
+    full_mask = mask if mask is not None else dr.frame.mask_to_displayed(dr.mask)
+    left_out = [_box_to_displayed(dr.frame, box) for box in dr.left_out]
+    return RigResult(dr.rig, image[..., :3].copy(), full_mask, dr.input_joint_pixels(),
+                     {"load": load_s, **dr.timings}, dr.frame, left_out)
+
+
+def _box_to_displayed(frame: PhotoFrame, box: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
+    """A working-pixel box (x, y, w, h) → the displayed-pixel box around its four corners."""
+    x, y, w, h = box
+    corners = frame.working_to_displayed(np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]], float))
+    lo, hi = np.floor(corners.min(axis=0)), np.ceil(corners.max(axis=0))
+    return int(lo[0]), int(lo[1]), int(hi[0] - lo[0]), int(hi[1] - lo[1])
 
 
 def _rig_mesh_file(path: Path, options: AnimateOptions, progress: Progress) -> RigResult:
@@ -140,4 +153,6 @@ def skeleton_overlay(result: RigResult) -> np.ndarray:
     if result.image is None or result.joint_pixels is None:
         return render_mesh(rig.mesh, 512, yaw=0.0, skeleton=rig.skeleton)
     base = result.image if result.mask is None else mask_tint(result.image, result.mask)
+    if result.frame is not None:
+        base = draw_photo_frame(base, result.frame.sheet, result.frame.crop, result.left_out)
     return draw_skeleton(base, result.joint_pixels, rig.skeleton)

@@ -22,7 +22,9 @@ class SilhouetteParams:
     """Tunable fractions (of the image's long side unless noted)."""
 
     background_kernel: float = 0.06   # paper-illumination estimate; larger than any stroke width
-    min_contrast: float = 0.12        # ink must be this much darker than the local paper
+    min_contrast: float = 0.12        # ink this much darker than the local paper always counts...
+    faint_contrast: float = 0.05      # ...and on quiet paper down to this (faint pencil)
+    noise_contrast: float = 6.0       # the floor is this many paper-noise levels, between the two
     close_radius: float = 0.006       # morphological closing of tiny stroke gaps
     bridge_distance: float = 0.06     # stroke end points this close are joined
     min_thickness: float = 0.012      # strokes thinner than this are thickened to it
@@ -32,6 +34,7 @@ class SilhouetteParams:
     join_gap: float = 0.08            # ... when at most this far from it
     min_area: float = 0.01            # fraction of the image area; smaller shapes are rejected
     keep_open_fraction: float = 0.85  # closing at stroke ends only must keep this much of the shape
+    left_out_area: float = 0.001      # fraction of the image area; smaller marks left out go unreported
 
 
 def _disk(radius: float) -> np.ndarray:
@@ -69,17 +72,26 @@ def ink_darkness(rgb: np.ndarray, p: SilhouetteParams = SilhouetteParams()) -> t
     paper = cv2.resize(paper, (w, h), interpolation=cv2.INTER_LINEAR)
     paper = np.maximum(paper, gray)
     darkness = 1.0 - gray / np.maximum(paper, 1.0)  # 0 on paper, → 1 on black ink
-    strong = darkness[darkness > p.min_contrast / 2]
+    # The contrast floor adapts to the sheet: on clean, quiet paper a faint pencil line a few
+    # noise levels darker than the paper is ink; on grainy paper it takes more.
+    floor = float(np.clip(p.noise_contrast * _noise_level(darkness), p.faint_contrast, p.min_contrast))
+    strong = darkness[darkness > min(floor, p.min_contrast / 2)]
     if strong.size < 0.0005 * darkness.size:
         return darkness, 2.0
     # Otsu between faint and strong darkness, but never below the contrast floor.
     d8 = np.clip(darkness * 255, 0, 255).astype(np.uint8)
     otsu, _ = cv2.threshold(d8, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    thresh = max(p.min_contrast, min(otsu / 255.0 * 0.6, 0.35))
+    thresh = max(floor, min(otsu / 255.0 * 0.6, 0.35))
     # A page that is dark everywhere (photo of nothing, lens cap) has no paper to compare with.
     if np.median(gray) < 40 and np.percentile(gray, 99) < 60:
         return darkness, 2.0
     return darkness, float(thresh)
+
+
+def _noise_level(darkness: np.ndarray) -> float:
+    """Robust standard deviation of the paper's darkness (most pixels are paper), from a sample."""
+    sample = darkness.ravel()[:: max(1, darkness.size // 200_000)]
+    return 1.4826 * float(np.median(np.abs(sample - np.median(sample))))
 
 
 def _stroke_ends(ink: np.ndarray, back: int = 12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -182,21 +194,53 @@ def main_component(mask: np.ndarray) -> np.ndarray:
     return lab == best
 
 
-def join_components(mask: np.ndarray, min_fraction: float, max_gap: float, width: int) -> np.ndarray:
-    """Largest component plus every other component with at least ``min_fraction`` of its area
-    lying within ``max_gap`` pixels of it, joined to it by a bar of ``width`` pixels.
+def figure_scores(lab: np.ndarray, stats: np.ndarray, ink: np.ndarray | None = None) -> np.ndarray:
+    """(n,) how much each labelled component looks like the character (label 0 scores 0).
+
+    Large, central and closed wins: the area, halved for a shape that encloses no paper (a
+    scribble, a line of writing), reduced towards the edges of the image and, strongly, for a
+    shape running along the border (the sheet's edge, the table).
+    """
+    h, w = lab.shape
+    n = len(stats)
+    area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
+    scores = np.zeros(n)
+    if n <= 1:
+        return scores
+    ink_area = (np.bincount(lab[ink].ravel(), minlength=n).astype(np.float64) if ink is not None
+                else np.zeros(n))
+    enclosed = np.clip(1.0 - ink_area / np.maximum(area, 1.0), 0.0, 1.0)
+    border = np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]])
+    on_border = np.bincount(border, minlength=n) / border.size
+    ys, xs = np.mgrid[0:h, 0:w]
+    cy = np.bincount(lab.ravel(), ys.ravel(), minlength=n) / np.maximum(area, 1)
+    cx = np.bincount(lab.ravel(), xs.ravel(), minlength=n) / np.maximum(area, 1)
+    off_centre = np.hypot((cx - w / 2) / (w / 2), (cy - h / 2) / (h / 2)) / np.sqrt(2)
+    scores = area * (0.5 + 0.5 * enclosed) * (1.0 - 0.5 * off_centre) * np.clip(1.0 - 8.0 * on_border, 0.1, 1.0)
+    scores[0] = 0.0
+    return scores
+
+
+def join_components(mask: np.ndarray, min_fraction: float, max_gap: float, width: int,
+                    ink: np.ndarray | None = None) -> np.ndarray:
+    """The character's component (`figure_scores`) plus every other component with at least
+    ``min_fraction`` of its area lying within ``max_gap`` pixels of it, joined to it by a bar of
+    ``width`` pixels.
 
     A head drawn apart from its body, or a hat floating above it, stays part of the character.
     """
     n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-    if n <= 2:
-        return main_component(mask)
-    areas = stats[1:, cv2.CC_STAT_AREA]
-    order = 1 + np.argsort(-areas)
-    main = lab == order[0]
-    out = main.astype(np.uint8)
+    if n <= 1:
+        return np.zeros_like(mask, bool)
+    best = int(np.argmax(figure_scores(lab, stats, ink)))
+    if n == 2:
+        return lab == best
+    areas = stats[:, cv2.CC_STAT_AREA].copy()
+    areas[0] = 0
+    order = [best] + [int(k) for k in np.argsort(-areas) if k not in (0, best)]
+    out = (lab == best).astype(np.uint8)
     for k in order[1:]:
-        if stats[k, cv2.CC_STAT_AREA] < min_fraction * areas.max():
+        if stats[k, cv2.CC_STAT_AREA] < min_fraction * areas[best]:
             break
         # Distance from the current body to this piece, and the closest pair of pixels.
         dist, labels = cv2.distanceTransformWithLabels((1 - out).astype(np.uint8), cv2.DIST_L2, 5,
@@ -211,6 +255,20 @@ def join_components(mask: np.ndarray, min_fraction: float, max_gap: float, width
         cv2.line(out, (int(u), int(v)), (int(nearest[1]), int(nearest[0])), 1, thickness=width)
         out |= piece.astype(np.uint8)
     return out.astype(bool)
+
+
+def left_out_marks(candidates: np.ndarray, used: np.ndarray, min_area: float) -> list[tuple[int, int, int, int]]:
+    """Boxes (x, y, w, h) of the components of ``candidates`` (H, W) bool that do not touch the
+    ``used`` silhouette and cover at least ``min_area`` of the image."""
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(candidates.astype(np.uint8), connectivity=8)
+    touched = set(np.unique(lab[used & candidates]).tolist())
+    boxes = []
+    for k in range(1, n):
+        if k in touched or stats[k, cv2.CC_STAT_AREA] < min_area * lab.size:
+            continue
+        x, y, w, h = (int(v) for v in stats[k, :4])
+        boxes.append((x, y, w, h))
+    return sorted(boxes, key=lambda b: -b[2] * b[3])
 
 
 def thicken_thin_parts(mask: np.ndarray, min_width: float) -> np.ndarray:
@@ -245,11 +303,25 @@ def _enclosed_by_strokes(ink: np.ndarray, p: SilhouetteParams, long_side: int,
         closed = cv2.morphologyEx(ink.astype(np.uint8), cv2.MORPH_CLOSE, _disk(radius)).astype(bool)
     closed = bridge_gaps(closed, p.bridge_distance * long_side, width=max(2, int(round(radius))))
     return join_components(fill_exterior(closed), p.join_fraction, p.join_gap * long_side,
-                           width=max(3, int(round(p.min_thickness * long_side))))
+                           width=max(3, int(round(p.min_thickness * long_side))), ink=ink)
+
+
+@dataclass
+class Silhouette:
+    """mask: (H, W) bool character; left_out: boxes (x, y, w, h) of other marks on the page that
+    were not taken as part of it (a second doodle, writing), largest first."""
+
+    mask: np.ndarray
+    left_out: list[tuple[int, int, int, int]]
 
 
 def silhouette_from_rgba(image: np.ndarray, p: SilhouetteParams = SilhouetteParams()) -> np.ndarray:
-    """(H, W, 4) uint8 drawing → (H, W) bool silhouette of the main character.
+    """(H, W, 4) uint8 drawing → (H, W) bool silhouette of the main character (`find_silhouette`)."""
+    return find_silhouette(image, p).mask
+
+
+def find_silhouette(image: np.ndarray, p: SilhouetteParams = SilhouetteParams()) -> Silhouette:
+    """(H, W, 4) uint8 drawing → the main character's `Silhouette` and the marks left out.
 
     A meaningful alpha channel (some transparent pixels) is the silhouette; otherwise it is
     extracted from the strokes. Raises ``InputError("no_shape_found")`` when nothing covering
@@ -258,6 +330,7 @@ def silhouette_from_rgba(image: np.ndarray, p: SilhouetteParams = SilhouettePara
     h, w = image.shape[:2]
     long_side = max(h, w)
     alpha = image[..., 3]
+    left_out: list[tuple[int, int, int, int]] = []
     if (alpha < 128).mean() > 0.01:
         filled = main_component(fill_exterior(alpha >= 128))
     else:
@@ -278,8 +351,9 @@ def silhouette_from_rgba(image: np.ndarray, p: SilhouetteParams = SilhouettePara
         filled = filled | (near & (darkness > max(p.fringe * thresh, 3.0 * noise)))
         filled = smooth_mask(filled, 0.002 * long_side)
         filled = main_component(filled)
+        left_out = left_out_marks(fill_exterior(ink), filled, p.left_out_area)
     check_mask_area(filled, p.min_area)
-    return filled
+    return Silhouette(filled, left_out)
 
 
 def check_mask_area(mask: np.ndarray, min_area: float = 0.01) -> None:

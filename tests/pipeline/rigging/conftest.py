@@ -48,7 +48,7 @@ def sketch_rigs():
 
 def input_pixels(dr) -> np.ndarray:
     """(J, 2) joint pixels of a `DrawingRig` in the input image's pixels."""
-    return (dr.joint_pixels + 0.5) / dr.input_scale - 0.5
+    return dr.input_joint_pixels()
 
 
 def joint_errors(name: str, dr) -> dict[str, tuple[float, float]]:
