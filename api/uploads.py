@@ -30,13 +30,15 @@ from pipeline.errors import InputError
 
 FILE_FIELDS = ("sketch", "mesh", "mask")
 TEXT_FIELDS = ("prompt", "options")
-IMAGE_FORMATS = ("png", "jpeg", "webp")
+IMAGE_FORMATS = ("png", "jpeg", "webp", "heif")
 MESH_FORMATS = ("glb", "gltf", "obj", "ply")
 ALLOWED_FORMATS = {"sketch": IMAGE_FORMATS, "mask": IMAGE_FORMATS, "mesh": MESH_FORMATS}
-MEDIA_TYPES = {"png": "image/png", "jpeg": "image/jpeg", "webp": "image/webp",
+MEDIA_TYPES = {"png": "image/png", "jpeg": "image/jpeg", "webp": "image/webp", "heif": "image/heif",
                "glb": "model/gltf-binary", "gltf": "model/gltf+json", "obj": "model/obj",
                "ply": "application/ply"}
 SNIFF_BYTES = 64 * 1024
+# ISO media files whose major brand is a still image (HEIC/HEIF: an iPhone's photos).
+HEIF_BRANDS = (b"heic", b"heix", b"heim", b"heis", b"mif1", b"msf1", b"heif")
 log = logging.getLogger(__name__)
 _OBJ_KEYWORDS = {b"v", b"vt", b"vn", b"vp", b"f", b"l", b"p", b"o", b"g", b"s", b"usemtl",
                  b"mtllib", b"#"}
@@ -223,13 +225,15 @@ async def read_job_form(request: Request, tmpdir: Path, limits: UploadLimits) ->
 
 
 def sniff_format(head: bytes) -> str | None:
-    """The format of a file from its first bytes: png, jpeg, webp, glb, gltf, ply, obj or None."""
+    """The format of a file from its first bytes: png, jpeg, webp, heif, glb, gltf, ply, obj or None."""
     if head.startswith(b"\x89PNG\r\n\x1a\n"):
         return "png"
     if head.startswith(b"\xff\xd8\xff"):
         return "jpeg"
     if len(head) >= 12 and head[:4] == b"RIFF" and head[8:12] == b"WEBP":
         return "webp"
+    if len(head) >= 12 and head[4:8] == b"ftyp" and head[8:12] in HEIF_BRANDS:
+        return "heif"
     if len(head) >= 12 and head[:4] == b"glTF":
         return "glb"
     if head.startswith((b"ply\n", b"ply\r\n")):
@@ -371,6 +375,8 @@ def _check_contents(checked: CheckedUpload, limits: UploadLimits) -> None:
 def check_image(path: Path, fmt: str, max_pixels: int, field_name: str) -> tuple[int, int]:
     """Pixel budget from the header (before any decoding), then a full decode. Returns (w, h)."""
     from PIL import Image
+
+    import pipeline.shape.image_io  # noqa: F401,PLC0415 (registers the HEIC/HEIF opener)
 
     try:
         with warnings.catch_warnings():

@@ -31,7 +31,7 @@ from pipeline.progress import Progress, null_progress, sub_progress
 
 STAGES = ("init", "optimize", "secondary", "render")
 STAGE_OUTPUTS: dict[str, tuple[str, ...]] = {
-    "init": ("rig.glb", "init.npz", "init.json", "overlay.png"),
+    "init": ("rig.glb", "init.npz", "init.json", "overlay.png", "mask.png"),
     "optimize": ("motion.npz", "optimize.json"),
     "secondary": ("secondary.npz",),
     "render": ("animation.glb", "preview.mp4", "thumbnail.png", "contact_sheet.png", "report.json",
@@ -80,8 +80,11 @@ def validate_upload(path: Path, kind: str, options: AnimateOptions) -> None:
     path = Path(path)
     if kind == "sketch":
         from pipeline.shape.image_io import load_image  # noqa: PLC0415 (heavy imports, lazily)
+        from pipeline.shape.photo import check_crop  # noqa: PLC0415
 
-        load_image(path, max_pixels=options.rig.max_image_pixels)
+        image = load_image(path, max_pixels=options.rig.max_image_pixels)
+        if options.crop is not None:
+            check_crop(options.crop, image.shape[:2])
     elif kind == "mesh":
         from pipeline.io.gltf_import import load_asset  # noqa: PLC0415
 
@@ -222,6 +225,8 @@ def _run_init(workdir: Path, progress: Progress) -> list[str]:
     init.save(tmp)
     tmp.replace(workdir / "init.npz")
     _save_png(workdir / "overlay.png", skeleton_overlay(result))
+    if result.mask is not None:  # the silhouette used, resubmittable as `mask`
+        _save_png(workdir / "mask.png", result.mask.astype(np.uint8) * 255)
     a = init.action
     _write_json(workdir / "init.json", {
         "morphology": result.rig.morphology,
@@ -231,8 +236,11 @@ def _run_init(workdir: Path, progress: Progress) -> list[str]:
         "notes": list(init.notes), "joints": result.rig.skeleton.num_joints,
         "vertices": int(len(result.rig.mesh.vertices)), "faces": int(len(result.rig.mesh.faces)),
         "rig_timings": result.timings,
+        "photo": None if result.frame is None else {
+            **result.frame.record(), "left_out": [list(b) for b in result.left_out]},
     })
-    return list(STAGE_OUTPUTS["init"])
+    # mask.png exists for drawings only (a mesh has no silhouette).
+    return [n for n in STAGE_OUTPUTS["init"] if (workdir / n).exists()]
 
 
 # Below this confidence the body class read from the drawing yields to the prompt's subject:

@@ -1,6 +1,7 @@
 // The Sketch2Motion web page: upload a drawing or a mesh with a prompt, follow the job's stages
 // live, and play the animated result. Talks only to the service's own /v1 API (same origin).
 
+import { CropBox } from './crop.js';
 import { Viewer, webglAvailable } from './viewer.js';
 
 const STAGES = ['init', 'optimize', 'secondary', 'render'];
@@ -10,7 +11,7 @@ const TERMINAL = new Set(['succeeded', 'failed', 'canceled']);
 const KEY_STORAGE = 'sketch2motion.apiKey';
 const POLL_MS = 1500;
 const PAGE_SIZE = 20;
-const IMAGE_EXTENSIONS = ['png', 'jpg', 'jpeg', 'webp'];
+const IMAGE_EXTENSIONS = ['png', 'jpg', 'jpeg', 'webp', 'heic', 'heif'];
 const MESH_EXTENSIONS = ['glb', 'gltf', 'obj', 'ply'];
 
 const $ = (selector, root = document) => root.querySelector(selector);
@@ -786,7 +787,7 @@ class ResultPanel {
 // ---------------------------------------------------------------------------------------------
 // The form
 
-function setupJobForm(upload, jobs) {
+function setupJobForm(upload, jobs, crop) {
   const form = $('#job-form');
   const submit = $('#submit');
   let idempotencyKey = null;   // kept across retries of a request that got no answer
@@ -818,6 +819,7 @@ function setupJobForm(upload, jobs) {
     if (mask && kind === 'sketch') body.append('mask', mask, mask.name);
     body.append('prompt', $('#prompt').value.trim());
     const options = collectOptions(form);
+    if (kind === 'sketch' && crop.crop) options.crop = crop.crop;
     if (Object.keys(options).length) body.append('options', JSON.stringify(options));
 
     idempotencyKey ||= newIdempotencyKey();
@@ -848,11 +850,12 @@ function main() {
   const result = new ResultPanel();
   const jobs = new JobList({ onOpen: (job) => result.show(job) });
   const upload = new UploadField();
+  const crop = new CropBox($('#preview-image'), $('#crop-box'), $('#crop-clear'), $('#crop-note'));
   setupKeyForm(() => {
     result.close();
     jobs.refresh();
   });
-  setupJobForm(upload, jobs);
+  setupJobForm(upload, jobs, crop);
   jobs.refresh();
   document.body.dataset.ready = 'true';
 }

@@ -34,6 +34,7 @@ class SilhouetteParams:
     join_gap: float = 0.08            # ... when at most this far from it
     min_area: float = 0.01            # fraction of the image area; smaller shapes are rejected
     keep_open_fraction: float = 0.85  # closing at stroke ends only must keep this much of the shape
+    slit_width: float = 0.03          # sealed paper at most this wide and long is between two strokes
     left_out_area: float = 0.001      # fraction of the image area; smaller marks left out go unreported
 
 
@@ -271,6 +272,30 @@ def left_out_marks(candidates: np.ndarray, used: np.ndarray, min_area: float) ->
     return sorted(boxes, key=lambda b: -b[2] * b[3])
 
 
+def open_slits(filled: np.ndarray, ink: np.ndarray, max_width: float, min_elongation: float = 3.0) -> np.ndarray:
+    """Reopen the paper between two strokes running side by side (two legs) that closing sealed.
+
+    Paper that only closing or bridging enclosed (the raw strokes leave it open to the outside)
+    is either the inside of a broken outline, which is wide (it holds the whole body), or a slit
+    between two finished strokes whose ends nearly touch: narrow (at most ``max_width`` pixels
+    across) and at least ``min_elongation`` times longer than wide. Slits go back to paper.
+    """
+    sealed = filled & ~fill_exterior(ink) & ~ink
+    if not sealed.any():
+        return filled
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(sealed.astype(np.uint8), connectivity=4)
+    depth = cv2.distanceTransform(np.pad(sealed, 1).astype(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
+    widest = np.zeros(n)
+    np.maximum.at(widest, lab.ravel(), depth.ravel())
+    area = stats[:, cv2.CC_STAT_AREA]
+    width = 2 * widest
+    slit = (width <= max_width) & (area >= min_elongation * np.maximum(width, 1.0) ** 2)
+    slit[0] = False
+    if not slit[1:].any():
+        return filled
+    return filled & ~slit[lab]
+
+
 def thicken_thin_parts(mask: np.ndarray, min_width: float) -> np.ndarray:
     """Grow only the parts of ``mask`` narrower than ``min_width`` pixels to that width.
 
@@ -343,6 +368,7 @@ def find_silhouette(image: np.ndarray, p: SilhouetteParams = SilhouetteParams())
         everywhere = _enclosed_by_strokes(ink, p, long_side, at_ends_only=False)
         if filled.sum() < p.keep_open_fraction * everywhere.sum():
             filled = everywhere
+        filled = open_slits(filled, ink, p.slit_width * long_side)
         filled = thicken_thin_parts(filled, p.min_thickness * long_side)
         # The outline stroke's soft, lighter fringe (blur, antialiasing) is part of the shape.
         near = cv2.dilate(filled.astype(np.uint8), _disk(p.outline_margin * long_side)).astype(bool)

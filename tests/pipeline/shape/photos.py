@@ -49,6 +49,11 @@ class Photo:
     joints: dict[str, tuple[float, float]] | None = None
     height: float = 0.0
     quality: int = 85
+    drawing_to_displayed: np.ndarray | None = None   # (3, 3) source drawing pixels → displayed
+
+    def from_drawing(self, pts: np.ndarray) -> np.ndarray:
+        """(N, 2) pixels of the source drawing → (N, 2) displayed pixels of the photo."""
+        return cv2.perspectiveTransform(np.asarray(pts, np.float64)[None], self.drawing_to_displayed)[0]
 
     @property
     def stored(self) -> np.ndarray:
@@ -141,16 +146,17 @@ def annotated_drawing(name: str) -> Drawing:
 
 
 def horse(ink: str = "marker"):
-    """A horse in profile whose front legs are drawn almost touching (≈ 8 px of paper between)."""
+    """A horse in profile whose front legs are drawn side by side, almost touching at the hooves."""
     make = _gallery()
     s = make.Sheet(f"horse-{ink}", ink)
     s.ellipse(500, 360, 220, 90)                                   # body
     s.tube([(690, 320), (760, 210)], 48, 40)                       # neck
     s.ellipse(800, 190, 80, 42, angle=25)                          # head
     s.polygon([(760, 150), (775, 105), (790, 150)])                # ear
-    # Front legs 8 px apart (plus the strokes): the paper between them must stay open.
-    for x in (622, 680):
-        s.tube([(x, 400), (x + 2, 540), (x + 4, 650)], 25, 21)
+    # Front legs side by side, 30 px apart at the shoulder and 14 px at the hooves, where their
+    # outline strokes come within a closing radius: the paper between them must stay open.
+    s.tube([(615, 400), (622, 540), (630, 650)], 25, 21)
+    s.tube([(695, 400), (691, 540), (686, 650)], 25, 21)
     for x in (330, 420):                                           # hind legs, clearly apart
         s.tube([(x, 400), (x - 6, 540), (x - 4, 650)], 27, 21)
     s.tube([(285, 320), (230, 380), (215, 470)], 18, 12)           # tail
@@ -306,6 +312,8 @@ def photograph(d: Drawing, seed: int, size: tuple[int, int] = (1200, 1600), orie
     decoded = np.asarray(Image.open(io.BytesIO(Photo(d.name, displayed, truth, 1, quad).jpeg_bytes()))
                          .convert("RGB"))
     photo.displayed = decoded
+    shift = np.array([[1, 0, offset[0]], [0, 1, offset[1]], [0, 0, 1]], np.float64)
+    photo.drawing_to_displayed = M.astype(np.float64) @ shift
     if d.joints is not None:
         pts = np.array(list(d.joints.values()), float) + offset
         moved = cv2.perspectiveTransform(pts[None], M.astype(np.float64))[0]
