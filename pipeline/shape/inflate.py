@@ -166,6 +166,17 @@ def height_field(V2: np.ndarray, F: np.ndarray, rim: np.ndarray) -> np.ndarray:
     return np.sqrt(2.0 * np.clip(f, 0.0, None))
 
 
+def _without_thin_necks(mask: np.ndarray, spacing: float) -> np.ndarray:
+    """(H, W) bool mask opened by a disk about ``spacing`` across, largest piece kept."""
+    r = max(1, int(np.ceil(spacing / 2)))
+    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    opened = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, disk)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(opened, connectivity=4)
+    if n <= 1:
+        return mask
+    return lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+
+
 def _estimate_spacing(mask: np.ndarray, front_faces: int) -> float:
     """Edge length (pixels) of equilateral triangles tiling the mask with ``front_faces`` faces."""
     return float(np.sqrt(4.0 * mask.sum() / (np.sqrt(3.0) * max(front_faces, 50))))
@@ -179,7 +190,17 @@ def inflate(mask: np.ndarray, face_budget: int = 8000, thickness: float = 1.0) -
         loops = _outline_loops(mask, spacing * 0.8)
         if not loops:
             raise InputError("no_shape_found", "the silhouette has no outline to inflate", field="file")
-        V2, F, rim = _triangulate(loops, max_area=np.sqrt(3) / 4 * spacing ** 2 * 1.15)
+        try:
+            V2, F, rim = _triangulate(loops, max_area=np.sqrt(3) / 4 * spacing ** 2 * 1.15)
+        except RuntimeError:
+            # A neck thinner than the outline's spacing (a one-pixel bridge) makes the resampled
+            # outline cross itself: drop such necks and triangulate what remains.
+            mask = _without_thin_necks(mask, spacing)
+            loops = _outline_loops(mask, spacing * 0.8)
+            if not loops:
+                raise InputError("no_shape_found", "the silhouette has no outline to inflate",
+                                 field="file") from None
+            V2, F, rim = _triangulate(loops, max_area=np.sqrt(3) / 4 * spacing ** 2 * 1.15)
         V2, F, rim = _split_chords(V2, F, rim)
         faces = 2 * len(F)
         if faces <= face_budget * 1.1:

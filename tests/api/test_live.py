@@ -247,3 +247,63 @@ def test_readyz_and_metrics_of_the_live_server(live):
     assert metric(text, "s2m_http_requests_total", method="POST", route="/v1/jobs",
                   status="413") == 1
     assert metric(text, "s2m_queue_depth", queue="cpu") >= 0
+
+
+def _phone_uploads() -> tuple[object, dict[str, bytes]]:
+    """A biped drawing as a phone stores it: JPEG turned on its side with EXIF orientation 6,
+    and the same picture as HEIC (an iPhone's format) with the orientation in its own header."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    from tests.pipeline.rigging import sketches
+
+    sk = sketches.six_armed()
+    upright = Image.fromarray(sk.image[..., :3])
+    exif = Image.Exif()
+    exif[0x0112] = 6                 # "turn 90° clockwise to display": stored turned the other way
+    jpeg = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(np.rot90(sk.image[..., :3], 1))).save(jpeg, "JPEG", quality=90,
+                                                                               exif=exif.tobytes())
+    import pillow_heif  # noqa: F401  (registers the HEIF writer)
+
+    pillow_heif.register_heif_opener()
+    heic = io.BytesIO()
+    upright.transpose(Image.Transpose.ROTATE_90).save(heic, "HEIF", quality=70, exif=exif.tobytes())
+    return sk, {"jpeg": jpeg.getvalue(), "heic": heic.getvalue()}
+
+
+def test_phone_photos_exif_jpeg_and_heic_rig_upright(live, tmp_path):
+    import io
+
+    import cv2
+    import numpy as np
+    from PIL import Image
+
+    from pipeline.io.gltf_import import load_asset
+    from pipeline.shape.silhouette import mask_iou
+
+    sk, uploads = _phone_uploads()
+    truth = cv2.dilate(sk.mask.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
+    with live.client() as client:
+        # At the small jobs' 256 px the pen's gaps in this sketch's outline stay open: rig at 1024.
+        options = {**SMALL_OPTIONS, "rig": {"working_size": 1024, "face_budget": 1500}}
+        jobs = {name: submit(client, data, prompt="a monster waving", options=options)
+                for name, data in uploads.items()}
+        for name, job in jobs.items():
+            final = wait_until(client, job["id"], finished, live=live)
+            assert final["status"] == "succeeded", (name, final)
+            links = final["links"]["artifacts"]
+            # The silhouette used comes back at the displayed size (landscape, as drawn), upright.
+            mask = np.asarray(Image.open(io.BytesIO(client.get(links["mask.png"]).content))) > 127
+            assert mask.shape == sk.mask.shape, name
+            assert mask_iou(mask, truth) > 0.9, name
+            (tmp_path / f"{name}.glb").write_bytes(client.get(links["rig.glb"]).content)
+            skel = load_asset(tmp_path / f"{name}.glb").rig.skeleton
+            y = skel.rest_positions[:, 1]
+            heads = [j for j, label in enumerate(skel.labels) if label == "head"]
+            feet = [j for j, label in enumerate(skel.labels) if label == "foot"]
+            assert heads and feet, (name, skel.labels)
+            # Upright: the head is the highest joint and the feet stand at the bottom.
+            assert y[heads].max() >= y.max() - 1e-6 and y[feet].max() < 0.2 * y.max(), name

@@ -85,3 +85,29 @@ def test_front_and_back_share_the_drawing_as_texture():
     fu = im.uv[front]
     for p, uv in zip(im.vertices[back][:25, :2], im.uv[back][:25]):
         np.testing.assert_allclose(uv, fu[twin[tuple(np.round(p, 6))]])
+
+
+def test_an_outline_whose_resampling_crosses_itself_is_still_inflated(tmp_path):
+    # A phone-stored JPEG of a drawing, read upright at 256 px, gave a silhouette with a neck
+    # thinner than the outline's spacing; its resampled outline crossed itself and the
+    # triangulation failed. The neck is dropped instead.
+    from PIL import Image
+
+    from pipeline.shape.inflate import _without_thin_necks
+    from pipeline.shape.image_io import load_image, resize_long_side
+    from pipeline.shape.silhouette import silhouette_from_rgba
+    from tests.pipeline.rigging import sketches
+
+    exif = Image.Exif()
+    exif[0x0112] = 6
+    path = tmp_path / "photo.jpg"
+    Image.fromarray(np.ascontiguousarray(np.rot90(sketches.six_armed().image[..., :3], 1))).save(
+        path, "JPEG", quality=90, exif=exif.tobytes())
+    work, _ = resize_long_side(load_image(path), 256)
+    mask = silhouette_from_rgba(work)
+    necks = _without_thin_necks(mask, 3.0)
+    assert 0.7 * mask.sum() < necks.sum() < mask.sum()
+    mesh = inflate(mask, face_budget=1500)
+    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    assert tm.is_watertight and tm.is_winding_consistent
+    assert 1000 < len(mesh.faces) < 1800

@@ -54,10 +54,14 @@ def test_every_exif_orientation_is_read_upright(tmp_path, orientation):
     np.testing.assert_array_equal(load_mask(mask_path, (60, 90)), shown[..., 0] >= 128)
 
 
-def test_heic_is_read_upright(tmp_path):
+@pytest.mark.parametrize("orientation", [1, 6])
+def test_heic_is_read_upright(tmp_path, orientation):
     shown = _asymmetric(64, 96)
+    exif = Image.Exif()
+    exif[0x0112] = orientation
     path = tmp_path / "photo.heic"
-    Image.fromarray(shown).save(path, format="HEIF", quality=95)
+    Image.fromarray(np.ascontiguousarray(_STORED[orientation](shown))).save(
+        path, format="HEIF", quality=95, exif=exif.tobytes())
     assert path.read_bytes()[4:12] == b"ftypheic"
     got = load_image(path)
     assert got.shape == (64, 96, 4)
