@@ -1,4 +1,5 @@
-"""API settings: the worker's `Settings` plus the limits only the HTTP side enforces (``S2M_``)."""
+"""API settings: the worker's `Settings` (input limits included) plus what only the HTTP side
+uses (``S2M_``)."""
 
 from __future__ import annotations
 
@@ -6,17 +7,11 @@ import functools
 
 from pydantic import Field
 
-from api.uploads import UploadLimits
 from worker.db import POOL_SIZE
 from worker.settings import Settings
 
 
 class ApiSettings(Settings):
-    max_upload_bytes: int = Field(25 * 1024 * 1024, ge=1024, description="whole request body")
-    max_prompt_chars: int = Field(500, ge=1)
-    max_image_pixels: int = Field(40_000_000, ge=64)
-    max_vertices: int = Field(200_000, ge=3)
-    max_faces: int = Field(400_000, ge=1)
     # 0 switches a limit off. Reads are cheap and polled; writes start work.
     rate_limit_reads_per_minute: int = Field(1200, ge=0)
     rate_limit_writes_per_minute: int = Field(60, ge=0)
@@ -31,12 +26,6 @@ class ApiSettings(Settings):
                              description="concurrent database reads and sessions per process, "
                                          "within the connection pool (worker.db.POOL_SIZE)")
     migrate_on_start: bool = Field(True, description="run `alembic upgrade head` when the app starts")
-
-    def upload_limits(self) -> UploadLimits:
-        return UploadLimits(max_upload_bytes=self.max_upload_bytes,
-                            max_prompt_chars=self.max_prompt_chars,
-                            max_image_pixels=self.max_image_pixels,
-                            max_vertices=self.max_vertices, max_faces=self.max_faces)
 
 
 def as_api_settings(settings: Settings | None) -> ApiSettings:

@@ -1,4 +1,9 @@
-"""Creating a job from a checked upload: idempotency, the active-job limit, then the worker.
+"""Creating a job from an upload: the form's checks, idempotency, the active-job limit, then
+the worker.
+
+`check_form` (cheap: the form's shape, prompt, options, sniffed formats) runs before the files are
+decoded by `check_contents` (in a thread); both are `pipeline.io.inputs` under the settings'
+`InputLimits`, so the API refuses exactly what the pipeline would.
 
 `worker.jobs.submit_job` writes the job directory and commits the row; the API enqueues after
 that through ``app.state.enqueue`` (a lost enqueue leaves a queued row that the worker's sweeper
@@ -8,6 +13,9 @@ parallel submissions cannot both squeeze under the limit.
 
 from __future__ import annotations
 
+import hashlib
+import json
+import logging
 import uuid
 from dataclasses import dataclass
 
@@ -16,16 +24,98 @@ from fastapi.concurrency import run_in_threadpool
 from api.config import ApiSettings
 from api.errors import ApiError
 from api.ratelimit import SubmitLock, active_jobs_exceeded
-from api.uploads import CheckedUpload
+from api.uploads import FILE_FIELDS, JobForm, UploadedFile
+from pipeline.config import AnimateOptions
+from pipeline.errors import InputError
+from pipeline.io import inputs
+from pipeline.io.limits import InputLimits
 from worker import jobs, repository
 from worker.db import session_scope
 from worker.models import ApiKey
+
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class CheckedUpload:
+    """A request that passed every check: what the worker needs to create the job."""
+
+    kind: str  # "sketch" | "mesh"
+    upload: UploadedFile
+    mask: UploadedFile | None
+    prompt: str
+    options: AnimateOptions
+    options_json: dict
+    limits: InputLimits
+
+    def fingerprint(self) -> str:
+        """Hash of everything that defines the job: same body → same fingerprint."""
+        digest = hashlib.sha256()
+        for part in (self.kind, self.upload.sha256, self.mask.sha256 if self.mask else "",
+                     self.prompt, json.dumps(self.options_json, sort_keys=True)):
+            digest.update(part.encode() + b"\0")
+        return digest.hexdigest()
 
 
 @dataclass
 class Submitted:
     job_id: uuid.UUID
     created: bool
+
+
+def _require_format(upload: UploadedFile) -> str:
+    """The upload's sniffed format; 415 when its field does not accept it."""
+    if upload.size == 0:
+        raise ApiError(422, "empty_upload", f"the {upload.field} file is empty", field=upload.field)
+    try:
+        upload.format = inputs.require_format(upload.head, upload.field)
+    except InputError as exc:
+        raise ApiError(415, "unsupported_media_type", exc.message, field=upload.field) from None
+    return upload.format
+
+
+def check_form(form: JobForm, limits: InputLimits) -> CheckedUpload:
+    """Cheap checks of the form's shape, in the order a client would fix them."""
+    sketch, mesh, mask = (form.files.get(name) for name in FILE_FIELDS)
+    if sketch is None and mesh is None:
+        raise ApiError(422, "missing_upload", "send a drawing as `sketch` or a mesh as `mesh`",
+                       field="sketch")
+    if sketch is not None and mesh is not None:
+        raise ApiError(422, "invalid_request", "send either `sketch` or `mesh`, not both",
+                       field="mesh")
+    if mask is not None and mesh is not None:
+        raise ApiError(422, "invalid_request", "`mask` goes with a `sketch`, not a mesh",
+                       field="mask")
+    upload = sketch or mesh
+    prompt = inputs.check_prompt(form.texts.get("prompt"), limits)
+    options, options_json = inputs.read_options(form.texts.get("options"))
+    _require_format(upload)
+    if mask is not None:
+        _require_format(mask)
+    return CheckedUpload("sketch" if sketch is not None else "mesh", upload, mask, prompt,
+                         options, options_json, limits)
+
+
+def check_contents(checked: CheckedUpload) -> None:
+    """Decode the files (`pipeline.io.inputs.check_upload`; blocking: run it in a thread).
+
+    The bytes are the client's, so any failure to read them is answered as unreadable input
+    (422), never as a server error; an exception that is not an `InputError` is still logged,
+    because it points at a parser bug worth fixing.
+    """
+    try:
+        inputs.check_upload(checked.upload.path, checked.kind, checked.limits,
+                            mask=checked.mask.path if checked.mask else None)
+    except InputError as exc:
+        if exc.field in (None, "file"):  # the pipeline does not know the form's field names
+            exc.field = checked.kind
+        raise
+    except Exception as exc:  # noqa: BLE001 (RecursionError, MemoryError, parser bugs: see above)
+        log.warning("reading a %s upload failed unexpectedly", checked.kind, exc_info=True)
+        code = "invalid_mesh" if checked.kind == "mesh" else "invalid_image"
+        raise InputError(code, f"the {checked.kind} file cannot be read "
+                         f"({type(exc).__name__})", field=checked.kind) from None
 
 
 def _conflict(key: str) -> ApiError:
@@ -58,7 +148,7 @@ def _create(settings: ApiSettings, owner: ApiKey, checked: CheckedUpload,
     try:
         job, created = jobs.submit_job(
             upload=checked.upload.path, kind=checked.kind, prompt=checked.prompt,
-            options=checked.options, owner_id=owner.id,
+            options=checked.options, owner_id=owner.id, limits=checked.limits,
             mask=checked.mask.path if checked.mask else None, idempotency_key=idempotency_key,
             request_checksum=fingerprint, settings=settings, enqueue=False)
     except repository.IdempotencyConflict:

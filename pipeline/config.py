@@ -23,7 +23,6 @@ class RigOptions(_Options):
     """Drawing → rigged mesh (pipeline.shape, pipeline.rigging)."""
 
     face_budget: int = Field(8000, ge=500, le=60000, description="target triangle count of the inflated mesh")
-    max_image_pixels: int = Field(40_000_000, ge=1, description="larger images are rejected")
     working_size: int = Field(1024, ge=128, le=4096, description="long side the drawing is resized to")
     thickness: float = Field(1.0, gt=0.0, le=4.0, description="scale of the inflation height field")
     character_height: float = Field(1.0, gt=0.0, le=100.0, description="metres; the rig is scaled to it")

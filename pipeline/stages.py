@@ -3,7 +3,7 @@ functions over one job directory. Used by the CLI (in-process) and the Celery ta
 per stage).
 
 Job directory layout:
-  job.json            prompt, options, input kind and checksums (written by `prepare_job_dir`)
+  job.json            prompt, options, input limits, input kind and checksums (`prepare_job_dir`)
   input/upload.<ext>  the user's drawing or mesh; input/mask.png when given
   <artifacts>         see `STAGE_OUTPUTS`
   .stages/<s>.json    completion marker: input fingerprint, seconds, artifact names
@@ -27,6 +27,7 @@ import numpy as np
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
 from pipeline.io.gltf_export import export_glb, write_atomic
+from pipeline.io.limits import InputLimits
 from pipeline.progress import Progress, null_progress, sub_progress
 
 STAGES = ("init", "optimize", "secondary", "render")
@@ -75,39 +76,31 @@ def _json_default(o):
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def validate_upload(path: Path, kind: str, options: AnimateOptions) -> None:
-    """Fast checks of an upload that raise `InputError` (used by the API before storing)."""
-    path = Path(path)
-    if kind == "sketch":
-        from pipeline.shape.image_io import load_image  # noqa: PLC0415 (heavy imports, lazily)
-
-        load_image(path, max_pixels=options.rig.max_image_pixels)
-    elif kind == "mesh":
-        from pipeline.io.gltf_import import load_asset  # noqa: PLC0415
-
-        load_asset(path)
-    else:
-        raise InputError("unsupported_format", f"unknown upload kind {kind!r}", field="kind")
-
-
 def _upload_suffix(path: Path, kind: str) -> str:
     if kind == "mesh":
-        from pipeline.io.gltf_import import sniff_format  # noqa: PLC0415
+        from pipeline.io.inputs import MESH_FORMATS, read_head, sniff_format  # noqa: PLC0415
 
-        with open(path, "rb") as f:
-            return "." + sniff_format(f.read(1 << 20))
+        fmt = sniff_format(read_head(path))
+        if fmt not in MESH_FORMATS:
+            raise InputError("unsupported_format", "not a GLB, glTF, OBJ or PLY file", field="mesh")
+        return "." + fmt
     return ".img"
 
 
 def prepare_job_dir(workdir: Path, upload: Path, kind: str, prompt: str, options: AnimateOptions,
-                    mask: Path | None = None) -> None:
-    """Copy the inputs into ``workdir`` and write job.json (idempotent for the same inputs)."""
+                    mask: Path | None = None, limits: InputLimits | None = None) -> None:
+    """Copy the inputs into ``workdir`` and write job.json (idempotent for the same inputs).
+
+    ``limits`` (the defaults when None) are the budgets the inputs were accepted under; the
+    stages read the inputs under the same ones (`job_limits`).
+    """
     workdir = Path(workdir)
     (workdir / "input").mkdir(parents=True, exist_ok=True)
     target = workdir / "input" / f"upload{_upload_suffix(Path(upload), kind)}"
     if Path(upload).resolve() != target.resolve():
         write_atomic(target, Path(upload).read_bytes())
     job = {"prompt": prompt, "kind": kind, "options": options.model_dump(mode="json"),
+           "limits": (limits or InputLimits()).model_dump(mode="json"),
            "upload": target.name, "upload_sha256": _sha256(target), "mask": None}
     if mask is not None:
         mtarget = workdir / "input" / "mask.img"
@@ -120,6 +113,11 @@ def prepare_job_dir(workdir: Path, upload: Path, kind: str, prompt: str, options
 def load_job(workdir: Path) -> tuple[dict, AnimateOptions]:
     job = json.loads((Path(workdir) / "job.json").read_text())
     return job, AnimateOptions.parse(job["options"])
+
+
+def job_limits(job: dict) -> InputLimits:
+    """The input limits a job was accepted under (the defaults for a job.json without them)."""
+    return InputLimits.model_validate(job.get("limits") or {})
 
 
 def _fingerprint(stage: str, workdir: Path) -> str:
@@ -186,10 +184,11 @@ def run_all(workdir: Path, progress_for=lambda stage: null_progress) -> dict[str
 # ----------------------------------------------------------------------------- stages
 
 
-def _load_rig(workdir: Path):
-    from pipeline.io.gltf_import import load_asset  # noqa: PLC0415
+def _load_rig(workdir: Path, job: dict):
+    from pipeline.io.inputs import load_asset  # noqa: PLC0415
 
-    asset = load_asset(Path(workdir) / "rig.glb")
+    # rig.glb holds the upload's mesh, so it is read under the same limits.
+    asset = load_asset(Path(workdir) / "rig.glb", job_limits(job))
     return asset.rig
 
 
@@ -210,7 +209,8 @@ def _run_init(workdir: Path, progress: Progress) -> list[str]:
     job, options = load_job(workdir)
     upload = workdir / "input" / job["upload"]
     mask = workdir / "input" / job["mask"] if job.get("mask") else None
-    result = rig_from_upload(upload, options, mask_path=mask, progress=sub_progress(progress, 0, 0.8))
+    result = rig_from_upload(upload, options, mask_path=mask, progress=sub_progress(progress, 0, 0.8),
+                             limits=job_limits(job))
     progress(0.8, "reading the prompt")
     result.rig, note = _morphology_from_prompt(result.rig, job["prompt"], options)
     init = init_motion(result.rig, job["prompt"], options)
@@ -265,7 +265,7 @@ def _run_optimize(workdir: Path, progress: Progress) -> list[str]:
     from pipeline.optimize import optimize_motion  # noqa: PLC0415
 
     job, options = load_job(workdir)
-    rig = _load_rig(workdir)
+    rig = _load_rig(workdir, job)
     init = MotionInit.load(workdir / "init.npz")
     res = optimize_motion(rig, init, options, progress=progress, prompt=job["prompt"])
     tmp = workdir / ".motion.tmp.npz"
@@ -279,14 +279,14 @@ def _run_optimize(workdir: Path, progress: Progress) -> list[str]:
 def _run_secondary(workdir: Path, progress: Progress) -> list[str]:
     from pipeline.types import MotionParams, SecondaryMotion  # noqa: PLC0415
 
-    _, options = load_job(workdir)
+    job, options = load_job(workdir)
     motion = MotionParams.load_npz(workdir / "motion.npz")
     if options.no_secondary:
         sec = SecondaryMotion.empty(motion.num_frames)
     else:
         from pipeline.physics.secondary import simulate_secondary  # noqa: PLC0415
 
-        sec = simulate_secondary(_load_rig(workdir), motion, options, progress=progress)
+        sec = simulate_secondary(_load_rig(workdir, job), motion, options, progress=progress)
     tmp = workdir / ".secondary.tmp.npz"
     np.savez(tmp, vertex_ids=sec.vertex_ids, residuals=sec.residuals)
     tmp.replace(workdir / "secondary.npz")
@@ -297,11 +297,11 @@ def load_animation(workdir: Path):
     """The job's final Animation (rig + optimised motion + secondary motion)."""
     from pipeline.types import Animation, MotionParams, SecondaryMotion  # noqa: PLC0415
 
-    _, options = load_job(workdir)
+    job, options = load_job(workdir)
     motion = MotionParams.load_npz(workdir / "motion.npz")
     with np.load(workdir / "secondary.npz") as z:
         sec = SecondaryMotion(z["vertex_ids"], z["residuals"])
-    return Animation(_load_rig(workdir), motion, float(options.fps), sec)
+    return Animation(_load_rig(workdir, job), motion, float(options.fps), sec)
 
 
 def _run_render(workdir: Path, progress: Progress) -> list[str]:

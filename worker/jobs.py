@@ -11,6 +11,7 @@ import uuid
 from pathlib import Path
 
 from pipeline.config import AnimateOptions
+from pipeline.io.limits import InputLimits
 from worker import repository as repo
 from worker.artifacts import sha256_file, store_from_settings
 from worker.db import session_scope
@@ -23,8 +24,11 @@ log = logging.getLogger(__name__)
 def submit_job(*, upload: Path, kind: str, prompt: str, options: AnimateOptions,
                owner_id: uuid.UUID | None, mask: Path | None = None, idempotency_key: str | None = None,
                request_checksum: str | None = None, settings: Settings | None = None,
-               enqueue: bool = True) -> tuple[Job, bool]:
+               enqueue: bool = True, limits: InputLimits | None = None) -> tuple[Job, bool]:
     """Create (or find, for a repeated idempotency key) a job; returns (job, created).
+
+    ``limits`` (the settings' when None) go into the job's job.json: the stages read the upload
+    under the limits it was accepted under.
 
     Raises `repository.IdempotencyConflict` when the key was used for a different request.
     """
@@ -42,7 +46,8 @@ def submit_job(*, upload: Path, kind: str, prompt: str, options: AnimateOptions,
                 return existing, False
     job_id = uuid.uuid4()
     with store.workdir(job_id) as workdir:
-        prepare_job_dir(workdir, Path(upload), kind, prompt, options, mask=Path(mask) if mask else None)
+        prepare_job_dir(workdir, Path(upload), kind, prompt, options, mask=Path(mask) if mask else None,
+                        limits=limits or settings.input_limits())
         job_file = _upload_in(workdir)
     try:
         with session_scope(settings.database_url) as session:

@@ -12,11 +12,16 @@ from pathlib import Path
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from pipeline.io.limits import InputLimits
+
 STAGE_NAMES = ("init", "optimize", "secondary", "render")
 
 
-class Settings(BaseSettings):
-    model_config = SettingsConfigDict(env_prefix="S2M_", extra="ignore")
+class Settings(BaseSettings, InputLimits):
+    """The service's settings. The input limits are `InputLimits`' fields (``S2M_MAX_VERTICES``,
+    ...): the API checks uploads against them and each job carries them in its job.json."""
+
+    model_config = SettingsConfigDict(env_prefix="S2M_", extra="ignore", frozen=False)
 
     # Where things live. The embedded defaults need nothing but a local Redis.
     database_url: str = Field("sqlite:///var/sketch2motion.db",
@@ -55,6 +60,9 @@ class Settings(BaseSettings):
 
     # Retention (`sketch2motion gc`).
     retention_days: float = Field(30.0, gt=0.0)
+
+    def input_limits(self) -> InputLimits:
+        return InputLimits.from_fields(self)
 
     def queue(self, logical: str) -> str:
         """The broker queue name of a logical queue (``cpu`` or ``gpu``)."""

@@ -17,8 +17,8 @@ from api.schemas import (AUTH_ERRORS, CREATE_JOB_BODY, JobList, JobOut, JobStatu
                          error_responses)
 from api.serialize import job_out, job_snapshot, job_url
 from api.sse import job_events
-from api.submit import submit
-from api.uploads import check_contents, check_form, read_job_form
+from api.submit import check_contents, check_form, submit
+from api.uploads import read_job_form
 from worker import jobs, repository
 from worker.db import session_scope
 from worker.repository import JobRecord
@@ -51,12 +51,12 @@ async def create_job(
     """Multipart form with `sketch` (PNG/JPEG/WebP) **or** `mesh` (GLB/glTF/OBJ/PLY), optional
     `mask`, a `prompt` and optional JSON `options`. Everything is checked before anything is
     stored; the job then runs init → optimize → secondary → render on the workers."""
-    limits = settings.upload_limits()
+    limits = settings.input_limits()
     tmpdir = Path(tempfile.mkdtemp(prefix="s2m-upload-"))
     try:
         form = await read_job_form(request, tmpdir, limits)
         checked = check_form(form, limits)
-        await run_in_threadpool(check_contents, checked, limits)
+        await run_in_threadpool(check_contents, checked)
         state = request.app.state
         result = await submit(settings, state.submit_lock, state.enqueue, key, checked,
                               idempotency_key)

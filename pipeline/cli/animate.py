@@ -12,16 +12,8 @@ from tqdm import tqdm
 
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
+from pipeline.io.inputs import check_prompt, upload_kind
 from pipeline.stages import STAGES, prepare_job_dir, run_stage
-
-_IMAGE_MAGIC = (b"\x89PNG", b"\xff\xd8\xff", b"RIFF", b"GIF8", b"BM", b"II*\x00", b"MM\x00*")
-
-
-def upload_kind(path: Path) -> str:
-    """'sketch' for an image, 'mesh' for anything else (decided by content)."""
-    with open(path, "rb") as f:
-        head = f.read(16)
-    return "sketch" if head.startswith(_IMAGE_MAGIC) else "mesh"
 
 
 def build_options(options_file: Path | None, **overrides) -> AnimateOptions:
@@ -84,7 +76,7 @@ def command(input_path: Path, prompt: str, out_dir: Path, mask: Path | None, opt
     try:
         options = build_options(options_file, **flags)
         kind = upload_kind(input_path)
-        prepare_job_dir(out_dir, input_path, kind, prompt, options, mask=mask)
+        prepare_job_dir(out_dir, input_path, kind, check_prompt(prompt), options, mask=mask)
         t0 = time.perf_counter()
         for i, stage in enumerate(STAGES, start=1):
             bar = None if quiet else _Bar(stage, i)

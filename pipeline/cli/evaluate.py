@@ -24,7 +24,8 @@ from pathlib import Path
 import click
 import numpy as np
 
-from pipeline.cli.animate import build_options, upload_kind
+from pipeline.cli.animate import build_options
+from pipeline.io.inputs import upload_kind
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
 from pipeline.stages import STAGES, prepare_job_dir, run_stage
@@ -46,7 +47,6 @@ METRIC_COLUMNS = [
     ("rom_violation_rate", "ROM viol. ↓"), ("rom_violation_max", "ROM max ↓"),
     ("bone_length_error", "bone err ↓"), ("loop_seam_error", "seam ↓"),
 ]
-IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".webp", ".bmp", ".gif", ".tif", ".tiff"}
 
 
 @dataclass
@@ -132,8 +132,7 @@ def _drawing_kinds(inputs_dir: Path) -> dict[str, str]:
 
 def run_case(case: Case, workdir: Path, options: AnimateOptions, progress_for=None) -> dict:
     """All stages of one case in ``workdir`` (resumable); returns report.json."""
-    kind = "sketch" if case.input_path.suffix.lower() in IMAGE_SUFFIXES else upload_kind(case.input_path)
-    prepare_job_dir(workdir, case.input_path, kind, case.prompt, options)
+    prepare_job_dir(workdir, case.input_path, upload_kind(case.input_path), case.prompt, options)
     for stage in STAGES:
         run_stage(stage, workdir, progress_for(stage) if progress_for else (lambda f, m="": None))
     return json.loads((workdir / "report.json").read_text())

@@ -10,7 +10,8 @@ import click
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.io.gltf_import import LoadedAsset, load_asset
+from pipeline.io.gltf_import import LoadedAsset
+from pipeline.io.inputs import load_asset
 
 
 def summarise(asset: LoadedAsset) -> dict:

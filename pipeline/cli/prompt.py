@@ -24,7 +24,8 @@ def command(text: str, as_json: bool, no_model: bool) -> None:
     With TEXT "-", read one prompt per line from stdin and print one JSON object per line (the
     embedding model is loaded once for the whole batch; blank lines are skipped).
     """
-    from pipeline.motion.prompt import check_prompt, parse_prompts  # noqa: PLC0415
+    from pipeline.io.inputs import check_prompt  # noqa: PLC0415
+    from pipeline.motion.prompt import parse_prompts  # noqa: PLC0415
 
     if text == "-":
         lines = [l.rstrip("\n") for l in sys.stdin if l.strip()]

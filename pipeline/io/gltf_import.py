@@ -1,10 +1,10 @@
-"""Import of uploaded 3D files: GLB / glTF 2.0 (with or without a skin), OBJ and PLY.
+"""The GLB / glTF 2.0 reader (with or without a skin), used by `pipeline.io.inputs.load_asset`.
 
-Uploads are hostile until proven otherwise, so the glTF reader is our own small parser with
-bounds checks on every read: a truncated buffer, an index out of range or a NaN coordinate is
+Uploads are hostile until proven otherwise, so this is our own small parser with bounds checks on
+every read: a truncated buffer, an index out of range or a NaN coordinate is
 `InputError("invalid_mesh")`, an external or non-``data:`` URI is `unsupported_format` (nothing is
 ever read from the filesystem or the network on behalf of a file), and element counts are
-checked against the budget *before* arrays are decoded (`mesh_too_large`).
+checked against `InputLimits` *before* arrays are decoded (`mesh_too_large`).
 
 Skinned files are converted to this project's rig convention: joint frames axis-aligned at rest,
 B_j = T(−x_j). Any animation in the file is re-expressed exactly in that convention (joint
@@ -17,6 +17,7 @@ from __future__ import annotations
 import base64
 import io
 import json
+import logging
 import re
 import struct
 from dataclasses import dataclass
@@ -27,17 +28,15 @@ import torch
 from PIL import Image
 
 from pipeline.errors import InputError
+from pipeline.io.limits import InputLimits, check_mesh_budget
 from pipeline.kinematics import matrix_to_axis_angle, quaternion_to_axis_angle
 from pipeline.types import MORPHOLOGIES, Mesh, MotionParams, Rig, SecondaryMotion, Skeleton
-
-DEFAULT_MAX_VERTICES = 200_000
-DEFAULT_MAX_FACES = 400_000
-MAX_TEXTURE_PIXELS = 4096 * 4096
 
 _COMPONENTS = {5120: ("i1", 1), 5121: ("u1", 1), 5122: ("<i2", 2), 5123: ("<u2", 2),
                5125: ("<u4", 4), 5126: ("<f4", 4)}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 _NORMALIZE = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -53,92 +52,22 @@ class LoadedAsset:
     format: str = ""
 
 
-def sniff_format(data: bytes) -> str:
-    """'glb' | 'gltf' | 'ply' | 'obj' from the content (never from a file name)."""
-    head = data[:64]
-    if head[:4] == b"glTF":
-        return "glb"
-    if head[:3] == b"ply":
-        return "ply"
-    stripped = data[:4096].lstrip()
-    if stripped[:1] == b"{":
-        return "gltf"
-    if re.search(rb"^\s*(v|vt|vn|f|o|g|mtllib|usemtl|#)[ \t]", data[:65536], re.M) and \
-            re.search(rb"^\s*v[ \t]", data[:1 << 20], re.M):
-        return "obj"
-    raise InputError("unsupported_format", "not a GLB, glTF, OBJ or PLY file")
+def read_gltf(data: bytes, fmt: str, limits: InputLimits) -> LoadedAsset:
+    """A GLB (``fmt="glb"``) or a glTF JSON document with ``data:`` buffers → `LoadedAsset`.
 
-
-def load_asset(path: str | Path, max_vertices: int = DEFAULT_MAX_VERTICES,
-               max_faces: int = DEFAULT_MAX_FACES) -> LoadedAsset:
-    """Read an uploaded mesh or rig file (format detected from its bytes)."""
-    data = Path(path).read_bytes()
-    return load_asset_bytes(data, max_vertices, max_faces)
-
-
-def load_asset_bytes(data: bytes, max_vertices: int = DEFAULT_MAX_VERTICES,
-                     max_faces: int = DEFAULT_MAX_FACES) -> LoadedAsset:
-    fmt = sniff_format(data)
-    if fmt in ("glb", "gltf"):
-        asset = _GltfReader(data, fmt, max_vertices, max_faces).read()
-    else:
-        asset = _load_trimesh(data, fmt, max_vertices, max_faces)
-    asset.format = fmt
-    return asset
-
-
-# ----------------------------------------------------------------------------- OBJ / PLY
-
-
-def _count_obj(data: bytes) -> tuple[int, int]:
-    v = len(re.findall(rb"^[ \t]*v[ \t]", data, re.M))
-    f = 0
-    for line in re.findall(rb"^[ \t]*f[ \t]+(.*)$", data, re.M):
-        f += max(len(line.split()) - 2, 0)
-    return v, f
-
-
-def _count_ply(data: bytes) -> tuple[int, int]:
-    end = data.find(b"end_header")
-    if end < 0:
-        raise InputError("invalid_mesh", "PLY header has no end_header")
-    header = data[:end].decode("ascii", "replace")
-    counts = dict(re.findall(r"element\s+(\w+)\s+(\d+)", header))
-    return int(counts.get("vertex", 0)), int(counts.get("face", 0))
-
-
-def _load_trimesh(data: bytes, fmt: str, max_vertices: int, max_faces: int) -> LoadedAsset:
-    import trimesh
-
-    nv, nf = _count_obj(data) if fmt == "obj" else _count_ply(data)
-    _check_budget(nv, nf, max_vertices, max_faces)
+    The document is the client's: a value of the wrong type anywhere in it is answered as
+    ``invalid_mesh`` like every other malformed file, whichever check meets it first.
+    """
     try:
-        # A file object and no resolver: trimesh cannot open an OBJ's mtllib or textures, so an
-        # upload never makes us read another file.
-        loaded = trimesh.load(io.BytesIO(data), file_type=fmt, process=False, force="mesh",
-                              resolver=None)
-    except InputError:
+        return _GltfReader(data, fmt, limits).read()
+    except InputError as exc:
+        exc.field = exc.field or "mesh"
         raise
-    except Exception as exc:  # trimesh raises many types on malformed input
-        raise InputError("invalid_mesh", f"cannot parse {fmt.upper()} file: {exc}") from None
-    if not hasattr(loaded, "faces") or len(getattr(loaded, "faces", [])) == 0:
-        raise InputError("invalid_mesh", f"{fmt.upper()} file has no triangles")
-    _check_budget(len(loaded.vertices), len(loaded.faces), max_vertices, max_faces)
-    verts = np.asarray(loaded.vertices, dtype=np.float64)
-    if not np.all(np.isfinite(verts)):
-        raise InputError("invalid_mesh", "vertex coordinates contain NaN or infinite values")
-    colors = None
-    vc = getattr(getattr(loaded, "visual", None), "vertex_colors", None)
-    if getattr(loaded.visual, "kind", None) == "vertex" and vc is not None and len(vc) == len(verts):
-        colors = np.asarray(vc, dtype=np.float32)[:, :3] / 255.0
-    # UVs without their texture (never read: no resolver) would be meaningless, so drop them.
-    return LoadedAsset(Mesh(verts, np.asarray(loaded.faces), colors=colors))
-
-
-def _check_budget(nv: int, nf: int, max_vertices: int, max_faces: int) -> None:
-    if nv > max_vertices or nf > max_faces:
-        raise InputError("mesh_too_large", f"mesh has {nv} vertices / {nf} faces; the limit is "
-                         f"{max_vertices} vertices / {max_faces} faces")
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError, OverflowError,
+            RecursionError, struct.error, np.linalg.LinAlgError) as exc:
+        log.info("malformed glTF upload: %s: %s", type(exc).__name__, exc)
+        raise InputError("invalid_mesh", f"the glTF file is malformed ({type(exc).__name__})",
+                         field="mesh") from None
 
 
 # ----------------------------------------------------------------------------- glTF
@@ -182,20 +111,22 @@ def _orthonormal(R: np.ndarray) -> np.ndarray:
 
 
 class _GltfReader:
-    def __init__(self, data: bytes, fmt: str, max_vertices: int, max_faces: int):
-        self.max_vertices, self.max_faces = max_vertices, max_faces
+    def __init__(self, data: bytes, fmt: str, limits: InputLimits):
+        self.limits = limits
         self.bin: bytes | None = None
         try:
             if fmt == "glb":
                 self.doc = self._parse_glb(data)
             else:
-                self.doc = json.loads(data.decode("utf-8"))
+                self.doc = json.loads(data.decode("utf-8-sig"))
         except InputError:
             raise
         except (UnicodeDecodeError, json.JSONDecodeError, struct.error) as exc:
             raise InputError("invalid_mesh", f"malformed glTF: {exc}") from None
-        if not isinstance(self.doc, dict) or str(self.doc.get("asset", {}).get("version", "")) \
-                .split(".")[0] != "2":
+        asset = self.doc.get("asset") if isinstance(self.doc, dict) else None
+        if not isinstance(asset, dict):
+            raise InputError("invalid_mesh", "the glTF JSON has no `asset` object")
+        if str(asset.get("version", "")).split(".")[0] != "2":
             raise InputError("unsupported_format", "only glTF 2.0 is supported")
         self._check_uris()
         self._buffers: dict[int, bytes] = {}
@@ -371,7 +302,7 @@ class _GltfReader:
             acc = self._get("accessors", p["indices"]) if "indices" in p else \
                 self._get("accessors", p["attributes"]["POSITION"])
             nf += int(acc.get("count", 0)) // 3
-        _check_budget(int(nv), int(nf), self.max_vertices, self.max_faces)
+        check_mesh_budget(int(nv), int(nf), self.limits)
         return out
 
     def _texture(self, prim: dict) -> np.ndarray | None:
@@ -394,8 +325,10 @@ class _GltfReader:
                 raise InputError("invalid_mesh", "image has a malformed data: URI") from None
         try:
             im = Image.open(io.BytesIO(raw))
-            if im.width * im.height > MAX_TEXTURE_PIXELS:
-                raise InputError("image_too_large", "the mesh's texture exceeds 4096×4096 pixels")
+            if im.width * im.height > self.limits.max_texture_pixels:
+                raise InputError("image_too_large", f"the mesh's texture has {im.width}×{im.height} "
+                                 f"pixels; at most {self.limits.max_texture_pixels} are allowed",
+                                 field="mesh")
             return np.asarray(im.convert("RGBA" if im.mode in ("RGBA", "LA", "P") else "RGB"))
         except InputError:
             raise
@@ -430,6 +363,10 @@ class _GltfReader:
         self._prim_offsets: dict[int, int] = {}
         for node_i, prim in prims:
             attrs = prim["attributes"]
+            position = self._get("accessors", attrs["POSITION"])
+            if "bufferView" not in position and "sparse" not in position:
+                raise InputError("invalid_mesh", f"POSITION accessor {attrs['POSITION']} has no "
+                                 "bufferView: every vertex would be at the origin")
             P = self.accessor(attrs["POSITION"])
             if P.shape[1] != 3:
                 raise InputError("invalid_mesh", "POSITION must be VEC3")

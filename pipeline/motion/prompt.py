@@ -18,12 +18,11 @@ from functools import lru_cache
 
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.io.inputs import check_prompt
 from pipeline.motion.types import ActionSpec
 
 ACTIONS = ("idle", "walk", "run", "jump", "hop", "wave", "dance", "fly", "swim", "wag", "spin",
            "nod", "kick", "punch", "sway", "crawl")
-MAX_PROMPT_CHARS = 500
 
 # word → (action, speed, intensity). Speed/intensity None = no change.
 _W = dict[str, tuple[str, float | None, float | None]]
@@ -174,18 +173,6 @@ def _typo_index() -> dict[str, str]:
 
 def tokenize(text: str) -> list[str]:
     return re.findall(r"[a-z]+", text.lower().replace("'", ""))
-
-
-def check_prompt(text: str | None) -> str:
-    """The stripped prompt, or InputError ``prompt_empty`` / ``prompt_too_long``."""
-    if text is None or not str(text).strip():
-        raise InputError("prompt_empty", "the prompt is empty; describe a motion, e.g. 'a dog running'",
-                         field="prompt")
-    text = str(text).strip()
-    if len(text) > MAX_PROMPT_CHARS:
-        raise InputError("prompt_too_long", f"the prompt has {len(text)} characters; at most "
-                         f"{MAX_PROMPT_CHARS} are allowed", field="prompt")
-    return text
 
 
 def subject_morphology(tokens: list[str]) -> str | None:

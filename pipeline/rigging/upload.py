@@ -10,8 +10,8 @@ import cv2
 import numpy as np
 
 from pipeline.config import AnimateOptions
-from pipeline.errors import InputError
-from pipeline.io.gltf_import import DEFAULT_MAX_FACES, DEFAULT_MAX_VERTICES, load_asset
+from pipeline.io.inputs import load_asset, upload_kind
+from pipeline.io.limits import InputLimits
 from pipeline.progress import Progress, null_progress, sub_progress
 from pipeline.rigging.assemble import joint_names
 from pipeline.rigging.drawing import rig_drawing
@@ -21,12 +21,6 @@ from pipeline.rigging.morphology import classify_morphology
 from pipeline.rigging.overlay import draw_skeleton, mask_tint, render_mesh
 from pipeline.shape.image_io import load_image, load_mask
 from pipeline.types import Rig, Skeleton, joint_radius_from_mesh
-
-IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".webp", ".bmp", ".gif", ".tif", ".tiff"}
-MESH_SUFFIXES = {".obj", ".ply", ".glb", ".gltf", ".stl", ".off"}
-MAX_MESH_VERTICES = DEFAULT_MAX_VERTICES
-MAX_MESH_FACES = DEFAULT_MAX_FACES
-
 
 @dataclass
 class RigResult:
@@ -43,45 +37,28 @@ class RigResult:
     timings: dict[str, float] = field(default_factory=dict)
 
 
-def _looks_like_image(path: Path) -> bool:
-    head = path.read_bytes()[:16] if path.is_file() else b""
-    return head.startswith((b"\x89PNG", b"\xff\xd8\xff", b"GIF8", b"BM", b"RIFF", b"II*\x00", b"MM\x00*"))
-
-
-def upload_kind(path: Path) -> str:
-    """'image' or 'mesh' from the suffix (or the first bytes); ``unsupported_format`` otherwise."""
-    suffix = path.suffix.lower()
-    if suffix in IMAGE_SUFFIXES or (suffix not in MESH_SUFFIXES and _looks_like_image(path)):
-        return "image"
-    if suffix in MESH_SUFFIXES:
-        return "mesh"
-    raise InputError("unsupported_format", f"unsupported upload type {suffix or '(none)'!r}; "
-                     f"send an image ({', '.join(sorted(IMAGE_SUFFIXES))}) or a mesh "
-                     f"({', '.join(sorted(MESH_SUFFIXES))})", field="file")
-
-
 def rig_from_upload(path: Path, options: AnimateOptions, mask_path: Path | None = None,
-                    progress: Progress = null_progress) -> RigResult:
+                    progress: Progress = null_progress, limits: InputLimits | None = None) -> RigResult:
     """Rig an uploaded drawing or mesh.
 
     Drawings: silhouette (or ``mask_path``), inflation, skeleton, labels, bone heat. Meshes without
     a skin: voxel curve skeleton + bone heat. Rigged meshes are returned with labels from joint
-    names (geometry where names say nothing) and a classified morphology.
+    names (geometry where names say nothing) and a classified morphology. The kind of file is
+    read from its bytes; it is held to ``limits`` (the defaults when None).
     Raises `InputError` no_shape_found / image_too_large / unsupported_format / mesh_too_large /
     invalid_mesh.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise InputError("unsupported_format", "the upload is missing or empty", field="file")
-    if upload_kind(path) == "image":
-        return _rig_image(path, options, mask_path, progress)
-    return _rig_mesh_file(path, options, progress)
+    path, limits = Path(path), limits or InputLimits()
+    if upload_kind(path) == "sketch":
+        return _rig_image(path, options, mask_path, progress, limits)
+    return _rig_mesh_file(path, options, progress, limits)
 
 
-def _rig_image(path: Path, options: AnimateOptions, mask_path: Path | None, progress: Progress) -> RigResult:
+def _rig_image(path: Path, options: AnimateOptions, mask_path: Path | None, progress: Progress,
+               limits: InputLimits) -> RigResult:
     t = time.perf_counter()
-    image = load_image(path, options.rig.max_image_pixels)
-    mask = load_mask(mask_path, image.shape[:2], options.rig.max_image_pixels) if mask_path else None
+    image = load_image(path, limits.max_image_pixels)
+    mask = load_mask(mask_path, image.shape[:2], limits.max_image_pixels) if mask_path else None
     load_s = time.perf_counter() - t
     dr = rig_drawing(image, options, mask, sub_progress(progress, 0.0, 1.0))
     # Working-image pixels → input-image pixels (pixel centres line up).
@@ -92,9 +69,10 @@ def _rig_image(path: Path, options: AnimateOptions, mask_path: Path | None, prog
                      {"load": load_s, **dr.timings})
 
 
-def _rig_mesh_file(path: Path, options: AnimateOptions, progress: Progress) -> RigResult:
+def _rig_mesh_file(path: Path, options: AnimateOptions, progress: Progress,
+                   limits: InputLimits) -> RigResult:
     t = time.perf_counter()
-    asset = load_asset(path, max_vertices=MAX_MESH_VERTICES, max_faces=MAX_MESH_FACES)
+    asset = load_asset(path, limits)
     mesh, rig = asset.mesh, asset.rig
     load_s = time.perf_counter() - t
     if rig is not None:

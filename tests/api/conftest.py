@@ -194,12 +194,14 @@ def drawing_png(size: int = 192, fmt: str = "PNG") -> bytes:
     return buffer.getvalue()
 
 
-def rigged_glb(tmp_path: Path, kind: str = "quadruped") -> bytes:
+def rigged_glb(tmp_path: Path, kind: str = "quadruped", rings: int = 6, segs: int = 10) -> bytes:
+    """A rigged tube character as GLB bytes; ``rings``/``segs`` set its vertex count (a biped has
+    16 tubes of rings × segs + 2 vertices each)."""
     from pipeline.io.gltf_export import export_glb
     from pipeline.synthetic import make_rig
 
-    path = tmp_path / f"{kind}.glb"
-    export_glb(make_rig(kind), path)
+    path = tmp_path / f"{kind}-{rings}x{segs}.glb"
+    export_glb(make_rig(kind, rings=rings, segs=segs), path)
     return path.read_bytes()
 
 

@@ -11,6 +11,8 @@ import pytest
 from fastapi.testclient import TestClient
 from PIL import Image
 
+from pipeline.errors import InputError
+
 from tests.api.conftest import (SMALL_OPTIONS, drawing_png, job_files, make_app, rigged_glb)
 from worker import repository
 from worker.db import session_scope
@@ -188,6 +190,20 @@ def _tiny_glb_with_uri(uri: str) -> bytes:
     return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
 
 
+def _glb_without_position_view(tmp_path) -> bytes:
+    """A rigged GLB whose POSITION accessor lost its bufferView (glTF reads it as all zeros)."""
+    data = rigged_glb(tmp_path)
+    length = struct.unpack_from("<I", data, 12)[0]
+    doc = json.loads(data[20:20 + length])
+    binary = data[20 + length + 8:]
+    position = doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"]
+    del doc["accessors"][position]["bufferView"]
+    js = json.dumps(doc).encode()
+    js += b" " * (-len(js) % 4)
+    body = struct.pack("<II", len(js), 0x4E4F534A) + js + struct.pack("<II", len(binary), 0x004E4942) + binary
+    return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
+
+
 def _bomb_png() -> bytes:
     import io
 
@@ -218,6 +234,21 @@ BAD_INPUTS = [
                                               filename="a.obj", content_type="text/plain"),
      422, "invalid_mesh", "mesh"),
     ("no prompt", lambda tmp: job_files(drawing_png(), prompt=""), 422, "prompt_empty", "prompt"),
+    ("a prompt of zero-width characters only",
+     lambda tmp: job_files(drawing_png(), prompt="\u200b\u200c\u200d\ufeff\u2060"),
+     422, "prompt_empty", "prompt"),
+    ("a prompt of Hangul fillers and a no-break space",
+     lambda tmp: job_files(drawing_png(), prompt="\u3164\u00a0\u3164"), 422, "prompt_empty", "prompt"),
+    ("an OBJ whose vertices are all at one point",
+     lambda tmp: job_files(b"v 1 1 1\nv 1 1 1\nv 1 1 1\nv 1 1 1\nf 1 2 3\nf 1 3 4\n", "mesh",
+                           filename="a.obj", content_type="text/plain"),
+     422, "invalid_mesh", "mesh"),
+    ("an OBJ whose vertices are all on a line",
+     lambda tmp: job_files(b"v 0 0 0\nv 1 2 3\nv 2 4 6\nv 3 6 9\nf 1 2 3\nf 1 3 4\n", "mesh",
+                           filename="a.obj", content_type="text/plain"),
+     422, "invalid_mesh", "mesh"),
+    ("a GLB whose positions have no bufferView", lambda tmp: job_files(
+        _glb_without_position_view(tmp), "mesh", filename="a.glb"), 422, "invalid_mesh", "mesh"),
     ("a prompt of 501 characters", lambda tmp: job_files(drawing_png(), prompt="a" * 501),
      422, "prompt_too_long", "prompt"),
     ("7 frames", lambda tmp: job_files(drawing_png(), options={"frames": 7}),
@@ -378,3 +409,36 @@ def test_job_reads_survive_the_database_closing_their_connections(client, key, s
     assert killed >= 1
     response = client.get(f"/v1/jobs/{job['id']}", headers=key.headers)
     assert response.status_code == 200 and response.json()["id"] == job["id"]
+
+
+def test_a_degenerate_mesh_never_reaches_the_worker(client, app, key, settings):
+    """All vertices at one point used to pass the checks and fail later in the rigging with an
+    internal error (negative voxel-grid dimensions)."""
+    before = len(app.state.enqueue.job_ids)
+    response = post_job(client, key, b"v 0.5 0.5 0.5\n" * 8 + b"f 1 2 3\nf 4 5 6\nf 6 7 8\n", "mesh",
+                        filename="point.obj", content_type="text/plain")
+    assert response.status_code == 422
+    body = response.json()
+    assert (body["code"], body["field"]) == ("invalid_mesh", "mesh")
+    assert "one point" in body["message"]
+    assert len(app.state.enqueue.job_ids) == before
+
+
+def test_unexpected_parser_failures_become_422_not_500(tmp_path, monkeypatch):
+    from api.submit import CheckedUpload, check_contents
+    from api.uploads import UploadedFile
+    from pipeline.config import AnimateOptions
+    from pipeline.io import inputs
+    from pipeline.io.limits import InputLimits
+
+    def broken(path, kind, limits, mask=None):
+        raise IndexError("a bug in a parser")
+
+    monkeypatch.setattr(inputs, "check_upload", broken)
+    path = tmp_path / "a.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    upload = UploadedFile("mesh", "a.obj", path, path.stat().st_size, "x", b"", "obj")
+    with pytest.raises(InputError) as err:
+        check_contents(CheckedUpload("mesh", upload, None, "a cat", AnimateOptions(), {}, InputLimits()))
+    assert (err.value.code, err.value.field) == ("invalid_mesh", "mesh")
+    assert "IndexError" in err.value.message

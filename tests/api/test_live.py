@@ -8,6 +8,7 @@ real enqueue, cancel of a running job, and the upload limit enforced while the b
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import secrets
@@ -34,15 +35,16 @@ JOB_TIMEOUT_S = 300
 class Live:
     base_url: str
     token: str
-    settings: object
+    settings: object  # the session's ApiSettings
     log_dir: Path
+    service_settings: object = None  # what the server and the worker read from their environment
 
     @property
     def headers(self) -> dict:
         return {"Authorization": f"Bearer {self.token}"}
 
     def client(self, **kwargs) -> httpx.Client:
-        return httpx.Client(base_url=self.base_url, headers=self.headers, timeout=30, **kwargs)
+        return httpx.Client(base_url=self.base_url, headers=self.headers, **{"timeout": 30, **kwargs})
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -55,27 +57,39 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait()
 
 
-@pytest.fixture(scope="module")
-def live(settings, tmp_path_factory, make_key_module):
-    log_dir = tmp_path_factory.mktemp("live-logs")
+@contextlib.contextmanager
+def running_service(settings, log_dir: Path, token: str, **env_overrides: str):
+    """`sketch2motion serve` and one `sketch2motion worker` on the session's database and Redis,
+    with a queue prefix of their own and ``S2M_*`` settings from ``env_overrides``."""
     port = free_port()
     env = {**os.environ, "S2M_DATABASE_URL": settings.database_url,
            "S2M_BROKER_URL": settings.broker_url, "S2M_ARTIFACT_ROOT": str(settings.artifact_root),
-           "S2M_QUEUE_PREFIX": f"live{secrets.token_hex(3)}.", "S2M_MAX_UPLOAD_BYTES": str(2 << 20),
-           "S2M_MAX_ACTIVE_JOBS": "20", "S2M_EVENTS_POLL_S": "0.05",
-           "HF_HUB_OFFLINE": "1", "TRANSFORMERS_OFFLINE": "1"}
+           "S2M_QUEUE_PREFIX": f"live{secrets.token_hex(3)}.", "S2M_MAX_ACTIVE_JOBS": "20",
+           "S2M_EVENTS_POLL_S": "0.05", "HF_HUB_OFFLINE": "1", "TRANSFORMERS_OFFLINE": "1",
+           **env_overrides}
     server = subprocess.Popen([*CLI, "serve", "--host", "127.0.0.1", "--port", str(port),
                                "--log-level", "warning"], cwd=REPO, env=env,
                               stdout=open(log_dir / "server.log", "wb"), stderr=subprocess.STDOUT)
     worker = subprocess.Popen([*CLI, "worker", "--concurrency", "1", "--loglevel", "WARNING"],
                               cwd=REPO, env=env, stdout=open(log_dir / "worker.log", "wb"),
                               stderr=subprocess.STDOUT)
+    from api.config import ApiSettings
+
+    service_settings = ApiSettings(**{name[4:].lower(): value for name, value in env.items()
+                                      if name.startswith("S2M_")})
     try:
         wait_for_port(port, timeout=60, proc=server)
-        yield Live(f"http://127.0.0.1:{port}", make_key_module().token, settings, log_dir)
+        yield Live(f"http://127.0.0.1:{port}", token, settings, log_dir, service_settings)
     finally:
         _stop(server)
         _stop(worker)
+
+
+@pytest.fixture(scope="module")
+def live(settings, tmp_path_factory, make_key_module):
+    with running_service(settings, tmp_path_factory.mktemp("live-logs"), make_key_module().token,
+                         S2M_MAX_UPLOAD_BYTES=str(2 << 20)) as service:
+        yield service
 
 
 @pytest.fixture(scope="module")

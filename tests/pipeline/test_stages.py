@@ -86,3 +86,28 @@ def test_done_stage_is_skipped_and_changed_inputs_rerun_it(tmp_path):
     assert not stage_is_done("init", job)
     with pytest.raises(FileNotFoundError, match="needs init.npz"):
         run_stage("optimize", job)
+
+
+def test_the_stages_read_the_upload_under_the_limits_in_job_json(tmp_path):
+    from pipeline.errors import InputError
+    from pipeline.io.limits import InputLimits
+    from pipeline.stages import job_limits
+
+    glb = tmp_path / "dog.glb"
+    rig = make_rig("quadruped")
+    export_glb(rig, glb)
+    vertices = len(rig.mesh.vertices)
+    opts = AnimateOptions.parse({"frames": 8})
+    tight = tmp_path / "tight"
+    prepare_job_dir(tight, glb, "mesh", "a dog walking", opts, limits=InputLimits(max_vertices=100))
+    with pytest.raises(InputError) as err:
+        run_stage("init", tight)
+    assert err.value.code == "mesh_too_large"
+    assert f"{vertices} vertices" in err.value.message and "the limit is 100 vertices" in err.value.message
+    exact = tmp_path / "exact"
+    prepare_job_dir(exact, glb, "mesh", "a dog walking", opts, limits=InputLimits(max_vertices=vertices))
+    assert "rig.glb" in run_stage("init", exact)
+    job = json.loads((exact / "job.json").read_text())
+    assert job_limits(job).max_vertices == vertices
+    del job["limits"]  # a job folder written before the limits were carried: the defaults
+    assert job_limits(job) == InputLimits()

@@ -13,7 +13,8 @@ import trimesh
 
 from pipeline.errors import InputError
 from pipeline.io.gltf_export import build_glb, compress_residuals, export_glb
-from pipeline.io.gltf_import import load_asset, load_asset_bytes
+from pipeline.io.inputs import load_asset, load_asset_bytes
+from pipeline.io.limits import InputLimits
 from pipeline.kinematics import pose_numpy
 from pipeline.synthetic import make_rig
 from pipeline.types import Animation, Mesh, MotionParams, Rig, SecondaryMotion, Skeleton
@@ -237,7 +238,7 @@ def _triangle_doc(count=3, uri=None, length=36):
 ])
 def test_hostile_files_give_typed_errors(make, code):
     with pytest.raises(InputError) as e:
-        load_asset_bytes(make(), max_vertices=100_000, max_faces=200_000)
+        load_asset_bytes(make(), InputLimits(max_vertices=100_000, max_faces=200_000))
     assert e.value.code == code, e.value.message
 
 

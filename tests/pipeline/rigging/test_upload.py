@@ -200,16 +200,15 @@ def test_contact_sheet(real_rigs, sketch_rigs, artifacts_dir):
     assert sheet.shape[0] == len(items) * (h + 4)
 
 
-def test_mesh_over_the_budget_is_too_large(tmp_path, monkeypatch):
-    import pipeline.rigging.upload as upload
+def test_mesh_over_the_budget_is_too_large(tmp_path):
+    from pipeline.io.limits import InputLimits
 
     path = tmp_path / "m.obj"
     src = make_rig("biped")
     trimesh.Trimesh(src.mesh.vertices, src.mesh.faces).export(path)
-    monkeypatch.setattr(upload, "MAX_MESH_VERTICES", 100)
     with pytest.raises(InputError) as err:
-        rig_from_upload(path, AnimateOptions())
-    assert err.value.code == "mesh_too_large"
+        rig_from_upload(path, AnimateOptions(), limits=InputLimits(max_vertices=100))
+    assert err.value.code == "mesh_too_large" and "the limit is 100 vertices" in err.value.message
 
 
 def test_same_drawing_same_rig(six_armed_png):

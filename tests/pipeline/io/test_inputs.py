@@ -1,4 +1,5 @@
-"""Content sniffing and the decode-level checks of uploads, on hand-made files."""
+"""The reader of hostile input (`pipeline.io.inputs`): content sniffing, prompts, options and
+the decode-level checks of images and meshes, on hand-made files."""
 
 from __future__ import annotations
 
@@ -7,11 +8,13 @@ import io
 import json
 import struct
 
+import numpy as np
 import pytest
 from PIL import Image
 
-from api.uploads import (UploadLimits, check_image, check_mesh, check_prompt, sniff_format)
 from pipeline.errors import InputError
+from pipeline.io.inputs import check_image, check_prompt, load_asset, read_options, sniff_format
+from pipeline.io.limits import InputLimits
 from tests.api.conftest import drawing_png, rigged_glb
 
 
@@ -35,8 +38,13 @@ def _triangle_doc(positions: list[float], uri: str | None = None) -> tuple[dict,
            "bufferViews": [{"buffer": 0, "byteLength": len(data)}],
            "accessors": [{"bufferView": 0, "componentType": 5126, "type": "VEC3",
                           "count": len(positions) // 3}],
-           "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}]}
+           "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
+           "nodes": [{"mesh": 0}], "scenes": [{"nodes": [0]}], "scene": 0}
     return doc, data
+
+
+def check_mesh(path, limits: InputLimits):
+    return load_asset(path, limits)
 
 
 @pytest.mark.parametrize(("head", "expected"), [
@@ -47,7 +55,8 @@ def _triangle_doc(positions: list[float], uri: str | None = None) -> tuple[dict,
     (b'\xef\xbb\xbf {"asset": {"version": "2.0"}}', "gltf"),
     (b"ply\nformat ascii 1.0\nelement vertex 3\n", "ply"),
     (b"# cube\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "obj"),
-    (b"GIF89a\x01\x00\x01\x00", None),
+    (b"GIF89a\x01\x00\x01\x00", "gif"),
+    (b"HIERARCHY\nROOT Hips\n{\n", "bvh"),
     (b"hello, I am a PNG, honestly\n", None),
     (b"%PDF-1.7\n", None),
     (b"{\"not\": \"gltf\"}", None),
@@ -65,7 +74,7 @@ def test_obj_sniffing_rejects_text_with_foreign_lines():
 def test_check_image_accepts_a_drawing_and_returns_its_size(tmp_path):
     path = tmp_path / "a.png"
     path.write_bytes(drawing_png(size=120))
-    assert check_image(path, "png", 40_000_000, "sketch") == (120, 120)
+    assert check_image(path, InputLimits(), "sketch") == (120, 120)
 
 
 def test_pixel_budget_is_checked_from_the_header_before_decoding(tmp_path):
@@ -74,13 +83,13 @@ def test_pixel_budget_is_checked_from_the_header_before_decoding(tmp_path):
     Image.new("1", (20000, 20000)).save(path, optimize=True)
     assert path.stat().st_size < 200_000
     with pytest.raises(InputError) as err:
-        check_image(path, "png", 40_000_000, "sketch")
+        check_image(path, InputLimits(), "sketch")
     assert (err.value.code, err.value.field) == ("image_too_large", "sketch")
     # Below Pillow's own bomb threshold, our budget (from the header) is what refuses it.
     path = tmp_path / "big.png"
     Image.new("1", (7000, 7000)).save(path)
     with pytest.raises(InputError) as err:
-        check_image(path, "png", 40_000_000, "sketch")
+        check_image(path, InputLimits(), "sketch")
     assert err.value.code == "image_too_large" and "7000×7000" in err.value.message
 
 
@@ -89,24 +98,39 @@ def test_truncated_and_mislabelled_images_are_invalid(tmp_path):
     cut = tmp_path / "cut.png"
     cut.write_bytes(data[: len(data) // 2])
     with pytest.raises(InputError) as err:
-        check_image(cut, "png", 40_000_000, "sketch")
+        check_image(cut, InputLimits(), "sketch")
     assert err.value.code == "invalid_image"
-    jpeg = tmp_path / "x.png"
-    jpeg.write_bytes(drawing_png(fmt="JPEG"))
+    chimera = tmp_path / "x.png"  # a PNG signature in front of a JPEG's bytes
+    chimera.write_bytes(b"\x89PNG\r\n\x1a\n" + drawing_png(fmt="JPEG"))
     with pytest.raises(InputError) as err:
-        check_image(jpeg, "png", 40_000_000, "mask")  # sniffed PNG but PIL reads a JPEG
+        check_image(chimera, InputLimits(), "mask")
     assert (err.value.code, err.value.field) == ("invalid_image", "mask")
+    text = tmp_path / "t.png"
+    text.write_bytes(b"not an image at all\n" * 10)
+    with pytest.raises(InputError) as err:
+        check_image(text, InputLimits(), "sketch")
+    assert err.value.code == "unsupported_format"
+
+
+def test_tiny_images_are_invalid(tmp_path):
+    path = tmp_path / "tiny.png"
+    Image.new("RGB", (7, 40), "black").save(path)
+    with pytest.raises(InputError) as err:
+        check_image(path, InputLimits(), "sketch")
+    assert err.value.code == "invalid_image" and "7×40" in err.value.message
 
 
 def test_glb_positions_are_read_and_nan_is_rejected(tmp_path):
-    limits = UploadLimits()
+    limits = InputLimits()
     good = tmp_path / "good.glb"
     good.write_bytes(_glb(*_triangle_doc([0, 0, 0, 1, 0, 0, 0, 1, 0])))
-    check_mesh(good, "glb", limits)
+    mesh = check_mesh(good, limits).mesh
+    np.testing.assert_array_equal(mesh.vertices, [[0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    np.testing.assert_array_equal(mesh.faces, [[0, 1, 2]])
     bad = tmp_path / "nan.glb"
     bad.write_bytes(_glb(*_triangle_doc([0, 0, 0, float("nan"), 0, 0, 0, 1, 0])))
     with pytest.raises(InputError) as err:
-        check_mesh(bad, "glb", limits)
+        check_mesh(bad, limits)
     assert (err.value.code, err.value.field) == ("invalid_mesh", "mesh")
 
 
@@ -116,7 +140,7 @@ def test_gltf_with_external_or_file_uris_is_refused(tmp_path):
         path = tmp_path / "ext.gltf"
         path.write_text(json.dumps(doc))
         with pytest.raises(InputError) as err:
-            check_mesh(path, "gltf", UploadLimits())
+            check_mesh(path, InputLimits())
         assert err.value.code == "unsupported_format"
         assert uri[:20] in err.value.message
 
@@ -126,26 +150,27 @@ def test_gltf_with_data_uri_is_read(tmp_path):
     doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(data).decode()
     path = tmp_path / "inline.gltf"
     path.write_text(json.dumps(doc))
-    check_mesh(path, "gltf", UploadLimits())
+    assert len(check_mesh(path, InputLimits()).mesh.vertices) == 3
     doc["accessors"][0]["count"] = 5  # now reads past the buffer
     path.write_text(json.dumps(doc))
     with pytest.raises(InputError) as err:
-        check_mesh(path, "gltf", UploadLimits())
+        check_mesh(path, InputLimits())
     assert err.value.code == "invalid_mesh"
 
 
 def test_mesh_budget_counts_vertices_and_faces(tmp_path):
     path = tmp_path / "rig.glb"
     path.write_bytes(rigged_glb(tmp_path))
-    check_mesh(path, "glb", UploadLimits())
+    vertices = len(check_mesh(path, InputLimits()).mesh.vertices)
+    assert len(check_mesh(path, InputLimits(max_vertices=vertices)).mesh.vertices) == vertices
     with pytest.raises(InputError) as err:
-        check_mesh(path, "glb", UploadLimits(max_vertices=50))
-    assert err.value.code == "mesh_too_large"
+        check_mesh(path, InputLimits(max_vertices=vertices - 1))
+    assert err.value.code == "mesh_too_large" and f"{vertices} vertices" in err.value.message
     obj = tmp_path / "m.obj"
-    obj.write_text("".join(f"v {i} 0 0\n" for i in range(10)) + "f 1 2 3\nf 4 5 6 7\n")
-    check_mesh(obj, "obj", UploadLimits())
+    obj.write_text("".join(f"v {i} {i % 3} {i % 2}\n" for i in range(10)) + "f 1 2 3\nf 4 5 6 7\n")
+    assert len(check_mesh(obj, InputLimits(max_faces=3)).mesh.faces) == 3
     with pytest.raises(InputError) as err:  # a quad is two triangles: 3 faces in all
-        check_mesh(obj, "obj", UploadLimits(max_faces=2))
+        check_mesh(obj, InputLimits(max_faces=2))
     assert err.value.code == "mesh_too_large" and "3 faces" in err.value.message
 
 
@@ -153,19 +178,19 @@ def test_obj_and_ply_with_non_finite_coordinates(tmp_path):
     obj = tmp_path / "nan.obj"
     obj.write_text("v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n")
     with pytest.raises(InputError) as err:
-        check_mesh(obj, "obj", UploadLimits())
+        check_mesh(obj, InputLimits())
     assert err.value.code == "invalid_mesh" and "vertex 2" in err.value.message
     ply = tmp_path / "inf.ply"
     ply.write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
                    "property float z\nelement face 1\nproperty list uchar int vertex_indices\n"
                    "end_header\n0 0 0\ninf 0 0\n0 1 0\n3 0 1 2\n")
     with pytest.raises(InputError) as err:
-        check_mesh(ply, "ply", UploadLimits())
+        check_mesh(ply, InputLimits())
     assert err.value.code == "invalid_mesh"
 
 
 def test_prompt_rules():
-    limits = UploadLimits(max_prompt_chars=20)
+    limits = InputLimits(max_prompt_chars=20)
     assert check_prompt("  a cat jumping \n", limits) == "a cat jumping"
     for text, code in [("", "prompt_empty"), ("   ", "prompt_empty"), (None, "prompt_empty"),
                        ("x" * 21, "prompt_too_long"), ("a\x00b", "prompt_invalid")]:
@@ -179,7 +204,7 @@ def test_truncated_glb_is_invalid(tmp_path):
     path = tmp_path / "cut.glb"
     path.write_bytes(data[:-10])
     with pytest.raises(InputError) as err:
-        check_mesh(path, "glb", UploadLimits())
+        check_mesh(path, InputLimits())
     assert err.value.code == "invalid_mesh"
     assert io.BytesIO(data).read(4) == b"glTF"
 
@@ -224,9 +249,9 @@ def _expect_only_input_errors(tmp_dir, name: str, data: bytes, fmt: str) -> None
     path = tmp_dir / name
     path.write_bytes(data)
     try:
-        check_mesh(path, fmt, UploadLimits(max_vertices=10_000, max_faces=10_000))
+        check_mesh(path, InputLimits(max_vertices=10_000, max_faces=10_000))
     except InputError as err:
-        assert err.code in ("invalid_mesh", "mesh_too_large", "unsupported_format")
+        assert err.code in ("invalid_mesh", "invalid_rig", "mesh_too_large", "unsupported_format")
 
 
 @hsettings(max_examples=150, deadline=None, suppress_health_check=list(HealthCheck))
@@ -265,31 +290,106 @@ def test_odd_obj_files_only_raise_input_errors(tmp_path_factory, lines):
 
 
 def test_deeply_nested_json_is_invalid_not_a_crash(tmp_path):
-    from api.uploads import check_options
-
     with pytest.raises(InputError) as err:
-        check_options("[" * 50_000 + "]" * 50_000)
+        read_options("[" * 50_000 + "]" * 50_000)
     assert err.value.code == "invalid_options"
     path = tmp_path / "deep.gltf"
     path.write_text('{"asset": {"version": "2.0"}, "x": ' + "[" * 50_000 + "]" * 50_000 + "}")
     with pytest.raises(InputError) as err:
-        check_mesh(path, "gltf", UploadLimits())
+        check_mesh(path, InputLimits())
     assert err.value.code == "invalid_mesh"
 
 
-def test_unexpected_parser_failures_become_422_not_500(tmp_path, monkeypatch):
-    from api.uploads import CheckedUpload, UploadedFile, check_contents
-    from pipeline import stages
-    from pipeline.config import AnimateOptions
+# ----------------------------------------------------------------------------------------------
+# Degenerate meshes: refused at the door as invalid_mesh, not later as a crash in the rigging.
 
-    def broken(path, kind, options):
-        raise IndexError("a bug in a parser")
+def _obj(vertices, faces) -> bytes:
+    return ("".join(f"v {x} {y} {z}\n" for x, y, z in vertices)
+            + "".join("f " + " ".join(str(i + 1) for i in face) + "\n" for face in faces)).encode()
 
-    monkeypatch.setattr(stages, "validate_upload", broken)
-    path = tmp_path / "a.obj"
-    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
-    upload = UploadedFile("mesh", "a.obj", path, path.stat().st_size, "x", b"", "obj")
+
+_QUAD = [(0, 1, 2), (0, 2, 3)]
+
+
+@pytest.mark.parametrize(("label", "data", "words"), [
+    ("all vertices at one point", _obj([(0.3, 0.3, 0.3)] * 4, _QUAD), "one point"),
+    ("nearly one point (float32 noise)", _obj([(1000, 1000, 1000), (1000.0000001, 1000, 1000),
+                                               (1000, 1000.0000001, 1000), (1000, 1000, 1000)], _QUAD),
+     "one point"),
+    ("all vertices on a line", _obj([(0, 0, 0), (1, 1, 1), (2, 2, 2), (3, 3, 3)], _QUAD), "no area"),
+    ("every triangle collapsed", _obj([(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1)],
+                                      [(0, 0, 1), (2, 3, 3)]), "no area"),
+])
+def test_degenerate_obj_meshes_are_invalid(tmp_path, label, data, words):
+    path = tmp_path / "m.obj"
+    path.write_bytes(data)
     with pytest.raises(InputError) as err:
-        check_contents(CheckedUpload("mesh", upload, None, "a cat", AnimateOptions(), {}), UploadLimits())
+        load_asset(path)
     assert (err.value.code, err.value.field) == ("invalid_mesh", "mesh")
-    assert "IndexError" in err.value.message
+    assert words in err.value.message
+
+
+def test_a_flat_sheet_and_a_far_away_mesh_are_not_degenerate(tmp_path):
+    path = tmp_path / "sheet.obj"
+    path.write_bytes(_obj([(0, 0, 0), (1, 0, 0), (1, 2, 0), (0, 2, 0)], _QUAD))
+    assert load_asset(path).mesh.faces.shape == (2, 3)
+    path.write_bytes(_obj([(500 + x, 500 + y, 500 + z) for x, y, z in
+                           [(0, 0, 0), (0.01, 0, 0), (0.01, 0.02, 0), (0, 0.02, 0.01)]], _QUAD))
+    assert load_asset(path).mesh.vertices.min() == pytest.approx(500)
+
+
+@pytest.mark.parametrize(("accessor", "words"), [
+    (0, "bufferView"),  # POSITION: glTF reads an accessor without one as all zeros
+    (1, "one point"),   # indices all 0: every corner is vertex 0
+])
+def test_accessors_without_a_buffer_view_are_invalid(tmp_path, accessor, words):
+    doc = json.loads(json.dumps(_GOOD_DOC))
+    del doc["accessors"][accessor]["bufferView"]
+    path = tmp_path / "zeros.glb"
+    path.write_bytes(_glb(doc, _GOOD_BIN))
+    with pytest.raises(InputError) as err:
+        load_asset(path)
+    assert err.value.code == "invalid_mesh" and words in err.value.message
+
+
+def test_a_ply_whose_vertices_are_one_point_is_invalid(tmp_path):
+    ply = tmp_path / "point.ply"
+    ply.write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                   "property float z\nelement face 1\nproperty list uchar int vertex_indices\n"
+                   "end_header\n2 2 2\n2 2 2\n2 2 2\n3 0 1 2\n")
+    with pytest.raises(InputError) as err:
+        load_asset(ply)
+    assert err.value.code == "invalid_mesh" and "one point" in err.value.message
+
+
+# ----------------------------------------------------------------------------------------------
+# Prompts: one normalisation for the API, the CLI and the prompt parser.
+
+@pytest.mark.parametrize("text", [
+    "\u200b", "\u200b\u200c\u200d", "\ufeff", "\u2060\u2060", "\u3164", "\u115f\u1160",
+    "\u00a0\u200b\u3000", "\u034f", "\u180e", "\u2800", " \t\u200b\n ",
+])
+def test_prompts_of_invisible_characters_only_are_empty(text):
+    with pytest.raises(InputError) as err:
+        check_prompt(text)
+    assert (err.value.code, err.value.field) == ("prompt_empty", "prompt")
+
+
+def test_prompt_normalisation():
+    assert check_prompt("\u200b\ufeff a dog running \u200b\n") == "a dog running"
+    assert check_prompt("a cafe\u0301 dancer") == "a caf\u00e9 dancer"  # NFC: one character
+    assert check_prompt("a\u200bcat") == "a\u200bcat"  # inside the text it is kept
+    limits = InputLimits(max_prompt_chars=5)
+    assert check_prompt("\u200b" * 40 + "a cat" + "\u200b" * 40, limits) == "a cat"
+    with pytest.raises(InputError) as err:
+        check_prompt("cafe\u0301s", InputLimits(max_prompt_chars=4))  # 5 characters after NFC
+    assert err.value.code == "prompt_too_long" and "5 characters" in err.value.message
+
+
+def test_the_prompt_parser_uses_the_same_rules():
+    from pipeline.motion.prompt import parse_prompt
+
+    with pytest.raises(InputError) as err:
+        parse_prompt("\u200b\u200d", use_model=False)
+    assert err.value.code == "prompt_empty"
+    assert parse_prompt("\u200ba dog running\u200b", use_model=False).action == "run"
