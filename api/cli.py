@@ -52,7 +52,8 @@ def start_local_redis(broker_url: str) -> subprocess.Popen | None:
     return proc
 
 
-def _stop(proc: subprocess.Popen | None) -> None:
+def stop_process(proc: subprocess.Popen | None) -> None:
+    """SIGTERM, then SIGKILL after 20 s; nothing for a process that is None or has exited."""
     if proc is None or proc.poll() is not None:
         return
     proc.send_signal(signal.SIGTERM)
@@ -102,5 +103,5 @@ def serve_command(host: str, port: int, workers: int, with_worker: bool, log_lev
         uvicorn.run("api.main:create_app", factory=True, host=host, port=port, workers=workers,
                     log_level=log_level, proxy_headers=True)
     finally:
-        _stop(worker_proc)
-        _stop(redis_proc)
+        stop_process(worker_proc)
+        stop_process(redis_proc)

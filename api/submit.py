@@ -33,7 +33,6 @@ from worker import jobs, repository
 from worker.db import session_scope
 from worker.models import ApiKey
 
-
 log = logging.getLogger(__name__)
 
 

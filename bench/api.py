@@ -26,7 +26,6 @@ import os
 import secrets
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -39,24 +38,10 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+
+from tools.processes import free_port, wait_for_port  # noqa: E402
+
 PG_ADMIN_URL = os.environ.get("S2M_BENCH_PG_ADMIN", "postgresql://postgres@127.0.0.1:5432/test")
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-def wait_for_port(port: int, timeout: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                return
-        except OSError:
-            time.sleep(0.1)
-    raise TimeoutError(f"port {port} did not open")
 
 
 def percentiles(values: list[float]) -> tuple[float, float, float]:
@@ -97,7 +82,7 @@ class Service:
         self.redis = subprocess.Popen(
             ["redis-server", "--port", str(self.redis_port), "--save", "", "--appendonly", "no",
              "--dir", str(self.tmp)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        wait_for_port(self.redis_port)
+        wait_for_port(self.redis_port, timeout=60.0)
         self.port = free_port()
         env = {**os.environ, "S2M_DATABASE_URL": self.database_url,
                "S2M_BROKER_URL": f"redis://127.0.0.1:{self.redis_port}/0",
@@ -110,7 +95,7 @@ class Service:
             [sys.executable, "-c", "from pipeline.cli import main; main()", "serve", "--port",
              str(self.port), "--workers", str(workers), "--log-level", "warning"],
             cwd=REPO, env=env)
-        wait_for_port(self.port)
+        wait_for_port(self.port, timeout=60.0)
         from worker import repository
         from worker.db import session_scope
 

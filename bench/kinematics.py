@@ -18,7 +18,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _util import machine, median_seconds, table  # noqa: E402
 
 from pipeline.kinematics import RigTensors  # noqa: E402
-from pipeline.synthetic import random_rig  # noqa: E402
+from tools.synthetic import random_rig  # noqa: E402
 
 
 def main() -> None:

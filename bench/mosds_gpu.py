@@ -78,7 +78,7 @@ def main() -> int:
     from pipeline.guidance.mosds import MoSDSGuidance
     from pipeline.motion.init import init_motion
     from pipeline.optimize import optimize_motion
-    from pipeline.synthetic import make_rig
+    from tools.synthetic import make_rig
 
     device = torch.device("cpu" if args.smoke else "cuda")
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)

@@ -22,7 +22,7 @@ from pipeline.config import AnimateOptions  # noqa: E402
 from pipeline.motion import init_motion  # noqa: E402
 from pipeline.motion.checks import evaluate_init  # noqa: E402
 from pipeline.motion.prompt import ACTIONS, embedding_model, parse_prompts  # noqa: E402
-from pipeline.synthetic import make_rig  # noqa: E402
+from tools.synthetic import make_rig  # noqa: E402
 
 KINDS = ("biped", "quadruped", "flying", "aquatic", "non-living", "many-limbed")
 

@@ -31,7 +31,7 @@ from pipeline.motion.nurbs import clamped_uniform_knots, fit_nurbs  # noqa: E402
 from pipeline.motion.types import ActionSpec, ContactSchedule, MotionInit, NurbsMotion  # noqa: E402
 from pipeline.optimize import optimize_motion  # noqa: E402
 from pipeline.physics.secondary import simulate_secondary  # noqa: E402
-from pipeline.synthetic import make_rig, random_rig  # noqa: E402
+from tools.synthetic import make_rig, random_rig  # noqa: E402
 from pipeline.types import Mesh, Rig  # noqa: E402
 
 PROMPTS = {"walk": "a character walking", "run": "running fast", "jump": "a big jump"}

@@ -30,7 +30,7 @@ from pipeline.config import RenderOptions  # noqa: E402
 from pipeline.io.video import write_mp4  # noqa: E402
 from pipeline.render import Material, frame_cameras, render_frames  # noqa: E402
 from pipeline.render.preview import posed_vertices, write_preview  # noqa: E402
-from pipeline.synthetic import make_rig  # noqa: E402
+from tools.synthetic import make_rig  # noqa: E402
 from pipeline.types import Animation, Mesh, MotionParams, Rig  # noqa: E402
 
 

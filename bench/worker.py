@@ -33,7 +33,7 @@ def _input(tmp: Path) -> tuple[Path, str]:
         if candidate.exists():
             return candidate, "sketch"
     from pipeline.io.gltf_export import export_glb
-    from pipeline.synthetic import make_rig
+    from tools.synthetic import make_rig
 
     path = tmp / "dog.glb"
     export_glb(make_rig("quadruped"), path)

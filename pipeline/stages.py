@@ -235,29 +235,27 @@ def _run_init(workdir: Path, progress: Progress) -> list[str]:
     return list(STAGE_OUTPUTS["init"])
 
 
-# Below this confidence the body class read from the drawing yields to the prompt's subject:
-# a dog drawn from the side shows two legs and looks like a biped to the skeleton alone.
-_PROMPT_SUBJECT_WINS_BELOW = 0.75
-
-
 def _morphology_from_prompt(rig, prompt: str, options: AnimateOptions):
-    """Let a prompt naming the subject ("a dog ...") settle an uncertain body class.
+    """Let a prompt naming the subject ("a dog ...") settle an uncertain body class (the rule:
+    `pipeline.rigging.morphology.class_from_prompt`).
 
     Returns (rig, note): the rig, relabelled when its class changed, and a note for the report.
     """
     from pipeline.motion.prompt import subject_morphology, tokenize  # noqa: PLC0415
+    from pipeline.rigging.morphology import PROMPT_SUBJECT_WINS_BELOW, class_from_prompt  # noqa: PLC0415
     from pipeline.rigging.upload import with_morphology  # noqa: PLC0415
 
     if options.morphology is not None:
         if options.morphology == rig.morphology:
             return rig, None
         return with_morphology(rig, options.morphology, 1.0), None
-    subject = subject_morphology(tokenize(prompt or ""))
-    if subject is None or subject == rig.morphology or rig.morphology_confidence >= _PROMPT_SUBJECT_WINS_BELOW:
+    subject = class_from_prompt(rig.morphology, rig.morphology_confidence,
+                                subject_morphology(tokenize(prompt or "")))
+    if subject is None:
         return rig, None
     note = (f"body class {rig.morphology} ({rig.morphology_confidence:.2f}) from the drawing "
             f"replaced by {subject}, the prompt's subject")
-    return with_morphology(rig, subject, _PROMPT_SUBJECT_WINS_BELOW), note
+    return with_morphology(rig, subject, PROMPT_SUBJECT_WINS_BELOW), note
 
 
 def _run_optimize(workdir: Path, progress: Progress) -> list[str]:

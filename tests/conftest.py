@@ -24,7 +24,7 @@ def artifacts_dir() -> Path:
 @pytest.fixture(scope="session")
 def gltf_validator():
     """Validate GLB files with the Khronos glTF-Validator; asserts zero errors and returns the report."""
-    from pipeline.io.validate import error_messages, validate_files, validator_available
+    from tools.gltf_validator import error_messages, validate_files, validator_available
 
     if not validator_available():
         pytest.fail("the Khronos glTF-Validator is not installed: run scripts/setup.sh (npm install)")

@@ -13,8 +13,7 @@ from fastapi.responses import StreamingResponse
 
 from api.deps import CurrentKey, OwnedJob, SessionDep, SettingsDep
 from api.errors import ApiError
-from api.schemas import (AUTH_ERRORS, CREATE_JOB_BODY, JobList, JobOut, JobStatusName,
-                         error_responses)
+from api.schemas import AUTH_ERRORS, CREATE_JOB_BODY, JobList, JobOut, JobStatusName, error_responses
 from api.serialize import job_out, job_snapshot, job_url
 from api.sse import job_events
 from api.submit import check_contents, check_form, submit

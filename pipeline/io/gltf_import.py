@@ -21,7 +21,6 @@ import logging
 import re
 import struct
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -29,7 +28,7 @@ from PIL import Image
 
 from pipeline.errors import InputError
 from pipeline.io.limits import InputLimits, check_mesh_budget
-from pipeline.kinematics import matrix_to_axis_angle, quaternion_to_axis_angle
+from pipeline.kinematics import matrix_to_axis_angle
 from pipeline.types import MORPHOLOGIES, Mesh, MotionParams, Rig, SecondaryMotion, Skeleton
 
 _COMPONENTS = {5120: ("i1", 1), 5121: ("u1", 1), 5122: ("<i2", 2), 5123: ("<u2", 2),

@@ -18,6 +18,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from pipeline.errors import InputError
 from pipeline.io.inputs import check_prompt
 from pipeline.motion.types import ActionSpec
 

@@ -3,8 +3,9 @@
 Features: how many limbs reach the ground pointing down, whether the body's long axis is
 upright or horizontal, how wide the non-leg limbs spread compared with the height, left/right
 symmetry, branching and the spread of bone lengths. Each class gets a score from these; the
-confidence is the softmax probability of the winner, capped at 0.7 when the runner-up is close
-(the init stage then lets the prompt's subject decide).
+confidence is the softmax probability of the winner, capped at `UNCERTAIN_CAP` when the runner-up
+is close, and a prompt naming its subject replaces any class below `PROMPT_SUBJECT_WINS_BELOW`
+(`class_from_prompt`): the numbers of that policy sit together at the end of this module.
 
 Body plans beyond "count the legs":
 - many limbs radiating from one body (six or more long end chains, on both sides, three or more
@@ -242,9 +243,6 @@ def morphology_scores(f: MorphologyFeatures) -> dict[str, float]:
 
 
 _RECTILINEAR = 0.6
-# Confidence stays below the prompt-override threshold when two classes both have strong evidence.
-_CONFLICT_MARGIN, _CONFLICT_CAP = 1.0, 0.7
-_WEAK_EVIDENCE = 3.0
 
 
 def classify_morphology(skeleton: Skeleton, radius: np.ndarray | None = None,
@@ -256,9 +254,9 @@ def classify_morphology(skeleton: Skeleton, radius: np.ndarray | None = None,
     radius: (J,) optional thickness at each joint (found from ``mesh_vertices`` (V, 3) when
     given instead); silhouette: optional (H, W) bool drawing mask (its outline's
     rectilinearity tells furniture from animals). An ``override`` wins with confidence 1.
-    The confidence is the softmax probability of the winner, capped at 0.7 when the runner-up
-    scores within 1.0 of it (rules disagree) or the winner scores under 3.0 (no rule is sure):
-    the prompt's subject may then settle it.
+    The confidence is the softmax probability of the winner, capped at `UNCERTAIN_CAP` when the
+    runner-up scores within `CONFLICT_MARGIN` of it (rules disagree) or the winner scores under
+    `WEAK_EVIDENCE` (no rule is sure): the prompt's subject then settles it (`class_from_prompt`).
     """
     if override is not None:
         return override, 1.0
@@ -268,10 +266,33 @@ def classify_morphology(skeleton: Skeleton, radius: np.ndarray | None = None,
     return confidence_from_scores(morphology_scores(morphology_features(skeleton, radius, rect)))
 
 
+# ----------------------------------------------------------------------------- the policy
+# How sure a drawing's class is, and when the prompt's subject ("a dog running") replaces it.
+# These numbers are one rule and must stay consistent: every capped confidence lies below the
+# threshold, so a drawing whose rules disagree or are weak always yields to a prompt naming its
+# subject, and the class a prompt imposes is not itself replaced again
+# (tests/pipeline/rigging/test_morphology.py checks both).
+CONFLICT_MARGIN = 1.0             # runner-up within this score of the winner: the rules disagree
+WEAK_EVIDENCE = 3.0               # winner scoring under this: no strong rule fired
+UNCERTAIN_CAP = 0.7               # the confidence in either case is capped here
+PROMPT_SUBJECT_WINS_BELOW = 0.75  # below it, the prompt's subject replaces the drawing's class
+
+
+def class_from_prompt(morphology: str, confidence: float, subject: str | None) -> str | None:
+    """The body class the prompt's subject imposes on a rig of ``morphology`` read with
+    ``confidence``, or None when the drawing's class stands (no subject, the same class, or a
+    drawing at least `PROMPT_SUBJECT_WINS_BELOW` sure). The imposed class is given that
+    confidence: a dog drawn from the side shows two legs and looks like a biped to its skeleton."""
+    if subject is None or subject == morphology or confidence >= PROMPT_SUBJECT_WINS_BELOW:
+        return None
+    return subject
+
+
 def confidence_from_scores(scores: dict[str, float]) -> tuple[str, float]:
-    """(winner, confidence): softmax of 2·score, capped at 0.7 when the runner-up is within 1.0
-    or when the winner itself scores under 3.0 (no strong rule fired: a butterfly whose wings
-    merge into one blob wins 'aquatic' with 2.7 against 0.8, on no real evidence)."""
+    """(winner, confidence): softmax of 2·score, capped at `UNCERTAIN_CAP` when the runner-up is
+    within `CONFLICT_MARGIN` or when the winner itself scores under `WEAK_EVIDENCE` (no strong
+    rule fired: a butterfly whose wings merge into one blob wins 'aquatic' with 2.7 against 0.8,
+    on no real evidence)."""
     names = list(scores)
     raw = np.array([scores[n] for n in names])
     z = raw * 2.0
@@ -279,6 +300,6 @@ def confidence_from_scores(scores: dict[str, float]) -> tuple[str, float]:
     p /= p.sum()
     best = int(np.argmax(p))
     conf = float(p[best])
-    if np.sort(raw)[-2] > raw[best] - _CONFLICT_MARGIN or raw[best] < _WEAK_EVIDENCE:
-        conf = min(conf, _CONFLICT_CAP)
+    if np.sort(raw)[-2] > raw[best] - CONFLICT_MARGIN or raw[best] < WEAK_EVIDENCE:
+        conf = min(conf, UNCERTAIN_CAP)
     return names[best], conf

@@ -22,6 +22,7 @@ from pipeline.rigging.overlay import draw_skeleton, mask_tint, render_mesh
 from pipeline.shape.image_io import load_image, load_mask
 from pipeline.types import Rig, Skeleton, joint_radius_from_mesh
 
+
 @dataclass
 class RigResult:
     """What the init stage needs from an upload.

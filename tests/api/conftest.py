@@ -10,10 +10,8 @@ import io
 import os
 import secrets
 import shutil
-import socket
 import subprocess
 import sys
-import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,31 +20,16 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from tools.processes import free_port, wait_for_port
+
+__all__ = ["free_port", "wait_for_port"]  # the test modules import them from here too
+
 REPO = Path(__file__).resolve().parents[2]
 PG_ADMIN_URL = os.environ.get("S2M_TEST_PG_ADMIN", "postgresql://postgres@127.0.0.1:5432/test")
 # The smallest job that still exercises every stage (about 6 s of pipeline time here).
 SMALL_OPTIONS = {"frames": 8, "optimize": {"iterations": 3}, "secondary": {"substeps": 2},
                  "rig": {"working_size": 256, "face_budget": 1500},
                  "render": {"size": 64, "supersample": 1}}
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-def wait_for_port(port: int, timeout: float = 10.0, proc: subprocess.Popen | None = None) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc is not None and proc.poll() is not None:
-            raise RuntimeError(f"process exited with {proc.returncode} before listening on {port}")
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                return
-        except OSError:
-            time.sleep(0.05)
-    raise TimeoutError(f"nothing listens on port {port} after {timeout} s")
 
 
 @dataclass
@@ -198,7 +181,7 @@ def rigged_glb(tmp_path: Path, kind: str = "quadruped", rings: int = 6, segs: in
     """A rigged tube character as GLB bytes; ``rings``/``segs`` set its vertex count (a biped has
     16 tubes of rings × segs + 2 vertices each)."""
     from pipeline.io.gltf_export import export_glb
-    from pipeline.synthetic import make_rig
+    from tools.synthetic import make_rig
 
     path = tmp_path / f"{kind}-{rings}x{segs}.glb"
     export_glb(make_rig(kind, rings=rings, segs=segs), path)

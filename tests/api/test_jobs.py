@@ -12,8 +12,7 @@ from fastapi.testclient import TestClient
 from PIL import Image
 
 from pipeline.errors import InputError
-
-from tests.api.conftest import (SMALL_OPTIONS, drawing_png, job_files, make_app, rigged_glb)
+from tests.api.conftest import SMALL_OPTIONS, drawing_png, job_files, make_app, rigged_glb
 from worker import repository
 from worker.db import session_scope
 

@@ -12,7 +12,6 @@ import contextlib
 import json
 import os
 import secrets
-import signal
 import socket
 import subprocess
 import time
@@ -22,8 +21,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.api.conftest import (REPO, SMALL_OPTIONS, drawing_png, free_port, rigged_glb,
-                                wait_for_port)
+from api.cli import stop_process
+from tests.api.conftest import REPO, SMALL_OPTIONS, drawing_png, free_port, rigged_glb, wait_for_port
 from tests.api.test_events import parse_sse
 
 pytestmark = [pytest.mark.slow, pytest.mark.services]
@@ -45,16 +44,6 @@ class Live:
 
     def client(self, **kwargs) -> httpx.Client:
         return httpx.Client(base_url=self.base_url, headers=self.headers, **{"timeout": 30, **kwargs})
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 @contextlib.contextmanager
@@ -81,8 +70,8 @@ def running_service(settings, log_dir: Path, token: str, **env_overrides: str):
         wait_for_port(port, timeout=60, proc=server)
         yield Live(f"http://127.0.0.1:{port}", token, settings, log_dir, service_settings)
     finally:
-        _stop(server)
-        _stop(worker)
+        stop_process(server)
+        stop_process(worker)
 
 
 @pytest.fixture(scope="module")

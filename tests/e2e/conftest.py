@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import shutil
-import socket
 import subprocess
 import sys
 import time
@@ -19,6 +18,9 @@ from pathlib import Path
 
 import httpx
 import pytest
+
+from api.cli import stop_process
+from tools.processes import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 CHROMIUM = Path(os.environ.get("S2M_CHROMIUM", "/usr/bin/chromium"))
@@ -44,12 +46,6 @@ def web_toolchain() -> Path:
     _run(["bash", "scripts/vendor_web.sh"], "vendoring three.js", timeout=120)
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     return CHROMIUM
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _tail(path: Path, chars: int = 4000) -> str:
@@ -87,16 +83,6 @@ def _start(name: str, cmd: list[str], env: dict, logdir: Path) -> tuple[subproce
     handle.close()
     return proc, log
 
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is not None:
-        return
-    proc.terminate()
-    try:
-        proc.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait(timeout=10)
 
 
 def _wait_ready(service: LiveService) -> None:
@@ -153,7 +139,7 @@ def live_service(tmp_path_factory) -> LiveService:
     with session_scope(env["S2M_DATABASE_URL"]) as session:
         _, token = repository.create_api_key(session, name="web test")
 
-    port = _free_port()
+    port = free_port()
     python = sys.executable
     procs, logs = {}, {}
     try:
@@ -171,7 +157,7 @@ def live_service(tmp_path_factory) -> LiveService:
         yield service
     finally:
         for proc in procs.values():
-            _stop(proc)
+            stop_process(proc)
         for name, log in logs.items():
             if log.exists():
                 ARTIFACTS.mkdir(parents=True, exist_ok=True)

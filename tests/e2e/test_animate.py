@@ -13,7 +13,7 @@ from PIL import Image, ImageDraw
 from pipeline.cli.animate import command
 from pipeline.io.gltf_export import export_glb
 from pipeline.io.inputs import load_asset
-from pipeline.synthetic import make_rig
+from tools.synthetic import make_rig
 
 SMALL = {"frames": 12, "optimize": {"iterations": 8}, "render": {"size": 128, "supersample": 1}}
 

@@ -10,7 +10,7 @@ from click.testing import CliRunner
 
 from pipeline.cli.inspect import command
 from pipeline.io.gltf_export import export_glb
-from pipeline.synthetic import make_rig
+from tools.synthetic import make_rig
 from pipeline.types import Animation, MotionParams
 
 

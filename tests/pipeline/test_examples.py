@@ -99,7 +99,7 @@ def test_generator_reproduces_the_committed_png():
 
 
 def test_eval_cases_from_the_bundled_prompts():
-    from pipeline.cli.evaluate import read_cases
+    from tools.evaluate import read_cases
 
     cases = read_cases(EXAMPLES / "drawings", EXAMPLES / "prompts.tsv", only=("dog", "octopus"))
     assert [c.name for c in cases] == ["dog-1", "dog-2", "dog-3", "octopus-1", "octopus-2", "octopus-3"]
@@ -108,7 +108,7 @@ def test_eval_cases_from_the_bundled_prompts():
 
 
 def test_eval_tables_average_per_morphology_and_over_the_same_cases(tmp_path):
-    from pipeline.cli.evaluate import Case, CaseResult, markdown_report, write_outputs
+    from tools.evaluate import Case, CaseResult, markdown_report, write_outputs
 
     def result(name, variant, morph, mld, error=None):
         case = Case(name, Path(f"{name}.png"), "a prompt")
@@ -134,7 +134,7 @@ def test_eval_tables_average_per_morphology_and_over_the_same_cases(tmp_path):
 
 
 def test_gallery_checks_against_the_targets(tmp_path):
-    from pipeline.cli.gallery import Entry, apply_checks, write_index
+    from tools.gallery import Entry, apply_checks, write_index
     from pipeline.io.video import write_mp4
 
     frames = [np.full((32, 32, 3), 40 * i, np.uint8) for i in range(6)]

@@ -13,7 +13,7 @@ from pipeline.kinematics import (
     forward_kinematics, linear_blend_skinning, matrix_to_axis_angle, quaternion_to_axis_angle,
     skinning_transforms,
 )
-from pipeline.synthetic import random_rig
+from tools.synthetic import random_rig
 
 
 def reference_fk(rot, root, offsets, rest_offsets, parents):

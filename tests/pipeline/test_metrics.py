@@ -12,7 +12,7 @@ import torch
 
 from pipeline import metrics
 from pipeline.errors import InputError
-from pipeline.synthetic import make_rig
+from tools.synthetic import make_rig
 from pipeline.types import MotionParams, SecondaryMotion
 
 TRIANGLE = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype=np.float64)

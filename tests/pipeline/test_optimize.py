@@ -10,7 +10,7 @@ import pytest
 from pipeline.config import AnimateOptions
 from pipeline.metrics import physics_metrics
 from pipeline.optimize import ground_vertex_subset, lr_factor, optimize_motion, ramp
-from pipeline.synthetic import make_rig, random_rig
+from tools.synthetic import make_rig, random_rig
 from pipeline.motion.init import init_motion
 from tests.pipeline.physics.motions import jump, walk, with_artefacts
 

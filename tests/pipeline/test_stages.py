@@ -10,7 +10,7 @@ from pipeline.config import AnimateOptions
 from pipeline.io.gltf_export import export_glb
 from pipeline.stages import (_morphology_from_prompt, prepare_job_dir, run_stage, stage_is_done,
                              stage_record)
-from pipeline.synthetic import make_rig
+from tools.synthetic import make_rig
 from pipeline.types import Rig, Skeleton
 
 

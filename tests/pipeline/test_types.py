@@ -7,7 +7,7 @@ import pytest
 
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
-from pipeline.synthetic import make_rig
+from tools.synthetic import make_rig
 from pipeline.types import Mesh, MotionParams, Rig, Skeleton, normalise_skin
 
 TRI = dict(vertices=np.eye(3), faces=[[0, 1, 2]])

@@ -69,7 +69,7 @@ def drawing(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def rigged_glb(tmp_path_factory) -> Path:
     from pipeline.io.gltf_export import export_glb
-    from pipeline.synthetic import make_rig
+    from tools.synthetic import make_rig
 
     path = tmp_path_factory.mktemp("inputs") / "dog.glb"
     export_glb(make_rig("quadruped"), path)
@@ -115,7 +115,7 @@ def _assert_whole_artifacts(settings, job_id, artifacts):
     with open(workdir / "animation.glb", "rb") as f:
         magic, version, length = np.frombuffer(f.read(12), dtype="<u4")
     assert (magic, version, length) == (0x46546C67, 2, artifacts["animation.glb"][0])
-    from pipeline.io.validate import error_messages, validate_glb, validator_available
+    from tools.gltf_validator import error_messages, validate_glb, validator_available
     if validator_available():
         assert error_messages(validate_glb(workdir / "animation.glb")) == []
     with av.open(str(workdir / "preview.mp4")) as video:

@@ -8,7 +8,7 @@ import torch
 from pipeline.config import AnimateOptions
 from pipeline.guidance.registry import make_guidance
 from pipeline.optimize import _build_problem, _ClipRenderer, optimize_motion
-from pipeline.synthetic import make_rig
+from tools.synthetic import make_rig
 from tests.pipeline.physics.motions import walk
 
 

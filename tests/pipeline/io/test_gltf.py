@@ -16,7 +16,7 @@ from pipeline.io.gltf_export import build_glb, compress_residuals, export_glb
 from pipeline.io.inputs import load_asset, load_asset_bytes
 from pipeline.io.limits import InputLimits
 from pipeline.kinematics import pose_numpy
-from pipeline.synthetic import make_rig
+from tools.synthetic import make_rig
 from pipeline.types import Animation, Mesh, MotionParams, Rig, SecondaryMotion, Skeleton
 
 

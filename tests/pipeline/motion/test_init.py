@@ -7,7 +7,7 @@ import torch
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
 from pipeline.motion import MotionInit, init_motion
-from pipeline.synthetic import make_rig
+from tools.synthetic import make_rig
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ from pipeline.motion.body import analyse_body
 from pipeline.motion.checks import antiphase_error, evaluate_init, seam_error
 from pipeline.motion.library import gait_wave, swing_bump
 from pipeline.motion.prompt import ACTIONS
-from pipeline.synthetic import make_rig
+from tools.synthetic import make_rig
 
 KINDS = ("biped", "quadruped", "flying", "aquatic", "non-living", "many-limbed")
 
@@ -93,7 +93,7 @@ def test_every_action_on_every_body(rigs, kind):
 
 def test_unlabelled_rig_still_moves():
     """A rig whose joints are all labelled 'other' gets a feasible, moving, grounded motion."""
-    from pipeline.synthetic import random_rig
+    from tools.synthetic import random_rig
 
     rig = random_rig(12, 300)
     for action in ("walk", "wave", "idle"):

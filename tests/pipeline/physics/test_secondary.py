@@ -11,7 +11,7 @@ from pipeline.config import AnimateOptions, SecondaryOptions
 from pipeline.kinematics import RigTensors, pose_numpy
 from pipeline.physics.secondary import (SpringParams, find_dynamic_regions, secondary_residuals,
                                         simulate, simulate_secondary, spring_forces)
-from pipeline.synthetic import make_rig
+from tools.synthetic import make_rig
 from pipeline.types import MotionParams
 
 

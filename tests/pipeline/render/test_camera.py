@@ -8,7 +8,7 @@ import torch
 from pipeline.errors import InputError
 from pipeline.render.camera import (frame_cameras, look_at, orbit_cameras, pixel_rays,
                                     preset_angles, project)
-from pipeline.synthetic import make_rig
+from tools.synthetic import make_rig
 from pipeline.kinematics import pose_numpy
 
 

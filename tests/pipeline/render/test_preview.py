@@ -9,7 +9,7 @@ from PIL import Image
 from pipeline.config import RenderOptions
 from pipeline.io.video import probe_mp4, read_mp4, top_level_boxes, write_mp4
 from pipeline.render.preview import is_closed_and_oriented, posed_vertices, write_preview
-from pipeline.synthetic import make_rig
+from tools.synthetic import make_rig
 from pipeline.types import Animation, MotionParams, SecondaryMotion
 from tests.pipeline.render.meshes import cube, uv_sphere
 

@@ -9,7 +9,7 @@ import pytest
 from pipeline.config import AnimateOptions
 from pipeline.rigging.drawing import rig_drawing
 from pipeline.rigging.facing import drawing_normal, face_forward, profile_heading, turn_about_y
-from pipeline.synthetic import make_rig
+from tools.synthetic import make_rig
 from pipeline.types import Skeleton
 from tests.pipeline.rigging import sketches
 

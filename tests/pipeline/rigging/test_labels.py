@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pipeline.rigging.labels import chains, label_by_geometry, label_from_name, label_skeleton, side_from_name
-from pipeline.synthetic import make_rig
+from tools.synthetic import make_rig
 from pipeline.types import Skeleton, joint_radius_from_mesh
 
 NAMES = [

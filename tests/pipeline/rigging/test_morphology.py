@@ -10,7 +10,7 @@ from pipeline.config import AnimateOptions
 from pipeline.rigging.drawing import rig_drawing
 from pipeline.rigging.morphology import (classify_morphology, confidence_from_scores, morphology_features,
                                         outline_rectilinearity)
-from pipeline.synthetic import make_rig
+from tools.synthetic import make_rig
 from pipeline.types import Skeleton
 from tests.pipeline.rigging import sketches
 
@@ -160,3 +160,33 @@ def test_a_snake_is_one_winding_body_that_swims_and_a_pencil_is_not():
     pencil, _ = sketches._render(c, 16)
     f = morphology_features(rig_drawing(pencil, AnimateOptions(rig={"face_budget": 2000})).rig.skeleton)
     assert not f.serpentine
+
+
+def test_the_confidence_cap_and_the_prompt_threshold_stay_consistent():
+    """Every capped confidence yields to a prompt naming another subject; a confident drawing and
+    a class the prompt imposed (given the threshold as its confidence) do not."""
+    from pipeline.rigging.morphology import (CONFLICT_MARGIN, PROMPT_SUBJECT_WINS_BELOW, UNCERTAIN_CAP,
+                                            WEAK_EVIDENCE, class_from_prompt)
+    from pipeline.types import MORPHOLOGIES
+
+    assert 0.5 < UNCERTAIN_CAP < PROMPT_SUBJECT_WINS_BELOW < 1.0
+    rng = np.random.default_rng(7)
+    capped = confident = 0
+    for _ in range(3000):
+        raw = rng.uniform(-3.0, 8.0, len(MORPHOLOGIES))
+        scores = dict(zip(MORPHOLOGIES, raw))
+        name, conf = confidence_from_scores(scores)
+        assert name == MORPHOLOGIES[int(np.argmax(raw))]
+        other = next(m for m in MORPHOLOGIES if m != name)
+        runner_up = np.sort(raw)[-2]
+        if runner_up > raw.max() - CONFLICT_MARGIN or raw.max() < WEAK_EVIDENCE:
+            capped += 1
+            assert conf <= UNCERTAIN_CAP
+            assert class_from_prompt(name, conf, other) == other
+        elif conf >= PROMPT_SUBJECT_WINS_BELOW:
+            confident += 1
+            assert class_from_prompt(name, conf, other) is None
+        assert class_from_prompt(name, conf, name) is None and class_from_prompt(name, conf, None) is None
+    assert capped > 500 and confident > 500  # both sides of the rule were exercised
+    imposed = next(iter(MORPHOLOGIES))
+    assert class_from_prompt(imposed, PROMPT_SUBJECT_WINS_BELOW, "quadruped") is None

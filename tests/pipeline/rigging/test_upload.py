@@ -20,7 +20,7 @@ from pipeline.io.gltf_export import export_glb
 from pipeline.rigging import RigResult, rig_from_upload, skeleton_overlay
 from pipeline.rigging.overlay import render_mesh
 from pipeline.rigging.skinning import point_segment_distance
-from pipeline.synthetic import make_rig
+from tools.synthetic import make_rig
 from tests.pipeline.rigging import sketches
 from tests.pipeline.rigging.conftest import DRAWINGS, input_pixels
 

@@ -22,8 +22,8 @@ from pathlib import Path
 import click
 
 from pipeline.cli.animate import build_options
-from pipeline.cli.evaluate import Case, read_cases, run_case
 from pipeline.errors import InputError
+from tools.evaluate import Case, read_cases, run_case
 
 PENETRATION_LIMIT = 0.01   # fraction of character height
 SEAM_LIMIT = 1e-3          # radians
@@ -68,7 +68,7 @@ def check_video(path: Path, frames: int) -> tuple[int | None, bool]:
 
 def validate_all(paths: list[Path]) -> list[dict | None]:
     """Khronos validator reports (one Node process for all files); None when it is unavailable."""
-    from pipeline.io.validate import validate_files, validator_available  # noqa: PLC0415
+    from tools.gltf_validator import validate_files, validator_available  # noqa: PLC0415
 
     if not paths or not validator_available():
         return [None] * len(paths)
@@ -88,7 +88,7 @@ def apply_checks(entry: Entry, report: dict, workdir: Path) -> None:
 
 
 def apply_validation(entry: Entry, report: dict | None) -> None:
-    from pipeline.io.validate import error_messages  # noqa: PLC0415
+    from tools.gltf_validator import error_messages  # noqa: PLC0415
 
     if report is None:
         entry.checks["GLB valid"] = None

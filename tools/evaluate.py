@@ -25,9 +25,9 @@ import click
 import numpy as np
 
 from pipeline.cli.animate import build_options
-from pipeline.io.inputs import upload_kind
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
+from pipeline.io.inputs import upload_kind
 from pipeline.stages import STAGES, prepare_job_dir, run_stage
 
 VARIANTS: dict[str, dict] = {  # variant name → AnimateOptions overrides

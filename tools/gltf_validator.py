@@ -7,8 +7,8 @@ import shutil
 import subprocess
 from pathlib import Path
 
-_ROOT = Path(__file__).resolve().parents[2]
-_SCRIPT = _ROOT / "tools" / "validate_gltf.js"
+_ROOT = Path(__file__).resolve().parents[1]
+_SCRIPT = Path(__file__).resolve().parent / "validate_gltf.js"
 
 
 class ValidatorUnavailable(RuntimeError):
