@@ -34,10 +34,11 @@ RUN pip install --index-url "${TORCH_INDEX_URL}" "torch==${TORCH_VERSION}"
 
 COPY pyproject.toml README.md alembic.ini ./
 COPY pipeline ./pipeline
+COPY store ./store
 COPY worker ./worker
 COPY api ./api
 COPY migrations ./migrations
-# Editable, so migrations/ stays beside worker/ where the code looks for it.
+# Editable, so migrations/ stays beside store/ where the code looks for it.
 RUN pip install -e ".${EXTRAS:+[$EXTRAS]}"
 
 USER app

@@ -81,7 +81,7 @@ def serve_command(host: str, port: int, workers: int, with_worker: bool, log_lev
     import uvicorn
 
     from api.config import get_api_settings
-    from worker.db import upgrade_database
+    from store.db import upgrade_database
 
     settings = get_api_settings()
     redis_proc = worker_proc = None

@@ -7,8 +7,8 @@ import functools
 from pydantic import Field
 
 from api.uploads import UploadLimits
-from worker.db import POOL_SIZE
-from worker.settings import Settings
+from store.db import POOL_SIZE
+from store.settings import Settings
 
 
 class ApiSettings(Settings):
@@ -29,7 +29,7 @@ class ApiSettings(Settings):
     ready_timeout_s: float = Field(2.0, gt=0)
     db_sessions: int = Field(8, ge=1, le=POOL_SIZE,
                              description="concurrent database reads and sessions per process, "
-                                         "within the connection pool (worker.db.POOL_SIZE)")
+                                         "within the connection pool (store.db.POOL_SIZE)")
     migrate_on_start: bool = Field(True, description="run `alembic upgrade head` when the app starts")
 
     def upload_limits(self) -> UploadLimits:

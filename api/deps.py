@@ -24,10 +24,10 @@ from sqlalchemy.orm import Session
 from api.config import ApiSettings
 from api.errors import ApiError, not_found
 from api.ratelimit import RateLimiter
-from worker import repository
-from worker.db import get_session_factory, read_only_engine
-from worker.models import ApiKey
-from worker.repository import JobRecord
+from store import repository
+from store.db import get_session_factory, read_only_engine
+from store.models import ApiKey
+from store.repository import JobRecord
 
 _bearer = HTTPBearer(auto_error=False, description="an API key from `sketch2motion keys create`")
 

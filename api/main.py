@@ -26,10 +26,10 @@ from api.errors import install_error_handlers
 from api.metrics import Metrics, MetricsMiddleware, ServiceCollector
 from api.ratelimit import RateLimiter, SubmitLock
 from api.routes import artifacts, health, jobs
-from worker import repository
-from worker.artifacts import store_from_settings
-from worker.db import session_scope, upgrade_database
-from worker.settings import Settings
+from store import repository
+from store.artifacts import store_from_settings
+from store.db import session_scope, upgrade_database
+from store.settings import Settings
 
 log = logging.getLogger(__name__)
 STATIC_DIR = Path(__file__).resolve().parent / "static"

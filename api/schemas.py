@@ -1,6 +1,6 @@
 """Request and response bodies of the HTTP API, with the examples shown at ``/docs``.
 
-The database rows (worker.models) never leave the API: routes turn them into these models.
+The database rows (store.models) never leave the API: routes turn them into these models.
 """
 
 from __future__ import annotations

@@ -5,9 +5,9 @@ from __future__ import annotations
 from sqlalchemy.orm import Session
 
 from api.schemas import ArtifactOut, JobError, JobLinks, JobOut, StageTiming
-from worker import repository
-from worker.models import Job
-from worker.repository import JobRecord
+from store import repository
+from store.models import Job
+from store.repository import JobRecord
 
 API_PREFIX = "/v1"
 

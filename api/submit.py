@@ -17,9 +17,10 @@ from api.config import ApiSettings
 from api.errors import ApiError
 from api.ratelimit import SubmitLock, active_jobs_exceeded
 from api.uploads import CheckedUpload
-from worker import jobs, repository
-from worker.db import session_scope
-from worker.models import ApiKey
+from store import repository
+from store.db import session_scope
+from store.models import ApiKey
+from worker import jobs
 
 
 @dataclass

@@ -111,8 +111,8 @@ class Service:
              str(self.port), "--workers", str(workers), "--log-level", "warning"],
             cwd=REPO, env=env)
         wait_for_port(self.port)
-        from worker import repository
-        from worker.db import session_scope
+        from store import repository
+        from store.db import session_scope
 
         with session_scope(self.database_url) as session:
             _, self.token = repository.create_api_key(session, name="bench")
@@ -125,7 +125,7 @@ class Service:
     def close(self) -> None:
         import psycopg
 
-        from worker.db import dispose_engines
+        from store.db import dispose_engines
 
         for proc in (self.server, self.redis):
             proc.send_signal(signal.SIGTERM)
@@ -169,9 +169,9 @@ def reads(service: Service, job_id: str, rate: float, seconds: float, warmup: fl
 def running_job(service: Service, png: bytes) -> str:
     """A job in the middle of its pipeline, as polling clients mostly see one: running, its
     first stage done, the second in progress."""
-    from worker import repository
-    from worker.db import session_scope
-    from worker.models import StageOutcome
+    from store import repository
+    from store.db import session_scope
+    from store.models import StageOutcome
 
     job_id = create_job(service, png)
     with session_scope(service.database_url) as session:
@@ -201,8 +201,8 @@ def uploads(service: Service, count: int) -> dict:
 
 
 def sse_latency(service: Service, job_id: str, writes: int) -> dict:
-    from worker import repository
-    from worker.db import session_scope
+    from store import repository
+    from store.db import session_scope
 
     url = service.database_url
     with session_scope(url) as session:

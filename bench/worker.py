@@ -41,8 +41,8 @@ def _input(tmp: Path) -> tuple[Path, str]:
 
 
 def _job_times(settings, job_id, sent_at_wall: float) -> dict:
-    from worker import repository as repo
-    from worker.db import session_scope
+    from store import repository as repo
+    from store.db import session_scope
 
     with session_scope(settings.database_url) as s:
         job = repo.get_job(s, job_id=job_id)
@@ -59,8 +59,8 @@ def _job_times(settings, job_id, sent_at_wall: float) -> dict:
 
 
 def _wait_all(settings, job_ids, timeout: float) -> None:
-    from worker import repository as repo
-    from worker.db import session_scope
+    from store import repository as repo
+    from store.db import session_scope
 
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -94,9 +94,9 @@ def main() -> None:
     import psycopg
 
     from pipeline.config import AnimateOptions
+    from store.db import dispose_engines, upgrade_database
     from tests.worker.conftest import PG_ADMIN_URL, ServiceEnv, _sqlalchemy_url
     from worker.celery_app import reconfigure, warm_up_producer
-    from worker.db import dispose_engines, upgrade_database
 
     options = AnimateOptions.parse(SMALL if args.small else None)
     tmp = Path(tempfile.mkdtemp(prefix="s2m-bench-"))

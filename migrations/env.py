@@ -7,7 +7,7 @@ from logging.config import fileConfig
 from alembic import context
 from sqlalchemy import create_engine, pool
 
-from worker.models import Base
+from store.models import Base
 
 config = context.config
 if config.config_file_name is not None:
@@ -20,7 +20,7 @@ def _url() -> str:
     url = config.get_main_option("sqlalchemy.url")
     if url:
         return url
-    from worker.settings import get_settings
+    from store.settings import get_settings
 
     return get_settings().database_url
 

@@ -7,6 +7,9 @@ from pathlib import Path
 
 import pytest
 
+# The database fixtures (pg_url, sqlite_url, db_url, migrated_url) of the store and worker tests.
+pytest_plugins = ["tests.store.database"]
+
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 

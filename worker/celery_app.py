@@ -9,7 +9,7 @@ from __future__ import annotations
 from celery import Celery
 from celery.signals import worker_init, worker_process_init
 
-from worker.settings import STAGE_NAMES, Settings, get_settings
+from store.settings import STAGE_NAMES, Settings, get_settings
 
 STAGE_TASK_PREFIX = "sketch2motion.stage."
 
@@ -87,7 +87,7 @@ def _fresh_connections_in_child(**_) -> None:
     # Pooled database connections must not be shared across fork.
     from sqlalchemy.orm import configure_mappers
 
-    from worker.db import forget_engines_after_fork, get_engine
+    from store.db import forget_engines_after_fork, get_engine
 
     forget_engines_after_fork()
     # Pay the one-off costs (mapper set-up, the first connection) now, not in the first task's

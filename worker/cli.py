@@ -10,7 +10,7 @@ import click
 
 
 def _settings():
-    from worker.settings import get_settings
+    from store.settings import get_settings
 
     return get_settings()
 
@@ -26,8 +26,8 @@ def _settings():
               help="run the sweeper in this process (every S2M_SWEEP_INTERVAL_S seconds)")
 def worker_command(queues: str, concurrency: int, hostname: str | None, loglevel: str, sweep: bool) -> None:
     """Run a Celery worker for the pipeline stages (migrates the database first)."""
+    from store.db import upgrade_database
     from worker.celery_app import app
-    from worker.db import upgrade_database
     from worker.sweeper import run_forever
 
     settings = _settings()
@@ -62,8 +62,8 @@ def keys_group() -> None:
 def keys_create(label: str, name: str) -> None:
     """Create a key (optionally labelled LABEL) and print its token once."""
     name = name or label
-    from worker import repository as repo
-    from worker.db import session_scope, upgrade_database
+    from store import repository as repo
+    from store.db import session_scope, upgrade_database
 
     settings = _settings()
     upgrade_database(settings.database_url)
@@ -78,8 +78,8 @@ def keys_create(label: str, name: str) -> None:
 @keys_group.command("list")
 def keys_list() -> None:
     """List keys: id, prefix, name, created, revoked."""
-    from worker import repository as repo
-    from worker.db import session_scope, upgrade_database
+    from store import repository as repo
+    from store.db import session_scope, upgrade_database
 
     settings = _settings()
     upgrade_database(settings.database_url)
@@ -96,8 +96,8 @@ def keys_list() -> None:
 @click.argument("key")
 def keys_revoke(key: str) -> None:
     """Revoke KEY (its id, or its prefix as shown by `keys list`)."""
-    from worker import repository as repo
-    from worker.db import session_scope, upgrade_database
+    from store import repository as repo
+    from store.db import session_scope, upgrade_database
 
     settings = _settings()
     upgrade_database(settings.database_url)
@@ -114,7 +114,7 @@ def keys_revoke(key: str) -> None:
               help="age limit (default S2M_RETENTION_DAYS)")
 def gc_command(older_than_days: float | None) -> None:
     """Delete finished jobs older than the retention age, with their artifacts."""
-    from worker.db import upgrade_database
+    from store.db import upgrade_database
     from worker.sweeper import gc
 
     settings = _settings()

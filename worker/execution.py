@@ -27,11 +27,11 @@ from pathlib import Path
 from celery.exceptions import SoftTimeLimitExceeded
 
 from pipeline.errors import Canceled, ExportError, InputError, SimulationDivergedError
-from worker import repository as repo
-from worker.artifacts import ArtifactInfo, LocalArtifactStore, media_type_for, sha256_file
-from worker.db import session_scope
-from worker.models import JobStatus, StageOutcome
-from worker.settings import STAGE_NAMES, Settings
+from store import repository as repo
+from store.artifacts import ArtifactInfo, LocalArtifactStore, media_type_for, sha256_file
+from store.db import session_scope
+from store.models import JobStatus, StageOutcome
+from store.settings import STAGE_NAMES, Settings
 
 log = logging.getLogger(__name__)
 

@@ -11,11 +11,11 @@ import uuid
 from pathlib import Path
 
 from pipeline.config import AnimateOptions
-from worker import repository as repo
-from worker.artifacts import sha256_file, store_from_settings
-from worker.db import session_scope
-from worker.models import Job
-from worker.settings import Settings, get_settings
+from store import repository as repo
+from store.artifacts import sha256_file, store_from_settings
+from store.db import session_scope
+from store.models import Job
+from store.settings import Settings, get_settings
 
 log = logging.getLogger(__name__)
 

@@ -21,11 +21,11 @@ import json
 import logging
 import threading
 
-from worker import repository as repo
-from worker.artifacts import store_from_settings
-from worker.db import session_scope
-from worker.models import TERMINAL_STATUSES, StageOutcome, utcnow
-from worker.settings import STAGE_NAMES, Settings
+from store import repository as repo
+from store.artifacts import store_from_settings
+from store.db import session_scope
+from store.models import TERMINAL_STATUSES, StageOutcome, utcnow
+from store.settings import STAGE_NAMES, Settings
 
 log = logging.getLogger(__name__)
 # kombu's Redis transport keeps messages of priority p > 0 under "<queue>\x06\x16<p>".

@@ -13,12 +13,12 @@ import uuid
 
 from celery import Task, chain
 
-from worker import repository as repo
-from worker.artifacts import store_from_settings
+from store import repository as repo
+from store.artifacts import store_from_settings
+from store.db import session_scope
+from store.settings import STAGE_NAMES, Settings, get_settings
 from worker.celery_app import app, stage_task_name
-from worker.db import session_scope
 from worker.execution import TRANSIENT_ERRORS, Outcome, StageContext, run_stage_delivery
-from worker.settings import STAGE_NAMES, Settings, get_settings
 
 log = logging.getLogger(__name__)
 _TASK_OPTIONS = dict(bind=True, ignore_result=True, acks_late=True, autoretry_for=TRANSIENT_ERRORS,

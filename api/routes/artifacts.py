@@ -11,7 +11,7 @@ from fastapi.responses import Response, StreamingResponse
 from api.deps import OwnedJob
 from api.errors import ApiError, not_found
 from api.schemas import AUTH_ERRORS, error_responses
-from worker.artifacts import ARTIFACT_NAME, ArtifactNotFound
+from store.artifacts import ARTIFACT_NAME, ArtifactNotFound
 
 router = APIRouter(prefix="/v1/jobs", tags=["artifacts"])
 

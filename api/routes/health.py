@@ -10,8 +10,8 @@ from fastapi.responses import JSONResponse, Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
 from api.schemas import Health, Readiness
-from worker import repository
-from worker.db import session_scope
+from store import repository
+from store.db import session_scope
 
 router = APIRouter(tags=["operations"])
 

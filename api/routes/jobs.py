@@ -13,15 +13,15 @@ from fastapi.responses import StreamingResponse
 
 from api.deps import CurrentKey, OwnedJob, SessionDep, SettingsDep
 from api.errors import ApiError
-from api.schemas import (AUTH_ERRORS, CREATE_JOB_BODY, JobList, JobOut, JobStatusName,
-                         error_responses)
+from api.schemas import AUTH_ERRORS, CREATE_JOB_BODY, JobList, JobOut, JobStatusName, error_responses
 from api.serialize import job_out, job_snapshot, job_url
 from api.sse import job_events
 from api.submit import submit
 from api.uploads import check_contents, check_form, read_job_form
-from worker import jobs, repository
-from worker.db import session_scope
-from worker.repository import JobRecord
+from store import repository
+from store.db import session_scope
+from store.repository import JobRecord
+from worker import jobs
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 

@@ -93,7 +93,7 @@ def pg_url() -> str:
         conn.execute(f'CREATE DATABASE "{name}"')
     base = PG_ADMIN_URL.rsplit("/", 1)[0].replace("postgresql://", "postgresql+psycopg://", 1)
     yield f"{base}/{name}"
-    from worker.db import dispose_engines
+    from store.db import dispose_engines
 
     dispose_engines()
     with psycopg.connect(PG_ADMIN_URL, autocommit=True) as conn:
@@ -103,7 +103,7 @@ def pg_url() -> str:
 @pytest.fixture(scope="session")
 def settings(pg_url, redis_server, tmp_path_factory):
     from api.config import ApiSettings
-    from worker.db import upgrade_database
+    from store.db import upgrade_database
 
     upgrade_database(pg_url)
     return ApiSettings(database_url=pg_url, broker_url=redis_server.url,
@@ -153,8 +153,8 @@ class Key:
 
 def key_maker(settings, default_name: str):
     """A function that creates an API key in the test database and returns it as a `Key`."""
-    from worker import repository
-    from worker.db import session_scope
+    from store import repository
+    from store.db import session_scope
 
     def make(name: str = default_name) -> Key:
         with session_scope(settings.database_url) as session:

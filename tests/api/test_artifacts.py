@@ -6,10 +6,10 @@ import os
 
 import pytest
 
+from store import repository
+from store.artifacts import store_from_settings
+from store.db import session_scope
 from tests.api.test_jobs import post_job
-from worker import repository
-from worker.artifacts import store_from_settings
-from worker.db import session_scope
 
 
 @pytest.fixture

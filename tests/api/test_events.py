@@ -7,10 +7,10 @@ import threading
 import time
 
 from api.sse import format_event
+from store import repository
+from store.db import session_scope
+from store.models import StageOutcome
 from tests.api.test_jobs import post_job
-from worker import repository
-from worker.db import session_scope
-from worker.models import StageOutcome
 
 
 def parse_sse(text: str) -> list[tuple[str, dict]]:

@@ -11,9 +11,9 @@ import pytest
 from fastapi.testclient import TestClient
 from PIL import Image
 
-from tests.api.conftest import (SMALL_OPTIONS, drawing_png, job_files, make_app, rigged_glb)
-from worker import repository
-from worker.db import session_scope
+from store import repository
+from store.db import session_scope
+from tests.api.conftest import SMALL_OPTIONS, drawing_png, job_files, make_app, rigged_glb
 
 
 def post_job(client, key, upload=None, field_name="sketch", headers=None, **kwargs):
@@ -92,7 +92,7 @@ def test_another_key_sees_404_on_every_route(client, key, make_key, settings):
     job = post_job(client, key).json()
     repository_name = "thumbnail.png"
     with session_scope(settings.database_url) as session:
-        from worker.artifacts import store_from_settings
+        from store.artifacts import store_from_settings
 
         info = store_from_settings(settings).put(job["id"], repository_name, drawing_png())
         repository.record_artifacts(session, job_id=job["id"], stage="render", infos=[info])

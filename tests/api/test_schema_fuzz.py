@@ -10,13 +10,16 @@ from __future__ import annotations
 
 import pytest
 import schemathesis
+from hypothesis import HealthCheck, Phase, given
+from hypothesis import settings as hypothesis_settings
 from schemathesis import GenerationMode
-from hypothesis import HealthCheck, Phase, given, settings as hypothesis_settings
 from schemathesis.checks import not_a_server_error
-from schemathesis.specs.openapi.checks import (content_type_conformance,
-                                               response_headers_conformance,
-                                               response_schema_conformance,
-                                               status_code_conformance)
+from schemathesis.specs.openapi.checks import (
+    content_type_conformance,
+    response_headers_conformance,
+    response_schema_conformance,
+    status_code_conformance,
+)
 
 from tests.api.conftest import make_app
 
@@ -37,8 +40,8 @@ def fuzz_app(settings):
 
 @pytest.fixture(scope="module")
 def fuzz_token(settings):
-    from worker import repository
-    from worker.db import session_scope
+    from store import repository
+    from store.db import session_scope
 
     with session_scope(settings.database_url) as session:
         _, token = repository.create_api_key(session, name="fuzzer")
@@ -68,9 +71,9 @@ def finished_job_id(settings, fuzz_app, fuzz_token):
     """A succeeded job of the fuzzing key with artifacts, so job routes also hit real rows."""
     from fastapi.testclient import TestClient
 
+    from store import repository
+    from store.db import session_scope
     from tests.api.conftest import drawing_png
-    from worker import repository
-    from worker.db import session_scope
 
     with TestClient(fuzz_app) as client:
         response = client.post("/v1/jobs", files={"sketch": ("a.png", drawing_png(), "image/png")},
@@ -112,8 +115,8 @@ def test_every_operation_conforms_to_its_schema(fuzz_app, fuzz_token, finished_j
 
 
 def test_fuzzing_sent_over_1000_requests_and_none_was_a_server_error(fuzz_app):
-    from prometheus_client.parser import text_string_to_metric_families
     from prometheus_client import generate_latest
+    from prometheus_client.parser import text_string_to_metric_families
 
     text = generate_latest(fuzz_app.state.metrics.registry).decode()
     by_status: dict[str, float] = {}

@@ -133,8 +133,8 @@ def _worker_ready(service: LiveService) -> None:
 def live_service(tmp_path_factory) -> LiveService:
     """The real API and a real worker on a private database, artifact root and queue prefix."""
     pytest.importorskip("api.main", reason="the HTTP API package (api.main) is not there yet")
-    from worker import repository
-    from worker.db import session_scope, upgrade_database
+    from store import repository
+    from store.db import session_scope, upgrade_database
 
     work = tmp_path_factory.mktemp("web-service")
     prefix = f"webtest-{uuid.uuid4().hex[:8]}-"

@@ -1,8 +1,7 @@
 """Fixtures for the worker tests: real PostgreSQL and Redis, isolated per test or per module.
 
-* `pg_url` — a fresh PostgreSQL schema per test (search_path set in the URL), dropped after.
-* `sqlite_url` — an SQLite file in the test's tmp dir.
-* `db_url` — both of the above, one after the other (parametrised).
+* `pg_url`, `sqlite_url`, `db_url`, `migrated_url` — the store's database fixtures
+  (`tests/store/database.py`).
 * `ServiceEnv` / `WorkerProcess` — a unique Redis DB number and queue prefix, a fresh PostgreSQL
   database, an artifact root, and real `sketch2motion worker` processes using them.
 """
@@ -18,64 +17,13 @@ import time
 import uuid
 from pathlib import Path
 
-import psycopg
 import pytest
 import redis
 
+from tests.store.database import PG_ADMIN_URL, sqlalchemy_url
+
 REPO = Path(__file__).resolve().parents[2]
-PG_ADMIN_URL = os.environ.get("S2M_TEST_PG_URL", "postgresql://postgres@127.0.0.1:5432/test")
 REDIS_HOST_URL = os.environ.get("S2M_TEST_REDIS_URL", "redis://127.0.0.1:6379")
-
-
-def _sqlalchemy_url(libpq_url: str, database: str | None = None, schema: str | None = None) -> str:
-    base = libpq_url.replace("postgresql://", "postgresql+psycopg://", 1)
-    if database:
-        base = base.rsplit("/", 1)[0] + "/" + database
-    if schema:
-        base += f"?options=-csearch_path%3D{schema}"
-    return base
-
-
-@pytest.fixture(scope="session")
-def pg_admin():
-    try:
-        connection = psycopg.connect(PG_ADMIN_URL, autocommit=True, connect_timeout=5)
-    except psycopg.OperationalError as exc:
-        pytest.fail(f"PostgreSQL at {PG_ADMIN_URL} is not reachable (run scripts/services.sh): {exc}")
-    yield connection
-    connection.close()
-
-
-@pytest.fixture
-def pg_url(pg_admin):
-    from worker.db import dispose_engines
-
-    schema = f"s2m_w_{uuid.uuid4().hex[:12]}"
-    pg_admin.execute(f'CREATE SCHEMA "{schema}"')
-    yield _sqlalchemy_url(PG_ADMIN_URL, schema=schema)
-    dispose_engines()
-    pg_admin.execute(f'DROP SCHEMA "{schema}" CASCADE')
-
-
-@pytest.fixture
-def sqlite_url(tmp_path):
-    from worker.db import dispose_engines
-
-    yield f"sqlite:///{tmp_path / 'jobs.db'}"
-    dispose_engines()
-
-
-@pytest.fixture(params=["sqlite", "postgresql"])
-def db_url(request):
-    return request.getfixturevalue("sqlite_url" if request.param == "sqlite" else "pg_url")
-
-
-@pytest.fixture
-def migrated_url(db_url):
-    from worker.db import upgrade_database
-
-    upgrade_database(db_url)
-    return db_url
 
 
 # --- real services and worker processes -----------------------------------------------------------
@@ -101,7 +49,7 @@ class ServiceEnv:
         self.workers: list[WorkerProcess] = []
 
     def settings(self):
-        from worker.settings import Settings
+        from store.settings import Settings
 
         saved = {k: os.environ.get(k) for k in self.env}
         os.environ.update(self.env)
@@ -182,19 +130,19 @@ def _pick_redis_db() -> int:
 
 @pytest.fixture(scope="module")
 def pg_database(pg_admin):
-    from worker.db import dispose_engines
+    from store.db import dispose_engines
 
     name = f"s2m_w_{uuid.uuid4().hex[:12]}"
     pg_admin.execute(f'CREATE DATABASE "{name}"')
-    yield _sqlalchemy_url(PG_ADMIN_URL, database=name)
+    yield sqlalchemy_url(PG_ADMIN_URL, database=name)
     dispose_engines()
     pg_admin.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
 
 
 def make_services(tmp_path_factory, database_url: str, **overrides: str):
     """Build a ServiceEnv, migrate its database and point this process's Celery app at it."""
+    from store.db import upgrade_database
     from worker.celery_app import reconfigure
-    from worker.db import upgrade_database
 
     services = ServiceEnv(tmp_path_factory.mktemp("services"), database_url, _pick_redis_db(), **overrides)
     settings = services.settings()

@@ -14,12 +14,12 @@ import pytest
 import yaml
 from click.testing import CliRunner
 
-from worker import repository as repo
-from worker.artifacts import LocalArtifactStore
+from store import repository as repo
+from store.artifacts import LocalArtifactStore
+from store.db import session_scope, upgrade_database
+from store.models import utcnow
+from store.settings import Settings, get_settings
 from worker.celery_app import celery_config
-from worker.db import session_scope, upgrade_database
-from worker.models import utcnow
-from worker.settings import Settings, get_settings
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import pytest
 
-from worker import repository as repo
-from worker.artifacts import ArtifactNotFound, LocalArtifactStore, check_name, sha256_file
-from worker.db import session_scope, upgrade_database
+from store import repository as repo
+from store.artifacts import ArtifactNotFound, LocalArtifactStore, check_name, sha256_file
+from store.db import session_scope, upgrade_database
+from store.settings import STAGE_NAMES, Settings
 from worker.execution import Outcome, StageContext, job_fraction, run_stage_delivery
-from worker.settings import STAGE_NAMES, Settings
 
 
 @pytest.fixture

@@ -16,12 +16,12 @@ from PIL import Image, ImageDraw
 
 from pipeline.config import AnimateOptions
 from pipeline.stages import STAGE_OUTPUTS, STAGES
+from store import repository as repo
+from store.artifacts import sha256_file
+from store.db import session_scope
+from store.models import StageOutcome
 from tests.worker.conftest import make_services
-from worker import repository as repo
-from worker.artifacts import sha256_file
-from worker.db import session_scope
 from worker.jobs import cancel, submit_job
-from worker.models import StageOutcome
 from worker.sweeper import sweep_once
 from worker.tasks import enqueue_job
 

@@ -10,9 +10,9 @@ from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from sqlalchemy import inspect
 
-from worker import repository as repo
-from worker.db import downgrade_database, get_engine, session_scope, upgrade_database
-from worker.models import Base, JobStatus, StageOutcome, utcnow
+from store import repository as repo
+from store.db import downgrade_database, get_engine, session_scope, upgrade_database
+from store.models import Base, JobStatus, StageOutcome, utcnow
 
 TABLES = {"api_keys", "jobs", "artifacts", "stage_runs"}
 
@@ -206,7 +206,7 @@ def test_stale_queued_jobs_and_single_claim(migrated_url):
 
 
 def test_artifacts_are_upserted_and_jobs_deleted_with_their_rows(migrated_url):
-    from worker.artifacts import ArtifactInfo
+    from store.artifacts import ArtifactInfo
 
     with session_scope(migrated_url) as s:
         job = _job(s, None)
@@ -251,8 +251,8 @@ def test_stalled_running_jobs_are_those_between_stages_with_no_live_lease(migrat
 
 def test_read_owned_job_matches_the_orm_rows_and_checks_the_key(migrated_url):
     """The API's Core read path gives what the ORM gives, with auth and ownership in one read."""
-    from worker.artifacts import ArtifactInfo
-    from worker.db import read_only_engine
+    from store.artifacts import ArtifactInfo
+    from store.db import read_only_engine
 
     t0 = utcnow() - dt.timedelta(minutes=5)
     with session_scope(migrated_url) as s:

@@ -1,0 +1,24 @@
+"""Helpers shared by the repository modules."""
+
+from __future__ import annotations
+
+import uuid
+
+from store.models import ACTIVE_STATUSES, TERMINAL_STATUSES
+
+TERMINAL_VALUES = [s.value for s in TERMINAL_STATUSES]
+
+
+ACTIVE_VALUES = [s.value for s in ACTIVE_STATUSES]
+
+
+class _AnyOwner:
+    def __repr__(self) -> str:
+        return "ANY_OWNER"
+
+
+ANY_OWNER = _AnyOwner()  # internal callers (tasks, sweeper) that need no ownership check
+
+
+def as_uuid(value: uuid.UUID | str) -> uuid.UUID:
+    return value if isinstance(value, uuid.UUID) else uuid.UUID(str(value))

@@ -1,0 +1,68 @@
+"""Queries of the sweeper: queued jobs whose message may be lost, stalled and overdue stages."""
+
+from __future__ import annotations
+
+import datetime as dt
+import uuid
+
+from sqlalchemy import and_, or_, select, update
+from sqlalchemy.orm import Session
+
+from store.models import Job, JobStatus, StageOutcome, StageRun, utcnow
+from store.repository._common import as_uuid
+
+
+def claim_stale_queued(session: Session, *, job_id: uuid.UUID | str, enqueued_before: dt.datetime) -> bool:
+    """Take the right to re-enqueue a queued job (the sweeper); only one caller gets True."""
+    now = utcnow()
+    result = session.execute(update(Job).where(
+        Job.id == as_uuid(job_id), Job.status == JobStatus.queued.value, _stale(enqueued_before)).values(
+        enqueued_at=now, updated_at=now))
+    return result.rowcount == 1
+
+
+def stale_queued_jobs(session: Session, *, enqueued_before: dt.datetime, limit: int = 100) -> list[Job]:
+    """Queued jobs enqueued (or, never enqueued, created) before the given time."""
+    return list(session.scalars(select(Job).where(Job.status == JobStatus.queued.value,
+                                                  _stale(enqueued_before))
+                                .order_by(Job.created_at).limit(limit)))
+
+
+def _stale(before: dt.datetime):
+    # A row between its commit and its enqueue has no enqueued_at yet: judge it by its age.
+    return or_(and_(Job.enqueued_at.is_(None), Job.created_at < before), Job.enqueued_at < before)
+
+
+def stalled_running_jobs(session: Session, *, updated_before: dt.datetime, limit: int = 100) -> list[Job]:
+    """Running jobs between stages (no attempt running, no live lease) untouched since the given
+    time: their next stage's message may be lost."""
+    now = utcnow()
+    attempt_running = select(StageRun.id).where(StageRun.job_id == Job.id,
+                                                StageRun.outcome == StageOutcome.running.value).exists()
+    return list(session.scalars(select(Job).where(
+        Job.status == JobStatus.running.value, Job.updated_at < updated_before,
+        or_(Job.lease_token.is_(None), Job.lease_expires_at < now), ~attempt_running)
+        .order_by(Job.updated_at).limit(limit)))
+
+
+def claim_stalled_running(session: Session, *, job_id: uuid.UUID | str, updated_before: dt.datetime) -> bool:
+    """Take the right to re-enqueue a stalled running job; only one caller gets True."""
+    result = session.execute(update(Job).where(
+        Job.id == as_uuid(job_id), Job.status == JobStatus.running.value,
+        Job.updated_at < updated_before).values(updated_at=utcnow()))
+    return result.rowcount == 1
+
+
+def overdue_running_jobs(session: Session, *, now: dt.datetime, hard_limits: dict[str, float],
+                         default_limit: float) -> list[tuple[Job, StageRun]]:
+    """Running jobs whose current attempt has outlived its stage's hard limit and whose lease is not
+    being renewed (no live worker holds it)."""
+    rows = session.execute(select(Job, StageRun).join(StageRun, StageRun.job_id == Job.id).where(
+        Job.status == JobStatus.running.value, StageRun.outcome == StageOutcome.running.value,
+        or_(Job.lease_expires_at.is_(None), Job.lease_expires_at < now)))
+    overdue = []
+    for job, run in rows:
+        limit = float(hard_limits.get(run.stage, default_limit))
+        if (now - run.started_at).total_seconds() > limit:
+            overdue.append((job, run))
+    return overdue
