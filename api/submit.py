@@ -29,9 +29,10 @@ from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
 from pipeline.io import inputs
 from pipeline.io.limits import InputLimits
-from worker import jobs, repository
-from worker.db import session_scope
-from worker.models import ApiKey
+from store import repository
+from store.db import session_scope
+from store.models import ApiKey
+from worker import jobs
 
 log = logging.getLogger(__name__)
 

@@ -18,9 +18,10 @@ from api.serialize import job_out, job_snapshot, job_url
 from api.sse import job_events
 from api.submit import check_contents, check_form, submit
 from api.uploads import read_job_form
-from worker import jobs, repository
-from worker.db import session_scope
-from worker.repository import JobRecord
+from store import repository
+from store.db import session_scope
+from store.repository import JobRecord
+from worker import jobs
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 

@@ -111,7 +111,7 @@ def test_a_256k_vertex_mesh_is_refused_under_the_default_limits(settings, key, t
 
 def test_settings_read_the_limits_from_the_environment(monkeypatch):
     from api.config import ApiSettings
-    from worker.settings import Settings
+    from store.settings import Settings
 
     monkeypatch.setenv("S2M_MAX_VERTICES", "300000")
     monkeypatch.setenv("S2M_MAX_FACES", "600000")

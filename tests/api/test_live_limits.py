@@ -32,8 +32,8 @@ def token(settings):
 
 
 def _wait_terminal(settings, job_id: str, timeout: float = 300.0):
-    from worker import repository
-    from worker.db import session_scope
+    from store import repository
+    from store.db import session_scope
 
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
