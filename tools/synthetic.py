@@ -12,6 +12,22 @@ from pipeline.types import Mesh, Rig, Skeleton
 
 # (name, parent, position (x, y, z) in units of height, label, side, tube radius)
 _Joint = tuple[str, str | None, tuple[float, float, float], str, str, float]
+# (name, position of the left one (+x), label, tube radius): a limb's joints, each the child of
+# the one before
+_Chain = list[tuple[str, tuple[float, float, float], str, float]]
+
+
+def _both_sides(*limbs: tuple[str, _Chain]) -> list[_Joint]:
+    """The (anchor, chain) limbs on the left, then mirrored in x on the right, names prefixed by
+    the side."""
+    joints: list[_Joint] = []
+    for side, s in (("left", 1), ("right", -1)):
+        for anchor, chain in limbs:
+            parent = anchor
+            for name, (x, y, z), label, radius in chain:
+                joints.append((f"{side}_{name}", parent, (s * x, y, z), label, side, radius))
+                parent = f"{side}_{name}"
+    return joints
 
 
 def _biped() -> list[_Joint]:
@@ -22,16 +38,13 @@ def _biped() -> list[_Joint]:
         ("neck", "chest", (0, 0.84, 0), "neck", "center", 0.04),
         ("head", "neck", (0, 0.92, 0), "head", "center", 0.08),
     ]
-    for side, s in (("left", 1), ("right", -1)):
-        J += [
-            (f"{side}_shoulder", "chest", (s * 0.16, 0.80, 0), "arm_upper", side, 0.035),
-            (f"{side}_elbow", f"{side}_shoulder", (s * 0.30, 0.66, 0), "arm_lower", side, 0.03),
-            (f"{side}_hand", f"{side}_elbow", (s * 0.40, 0.54, 0), "hand", side, 0.03),
-            (f"{side}_hip", "pelvis", (s * 0.09, 0.47, 0), "leg_upper", side, 0.05),
-            (f"{side}_knee", f"{side}_hip", (s * 0.10, 0.26, 0.01), "leg_lower", side, 0.04),
-            (f"{side}_foot", f"{side}_knee", (s * 0.10, 0.04, 0.0), "foot", side, 0.04),
-        ]
-    return J
+    return J + _both_sides(
+        ("chest", [("shoulder", (0.16, 0.80, 0), "arm_upper", 0.035),
+                   ("elbow", (0.30, 0.66, 0), "arm_lower", 0.03),
+                   ("hand", (0.40, 0.54, 0), "hand", 0.03)]),
+        ("pelvis", [("hip", (0.09, 0.47, 0), "leg_upper", 0.05),
+                    ("knee", (0.10, 0.26, 0.01), "leg_lower", 0.04),
+                    ("foot", (0.10, 0.04, 0.0), "foot", 0.04)]))
 
 
 def _quadruped() -> list[_Joint]:
@@ -45,15 +58,10 @@ def _quadruped() -> list[_Joint]:
         ("tail_2", "tail_1", (0, 0.66, -0.75), "tail", "center", 0.03),
         ("tail_3", "tail_2", (0, 0.68, -0.92), "tail", "center", 0.02),
     ]
-    for end, anchor, z, kind in (("front", "chest", 0.30, "arm"), ("hind", "pelvis", -0.35, "leg")):
-        for side, s in (("left", 1), ("right", -1)):
-            J += [
-                (f"{side}_{end}_upper", anchor, (s * 0.12, 0.50, z), "leg_upper", side, 0.05),
-                (f"{side}_{end}_lower", f"{side}_{end}_upper", (s * 0.12, 0.27, z + 0.02),
-                 "leg_lower", side, 0.04),
-                (f"{side}_{end}_foot", f"{side}_{end}_lower", (s * 0.12, 0.04, z + 0.02),
-                 "foot", side, 0.04),
-            ]
+    for end, anchor, z in (("front", "chest", 0.30), ("hind", "pelvis", -0.35)):
+        J += _both_sides((anchor, [(f"{end}_upper", (0.12, 0.50, z), "leg_upper", 0.05),
+                                   (f"{end}_lower", (0.12, 0.27, z + 0.02), "leg_lower", 0.04),
+                                   (f"{end}_foot", (0.12, 0.04, z + 0.02), "foot", 0.04)]))
     return J
 
 
@@ -65,16 +73,13 @@ def _flying() -> list[_Joint]:
         ("head", "neck", (0, 0.85, 0.24), "head", "center", 0.07),
         ("tail", "body", (0, 0.45, -0.30), "tail", "center", 0.04),
     ]
-    for side, s in (("left", 1), ("right", -1)):
-        J += [
-            (f"{side}_wing_1", "chest", (s * 0.15, 0.60, 0.05), "wing", side, 0.04),
-            (f"{side}_wing_2", f"{side}_wing_1", (s * 0.45, 0.62, 0.0), "wing", side, 0.03),
-            (f"{side}_wing_3", f"{side}_wing_2", (s * 0.75, 0.60, -0.05), "wing", side, 0.02),
-            (f"{side}_leg", "body", (s * 0.06, 0.32, 0), "leg_upper", side, 0.03),
-            (f"{side}_knee", f"{side}_leg", (s * 0.06, 0.16, 0.02), "leg_lower", side, 0.02),
-            (f"{side}_foot", f"{side}_knee", (s * 0.06, 0.02, 0.04), "foot", side, 0.02),
-        ]
-    return J
+    return J + _both_sides(
+        ("chest", [("wing_1", (0.15, 0.60, 0.05), "wing", 0.04),
+                   ("wing_2", (0.45, 0.62, 0.0), "wing", 0.03),
+                   ("wing_3", (0.75, 0.60, -0.05), "wing", 0.02)]),
+        ("body", [("leg", (0.06, 0.32, 0), "leg_upper", 0.03),
+                  ("knee", (0.06, 0.16, 0.02), "leg_lower", 0.02),
+                  ("foot", (0.06, 0.02, 0.04), "foot", 0.02)]))
 
 
 def _aquatic() -> list[_Joint]:
@@ -86,9 +91,7 @@ def _aquatic() -> list[_Joint]:
         ("tail_fin", "tail_2", (0, 0.50, -0.75), "fin", "center", 0.05),
         ("dorsal_fin", "body", (0, 0.75, -0.05), "fin", "center", 0.03),
     ]
-    for side, s in (("left", 1), ("right", -1)):
-        J.append((f"{side}_fin", "body", (s * 0.25, 0.42, 0.10), "fin", side, 0.03))
-    return J
+    return J + _both_sides(("body", [("fin", (0.25, 0.42, 0.10), "fin", 0.03)]))
 
 
 def _non_living() -> list[_Joint]:
@@ -104,12 +107,10 @@ def _non_living() -> list[_Joint]:
 def _many_limbed() -> list[_Joint]:
     J = _biped()
     for k, y in enumerate((0.70, 0.62), start=2):
-        for side, s in (("left", 1), ("right", -1)):
-            J += [
-                (f"{side}_shoulder_{k}", "chest" if k == 2 else "spine", (s * 0.14, y, 0), "arm_upper", side, 0.03),
-                (f"{side}_elbow_{k}", f"{side}_shoulder_{k}", (s * 0.28, y - 0.08, 0.05), "arm_lower", side, 0.025),
-                (f"{side}_hand_{k}", f"{side}_elbow_{k}", (s * 0.38, y - 0.14, 0.08), "hand", side, 0.025),
-            ]
+        J += _both_sides(("chest" if k == 2 else "spine",
+                          [(f"shoulder_{k}", (0.14, y, 0), "arm_upper", 0.03),
+                           (f"elbow_{k}", (0.28, y - 0.08, 0.05), "arm_lower", 0.025),
+                           (f"hand_{k}", (0.38, y - 0.14, 0.08), "hand", 0.025)]))
     return J
 
 
