@@ -42,8 +42,10 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 # What the reader decodes. The service accepts the common web image formats only (`ACCEPTED`);
-# the CLI reads any drawing Pillow can (GIF, BMP and TIFF too).
+# the CLI reads any drawing Pillow can (GIF, BMP and TIFF too). HEIC/HEIF is recognised, and
+# belongs in both lists once `pipeline.shape.image_io` decodes it.
 IMAGE_FORMATS = ("png", "jpeg", "webp", "gif", "bmp", "tiff")
+_HEIF_BRANDS = (b"heic", b"heix", b"hevc", b"hevx", b"heim", b"heis", b"mif1", b"msf1")
 MESH_FORMATS = ("glb", "gltf", "obj", "ply")
 ACCEPTED = {"sketch": ("png", "jpeg", "webp"), "mask": ("png", "jpeg", "webp"), "mesh": MESH_FORMATS}
 SNIFF_BYTES = 64 * 1024  # how much of a file `sniff_format` wants to see
@@ -59,7 +61,7 @@ _OBJ_KEYWORDS = {b"v", b"vt", b"vn", b"vp", b"f", b"l", b"p", b"o", b"g", b"s", 
 def sniff_format(head: bytes) -> str | None:
     """The format of a file from its first bytes (`SNIFF_BYTES` of them, or the whole file).
 
-    One of `IMAGE_FORMATS`, `MESH_FORMATS`, ``"bvh"`` or None. A glTF must be a JSON object with an
+    One of `IMAGE_FORMATS`, `MESH_FORMATS`, ``"heic"``, ``"bvh"`` or None. A glTF must be a JSON object with an
     ``"asset"`` key in that window; an OBJ must consist of OBJ statements and have a vertex.
     """
     if head.startswith(b"\x89PNG\r\n\x1a\n"):
@@ -74,6 +76,8 @@ def sniff_format(head: bytes) -> str | None:
         return "bmp"
     if head.startswith((b"II*\x00", b"MM\x00*")):
         return "tiff"
+    if len(head) >= 12 and head[4:8] == b"ftyp" and head[8:12] in _HEIF_BRANDS:
+        return "heic"
     if len(head) >= 12 and head[:4] == b"glTF":
         return "glb"
     if head.startswith((b"ply\n", b"ply\r\n")):

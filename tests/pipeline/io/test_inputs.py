@@ -57,6 +57,8 @@ def check_mesh(path, limits: InputLimits):
     (b"# cube\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "obj"),
     (b"GIF89a\x01\x00\x01\x00", "gif"),
     (b"HIERARCHY\nROOT Hips\n{\n", "bvh"),
+    (b"\x00\x00\x00\x18ftypheic\x00\x00\x00\x00mif1heic", "heic"),
+    (b"\x00\x00\x00\x18ftypisom\x00\x00\x02\x00isomiso2", None),  # an MP4
     (b"hello, I am a PNG, honestly\n", None),
     (b"%PDF-1.7\n", None),
     (b"{\"not\": \"gltf\"}", None),
@@ -64,6 +66,21 @@ def check_mesh(path, limits: InputLimits):
 ])
 def test_sniff_format_reads_content_not_names(head, expected):
     assert sniff_format(head) == expected
+
+
+def test_formats_the_service_does_not_take_are_named_in_the_refusal():
+    from pipeline.io.inputs import require_format
+
+    for head, words in [(b"HIERARCHY\nROOT Hips\n", "looks like BVH (motion capture is not supported yet)"),
+                        (b"GIF89a\x01\x00\x01\x00", "looks like GIF"),
+                        (_glb({"asset": {"version": "2.0"}}), "looks like GLB"),
+                        (b"%PDF-1.7\n", "is not a recognised format")]:
+        with pytest.raises(InputError) as err:
+            require_format(head, "sketch")
+        assert (err.value.code, err.value.field) == ("unsupported_format", "sketch")
+        assert words in err.value.message and "accepted: png, jpeg, webp" in err.value.message
+    assert require_format(drawing_png(), "mask") == "png"
+    assert require_format(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "mesh") == "obj"
 
 
 def test_obj_sniffing_rejects_text_with_foreign_lines():
