@@ -78,9 +78,6 @@ def _require_format(upload: UploadedFile) -> str:
 def check_form(form: JobForm, limits: InputLimits) -> CheckedUpload:
     """Cheap checks of the form's shape, in the order a client would fix them."""
     sketch, mesh, mask = (form.files.get(name) for name in FILE_FIELDS)
-    if sketch is None and mesh is None:
-        raise ApiError(422, "missing_upload", "send a drawing as `sketch` or a mesh as `mesh`",
-                       field="sketch")
     if sketch is not None and mesh is not None:
         raise ApiError(422, "invalid_request", "send either `sketch` or `mesh`, not both",
                        field="mesh")
@@ -88,6 +85,9 @@ def check_form(form: JobForm, limits: InputLimits) -> CheckedUpload:
         raise ApiError(422, "invalid_request", "`mask` goes with a `sketch`, not a mesh",
                        field="mask")
     upload = sketch or mesh
+    if upload is None:
+        raise ApiError(422, "missing_upload", "send a drawing as `sketch` or a mesh as `mesh`",
+                       field="sketch")
     prompt = inputs.check_prompt(form.texts.get("prompt"), limits)
     options, options_json = inputs.read_options(form.texts.get("options"))
     _require_format(upload)

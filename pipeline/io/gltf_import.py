@@ -487,7 +487,8 @@ class _GltfReader:
             remap[k] = order.index(n) + shift
         labels, sides = _labels_from_file(nodes, order, names, synthetic_root)
         skel = Skeleton(names, np.array(par), np.array(pos), labels=labels, sides=sides)
-        extras = self.doc.get("extras") if isinstance(self.doc.get("extras"), dict) else {}
+        extras = self.doc.get("extras")
+        extras = extras if isinstance(extras, dict) else {}
         morphology = extras.get("morphology")
         rig = Rig(mesh, skel, remap[jidx], jw,
                   morphology=morphology if morphology in MORPHOLOGIES else "biped",

@@ -307,7 +307,7 @@ def _read_obj_or_ply(data: bytes, fmt: str, limits: InputLimits) -> LoadedAsset:
                               resolver=None)
     except Exception as exc:  # noqa: BLE001 (trimesh raises many types on malformed input)
         raise _invalid(f"the {fmt.upper()} file cannot be parsed ({type(exc).__name__})") from None
-    if len(getattr(loaded, "faces", [])) == 0:
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise _invalid(f"the {fmt.upper()} file has no triangles")
     check_mesh_budget(len(loaded.vertices), len(loaded.faces), limits)
     verts = np.asarray(loaded.vertices, dtype=np.float64)
