@@ -73,6 +73,15 @@ def test_image_pixel_limit_both_ways(settings, key):
     assert _post(settings, key, files, data, max_image_pixels=192 * 192).status_code == 202
 
 
+def test_a_mask_is_held_to_the_image_pixel_limit_too(settings, key):
+    files, data = job_files(drawing_png(192), options=SMALL_OPTIONS)
+    files["mask"] = ("mask.png", drawing_png(200), "image/png")
+    refused = _post(settings, key, files, data, max_image_pixels=192 * 192)
+    assert (refused.status_code, refused.json()["code"], refused.json()["field"]) == \
+        (422, "image_too_large", "mask")
+    assert _post(settings, key, files, data, max_image_pixels=200 * 200).status_code == 202
+
+
 def test_body_and_text_field_limits_both_ways(settings, key):
     files, data = job_files(drawing_png(192), options=SMALL_OPTIONS)
     body_size = len(drawing_png(192)) + len(json.dumps(SMALL_OPTIONS)) + 200

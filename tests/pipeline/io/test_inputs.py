@@ -410,3 +410,24 @@ def test_the_prompt_parser_uses_the_same_rules():
         parse_prompt("\u200b\u200d", use_model=False)
     assert err.value.code == "prompt_empty"
     assert parse_prompt("\u200ba dog running\u200b", use_model=False).action == "run"
+
+
+def test_the_texture_pixel_limit_both_ways(tmp_path):
+    from pipeline.io.gltf_export import export_glb
+    from pipeline.types import Mesh, Rig
+    from tools.synthetic import make_rig
+
+    rig = make_rig("biped")
+    mesh = rig.mesh
+    texture = np.random.default_rng(0).integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    uv = np.c_[mesh.vertices[:, 0] - mesh.vertices[:, 0].min(), mesh.vertices[:, 1]] / 2.0
+    textured = Rig(Mesh(mesh.vertices, mesh.faces, uv=uv, texture=texture), rig.skeleton,
+                   rig.skin_indices, rig.skin_weights, morphology=rig.morphology)
+    path = tmp_path / "textured.glb"
+    export_glb(textured, path)
+    with pytest.raises(InputError) as err:
+        load_asset(path, InputLimits(max_texture_pixels=48 * 64 - 1))
+    assert (err.value.code, err.value.field) == ("image_too_large", "mesh")
+    assert "64×48" in err.value.message
+    back = load_asset(path, InputLimits(max_texture_pixels=48 * 64)).mesh.texture
+    np.testing.assert_array_equal(back[..., :3], texture)  # PNG inside the GLB: lossless
