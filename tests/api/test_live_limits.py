@@ -9,6 +9,7 @@ those limits (made past the API) fails in the worker with the same code.
 from __future__ import annotations
 
 import json
+import shutil
 import time
 
 import pytest
@@ -46,7 +47,7 @@ def _wait_terminal(settings, job_id: str, timeout: float = 300.0):
 
 
 def test_raised_limits_let_a_256k_vertex_mesh_through_the_api_and_the_worker(
-        settings, tmp_path, tmp_path_factory, token):
+        settings, tmp_path, tmp_path_factory, token, artifacts_dir):
     upload = rigged_glb(tmp_path, "biped", **BIG_MESH)
     with running_service(settings, tmp_path_factory.mktemp("limits-raised"), token,
                          S2M_MAX_VERTICES="300000", S2M_MAX_FACES="600000") as live:
@@ -61,6 +62,7 @@ def test_raised_limits_let_a_256k_vertex_mesh_through_the_api_and_the_worker(
                                                                   max_faces=600_000))
     assert (len(animation.mesh.vertices), len(animation.mesh.faces)) == (256_032, 512_000)
     assert animation.motion is not None and animation.motion.num_frames == SMALL_OPTIONS["frames"]
+    shutil.copy(workdir / "contact_sheet.png", artifacts_dir / "api_live_256k_mesh_contact_sheet.png")
 
 
 def test_lowered_limits_refuse_a_1728_vertex_mesh_in_the_api_and_the_worker(
