@@ -16,12 +16,12 @@ from PIL import Image, ImageDraw
 
 from pipeline.config import AnimateOptions
 from pipeline.stages import STAGE_OUTPUTS, STAGES
+from store import repository as repo
+from store.artifacts import sha256_file
+from store.db import session_scope
+from store.models import StageOutcome
 from tests.worker.conftest import make_services
-from worker import repository as repo
-from worker.artifacts import sha256_file
-from worker.db import session_scope
 from worker.jobs import cancel, submit_job
-from worker.models import StageOutcome
 from worker.sweeper import sweep_once
 from worker.tasks import enqueue_job
 
@@ -69,7 +69,7 @@ def drawing(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def rigged_glb(tmp_path_factory) -> Path:
     from pipeline.io.gltf_export import export_glb
-    from pipeline.synthetic import make_rig
+    from tools.synthetic import make_rig
 
     path = tmp_path_factory.mktemp("inputs") / "dog.glb"
     export_glb(make_rig("quadruped"), path)
@@ -115,7 +115,7 @@ def _assert_whole_artifacts(settings, job_id, artifacts):
     with open(workdir / "animation.glb", "rb") as f:
         magic, version, length = np.frombuffer(f.read(12), dtype="<u4")
     assert (magic, version, length) == (0x46546C67, 2, artifacts["animation.glb"][0])
-    from pipeline.io.validate import error_messages, validate_glb, validator_available
+    from tools.gltf_validator import error_messages, validate_glb, validator_available
     if validator_available():
         assert error_messages(validate_glb(workdir / "animation.glb")) == []
     with av.open(str(workdir / "preview.mp4")) as video:
