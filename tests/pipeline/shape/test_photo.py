@@ -258,3 +258,43 @@ def test_generated_photos_are_deterministic_and_exif_rotated():
         img = Image.open(io.BytesIO(portrait.jpeg_bytes()))
         assert img.size == (900, 1200) and img.getexif()[0x0112] == 6
         assert displayed_size(img) == (1200, 900) == portrait.displayed.shape[1::-1]
+
+
+def test_cli_rigs_an_exif_photo_in_its_displayed_frame_with_crop_and_mask_out(tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from pipeline.cli.rig import command as rig_command
+
+    d = photos.example_drawing("dog")
+    p = photos.photograph(photos.Drawing("dog-and-doodle", photos.doodle_layer(d.rgb, 7), d.mask),
+                          photos._seed("dog-and-doodle"), (900, 1200), orientation=6)
+    photo = p.save(tmp_path / "photo.jpg")
+    out, joints, overlay, mask_out = (tmp_path / n for n in ("rig.glb", "j.json", "o.png", "m.png"))
+    args = [str(photo), "-o", str(out), "--joints-json", str(joints), "--overlay", str(overlay),
+            "--mask-out", str(mask_out), "--options", '{"rig": {"face_budget": 2000}}']
+    result = CliRunner().invoke(rig_command, args)
+    assert result.exit_code == 0, result.output
+    assert "left out 1" in result.output or "left out 2" in result.output
+    mask = np.asarray(Image.open(mask_out)) > 127
+    assert mask.shape == p.displayed.shape[:2] == (900, 1200)        # displayed, not stored (1200 × 900)
+    assert mask_iou(mask, p.mask) >= 0.88
+    doc = json.loads(joints.read_text())
+    assert np.abs(np.array(doc["photo"]["sheet"]) - p.sheet).max() < 20
+    pixels = np.array([j["pixel"] for j in doc["joints"]])
+    assert mask[np.clip(np.round(pixels[:, 1]).astype(int), 0, 899),
+                np.clip(np.round(pixels[:, 0]).astype(int), 0, 1199)].mean() > 0.9
+    assert Image.open(overlay).size == (1200, 900)
+    # With a crop round the dog only: the crop is reported and nothing else is left out.
+    ys, xs = np.nonzero(p.mask)
+    crop = f"{xs.min() - 20},{ys.min() - 20},{np.ptp(xs) + 40},{np.ptp(ys) + 40}"
+    result = CliRunner().invoke(rig_command, [*args, "--crop", crop])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(joints.read_text())
+    assert doc["photo"]["crop"] == [int(v) for v in crop.split(",")] and doc["photo"]["left_out"] == []
+    assert mask_iou(np.asarray(Image.open(mask_out)) > 127, p.mask) >= 0.88
+    bad = CliRunner().invoke(rig_command, [*args, "--crop", "5000,0,10,10"])
+    assert bad.exit_code == 2 and "invalid_crop" in bad.output
+    bad = CliRunner().invoke(rig_command, [*args, "--crop", "1,2,3"])
+    assert bad.exit_code == 2 and "invalid_crop" in bad.output
