@@ -118,6 +118,7 @@ def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | N
 
     # A photo's sheet is found and rectified, the crop applied; a scan is only resized.
     work, photo = prepare_photo(image, ro.working_size, crop=options.crop)
+    lap("photo")
     left_out: list[tuple[int, int, int, int]] = []
     if mask is not None:
         mask_w = photo.mask_to_working(mask)

@@ -98,7 +98,7 @@ def _to_rgba(img: Image.Image) -> Image.Image:
 def load_image(path: str | Path, max_pixels: int = 40_000_000) -> np.ndarray:
     """Read a drawing upright as (H, W, 4) uint8 RGBA (alpha 255 where the file has none)."""
     img = _open_checked(Path(path), max_pixels)
-    return np.asarray(_to_rgba(img), dtype=np.uint8).copy()
+    return np.array(_to_rgba(img), dtype=np.uint8)  # one fresh, writable copy
 
 
 def load_mask(path: str | Path, shape: tuple[int, int], max_pixels: int = 40_000_000) -> np.ndarray:

@@ -130,20 +130,22 @@ def prepare_photo(image: np.ndarray, working_size: int, crop: Crop | None = None
         x, y, w, h = crop
         region = image[y:y + h, x:x + w]
         offset[:2, 2] = [x, y]
-    quad = find_sheet_quad(region[..., :3]) if find_sheet else None
+    # A drawing with a meaningful alpha channel is its own silhouette: no sheet to look for.
+    opaque = region.shape[2] < 4 or bool((region[..., 3] >= 128).all())
+    quad = find_sheet_quad(region) if find_sheet and opaque else None
     if quad is None:
         work, s = resize_long_side(np.ascontiguousarray(region), working_size)
         # Pixel centres: working u = (x + 0.5) s - 0.5.
         to_region = np.array([[1 / s, 0, 0.5 / s - 0.5], [0, 1 / s, 0.5 / s - 0.5], [0, 0, 1]])
         frame = PhotoFrame(offset @ to_region, (H, W), work.shape[:2], None, crop)
         return work, frame
-    work, to_region = rectify(region, quad, working_size)
+    work, to_region = rectify(np.ascontiguousarray(region), quad, working_size)
     sheet = _apply(offset, quad)
     return work, PhotoFrame(offset @ to_region, (H, W), work.shape[:2], sheet, crop)
 
 
 def rectify(image: np.ndarray, quad: np.ndarray, working_size: int) -> tuple[np.ndarray, np.ndarray]:
-    """Warp the (4, 2) quadrilateral ``quad`` of ``image`` to an upright rectangle whose long side
+    """Warp the (4, 2) quadrilateral ``quad`` of ``image`` (H, W, C) to an upright rectangle whose long side
     is ``working_size``, its edge margin dropped. Returns (working image, (3, 3) working → image)."""
     tl, tr, br, bl = quad
     width = 0.5 * (np.linalg.norm(tr - tl) + np.linalg.norm(br - bl))
@@ -155,14 +157,15 @@ def rectify(image: np.ndarray, quad: np.ndarray, working_size: int) -> tuple[np.
     full = np.array([[0, 0], [w - 1 + 2 * inset, 0], [w - 1 + 2 * inset, h - 1 + 2 * inset],
                      [0, h - 1 + 2 * inset]], np.float32) - np.float32(inset)
     to_image = cv2.getPerspectiveTransform(full, quad.astype(np.float32))
-    # Shrink first so the warp does not alias (it samples at most ~2 image pixels per output one).
-    shrink = max(1, int(np.floor(1 / k / 2)))
+    # Average down first so the bilinear warp does not alias: it then reads about 1.25 source
+    # pixels per working pixel.
+    f = min(1.0, 1.25 * k)
     src = image
-    if shrink > 1:
-        src = cv2.resize(image, (image.shape[1] // shrink, image.shape[0] // shrink),
-                         interpolation=cv2.INTER_AREA)
-    S = np.diag([1 / shrink, 1 / shrink, 1.0])
-    S[:2, 2] = 0.5 / shrink - 0.5
+    if f < 0.95:
+        size = (max(1, round(image.shape[1] * f)), max(1, round(image.shape[0] * f)))
+        src = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+    fx, fy = src.shape[1] / image.shape[1], src.shape[0] / image.shape[0]
+    S = np.array([[fx, 0, 0.5 * fx - 0.5], [0, fy, 0.5 * fy - 0.5], [0, 0, 1.0]])
     work = cv2.warpPerspective(np.ascontiguousarray(src), S @ to_image, (w, h),
                                flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
     return work, to_image
@@ -177,11 +180,14 @@ def paper_likeness(rgb: np.ndarray) -> np.ndarray:
 
 
 def find_sheet_quad(rgb: np.ndarray) -> np.ndarray | None:
-    """(H, W, 3) uint8 photo → (4, 2) float corners (x, y) of the sheet of paper, clockwise from
-    the top-left, or None when the paper fills the frame or no plausible sheet stands out."""
-    H, W = rgb.shape[:2]
+    """(H, W, 3 or 4) uint8 photo → (4, 2) float corners (x, y) of the sheet of paper, clockwise
+    from the top-left, or None when the paper fills the frame or no plausible sheet stands out."""
+    # Every `step`-th pixel first (a 12 MP photo is read in a few ms), then area averaging.
+    step = max(1, max(rgb.shape[:2]) // (2 * _FIND_SIZE))
+    sub = np.ascontiguousarray(rgb[::step, ::step, :3])
+    H, W = sub.shape[:2]
     k = min(1.0, _FIND_SIZE / max(H, W))
-    small = cv2.resize(rgb, (max(1, round(W * k)), max(1, round(H * k))), interpolation=cv2.INTER_AREA)
+    small = cv2.resize(sub, (max(1, round(W * k)), max(1, round(H * k))), interpolation=cv2.INTER_AREA)
     like = paper_likeness(small)
     like = cv2.GaussianBlur(like, (0, 0), 2.0)
     level, _ = cv2.threshold((like * 255).astype(np.uint8), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
@@ -209,7 +215,7 @@ def find_sheet_quad(rgb: np.ndarray) -> np.ndarray | None:
         return None
     if not _has_sharp_edges(like, _clockwise(quad)):
         return None  # a light falling off across a page that fills the frame, not a sheet's edge
-    return (_clockwise(quad) + 0.5) / k - 0.5  # thumbnail pixels → image pixels (centres)
+    return step * ((_clockwise(quad) + 0.5) / k - 0.5)  # thumbnail pixels → image pixels (centres)
 
 
 def _has_sharp_edges(like: np.ndarray, quad: np.ndarray) -> bool:
