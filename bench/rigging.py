@@ -130,8 +130,12 @@ def speed_table(repeat: int) -> None:
                 f"Speed, default face budget (median of {repeat}; machine: {machine()})")
 
 
-def photo_table() -> None:
-    rows, ious, joint_means, ends = [], [], [], []
+def photo_table(sheet_path: Path | None = None) -> None:
+    """Table 5; with ``sheet_path``, also a contact sheet of the photos' overlays (sheet found in
+    green, silhouette outlined in red, skeleton, marks left out in orange) to look at."""
+    from pipeline.rigging import skeleton_overlay  # noqa: PLC0415
+
+    rows, ious, joint_means, ends, tiles = [], [], [], [], []
     gallery = {p.stem for p in (ROOT / "examples" / "drawings").glob("*.png")}
     with tempfile.TemporaryDirectory() as tmp:
         for photo in phone.photo_set():
@@ -157,6 +161,10 @@ def photo_table() -> None:
                 mean_err, hand_foot, worst_hand_foot = float(np.mean(near)), float(np.mean(hf)), float(np.max(hf))
                 joint_means.append(mean_err)
                 ends.append(worst_hand_foot)
+            if sheet_path is not None:
+                tile = Image.fromarray(skeleton_overlay(res))
+                tile.thumbnail((420, 420))
+                tiles.append((photo.name, f"IoU {iou:.3f}", tile))
             rows.append([photo.name, f"{photo.displayed.shape[1]}×{photo.displayed.shape[0]}",
                          photo.orientation, "yes" if res.frame.sheet is not None else "NO", iou, centre,
                          mean_err, hand_foot, worst_hand_foot, len(res.left_out), seconds])
@@ -167,6 +175,25 @@ def photo_table() -> None:
                  "hand/foot err / h", "worst hand/foot / h", "left out", "seconds"], rows,
                 "Phone photos of drawings (targets: IoU ≥ 0.90 mean, ≥ 0.80 worst; joints ≤ 0.08 h, "
                 "hands/feet ≤ 0.12 h); the last row's 'IoU centre line' column is the worst IoU")
+    if sheet_path is not None:
+        contact_sheet(tiles, sheet_path)
+        print(f"overlays of the photos: {sheet_path}\n")
+
+
+def contact_sheet(tiles: list[tuple[str, str, Image.Image]], path: Path, columns: int = 6) -> None:
+    """Labelled thumbnails in a grid, written as PNG."""
+    from PIL import ImageDraw  # noqa: PLC0415
+
+    cell = 420
+    rows = (len(tiles) + columns - 1) // columns
+    sheet = Image.new("RGB", (columns * cell, rows * (cell + 24)), "white")
+    draw = ImageDraw.Draw(sheet)
+    for k, (name, note, tile) in enumerate(tiles):
+        x, y = (k % columns) * cell, (k // columns) * (cell + 24)
+        sheet.paste(tile, (x + (cell - tile.width) // 2, y + 22))
+        draw.text((x + 6, y + 4), f"{name}  {note}", fill=(20, 20, 20))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    sheet.save(path)
 
 
 def big_photo_table(repeat: int) -> None:
@@ -214,7 +241,7 @@ def main() -> None:
         sketch_table()
         examples_table()
         speed_table(args.repeat)
-    photo_table()
+    photo_table(ROOT / "bench" / "out" / "photo_overlays.png")
     big_photo_table(args.repeat)
 
 

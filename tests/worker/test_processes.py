@@ -105,9 +105,11 @@ def _wait_done(settings, job_id, timeout=180.0, env=None):
         raise AssertionError(f"job {job_id} did not finish: {_row(settings, job_id)[1]}\n{logs}") from None
 
 
-def _assert_whole_artifacts(settings, job_id, artifacts):
+def _assert_whole_artifacts(settings, job_id, artifacts, kind="sketch"):
     workdir = Path(settings.artifact_root) / str(job_id)
     expected = {name for stage in STAGES for name in STAGE_OUTPUTS[stage]}
+    if kind == "mesh":
+        expected.discard("mask.png")  # the silhouette used: drawings only
     assert set(artifacts) == expected
     for name, (size, checksum, _) in artifacts.items():
         assert (workdir / name).stat().st_size == size and sha256_file(workdir / name) == checksum, name
@@ -164,7 +166,7 @@ def test_rigged_glb_job_delivered_twice_does_the_work_once(services, rigged_glb)
         outcomes = [o for s, o, _ in history if s == stage]
         assert outcomes.count("succeeded") == 1, history
         assert set(outcomes) <= {"succeeded", "skipped"}
-    _assert_whole_artifacts(settings, job.id, artifacts)
+    _assert_whole_artifacts(settings, job.id, artifacts, kind="mesh")
     markers = {s: json.loads((Path(settings.artifact_root) / str(job.id) / ".stages" / f"{s}.json").read_text())
                for s in STAGES}
     # A late duplicate of a finished job changes nothing.
@@ -278,4 +280,4 @@ def test_sigkill_of_the_worker_in_every_stage_still_finishes_whole(services, rig
     for stage in STAGES:
         outcomes = [o for s, o, _ in history if s == stage]
         assert outcomes[0] == StageOutcome.lost.value and outcomes[-1] in ("succeeded", "skipped"), history
-    _assert_whole_artifacts(settings, job.id, artifacts)
+    _assert_whole_artifacts(settings, job.id, artifacts, kind="mesh")
