@@ -11,11 +11,19 @@ from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
 from pipeline.kinematics import RigTensors
 from pipeline.motion.body import Body, analyse_body
+from pipeline.motion.compose import compose
 from pipeline.motion.feasibility import feasible_action
 from pipeline.motion.grounding import derive_root, fit_root_steps, pose_root_free
-from pipeline.motion.library import Design, generate
-from pipeline.motion.nurbs import (clamped_uniform_knots, evaluate_nurbs, fit_nurbs, rational_basis,
-                                   sample_times, seam_rows)
+from pipeline.motion.library import Design
+from pipeline.motion.nurbs import (
+    clamped_uniform_knots,
+    evaluate_nurbs,
+    fit_nurbs,
+    rational_basis,
+    sample_times,
+    seam_rows,
+)
+from pipeline.motion.program import MotionProgram, Segment
 from pipeline.motion.types import ActionSpec, ContactSchedule, MotionInit, NurbsMotion
 from pipeline.types import Rig
 
@@ -28,12 +36,15 @@ ROM_MARGIN = 0.95      # keep the initial motion a little inside every joint lim
 def init_motion(rig: Rig, prompt: str, options: AnimateOptions) -> MotionInit:
     """The initial motion of ``rig`` for ``prompt``.
 
-    ``options.action`` / ``options.morphology`` override what the prompt and the rig say;
-    ``options.frames`` / ``options.fps`` set the sampling; ``options.no_motion_init`` returns the
-    rest pose (still a valid NURBS motion). Raises InputError ``prompt_empty`` /
-    ``prompt_too_long`` for a bad prompt and ``invalid_options`` for an unknown action override.
+    The prompt becomes a motion program (`pipeline.motion.program`), composed segment by
+    segment (`pipeline.motion.compose`). ``options.action`` / ``options.morphology`` override
+    what the prompt and the rig say; ``options.frames`` / ``options.fps`` set the sampling;
+    ``options.no_motion_init`` returns the rest pose (still a valid NURBS motion). Raises
+    InputError ``prompt_empty`` / ``prompt_too_long`` for a bad prompt and ``invalid_options``
+    for an unknown action override.
     """
-    spec = resolve_action(prompt, options)
+    program = resolve_program(prompt, options)
+    spec = program.main
     morphology = options.morphology or rig.morphology
     body = analyse_body(rig, morphology)
     T, fps = options.frames, options.fps
@@ -44,16 +55,30 @@ def init_motion(rig: Rig, prompt: str, options: AnimateOptions) -> MotionInit:
         notes.append("motion initialisation disabled: rest pose")
         return MotionInit(spec, rest_nurbs(rig.skeleton.num_joints, T),
                           ContactSchedule(body.contact_joints, np.ones((T, len(body.contact_joints)), bool)),
-                          True, notes, T, fps, morphology, spec.action)
-    action, note = feasible_action(body, spec.action)
-    if note:
-        notes.append(note)
+                          True, notes, T, fps, morphology, spec.action, program=program.to_dict(),
+                          spans=[{"start": 0, "end": T - 1, "verb": "rest", "layers": []}],
+                          interpretation="rest pose (motion initialisation disabled)")
+    action, _ = feasible_action(body, spec.action)
     performed = replace(spec, action=action)
-    design = generate(body, performed, T, fps)
-    notes += design.notes
+    design, spans, compose_notes = compose(body, program, T, fps)
+    notes += list(dict.fromkeys(compose_notes))
     nurbs = project(rig, body, design)
+    seconds = [(sp.end - sp.start) / fps for sp in spans]
+    performed_program = MotionProgram([Segment(sp.spec, sp.layers, seg.weight) for sp, seg in
+                                       zip(spans, program.segments)], program.main, program.unused,
+                                      program.negated)
     return MotionInit(performed, nurbs, ContactSchedule(body.contact_joints, design.planted),
-                      design.cyclic, notes, T, fps, morphology, spec.action)
+                      design.cyclic, notes, T, fps, morphology, spec.action, program=program.to_dict(),
+                      spans=[sp.to_dict() for sp in spans], interpretation=performed_program.describe(seconds))
+
+
+def resolve_program(prompt: str, options: AnimateOptions) -> MotionProgram:
+    """The prompt's motion program; with ``options.action`` a single segment of that action."""
+    from pipeline.motion.program import parse_program  # noqa: PLC0415
+
+    if options.action is None:
+        return parse_program(prompt)
+    return MotionProgram.single(resolve_action(prompt, options))
 
 
 def resolve_action(prompt: str, options: AnimateOptions) -> ActionSpec:
@@ -159,7 +184,8 @@ def project(rig: Rig, body: Body, design: Design) -> NurbsMotion:
     T = design.rot.shape[0]
     rot = design.rot.copy()
     rot[:, 0, 1] += design.heading
-    N = num_control_points(T, design.cycles, design.cyclic, turning=bool(np.ptp(design.heading) > 0))
+    N = design.num_ctrl or num_control_points(T, design.cycles, design.cyclic,
+                                              turning=bool(np.ptp(design.heading) > 0))
     knots = clamped_uniform_knots(N)
     W = control_weights(body, design, knots)
     limits = rig.skeleton.rom_limits().astype(np.float64)

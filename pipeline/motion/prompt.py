@@ -19,10 +19,11 @@ from functools import lru_cache
 import numpy as np
 
 from pipeline.errors import InputError
+from pipeline.motion.library import REGISTRY
 from pipeline.motion.types import ActionSpec
 
-ACTIONS = ("idle", "walk", "run", "jump", "hop", "wave", "dance", "fly", "swim", "wag", "spin",
-           "nod", "kick", "punch", "sway", "crawl")
+# The single-action classes: the labels the library's verbs are reported as (written once, there).
+ACTIONS = tuple(dict.fromkeys(verb.label for verb in REGISTRY.values()))
 MAX_PROMPT_CHARS = 500
 
 # word → (action, speed, intensity). Speed/intensity None = no change.
@@ -60,6 +61,32 @@ LEXICON: _W = {
     **_words("crawl", "crawl creep sneak stalk prowl slither inch"),
     **_words("idle", "idle stand rest wait breathe sit stay relax pose sleep chill look watch "
              "stare think blink listen"),
+    # verbs of the motion program, reported as the single-action class of the same meaning
+    **_words("idle", "squat crouch lie nap stretch scratch glance peer"),
+    **_words("nod", "peck graze forage"),
+    **_words("wave", "clap applaud reach raise lift"),
+    **_words("punch", "throw toss hurl"),
+    **_words("wag", "shiver tremble shudder quiver"),
+}
+
+# Lexicon words that name a finer verb of the library than their single-action class.
+VERB_OF_WORD = {
+    "sit": "sit", "squat": "crouch", "crouch": "crouch", "lie": "lie", "nap": "lie", "sleep": "lie",
+    "kneel": "kneel", "bow": "bow", "curtsy": "bow", "curtsey": "bow", "stretch": "stretch",
+    "scratch": "scratch", "glance": "look_around", "peer": "look_around", "look": "look_around",
+    "peck": "peck", "graze": "peck", "forage": "peck", "clap": "clap", "applaud": "clap",
+    "reach": "reach", "raise": "reach", "lift": "reach", "throw": "throw", "toss": "throw", "hurl": "throw",
+    "shiver": "shiver", "tremble": "shiver", "shudder": "shiver", "quiver": "shiver", "flap": "flap",
+}
+# (lemma, part) → verb: the part named with a verb changes what the verb does.
+VERB_WITH_PART = {
+    ("shake", "head"): "shake_head", ("turn", "head"): "look_around", ("move", "head"): "look_around",
+    ("nod", "head"): "nod", ("bob", "head"): "nod", ("wave", "tail"): "wag", ("shake", "tail"): "wag",
+    ("swing", "arm"): "swing", ("swing", "hand"): "swing", ("swing", "paw"): "swing",
+    ("raise", "hand"): "reach", ("raise", "arm"): "reach", ("raise", "paw"): "wave",
+    ("lift", "hand"): "reach", ("lift", "arm"): "reach", ("lift", "paw"): "wave", ("lift", "leg"): "kick",
+    ("raise", "leg"): "kick", ("flap", "arm"): "flap", ("flap", "wing"): "flap", ("wave", "wing"): "flap",
+    ("shake", "hand"): "wave",
 }
 
 # Phrases on lemmatised tokens; matched before single words.
@@ -78,7 +105,23 @@ PHRASES: list[tuple[tuple[str, ...], str, float | None, float | None]] = [
     (("bend", "over"), "sway", None, None), (("rock", "back", "and", "forth"), "sway", None, None),
     (("throw", "punch"), "punch", None, None), (("throw", "jab"), "punch", None, None),
     (("martial", "art"), "punch", None, None), (("break", "dance"), "dance", None, None),
+    (("sit", "down"), "idle", None, None), (("lie", "down"), "idle", None, None),
+    (("lay", "down"), "idle", None, None), (("stand", "up"), "idle", None, None),
+    (("get", "up"), "idle", None, None), (("roll", "over"), "spin", None, None),
+    (("reach", "up"), "wave", None, None), (("hand", "up"), "wave", None, None),
+    (("look", "left"), "idle", None, None), (("look", "right"), "idle", None, None),
+    *[((verb, det, "head"), label, None, None) for verb, label in (("shake", "nod"), ("turn", "idle"),
+      ("bob", "nod")) for det in ("its", "his", "her", "their", "the")],
+    *[(("shake", "head"), "nod", None, None), (("turn", "head"), "idle", None, None)],
 ]
+# Phrases naming a finer verb than their single-action class (the rest perform their class).
+VERB_OF_PHRASE = {("sit", "down"): "sit", ("lie", "down"): "lie", ("lay", "down"): "lie",
+                  ("stand", "up"): "stand_up", ("get", "up"): "stand_up", ("reach", "up"): "reach",
+                  ("hand", "up"): "reach", ("raise", "hand"): "reach", ("look", "around"): "look_around",
+                  ("look", "left"): "look_around", ("look", "right"): "look_around",
+                  ("turn", "around"): "turn", ("bow", "down"): "bow", ("shake", "off"): "shiver",
+                  **{p[0]: ("shake_head" if p[0][0] == "shake" else "look_around" if p[0][0] == "turn" else "nod")
+                     for p in PHRASES if p[0][-1] == "head" and p[0][0] in ("shake", "turn", "bob")}}
 
 # Ambiguous words whose action depends on the subject's body ("a dolphin gliding" swims).
 SUBJECT_OVERRIDES = {("fly", "aquatic"): "swim", ("walk", "aquatic"): "swim",
@@ -127,7 +170,9 @@ IRREGULAR = {"ran": "run", "swam": "swim", "swum": "swim", "flew": "fly", "flown
              "struck": "strike", "fought": "fight", "stood": "stand", "sat": "sit", "slept": "sleep",
              "crept": "creep", "swung": "swing", "shook": "shake", "shaken": "shake",
              "rode": "ride", "bent": "bend", "dove": "dive", "knelt": "kneel", "feet": "foot",
-             "fours": "four", "arts": "art", "hands": "hand", "tails": "tail", "backwards": "backward"}
+             "fours": "four", "arts": "art", "hands": "hand", "tails": "tail", "backwards": "backward",
+             "lying": "lie", "lain": "lie", "lies": "lie", "laid": "lay", "threw": "throw", "thrown": "throw",
+             "clapped": "clap", "clapping": "clap"}
 _COMMON = set("the a an and or but with its his her their my your our to of in on at by for from "
               "up down then while as is are was be being been it he she they we you i this that "
               "into onto over under around across through very really some".split())
@@ -222,15 +267,16 @@ def _match_actions(tokens: list[str], lemmas: list[str], subject: str | None, ev
         conf, tier = 0.9, EXACT
         if lem in LEXICON and tok.endswith(("er", "ers")) and not lem.endswith("er"):
             conf, tier = 0.75, AGENT                   # "a dancer", "the swimmer": weaker than a verb
-        if lem not in LEXICON and len(tok) >= 5 and tok not in _COMMON and tok not in _SUBJECT_OF:
+        if (lem not in LEXICON and len(tok) >= 5 and tok not in _COMMON and tok not in _SUBJECT_OF
+                and tok not in NEGATIONS):
             close = difflib.get_close_matches(tok, list(typos), n=1, cutoff=0.86)
             if close and close[0][0] == tok[0]:     # typos rarely hit the first letter
                 evidence.append(f"'{tok}' read as '{close[0]}'")
                 lem, conf, tier = typos[close[0]], 0.7, FUZZY
         if lem not in LEXICON or _negated(lemmas, i):
             continue
-        if tok.endswith("s") and i > 0 and lemmas[i - 1] in DETERMINERS:
-            continue                                   # "the waves", "the rocks": nouns, not verbs
+        if (tok.endswith("s") or tok in _SUBJECT_OF) and i > 0 and lemmas[i - 1] in DETERMINERS:
+            continue                                   # "the waves", "the box": nouns, not verbs
         action, sp, it = LEXICON[lem]
         if lem in AMBIGUOUS and subject and (action, subject) in SUBJECT_OVERRIDES:
             action = SUBJECT_OVERRIDES[(action, subject)]

@@ -25,7 +25,10 @@ class ActionSpec:
     multipliers around 1.0 (frequency and amplitude); direction: one of `DIRECTIONS`;
     confidence in [0, 1]; evidence: short human-readable reasons (matched words, similarity);
     stroke: the plane a swimming body beats in, "lateral" (fish: side to side) or "vertical"
-    (whales, dolphins: flukes up and down).
+    (whales, dolphins: flukes up and down); side: "left", "right" or "both" (the character's
+    own) for a verb done with one side, None for the verb's default; part: the body part named
+    in the prompt ("hand", "tail", ...) or None; count: repetitions asked for ("three times");
+    path: "in_place", "sideways", "zigzag" or "around" (a half turn), None for plain travel.
     """
 
     action: str
@@ -35,6 +38,10 @@ class ActionSpec:
     confidence: float = 1.0
     evidence: list[str] = field(default_factory=list)
     stroke: str = "lateral"
+    side: str | None = None
+    part: str | None = None
+    count: int = 1
+    path: str | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -42,7 +49,8 @@ class ActionSpec:
     @classmethod
     def from_dict(cls, d: dict) -> "ActionSpec":
         return cls(**{k: d[k] for k in ("action", "speed", "intensity", "direction", "confidence",
-                                        "evidence", "stroke") if k in d})
+                                        "evidence", "stroke", "side", "part", "count", "path")
+                       if k in d})
 
 
 @dataclass
@@ -129,7 +137,9 @@ class MotionInit:
     """Output of `init_motion`: the initial motion the optimiser refines.
 
     frames/fps: the sampling the motion was designed for (T, fps); morphology: the body class the
-    action was generated for; cyclic: whether joint rotations loop (frame 0 == frame T−1).
+    action was generated for; cyclic: whether joint rotations loop (frame 0 == frame T−1);
+    program: the prompt's motion program (`MotionProgram.to_dict`); spans: frames [start, end]
+    and verbs of each performed segment; interpretation: what was performed, in words.
     """
 
     action: ActionSpec
@@ -141,6 +151,9 @@ class MotionInit:
     fps: int = 24
     morphology: str = "biped"
     requested_action: str = ""
+    program: dict | None = None
+    spans: list[dict] = field(default_factory=list)
+    interpretation: str = ""
 
     def motion_params(self) -> MotionParams:
         return self.nurbs.to_motion_params(self.frames)
@@ -152,6 +165,7 @@ class MotionInit:
             "morphology": self.morphology, "cyclic": self.cyclic, "notes": list(self.notes),
             "frames": self.frames, "fps": self.fps, "foot_joints": self.contacts.foot_joints,
             "num_ctrl": self.nurbs.num_ctrl, "degree": self.nurbs.degree,
+            "program": self.program, "spans": self.spans, "interpretation": self.interpretation,
         }
 
     def save(self, path: str | Path) -> None:
@@ -171,4 +185,5 @@ class MotionInit:
             contacts = ContactSchedule(z["foot_joints"].tolist(), z["planted"])
         return cls(ActionSpec.from_dict(meta["action"]), nurbs, contacts, bool(meta["cyclic"]),
                    list(meta["notes"]), int(meta["frames"]), int(meta["fps"]), meta["morphology"],
-                   meta.get("requested_action", ""))
+                   meta.get("requested_action", ""), meta.get("program"), list(meta.get("spans", [])),
+                   meta.get("interpretation", ""))

@@ -1,0 +1,245 @@
+"""Actions on the spot: idle, wave, dance, wag, spin, nod and sway."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.motion.body import Body
+from pipeline.motion.library.base import (
+    Builder,
+    Design,
+    X,
+    Y,
+    Z,
+    limbs_for_part,
+    pick_side,
+    raised,
+    register,
+    upright,
+)
+from pipeline.motion.library.movers import backbone
+from pipeline.motion.types import ActionSpec
+
+# ----------------------------------------------------------------------------- in place
+
+@register("idle")
+def idle(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Breathing, a slow look around, a relaxed tail and fins."""
+    b = Builder(body, spec, frames, fps)
+    b.set_cycles(0.4)
+    a = spec.intensity
+    u = b.phase()
+    b.add(body.spine, X, 0.03 * a * np.sin(2 * np.pi * u))
+    for arm in body.arms:
+        b.add(arm.joints[0], X, 0.05 * a * np.sin(2 * np.pi * u + 0.5))
+        b.add(arm.joints[0], Z, -arm.sign * 0.04 * a * raised(u))
+    for j in body.neck + body.head:
+        b.add(j, Y, 0.12 * a * np.sin(2 * np.pi * u + 1.0))
+    for tail in body.limbs_of("tail"):
+        for k, j in enumerate(tail.joints):
+            b.add(j, Y, 0.15 * a * np.sin(2 * np.pi * (u - 0.1 * k)))
+    for limb in body.limbs_of("wing") + body.limbs_of("fin"):
+        b.add(limb.joints[0], Z if limb.sign else Y, (limb.sign or 1.0) * 0.08 * a * np.sin(2 * np.pi * u))
+    if not body.legs:
+        b.add(body.spine, Z, 0.05 * a * np.sin(2 * np.pi * u))
+    if all(l in ("root", "other") for l in body.labels):
+        _sway_unlabelled(b, body, u, 0.05 * a)
+    return b.design(cyclic=True)
+
+
+@register("wave", parts=("arm", "hand", "paw", "wing", "fin"))
+def wave(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Hand held up, forearm waving — the right hand unless the prompt names a side, both hands
+    for "both"; a quadruped waves a front paw, a bird a wing, a fish a fin."""
+    b = Builder(body, spec, frames, fps)
+    b.set_cycles(1.5)
+    a = spec.intensity
+    u = b.phase()
+    w = np.sin(2 * np.pi * u)
+    # the limb goes up over the first 15 % and down over the last: the clip starts and ends at rest
+    up = np.clip(b.s / 0.15, 0.0, 1.0) * np.clip((1.0 - b.s) / 0.15, 0.0, 1.0)
+    up = up * up * (3 - 2 * up)
+    w = w * up
+    kind, limbs = limbs_for_part(body, spec.part, "hand")
+    for limb in pick_side(limbs, spec.side):
+        if kind == "arm":
+            b.add(limb.joints[0], Z, limb.sign * 1.9 * up)
+            b.add(limb.joints[0], X, -0.25 * up)
+            if len(limb.joints) > 1:
+                b.add(limb.joints[1], Z, limb.sign * (0.35 * up + 0.5 * a * w))
+            if len(limb.joints) > 2:
+                b.add(limb.joints[2], Z, limb.sign * 0.3 * a * np.sin(2 * np.pi * u - 0.8))
+            for j in body.head:
+                b.add(j, Z, limb.sign * 0.08 * up)
+        elif kind == "front_leg":
+            b.add(limb.joints[0], X, -1.35 * up)
+            if len(limb.joints) > 1:     # the paw waves from the elbow, the shin held forward
+                b.add(limb.joints[1], X, -0.1 * up - 0.3 * a * w)
+            b.unplant(limb.end, up > 0.02)
+        else:
+            b.add(limb.joints[0], Z, limb.sign * (0.6 * up + 0.4 * a * w))
+            for k, j in enumerate(limb.joints[1:], 1):
+                b.add(j, Z, limb.sign * 0.3 * a * np.sin(2 * np.pi * u - 0.8 * k))
+    return b.design(cyclic=True)
+
+
+@register("dance")
+def dance(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Bouncing on the beat (twice a cycle), alternating raised arms or wings, swaying, tail wag."""
+    b = Builder(body, spec, frames, fps)
+    b.set_cycles(0.75)
+    a = spec.intensity
+    u = b.phase()
+    bounce = raised(2 * u)
+    for leg in body.legs:
+        b.add(leg.joints[0], X, -0.3 * a * bounce)
+        if len(leg.joints) > 1:
+            b.add(leg.joints[1], X, 0.6 * a * bounce)
+    for arm in body.arms:
+        ph = 0.5 if arm.sign < 0 else 0.0
+        b.add(arm.joints[0], Z, arm.sign * (1.2 + 0.6 * a * np.sin(2 * np.pi * (u + ph + 0.25 * arm.order))))
+        if len(arm.joints) > 1:
+            b.add(arm.joints[1], Z, arm.sign * 0.6)
+    for wing in body.limbs_of("wing"):
+        b.add(wing.joints[0], Z, wing.sign * 0.6 * a * raised(u + (0.5 if wing.sign < 0 else 0)))
+    if body.legs and not upright(body):
+        b.add(0, Z, 0.06 * a * np.sin(2 * np.pi * u))      # on all fours the whole body rolls
+    else:
+        for k, j in enumerate(body.spine):
+            b.add(j, Z, 0.18 * a * np.sin(2 * np.pi * (u - (0.15 * k if not body.legs else 0))))
+    if not body.legs and body.spine:    # a lamp bounces by folding its chain
+        for k, j in enumerate(body.spine):
+            b.add(j, X, (0.2 if k % 2 == 0 else -0.2) * a * bounce)
+    for j in body.neck + body.head:
+        b.add(j, X, 0.12 * a * np.sin(4 * np.pi * u))
+    for tail in body.limbs_of("tail"):
+        for k, j in enumerate(tail.joints):
+            b.add(j, Y, 0.4 * a * np.sin(4 * np.pi * (u - 0.1 * k)))
+    for fin in body.limbs_of("fin"):
+        if fin.sign:
+            b.add(fin.joints[0], Z, fin.sign * 0.4 * a * np.sin(4 * np.pi * u))
+    if not body.legs and not body.spine:
+        b.add(0, Z, 0.12 * a * np.sin(2 * np.pi * u))
+    return b.design(cyclic=True)
+
+
+@register("wag", parts=("tail",))
+def wag(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Tail wag (a wave down the tail chain); the hips follow a little."""
+    b = Builder(body, spec, frames, fps)
+    b.set_cycles(2.5)
+    a = spec.intensity
+    u = b.phase()
+    chain = [j for t in body.limbs_of("tail") for j in t.joints]
+    if not body.legs:            # a fish wags from the middle of its back: all of it behind the root
+        chain = list(dict.fromkeys(backbone(body) + chain))
+    for k, j in enumerate(chain):
+        b.add(j, Y, min(0.45 + 0.1 * k, 0.75) * a / max(len(chain) / 3, 1.0) ** 0.5
+              * np.sin(2 * np.pi * (u - 0.1 * k)))
+    for j in body.head:
+        b.add(j, Z, 0.05 * a * np.sin(2 * np.pi * u))
+    return b.design(cyclic=True)
+
+
+@register("spin")
+def spin(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Turn on the spot about the vertical axis, arms out; the feet pivot (no planted contact)."""
+    b = Builder(body, spec, frames, fps)
+    turns = max(1, int(round(spec.speed * spec.intensity)))
+    b.turn((-1.0 if spec.direction == "right" else 1.0) * 2 * np.pi * turns)
+    for arm in body.arms:
+        b.add(arm.joints[0], Z, arm.sign * 0.7 * raised(b.s))
+    for wing in body.limbs_of("wing"):
+        b.add(wing.joints[0], Z, wing.sign * 0.3 * raised(b.s))
+    b.planted[:] = False
+    b.notes.append(f"spin: {turns} full turn(s) of the root about +Y; feet pivot (not planted)")
+    return b.design(cyclic=False)
+
+
+@register("nod", parts=("head", "neck"))
+def nod(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Nods of the head and neck; with intensity above 1.2 (a bow) the spine bends too."""
+    b = Builder(body, spec, frames, fps)
+    b.set_cycles(1.0 if spec.intensity <= 1.2 else 0.5)
+    a = spec.intensity
+    u = b.phase()
+    r = raised(u)
+    for j in body.neck:
+        b.add(j, X, 0.35 * a * r)
+    for j in body.head:
+        b.add(j, X, (0.3 if body.neck else 0.35) * a * r)
+    if body.spine and (a > 1.2 or not (body.neck or body.legs)):
+        b.add(body.spine, X, 0.3 * min(a, 1.3) * r)
+    if not (body.neck or body.head or body.spine):
+        b.add(0, X, 0.3 * a * r)
+    return b.design(cyclic=True)
+
+
+@register("sway")
+def sway(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Side-to-side rocking; a chain (a lamp, a stalk) sways with a lag down its length."""
+    b = Builder(body, spec, frames, fps)
+    b.set_cycles(0.5)
+    a = spec.intensity
+    u = b.phase()
+    if body.legs and body.arms:      # upright: the upper body sways over planted feet
+        b.add(body.spine, Z, 0.2 * a * np.sin(2 * np.pi * u))
+        b.add(body.neck + body.head, Z, -0.1 * a * np.sin(2 * np.pi * u))
+        for arm in body.arms:
+            b.add(arm.joints[0], Z, -0.15 * a * np.sin(2 * np.pi * u))
+    elif body.legs:                  # on all fours: the body rolls, the head and tail swing
+        b.add(0, Z, 0.08 * a * np.sin(2 * np.pi * u))
+        b.add(body.neck + body.head, Y, 0.25 * a * np.sin(2 * np.pi * u))
+    else:
+        chain = body.spine + body.head
+        on_trunk = [j for j in chain if j in trunk(body)]
+        if len(on_trunk) >= 2:       # a trunk under a crown; a chair forks at once and rocks whole
+            chain = slender(body, on_trunk)
+        for k, j in enumerate(chain):
+            b.add(j, Z, 0.25 * a * np.sin(2 * np.pi * (u - 0.08 * k)))
+        if not chain:
+            _sway_unlabelled(b, body, u, 0.15 * a)
+    for tail in body.limbs_of("tail"):
+        for k, j in enumerate(tail.joints):
+            b.add(j, Y, 0.3 * a * np.sin(2 * np.pi * (u - 0.1 * (k + 1))))
+    return b.design(cyclic=True)
+
+
+def trunk(body: Body) -> set[int]:
+    """Joints from the root up to the first fork (a tree's trunk up to its crown, a lamp's whole
+    arm). Above a fork the branches ride on it: swaying each with its own lag would fold a
+    crown drawn as one round blob."""
+    children = [[] for _ in range(body.num_joints)]
+    for j in range(1, body.num_joints):
+        children[int(body.parents[j])].append(j)
+    out, j = {0}, 0
+    while len(children[j]) == 1:
+        j = children[j][0]
+        out.add(j)
+    return out
+
+
+SLENDER_RATIO = 1.6   # a joint this much thicker than the chain's thinnest is inside a blob
+
+
+def slender(body: Body, chain: list[int]) -> list[int]:
+    """The joints of ``chain`` where the body is thin (girth within `SLENDER_RATIO` of the
+    chain's thinnest). A tree bends in its trunk: trunk joints that run up into the crown bend
+    it like a sheet, so they ride on the last thin joint instead."""
+    if body.girth is None or not chain:
+        return chain
+    g = body.girth[chain]
+    return [j for j, gj in zip(chain, g) if gj <= SLENDER_RATIO * max(float(g.min()), 1e-9)]
+
+
+def _sway_unlabelled(b: Builder, body: Body, u: np.ndarray, amp: float) -> None:
+    """A rig without semantic labels still moves: the root rocks and every unlabelled joint
+    follows with a lag growing with its depth in the tree."""
+    b.add(0, Z, amp * np.sin(2 * np.pi * u))
+    depth = np.zeros(body.num_joints, dtype=int)
+    for j in range(1, body.num_joints):
+        depth[j] = depth[body.parents[j]] + 1
+    for j in range(1, body.num_joints):
+        if body.labels[j] == "other":
+            b.add(j, Z, 0.5 * amp * np.sin(2 * np.pi * (u - 0.08 * depth[j])))
+
