@@ -118,6 +118,15 @@ class JobLinks(BaseModel):
                                       description="artifact name → download URL")
 
 
+class Interpretation(BaseModel):
+    text: str = Field(description="the motion program read from the prompt, e.g. "
+                                  "'walk forward, then jump + left hand: wave'")
+    main_action: str = Field(description="the prompt's single-action class")
+    unused_words: list[str] = Field(default_factory=list, description="words no rule read")
+    understood: bool = Field(description="false when the word rules read no motion (the sentence "
+                                         "model then picks the action when the job runs)")
+
+
 class JobOut(BaseModel):
     model_config = ConfigDict(json_schema_extra={"examples": [{
         "id": _JOB_ID, "status": "running", "stage": "optimize", "progress": 0.42,
@@ -154,6 +163,8 @@ class JobOut(BaseModel):
     error: JobError | None = None
     artifacts: list[ArtifactOut] = Field(default_factory=list)
     links: JobLinks
+    interpretation: Interpretation | None = Field(None, description="what the prompt was read as "
+                                                  "(report.json has what was performed)")
 
 
 class JobList(BaseModel):

@@ -2,9 +2,18 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 from sqlalchemy.orm import Session
 
-from api.schemas import ArtifactOut, JobError, JobLinks, JobOut, StageTiming
+from api.schemas import (
+    ArtifactOut,
+    Interpretation,
+    JobError,
+    JobLinks,
+    JobOut,
+    StageTiming,
+)
 from worker import repository
 from worker.models import Job
 from worker.repository import JobRecord
@@ -40,7 +49,25 @@ def job_out(job: JobRecord) -> JobOut:
                 for r in job.stage_runs],
         error=error, artifacts=artifacts,
         links=JobLinks(self=job_url(job.id), events=f"{job_url(job.id)}/events",
-                       artifacts={a.name: a.url for a in artifacts}))
+                       artifacts={a.name: a.url for a in artifacts}),
+        interpretation=prompt_interpretation(job.prompt))
+
+
+@lru_cache(maxsize=1024)
+def prompt_interpretation(prompt: str | None) -> Interpretation | None:
+    """The prompt's motion program by the word rules (cheap, no model); None for no prompt."""
+    from pipeline.errors import InputError  # noqa: PLC0415
+    from pipeline.motion.program import parse_program  # noqa: PLC0415
+
+    if not prompt or not prompt.strip():
+        return None
+    try:
+        program = parse_program(prompt, use_model=False)
+    except InputError:
+        return None
+    understood = program.main.confidence >= 0.35
+    return Interpretation(text=program.describe() if understood else "", main_action=program.main.action,
+                          unused_words=program.unused, understood=understood)
 
 
 def job_snapshot(session: Session, job: Job) -> dict:

@@ -61,6 +61,7 @@ def build_report(workdir: Path, job: dict, options: AnimateOptions, anim: Animat
     timings = _stage_seconds(workdir)
     if render_seconds is not None:
         timings["render"] = render_seconds
+    segments = segment_metrics(anim, init, metrics)
     plot = _loss_plot(workdir, opt.get("history", {}))
     history = opt.get("history", {})
     return {
@@ -73,6 +74,8 @@ def build_report(workdir: Path, job: dict, options: AnimateOptions, anim: Animat
         "action_detail": {k: init_info.get(k) for k in ("speed", "intensity", "direction", "evidence",
                                                         "cyclic")},
         "notes": init_info.get("notes", []),
+        "interpretation": interpretation(init_info),
+        "segments": segments,
         "frames": anim.num_frames,
         "fps": anim.fps,
         "duration_s": anim.duration,
@@ -95,6 +98,36 @@ def build_report(workdir: Path, job: dict, options: AnimateOptions, anim: Animat
                   "contact_sheet": "contact_sheet.png", "overlay": "overlay.png",
                   "loss_curves": plot},
     }
+
+
+def interpretation(init_info: dict) -> dict:
+    """What was understood and performed: readable text, the words no rule read, the verbs the
+    prompt ruled out."""
+    program = init_info.get("program") or {}
+    return {"text": init_info.get("interpretation", ""), "unused_words": program.get("unused", []),
+            "negated": program.get("negated", [])}
+
+
+def segment_metrics(anim: Animation, init, clip_metrics: dict) -> list[dict]:
+    """Per segment of the program: its frames, verb, layers and the physics metrics over its
+    frames (the clip's own numbers when there is one segment)."""
+    from pipeline.metrics import physics_metrics  # noqa: PLC0415
+    from pipeline.motion.types import ContactSchedule  # noqa: PLC0415
+    from pipeline.types import MotionParams, SecondaryMotion  # noqa: PLC0415
+
+    spans = init.spans or [{"start": 0, "end": anim.num_frames - 1, "verb": init.action.action, "layers": []}]
+    if len(spans) == 1:
+        return [{**spans[0], "metrics": clip_metrics}]
+    out = []
+    m, sec = anim.motion, anim.secondary
+    for sp in spans:
+        a, b = int(sp["start"]), int(sp["end"]) + 1
+        part = MotionParams(m.rot[a:b], m.root[a:b], m.offsets[a:b])
+        part_sec = SecondaryMotion(sec.vertex_ids, sec.residuals[a:b]) if sec is not None else None
+        contacts = ContactSchedule(init.contacts.foot_joints, init.contacts.planted[a:b])
+        out.append({**sp, "metrics": physics_metrics(anim.rig, part, anim.fps, contacts=contacts,
+                                                     cyclic=False, secondary=part_sec)})
+    return out
 
 
 def _table(rows: dict) -> str:
@@ -133,6 +166,8 @@ def write_report_html(workdir: Path, report: dict) -> Path:
                       f"<figcaption>{html.escape(cap)}</figcaption></figure>" for cap, src in pics)
     classification = {"morphology": f"{report['morphology']} ({report['morphology_confidence']:.2f})",
                       "action": f"{report['action']} ({report['confidence']:.2f})",
+                      "understood": report["interpretation"]["text"] or "—",
+                      "unused words": ", ".join(report["interpretation"]["unused_words"]) or "—",
                       **report["action_detail"], "notes": "; ".join(report["notes"]) or "—"}
     page = f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>Sketch2Motion report</title>
@@ -154,6 +189,10 @@ th{{font-weight:600;color:#444}}
 <h2>Input and rig</h2><div class="row">{figures}</div>
 <h2>Frames</h2><img src="{files['contact_sheet']}" alt="contact sheet">
 <h2>Metrics</h2>{_table(report['metrics'])}
+<h2>Segments</h2>{_table({f"{sg['verb']} (frames {sg['start']}–{sg['end']})":
+                          {k: sg['metrics'].get(k) for k in ('foot_skating', 'penetration_max', 'floating',
+                                                             'rom_violation_max', 'jitter')}
+                          for sg in report['segments']})}
 <h2>Timings (seconds)</h2>{_table(report['timings'])}
 <h2>Run</h2>{_table({'frames': report['frames'], 'fps': report['fps'], 'joints': report['joints'],
                      'vertices': report['vertices'], 'faces': report['faces'],

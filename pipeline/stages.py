@@ -229,6 +229,7 @@ def _run_init(workdir: Path, progress: Progress) -> list[str]:
         "action": a.action, "speed": a.speed, "intensity": a.intensity, "direction": a.direction,
         "confidence": float(a.confidence), "evidence": a.evidence, "cyclic": bool(init.cyclic),
         "notes": list(init.notes), "joints": result.rig.skeleton.num_joints,
+        "interpretation": init.interpretation, "program": init.program, "spans": init.spans,
         "vertices": int(len(result.rig.mesh.vertices)), "faces": int(len(result.rig.mesh.faces)),
         "rig_timings": result.timings,
     })

@@ -5,10 +5,20 @@ the containers `MotionInit`, `NurbsMotion`, `ContactSchedule`, `ActionSpec`, and
 `pipeline.motion.nurbs.evaluate_nurbs`.
 """
 
-from pipeline.motion.init import init_motion
-from pipeline.motion.nurbs import evaluate_nurbs
-from pipeline.motion.prompt import parse_prompt
-from pipeline.motion.types import ActionSpec, ContactSchedule, MotionInit, NurbsMotion
+from importlib import import_module
+
+_LAZY = {"init_motion": "pipeline.motion.init", "evaluate_nurbs": "pipeline.motion.nurbs",
+         "parse_prompt": "pipeline.motion.prompt", "ActionSpec": "pipeline.motion.spec",
+         "ContactSchedule": "pipeline.motion.types", "MotionInit": "pipeline.motion.types",
+         "NurbsMotion": "pipeline.motion.types"}
+
+
+def __getattr__(name: str):
+    """Lazy exports: reading a prompt (`pipeline.motion.program`) does not load torch."""
+    if name in _LAZY:
+        return getattr(import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'pipeline.motion' has no attribute {name!r}")
+
 
 __all__ = ["ActionSpec", "ContactSchedule", "MotionInit", "NurbsMotion", "evaluate_nurbs", "init_motion",
            "parse_prompt"]

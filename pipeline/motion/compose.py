@@ -21,7 +21,7 @@ from pipeline.motion.library import REGISTRY, Design, generate
 from pipeline.motion.library.base import PART_KINDS, limbs_for_part
 from pipeline.motion.library.contacts import replan_contacts
 from pipeline.motion.program import HELD, LOCOMOTION, MotionProgram
-from pipeline.motion.types import ActionSpec
+from pipeline.motion.spec import ActionSpec
 
 BLEND_FRAMES = 4          # frames either side of a boundary over which two segments cross-fade
 MIN_SEGMENT_FRAMES = 6

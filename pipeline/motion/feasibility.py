@@ -83,7 +83,8 @@ def feasible_action(body: Body, action: str) -> tuple[str, str | None]:
     meaning = MEANINGS.get((body.morphology, action))
     if meaning is not None and _can(body, meaning[0]):
         performed, sentence = meaning
-        return performed, (f"{sentence} (performing '{performed}')" if performed != action else sentence)
+        said = f"{body.morphology}: {sentence}"
+        return performed, (f"{said} (performing '{performed}')" if performed != action else said)
     if _can(body, action):
         return action, None
     sub = next((a for a in _FALLBACKS.get(action, ()) if _can(body, a)), "sway")

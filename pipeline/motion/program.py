@@ -21,7 +21,7 @@ from dataclasses import dataclass, field, replace
 
 from pipeline.motion import prompt as P
 from pipeline.motion.library import REGISTRY
-from pipeline.motion.types import ActionSpec
+from pipeline.motion.spec import ActionSpec
 
 PARTS = {"hand": "hand", "fist": "hand", "arm": "arm", "paw": "paw", "leg": "leg", "foot": "foot",
          "head": "head", "neck": "neck", "tail": "tail", "wing": "wing", "fin": "fin", "flipper": "fin",
@@ -430,8 +430,8 @@ def _arrange(clauses: list[_Clause]) -> list[Segment]:
         assert spec is not None
         if segments and c.link in ("while", "and", ","):
             seg = segments[-1]
-            if _layerable(spec) and _is_base(seg.spec) and (c.link == "while" or seg.spec.action in LOCOMOTION
-                                                          or seg.spec.action in HELD or seg.spec.action == "idle"):
+            if _layerable(spec) and (c.link == "while" or seg.spec.action in LOCOMOTION
+                                     or seg.spec.action in HELD or seg.spec.action == "idle"):
                 seg.layers.append(spec)
                 continue
             if c.link == "while" and _is_base(spec) and _layerable(seg.spec) and not seg.layers:

@@ -20,7 +20,7 @@ import numpy as np
 
 from pipeline.errors import InputError
 from pipeline.motion.library import REGISTRY
-from pipeline.motion.types import ActionSpec
+from pipeline.motion.spec import ActionSpec
 
 # The single-action classes: the labels the library's verbs are reported as (written once, there).
 ACTIONS = tuple(dict.fromkeys(verb.label for verb in REGISTRY.values()))

@@ -34,7 +34,7 @@ from pipeline.motion.library.base import (
 )
 from pipeline.motion.library.gaits import leg_axes, leg_hangs, leg_phase
 from pipeline.motion.library.in_place import SLENDER_RATIO, slender, trunk
-from pipeline.motion.types import ActionSpec
+from pipeline.motion.spec import ActionSpec
 
 GENERATORS = {name: verb.generate for name, verb in REGISTRY.items()}
 

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator
 
 from pipeline.motion.body import Body, Limb
-from pipeline.motion.types import ActionSpec
+from pipeline.motion.spec import ActionSpec
 
 X, Y, Z = 0, 1, 2
 

@@ -21,7 +21,7 @@ from pipeline.motion.library.base import (
     swing_bump,
     upright,
 )
-from pipeline.motion.types import ActionSpec
+from pipeline.motion.spec import ActionSpec
 
 # ----------------------------------------------------------------------------- gaits
 

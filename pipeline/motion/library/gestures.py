@@ -23,7 +23,7 @@ from pipeline.motion.library.base import (
 )
 from pipeline.motion.library.poses import crouch, legs_stay
 from pipeline.motion.library.reach import chest, limb_reach, point_limb, pose_with
-from pipeline.motion.types import ActionSpec
+from pipeline.motion.spec import ActionSpec
 
 
 def _beats(b: Builder, freq_hz: float) -> np.ndarray:

@@ -18,7 +18,7 @@ from pipeline.motion.library.base import (
     upright,
 )
 from pipeline.motion.library.movers import backbone
-from pipeline.motion.types import ActionSpec
+from pipeline.motion.spec import ActionSpec
 
 # ----------------------------------------------------------------------------- in place
 

@@ -14,7 +14,7 @@ from pipeline.motion.library.base import (
     register,
 )
 from pipeline.motion.library.poses import crouch, extend, tuck
-from pipeline.motion.types import ActionSpec
+from pipeline.motion.spec import ActionSpec
 
 
 def _airborne(b: Builder, s: np.ndarray, start: float, end: float, height: float) -> np.ndarray:

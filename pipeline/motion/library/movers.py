@@ -15,7 +15,7 @@ from pipeline.motion.library.base import (
     raised,
     register,
 )
-from pipeline.motion.types import ActionSpec
+from pipeline.motion.spec import ActionSpec
 
 # ----------------------------------------------------------------------------- movers without legs
 

@@ -22,7 +22,7 @@ from pipeline.motion.library.base import (
 )
 from pipeline.motion.library.contacts import joint_positions
 from pipeline.motion.library.reach import limb_reach, point_limb
-from pipeline.motion.types import ActionSpec
+from pipeline.motion.spec import ActionSpec
 
 
 def crouch(body: Body, depth: float) -> np.ndarray:

@@ -17,7 +17,7 @@ from pipeline.motion.library.base import (
     register,
 )
 from pipeline.motion.library.reach import limb_reach, point_limb, pose_with
-from pipeline.motion.types import ActionSpec
+from pipeline.motion.spec import ActionSpec
 
 
 @register("kick", parts=("leg", "foot"))

@@ -115,7 +115,10 @@ def test_feasibility_notes(rigs):
     rot = dog.motion_params().rot
     assert rot[:, paw.joints[0], 0].mean() < -0.8    # raised forwards
     col = dog.contacts.foot_joints.index(paw.end)
-    assert not dog.contacts.planted[:, col].any() and dog.contacts.planted[:, [c for c in range(4) if c != col]].all()
+    # the paw leaves the ground after the first frame and is back on it at the last (the wave
+    # rises from and returns to rest); the other three stay planted throughout
+    assert not dog.contacts.planted[1:-1, col].any() and dog.contacts.planted[[0, -1], col].all()
+    assert dog.contacts.planted[:, [c for c in range(4) if c != col]].all()
     bird_walk, bird_fly = _init(rigs["flying"], "walk"), _init(rigs["flying"], "fly")
     assert bird_walk.action.action == "walk" and bird_fly.action.action == "fly"
     bird_body = analyse_body(rigs["flying"])
