@@ -6,17 +6,10 @@ from functools import lru_cache
 
 from sqlalchemy.orm import Session
 
-from api.schemas import (
-    ArtifactOut,
-    Interpretation,
-    JobError,
-    JobLinks,
-    JobOut,
-    StageTiming,
-)
-from worker import repository
-from worker.models import Job
-from worker.repository import JobRecord
+from api.schemas import ArtifactOut, Interpretation, JobError, JobLinks, JobOut, StageTiming
+from store import repository
+from store.models import Job
+from store.repository import JobRecord
 
 API_PREFIX = "/v1"
 

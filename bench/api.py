@@ -26,7 +26,6 @@ import os
 import secrets
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -39,24 +38,10 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+
+from tools.processes import free_port, wait_for_port  # noqa: E402
+
 PG_ADMIN_URL = os.environ.get("S2M_BENCH_PG_ADMIN", "postgresql://postgres@127.0.0.1:5432/test")
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-def wait_for_port(port: int, timeout: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-                return
-        except OSError:
-            time.sleep(0.1)
-    raise TimeoutError(f"port {port} did not open")
 
 
 def percentiles(values: list[float]) -> tuple[float, float, float]:
@@ -97,7 +82,7 @@ class Service:
         self.redis = subprocess.Popen(
             ["redis-server", "--port", str(self.redis_port), "--save", "", "--appendonly", "no",
              "--dir", str(self.tmp)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        wait_for_port(self.redis_port)
+        wait_for_port(self.redis_port, timeout=60.0)
         self.port = free_port()
         env = {**os.environ, "S2M_DATABASE_URL": self.database_url,
                "S2M_BROKER_URL": f"redis://127.0.0.1:{self.redis_port}/0",
@@ -110,9 +95,9 @@ class Service:
             [sys.executable, "-c", "from pipeline.cli import main; main()", "serve", "--port",
              str(self.port), "--workers", str(workers), "--log-level", "warning"],
             cwd=REPO, env=env)
-        wait_for_port(self.port)
-        from worker import repository
-        from worker.db import session_scope
+        wait_for_port(self.port, timeout=60.0)
+        from store import repository
+        from store.db import session_scope
 
         with session_scope(self.database_url) as session:
             _, self.token = repository.create_api_key(session, name="bench")
@@ -125,7 +110,7 @@ class Service:
     def close(self) -> None:
         import psycopg
 
-        from worker.db import dispose_engines
+        from store.db import dispose_engines
 
         for proc in (self.server, self.redis):
             proc.send_signal(signal.SIGTERM)
@@ -169,9 +154,9 @@ def reads(service: Service, job_id: str, rate: float, seconds: float, warmup: fl
 def running_job(service: Service, png: bytes) -> str:
     """A job in the middle of its pipeline, as polling clients mostly see one: running, its
     first stage done, the second in progress."""
-    from worker import repository
-    from worker.db import session_scope
-    from worker.models import StageOutcome
+    from store import repository
+    from store.db import session_scope
+    from store.models import StageOutcome
 
     job_id = create_job(service, png)
     with session_scope(service.database_url) as session:
@@ -201,8 +186,8 @@ def uploads(service: Service, count: int) -> dict:
 
 
 def sse_latency(service: Service, job_id: str, writes: int) -> dict:
-    from worker import repository
-    from worker.db import session_scope
+    from store import repository
+    from store.db import session_scope
 
     url = service.database_url
     with session_scope(url) as session:

@@ -7,6 +7,9 @@ from pathlib import Path
 
 import pytest
 
+# The database fixtures (pg_url, sqlite_url, db_url, migrated_url) of the store and worker tests.
+pytest_plugins = ["tests.store.database"]
+
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
@@ -24,7 +27,7 @@ def artifacts_dir() -> Path:
 @pytest.fixture(scope="session")
 def gltf_validator():
     """Validate GLB files with the Khronos glTF-Validator; asserts zero errors and returns the report."""
-    from pipeline.io.validate import error_messages, validate_files, validator_available
+    from tools.gltf_validator import error_messages, validate_files, validator_available
 
     if not validator_available():
         pytest.fail("the Khronos glTF-Validator is not installed: run scripts/setup.sh (npm install)")

@@ -58,7 +58,7 @@ def base_rig(source: str) -> Rig:
     """The rig of a case's source, built once."""
     kind, name = source.split(":", 1)
     if kind == "synthetic":
-        from pipeline.synthetic import make_rig  # noqa: PLC0415
+        from tools.synthetic import make_rig  # noqa: PLC0415
 
         return make_rig(name)
     from pipeline.rigging import rig_from_upload  # noqa: PLC0415

@@ -11,7 +11,7 @@ import pytest
 
 from pipeline.io.gltf_export import export_glb
 from pipeline.kinematics import pose_numpy
-from pipeline.synthetic import make_rig
+from tools.synthetic import make_rig
 from pipeline.types import Animation, MotionParams
 from tests.semantic import checks as C
 from tests.semantic.cases import CASES

@@ -16,7 +16,7 @@ from pipeline.motion.compose import frame_bounds
 from pipeline.motion.library import REGISTRY
 from pipeline.motion.program import MotionProgram, parse_program
 from pipeline.motion.prompt import ACTIONS
-from pipeline.synthetic import make_rig
+from tools.synthetic import make_rig
 
 
 def _read(text: str) -> MotionProgram:
