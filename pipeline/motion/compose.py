@@ -111,8 +111,9 @@ def compose(body: Body, program: MotionProgram, frames: int, fps: int) -> tuple[
     notes: list[str] = []
     bounds = frame_bounds([s.weight for s in program.segments], frames) if len(program.segments) > 1 \
         else [(0, frames - 1)]
-    designs, spans = [], []
-    for k, (seg, (s, e)) in enumerate(zip(program.segments, bounds)):
+    designs: list[Design] = []
+    spans: list[Span] = []
+    for seg, (s, e) in zip(program.segments, bounds):
         spec = _performed(body, seg.spec, notes)
         layers = [_performed(body, l, notes) for l in seg.layers]
         prev = spans[-1].spec.action if spans else None

@@ -277,15 +277,13 @@ def _verb_for(mention, tokens: list[str], lemmas: list[str], part: str | None, s
         n = len(phrase)
         if tuple(lemmas[i:i + n]) == phrase:
             verb = P.VERB_OF_PHRASE.get(phrase, label)
-            if (lemmas[i], part) in P.VERB_WITH_PART:
-                verb = P.VERB_WITH_PART[(lemmas[i], part)]
+            verb = P.VERB_WITH_PART.get((lemmas[i], part or ""), verb)
             return verb, set(range(i, i + n))
     lem = lemmas[i]
     verb = label
     if lem in P.LEXICON and P.LEXICON[lem][0] == label:
         verb = P.VERB_OF_WORD.get(lem, label)
-    if (lem, part) in P.VERB_WITH_PART:
-        verb = P.VERB_WITH_PART[(lem, part)]
+    verb = P.VERB_WITH_PART.get((lem, part or ""), verb)
     if verb == "flap" and flight:
         verb = "fly"                   # "flapping its wings as it flies": flight, not a flap on the spot
     if verb == "look_around" and not any(w in tokens for w in ("around", "left", "right", "about", "round")):
@@ -310,7 +308,7 @@ def _parse_clause(clause: _Clause, subject: str | None, flight: bool, negated: l
     turn = next((i for i, l in enumerate(lemmas) if l in ("turn", "rotate")), None)
     if turn is not None and (direction in ("left", "right") or "around" in toks or "round" in toks):
         around = "around" in toks or "round" in toks
-        verb, span = "turn", {turn} | {i for i, t in enumerate(toks) if t in ("left", "right", "around", "round", "to", "the")}
+        span = {turn} | {i for i, t in enumerate(toks) if t in ("left", "right", "around", "round", "to", "the")}
         if not mentions or mentions[0][2] in ("spin", "idle"):
             mentions = []
             direction = direction if direction in ("left", "right") else "left"
@@ -401,14 +399,11 @@ def _program(text: str, main: ActionSpec) -> MotionProgram:
     for k, c in enumerate(clauses):
         if c.spec is None and k > 0:
             prev = next((p for p in reversed(clauses[:k]) if p.spec is not None), None)
-            if prev is not None:
-                lemmas = _lemmas(c.tokens)
+            if prev is not None and prev.spec is not None:
                 extra: set[int] = set()
-                part, side = _find_part(c.tokens, lemmas, extra)
+                part, side = _find_part(c.tokens, _lemmas(c.tokens), extra)
                 if part and prev.spec.part is None:
                     prev.spec = replace(prev.spec, part=part, side=side or prev.spec.side)
-                    if (lemmas[0] if lemmas else "", part) in P.VERB_WITH_PART:
-                        pass
                     used |= {c.start + e for e in extra}
     segments = _arrange(with_verb)
     program = MotionProgram(segments, main, negated=sorted(set(negated)))

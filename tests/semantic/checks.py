@@ -402,7 +402,8 @@ def arm_circles(side: str) -> Check:
         arm = np.linalg.norm(m.positions[0, h] - m.positions[0, sh])
         rel = in_body_frame(m, h) - in_body_frame(m, sh)
         up, front, back = rel[:, 1].max() / arm, rel[:, 2].max() / arm, rel[:, 2].min() / arm
-        return up > 0.5 and front > 0.5 and back < -0.3, f"hand up {up:.2f}, front {front:.2f}, back {back:.2f} arm lengths"
+        detail = f"hand up {up:.2f}, front {front:.2f}, back {back:.2f} arm lengths"
+        return up > 0.5 and front > 0.5 and back < -0.3, detail
     return Check(f"{side} arm circles", fn)
 
 

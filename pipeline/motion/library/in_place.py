@@ -209,7 +209,7 @@ def trunk(body: Body) -> set[int]:
     """Joints from the root up to the first fork (a tree's trunk up to its crown, a lamp's whole
     arm). Above a fork the branches ride on it: swaying each with its own lag would fold a
     crown drawn as one round blob."""
-    children = [[] for _ in range(body.num_joints)]
+    children: list[list[int]] = [[] for _ in range(body.num_joints)]
     for j in range(1, body.num_joints):
         children[int(body.parents[j])].append(j)
     out, j = {0}, 0
