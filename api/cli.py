@@ -100,7 +100,9 @@ def serve_command(host: str, port: int, workers: int, with_worker: bool, log_lev
         # children, so make that second SIGTERM an ordinary exit.
         signal.signal(signal.SIGTERM, _exit_on_signal)
         uvicorn.run("api.main:create_app", factory=True, host=host, port=port, workers=workers,
-                    log_level=log_level, proxy_headers=True)
+                    log_level=log_level, proxy_headers=True,
+                    # header and body read timeouts (S2M_HEADER_TIMEOUT_S, S2M_BODY_TIMEOUT_S)
+                    http="api.timeouts:SlowClientProtocol")
     finally:
         _stop(worker_proc)
         _stop(redis_proc)

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import asyncio
 import uuid
-from collections.abc import AsyncIterator, Callable
-from typing import Annotated
+from collections.abc import AsyncIterator, Awaitable, Callable
+from typing import Annotated, TypeVar
 
 from fastapi import Depends, Path, Request
 from fastapi.concurrency import run_in_threadpool
@@ -29,6 +29,7 @@ from worker.db import get_session_factory, read_only_engine
 from worker.models import ApiKey
 from worker.repository import JobRecord
 
+T = TypeVar("T")
 _bearer = HTTPBearer(auto_error=False, description="an API key from `sketch2motion keys create`")
 
 
@@ -118,11 +119,31 @@ def _read_key(session: Session, key_hash: str) -> ApiKey | None:
     return key
 
 
+def _client_address(request: Request) -> str:
+    return request.client.host if request.client else "unknown"
+
+
+async def _authenticated(request: Request, lookup: Awaitable[T]) -> T:
+    """Await the key lookup while checking that the caller's address is not locked out for
+    failed authentications (one Redis read, overlapped with the database read)."""
+    check = asyncio.ensure_future(request.app.state.failed_auth.check(_client_address(request)))
+    try:
+        result = await lookup
+    finally:
+        await check  # 429 for a locked-out address, even when this key is right
+    return result
+
+
+async def _refuse_key(request: Request) -> ApiError:
+    await request.app.state.failed_auth.failed(_client_address(request))
+    return _invalid_key()
+
+
 async def authenticate(request: Request, credentials: Credentials) -> ApiKey:
     """The caller's active key (401 otherwise), counted against its rate limit."""
-    key = await run_in_session(request, _read_key, _token_hash(credentials))
+    key = await _authenticated(request, run_in_session(request, _read_key, _token_hash(credentials)))
     if key is None:
-        raise _invalid_key()
+        raise await _refuse_key(request)
     await _count_request(request, key.id)
     return key
 
@@ -155,17 +176,35 @@ def _read_owned_job(connection, job_id: uuid.UUID, key_hash: str):
     return repository.read_owned_job(connection, job_id=job_id, key_hash=key_hash)
 
 
-JobId = Annotated[uuid.UUID, Path(description="the job's id", openapi_examples={
+JobId = Annotated[str, Path(description="the job's id (a UUID)", json_schema_extra={"format": "uuid"},
+                            openapi_examples={
     "job": {"value": "0b9a2c3e-5d1f-4f6a-9c1e-2a7f3d4b5c6d"}})]
+
+
+def _malformed_job_id() -> ApiError:
+    return ApiError(422, "invalid_request", "job_id: not a valid UUID", field="job_id")
 
 
 async def owned_job(request: Request, job_id: JobId, credentials: Credentials) -> JobRecord:
     """The caller's job (its artifacts, stage runs and queue position included); 401 for a bad
     key, 404 for a job that does not exist or belongs to another key (after counting the
-    request against the key's rate limit, like every authenticated request)."""
-    owner_id, job = await run_read(request, _read_owned_job, job_id, _token_hash(credentials))
+    request against the key's rate limit, like every authenticated request). The id is checked
+    after the key, so a caller without a valid key learns nothing from the id's shape."""
+    key_hash = _token_hash(credentials)
+    try:
+        job_uuid = uuid.UUID(job_id)
+    except ValueError:
+        job_uuid = None
+    if job_uuid is None:
+        key = await _authenticated(request, run_in_session(request, _read_key, key_hash))
+        if key is None:
+            raise await _refuse_key(request)
+        await _count_request(request, key.id)
+        raise _malformed_job_id()
+    owner_id, job = await _authenticated(
+        request, run_read(request, _read_owned_job, job_uuid, key_hash))
     if owner_id is None:
-        raise _invalid_key()
+        raise await _refuse_key(request)
     await _count_request(request, owner_id)
     if job is None:
         raise not_found("job")

@@ -24,8 +24,9 @@ from redis import asyncio as aioredis
 from api.config import ApiSettings, as_api_settings
 from api.errors import install_error_handlers
 from api.metrics import Metrics, MetricsMiddleware, ServiceCollector
-from api.ratelimit import RateLimiter, SubmitLock
+from api.ratelimit import FailedAuthLimiter, RateLimiter, SubmitLock
 from api.routes import artifacts, health, jobs
+from api.security import SecurityHeadersMiddleware, content_security_policy
 from worker import repository
 from worker.artifacts import store_from_settings
 from worker.db import session_scope, upgrade_database
@@ -113,6 +114,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         redis, {"read": settings.rate_limit_reads_per_minute,
                 "write": settings.rate_limit_writes_per_minute}, settings.rate_limit_window_s)
     app.state.submit_lock = SubmitLock(redis)
+    app.state.failed_auth = FailedAuthLimiter(redis, settings.rate_limit_failed_auth_per_minute,
+                                              settings.rate_limit_window_s)
     app.state.enqueue = _worker_enqueue(settings)
 
     install_error_handlers(app)
@@ -126,5 +129,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                                           "Range", "If-None-Match", "Last-Event-ID"],
                            expose_headers=["Location", "ETag", "Content-Range", "Retry-After",
                                            "Idempotent-Replayed"])
+    app.add_middleware(SecurityHeadersMiddleware, csp=content_security_policy(STATIC_DIR / "index.html"))
     app.add_middleware(MetricsMiddleware, metrics=metrics)
     return app

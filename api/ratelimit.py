@@ -3,6 +3,9 @@
 * Request rate: a fixed window per key and bucket (``read`` for GET, ``write`` for the rest),
   counted with one atomic Lua call; over the limit → 429 with ``Retry-After`` = seconds until the
   window ends.
+* Failed authentication: per client address and window; an address over the limit gets 429 for
+  every request until the window ends, whether its next key is right or not, so keys cannot be
+  guessed at the speed of the server.
 * Concurrently active jobs: submissions of one key are serialised by a short Redis lock; under
   the lock the active jobs are counted from the SQL rows (the source of truth, so the count cannot
   drift when a worker dies), and the new row is committed before the lock is released.
@@ -69,6 +72,47 @@ class RateLimiter:
             raise ApiError(429, "rate_limited", f"more than {limit} {bucket} requests in "
                            f"{self.window_ms // 1000} s; retry in {retry} s",
                            headers={"Retry-After": str(retry)})
+
+
+class FailedAuthLimiter:
+    """Counts 401s per client address; `check` refuses an address over ``limit`` in the window."""
+
+    def __init__(self, redis: aioredis.Redis, limit: int, window_s: float = 60.0,
+                 prefix: str = "s2m:authfail"):
+        self.redis = redis
+        self.limit = limit
+        self.window_ms = int(window_s * 1000)
+        self.prefix = prefix
+        self._script = redis.register_script(_WINDOW_SCRIPT)
+
+    def _name(self, address: str) -> tuple[str, int]:
+        now_ms = int(time.time() * 1000)
+        window = now_ms // self.window_ms
+        return f"{self.prefix}:{address}:{window}", (window + 1) * self.window_ms - now_ms
+
+    async def check(self, address: str) -> None:
+        """429 when ``address`` failed to authenticate more than ``limit`` times this window."""
+        if self.limit <= 0:
+            return
+        name, left_ms = self._name(address)
+        try:
+            count = await self.redis.get(name)
+        except (RedisError, OSError):
+            raise unavailable("the rate limiter") from None
+        if count is not None and int(count) >= self.limit:
+            retry = max(1, math.ceil(left_ms / 1000))
+            raise ApiError(429, "rate_limited", f"more than {self.limit} failed authentications from "
+                           f"this address in {self.window_ms // 1000} s; retry in {retry} s",
+                           headers={"Retry-After": str(retry)})
+
+    async def failed(self, address: str) -> None:
+        if self.limit <= 0:
+            return
+        name, _ = self._name(address)
+        try:
+            await self._script(keys=[name], args=[self.window_ms])
+        except (RedisError, OSError):
+            pass  # the 401 stands; counting is best effort while Redis is away
 
 
 class SubmitLock:

@@ -55,6 +55,9 @@ ERROR_EXAMPLES: dict[int, dict[str, dict]] = {
                                "data is accepted (use GLB or data: URIs)", "mesh"),
         "invalid_request": _error("invalid_request", "limit: Input should be less than or equal "
                                   "to 100", "limit"),
+        "job_too_costly": _error("job_too_costly", "these options need about 820 s of worker time; "
+                                 "the limit is 600 s (use fewer frames or iterations, or a smaller "
+                                 "render size or supersample)", "options"),
     },
     429: {"rate_limited": _error("rate_limited", "more than 60 write requests in 60 s; retry in "
                                  "12 s"),
@@ -62,7 +65,12 @@ ERROR_EXAMPLES: dict[int, dict[str, dict]] = {
                                          "jobs (limit 4); wait for one to finish or cancel one")},
     500: {"internal_error": _error("internal_error", "internal server error")},
     503: {"service_unavailable": _error("service_unavailable", "the job queue is unreachable; "
-                                        "try again shortly")},
+                                        "try again shortly"),
+          "guidance_unavailable": _error("guidance_unavailable", "MoSDS guidance needs a GPU worker "
+                                         "and none is running; submit with guidance.backend "
+                                         "\"none\" or try again later", "options.guidance.backend")},
+    507: {"storage_full": _error("storage_full", "the artifact disk is full (1048576 bytes free; "
+                                 "268435456 are kept free); try again later")},
 }
 
 _ERROR_DESCRIPTIONS = {
@@ -71,7 +79,8 @@ _ERROR_DESCRIPTIONS = {
     413: "Upload larger than the limit", 415: "File content is not an accepted format",
     416: "Range outside the file", 422: "Invalid input",
     429: "Rate limit or active-job limit reached (see Retry-After)",
-    500: "Server fault", 503: "A dependency (database, Redis) is unreachable",
+    500: "Server fault", 503: "A dependency (database, Redis, a GPU worker) is unavailable",
+    507: "The artifact disk is full (see Retry-After)",
 }
 
 
@@ -81,7 +90,7 @@ def error_responses(*statuses: int) -> dict:
     for status in statuses:
         entry = {"model": ErrorBody, "description": _ERROR_DESCRIPTIONS[status],
                  "content": {"application/json": {"examples": ERROR_EXAMPLES[status]}}}
-        if status in (429, 503):
+        if status in (429, 503, 507):
             entry["headers"] = {"Retry-After": {"description": "seconds to wait",
                                                 "schema": {"type": "string"}}}
         out[status] = entry
@@ -167,6 +176,7 @@ class JobList(BaseModel):
 class CheckResult(BaseModel):
     ok: bool
     detail: str = ""
+    free_bytes: int | None = Field(None, description="storage check: free bytes on the artifact disk")
 
 
 class Health(BaseModel):
@@ -176,7 +186,8 @@ class Health(BaseModel):
 class Readiness(BaseModel):
     model_config = ConfigDict(json_schema_extra={"examples": [{
         "status": "ready", "checks": {"database": {"ok": True, "detail": ""},
-                                      "broker": {"ok": True, "detail": ""}}}]})
+                                      "broker": {"ok": True, "detail": ""},
+                                      "storage": {"ok": True, "detail": "", "free_bytes": 52428800000}}}]})
 
     status: Literal["ready", "not_ready"]
     checks: dict[str, CheckResult]

@@ -1,7 +1,10 @@
 """Server-sent events of one job: ``progress`` while it changes, then one final ``status``.
 
-The SQL row is the source of truth, so the stream re-reads it every ``poll_s`` (a primary-key
-read) and sends an event only when status, stage, progress or message changed. A comment line is
+The SQL row is the source of truth, so the stream re-reads it (a primary-key read) and sends an
+event only when status, stage, progress or message changed. It re-reads every ``poll_s`` while
+the job changes; once it has not changed for a second, each read that finds nothing new waits
+half as long again, up to ``poll_max_s``, so a stream on a job that sits queued or stuck costs a read every ``poll_max_s``, not 1/poll_s
+reads a second for as long as the client stays. A comment line is
 sent as a heartbeat so proxies keep the connection open; the stream ends after the job reached a
 terminal status or when the client goes away.
 """
@@ -15,6 +18,7 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 
 TERMINAL = ("succeeded", "failed", "canceled")
 _WATCHED = ("status", "stage", "progress", "message")
+_QUIET_S = 1.0  # a job unchanged this long is re-read less and less often
 
 
 def format_event(event: str, data: dict, event_id: int | None = None) -> str:
@@ -29,12 +33,13 @@ def format_event(event: str, data: dict, event_id: int | None = None) -> str:
 async def job_events(load: Callable[[], Awaitable[dict | None]],
                      is_disconnected: Callable[[], Awaitable[bool]],
                      poll_s: float = 0.1, heartbeat_s: float = 15.0,
-                     retry_ms: int = 2000) -> AsyncIterator[str]:
+                     retry_ms: int = 2000, poll_max_s: float = 2.0) -> AsyncIterator[str]:
     """Yield SSE frames for the job that ``load()`` returns (None: the job is gone)."""
     yield f"retry: {retry_ms}\n\n"
     last: tuple | None = None
     event_id = 0
-    last_sent = time.monotonic()
+    last_sent = last_change = time.monotonic()
+    interval = poll_s
     while True:
         snapshot = await load()
         if snapshot is None:
@@ -50,11 +55,15 @@ async def job_events(load: Callable[[], Awaitable[dict | None]],
         if key != last:
             last = key
             event_id += 1
-            last_sent = time.monotonic()
+            last_sent = last_change = time.monotonic()
+            interval = poll_s
             yield format_event("progress", snapshot, event_id)
-        elif time.monotonic() - last_sent > heartbeat_s:
-            last_sent = time.monotonic()
-            yield ": keep-alive\n\n"
+        else:
+            if time.monotonic() - last_change > _QUIET_S:
+                interval = min(interval * 1.5, max(poll_max_s, poll_s))
+            if time.monotonic() - last_sent > heartbeat_s:
+                last_sent = time.monotonic()
+                yield ": keep-alive\n\n"
         if await is_disconnected():
             return
-        await asyncio.sleep(poll_s)
+        await asyncio.sleep(interval)

@@ -1,4 +1,12 @@
-"""Creating a job from a checked upload: idempotency, the active-job limit, then the worker.
+"""Creating a job from a checked upload: cost, storage and routing checks, idempotency, the
+active-job limit, then the worker.
+
+Before anything is stored: options whose estimated work (`pipeline.cost`) is over
+``max_job_cost_s`` are refused (422 ``job_too_costly``, naming the limit); an artifact disk with
+less than ``min_free_bytes`` free after the upload answers 507 ``storage_full`` (as does one that
+fills up while the job directory is written, which is then removed); a job needing the GPU queue
+(MoSDS guidance) when no GPU worker has sent a heartbeat for ``registry_stale_s`` answers 503
+``guidance_unavailable``.
 
 `worker.jobs.submit_job` writes the job directory and commits the row; the API enqueues after
 that through ``app.state.enqueue`` (a lost enqueue leaves a queued row that the worker's sweeper
@@ -11,15 +19,22 @@ from __future__ import annotations
 import uuid
 from dataclasses import dataclass
 
+import datetime as dt
+import shutil
+import time
+
 from fastapi.concurrency import run_in_threadpool
+from redis.exceptions import RedisError
 
 from api.config import ApiSettings
 from api.errors import ApiError
-from api.ratelimit import SubmitLock, active_jobs_exceeded
+from api.ratelimit import SubmitLock, active_jobs_exceeded, unavailable
 from api.uploads import CheckedUpload
-from worker import jobs, repository
+from pipeline.cost import estimate_seconds
+from worker import jobs, registry, repository
 from worker.db import session_scope
 from worker.models import ApiKey
+from worker.tasks import wants_gpu
 
 
 @dataclass
@@ -33,15 +48,69 @@ def _conflict(key: str) -> ApiError:
                     "used with a different request body", field="Idempotency-Key")
 
 
+def check_cost(checked: CheckedUpload, settings: ApiSettings) -> None:
+    """422 ``job_too_costly`` for options estimated above ``max_job_cost_s`` of worker time."""
+    limit = settings.max_job_cost_s
+    if limit <= 0:
+        return
+    seconds = estimate_seconds(checked.options)  # type: ignore[arg-type]
+    if seconds > limit:
+        raise ApiError(422, "job_too_costly", f"these options need about {seconds:.0f} s of worker "
+                       f"time; the limit is {limit:.0f} s (use fewer frames or iterations, or a "
+                       "smaller render size or supersample)", field="options")
+
+
+def storage_full(free_bytes: int, settings: ApiSettings) -> ApiError:
+    return ApiError(507, "storage_full", f"the artifact disk is full ({free_bytes} bytes free; "
+                    f"{settings.min_free_bytes} are kept free); try again later",
+                    headers={"Retry-After": "60"})
+
+
+def free_bytes(settings: ApiSettings) -> int:
+    """Free bytes on the artifact disk (its root is created if missing)."""
+    settings.artifact_root.mkdir(parents=True, exist_ok=True)
+    return shutil.disk_usage(settings.artifact_root).free
+
+
+def check_storage(checked: CheckedUpload, settings: ApiSettings) -> None:
+    """507 ``storage_full`` unless the upload fits with ``min_free_bytes`` to spare."""
+    needed = checked.upload.size + (checked.mask.size if checked.mask else 0)
+    free = free_bytes(settings)
+    if free - needed < settings.min_free_bytes:
+        raise storage_full(free, settings)
+
+
+async def check_routing(checked: CheckedUpload, settings: ApiSettings, redis) -> None:
+    """503 ``guidance_unavailable`` for a MoSDS job while no GPU worker is registered."""
+    options = checked.options.model_dump(mode="json")  # type: ignore[attr-defined]
+    if not wants_gpu(options):
+        return
+    try:
+        newest = await redis.zrevrange(registry.consumers_key(settings.queue("gpu")), 0, 0,
+                                       withscores=True)
+    except (RedisError, OSError):
+        raise unavailable("the worker registry") from None
+    if not newest or time.time() - float(newest[0][1]) > settings.registry_stale_s:
+        raise ApiError(503, "guidance_unavailable", "MoSDS guidance needs a GPU worker and none is "
+                       "running; submit with guidance.backend \"none\" or try again later",
+                       field="options.guidance.backend", headers={"Retry-After": "60"})
+
+
 def find_replay(settings: ApiSettings, owner: ApiKey, idempotency_key: str | None,
                 fingerprint: str) -> uuid.UUID | None:
-    """The job an earlier identical request made under this key (409 if the body differs)."""
+    """The job an earlier identical request made under this key (409 if the body differs).
+
+    A key older than ``idempotency_ttl_s`` is forgotten: the request makes a new job."""
     if idempotency_key is None:
         return None
     with session_scope(settings.database_url) as session:
         job = repository.find_job_by_idempotency_key(session, owner_id=owner.id,
                                                      idempotency_key=idempotency_key)
         if job is None:
+            return None
+        age = dt.datetime.now(dt.timezone.utc) - job.created_at
+        if age.total_seconds() > settings.idempotency_ttl_s:
+            repository.release_idempotency_key(session, job_id=job.id)
             return None
         if job.request_checksum != fingerprint:
             raise _conflict(idempotency_key)
@@ -63,15 +132,21 @@ def _create(settings: ApiSettings, owner: ApiKey, checked: CheckedUpload,
             request_checksum=fingerprint, settings=settings, enqueue=False)
     except repository.IdempotencyConflict:
         raise _conflict(idempotency_key or "") from None
+    except jobs.StorageFull:
+        raise storage_full(free_bytes(settings), settings) from None
     return Submitted(job.id, created)
 
 
 async def submit(settings: ApiSettings, lock: SubmitLock, enqueue, owner: ApiKey,
-                 checked: CheckedUpload, idempotency_key: str | None) -> Submitted:
+                 checked: CheckedUpload, idempotency_key: str | None, redis=None) -> Submitted:
     fingerprint = checked.fingerprint()
     replay = await run_in_threadpool(find_replay, settings, owner, idempotency_key, fingerprint)
     if replay is not None:
         return Submitted(replay, False)
+    check_cost(checked, settings)
+    if redis is not None:
+        await check_routing(checked, settings, redis)
+    await run_in_threadpool(check_storage, checked, settings)
     async with lock.hold(str(owner.id)):
         result = await run_in_threadpool(_create, settings, owner, checked, idempotency_key,
                                          fingerprint)

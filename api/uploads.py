@@ -84,10 +84,13 @@ class CheckedUpload:
     options_json: dict
 
     def fingerprint(self) -> str:
-        """Hash of everything that defines the job: same body → same fingerprint."""
+        """Hash of everything that defines the job: the same job → the same fingerprint. The
+        options are hashed as parsed (defaults filled in), so `{"seed": 0}` written out is the
+        same request as leaving the seed out."""
+        options = self.options.model_dump(mode="json")  # type: ignore[attr-defined]
         digest = hashlib.sha256()
         for part in (self.kind, self.upload.sha256, self.mask.sha256 if self.mask else "",
-                     self.prompt, json.dumps(self.options_json, sort_keys=True)):
+                     self.prompt, json.dumps(options, sort_keys=True)):
             digest.update(part.encode() + b"\0")
         return digest.hexdigest()
 

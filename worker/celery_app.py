@@ -39,13 +39,15 @@ def celery_config(settings: Settings) -> dict:
         "task_acks_late": True,
         "task_reject_on_worker_lost": True,
         "worker_prefetch_multiplier": 1,
-        "worker_cancel_long_running_tasks_on_connection_loss": True,
+        # A broker restart must not cancel a running stage: its result goes to the database,
+        # and the sweeper re-sends whatever message the restart lost.
+        "worker_cancel_long_running_tasks_on_connection_loss": False,
+        "broker_connection_max_retries": None,  # wait out a broker outage of any length
         "worker_send_task_events": False,
         "task_default_queue": settings.queue("cpu"),
         "task_annotations": {
             stage_task_name(stage): {"time_limit": settings.hard_limit(stage),
-                                     "soft_time_limit": settings.soft_limit(stage),
-                                     "max_retries": settings.transient_retries}
+                                     "soft_time_limit": settings.soft_limit(stage)}
             for stage in STAGE_NAMES
         },
         "worker_hijack_root_logger": False,

@@ -28,6 +28,7 @@ def worker_command(queues: str, concurrency: int, hostname: str | None, loglevel
     """Run a Celery worker for the pipeline stages (migrates the database first)."""
     from worker.celery_app import app
     from worker.db import upgrade_database
+    from worker.registry import run_heartbeats
     from worker.sweeper import run_forever
 
     settings = _settings()
@@ -43,6 +44,9 @@ def worker_command(queues: str, concurrency: int, hostname: str | None, loglevel
     if sweep and settings.sweep_interval_s > 0:
         threading.Thread(target=run_forever, args=(settings, stop), name="sweeper", daemon=True).start()
     node = hostname or f"worker-{os.getpid()}@{socket.gethostname()}"
+    # Announce the queues this worker consumes (the API refuses GPU jobs nobody would run).
+    threading.Thread(target=run_heartbeats, args=(settings, names, node, stop), name="registry",
+                     daemon=True).start()
     try:
         app.worker_main(argv=["worker", "--queues", ",".join(names), "--concurrency", str(concurrency),
                               "--hostname", node, "--loglevel", loglevel, "--pool", "prefork",

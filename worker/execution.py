@@ -1,28 +1,45 @@
 """What one stage task does, apart from Celery: lease, history, progress, outcome.
 
 A delivery of stage S for job J:
-1. re-reads the row; a missing or finished job ends the chain here;
+1. re-reads the row; a missing or finished job ends the chain here, a job past its wall-clock
+   budget fails ``job_timeout``;
 2. takes the job's lease (a live lease held by another delivery → try again later);
 3. if S's artifacts already exist (a redelivered task), records a ``skipped`` attempt and lets the
    chain go on, unless a later stage has already started (then it is a stale duplicate: stop);
-4. otherwise runs `pipeline.stages.run_stage`, writing progress to the row at most every
-   ``progress_interval_s`` and raising `Canceled` inside the stage once the row says canceled;
-5. records artifacts (size, media type, sha256) and the outcome; the last stage ends the job.
+4. otherwise records a ``running`` attempt holding the delivery's lease token, and runs the stage
+   in a private attempt directory (``.attempts/<run id>`` of the job directory, holding links to
+   the job's files), writing progress to the row at most every ``progress_interval_s`` and
+   raising `Canceled` inside the stage once the row says canceled;
+5. commits: under the fence (`repository.fence_attempt`: the attempt still running under our
+   token, the job's row locked) moves the outputs into the job directory and records them (size,
+   media type, sha256) with the outcome; the last stage ends the job.
 
-A heartbeat thread renews the lease while the stage runs, so a killed worker's lease lapses after
-``lease_seconds`` and the redelivered message can take over.
+A heartbeat thread renews the job's and the attempt's lease while the stage runs, so a lost
+host's attempt lapses after ``lease_seconds``; the sweeper then marks it lost and enqueues the
+stage again. A first delivery that comes back late (it stalled, or lost the database for longer
+than its lease) fails the fence and leaves the second delivery's files alone: results are
+committed at most once per stage.
+
+The database or broker being unreachable is waited out with back-off (`retry_transient`) up to the
+stage's hard limit; progress writes that fail are skipped rather than stopping the stage.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import enum
+import errno
 import importlib
 import logging
+import os
+import random
+import shutil
 import threading
 import time
 import uuid
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 from celery.exceptions import SoftTimeLimitExceeded
 
@@ -34,9 +51,12 @@ from worker.models import JobStatus, StageOutcome
 from worker.settings import STAGE_NAMES, Settings
 
 log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 # Failures that are not the user's and not transient, but common enough to name for clients.
 PIPELINE_ERROR_CODES = {SimulationDivergedError: "simulation_diverged", ExportError: "export_failed"}
+ATTEMPTS_DIR = ".attempts"
+_LOW_DISK_BYTES = 1 << 20  # an error with less than this free on the job's disk is storage_full
 
 # Share of the job's progress bar each stage fills (optimize dominates the wall time).
 STAGE_WEIGHTS = {"init": 0.25, "optimize": 0.45, "secondary": 0.10, "render": 0.20}
@@ -60,6 +80,10 @@ class LeaseLost(Exception):
     """Our lease was taken over (we stalled past ``lease_seconds``): stop without writing."""
 
 
+class JobOverBudget(Exception):
+    """The job ran past its wall-clock budget (``max_job_wall_s``)."""
+
+
 @dataclasses.dataclass
 class StageContext:
     settings: Settings
@@ -72,21 +96,85 @@ def stages_module(settings: Settings):
     return importlib.import_module(settings.stages_module)
 
 
-class _ProgressWriter:
-    """The stage's progress callback: rate-limited row writes that double as cancel checks."""
+def _transient_errors() -> tuple[type[BaseException], ...]:
+    """Errors worth a retry with backoff: the database or the broker was briefly unreachable."""
+    import redis.exceptions
+    import sqlalchemy.exc
 
-    def __init__(self, ctx: StageContext, job_id: uuid.UUID, stage: str, token: str):
+    return (sqlalchemy.exc.OperationalError, sqlalchemy.exc.InterfaceError,
+            redis.exceptions.ConnectionError, redis.exceptions.TimeoutError)
+
+
+TRANSIENT_ERRORS = _transient_errors()
+
+
+def backoff_delay(failures: int, cap: float) -> float:
+    """Seconds to wait after the ``failures``-th consecutive failure: 0.25 s doubling up to
+    ``cap``, with ±25 % jitter so many waiting workers do not retry in step."""
+    return min(cap, 0.25 * 2 ** max(failures - 1, 0)) * random.uniform(0.75, 1.25)
+
+
+def retry_transient(fn: Callable[[], T], *, deadline: float, cap: float, what: str) -> T:
+    """``fn()``, retried with back-off while it raises a transient error, until ``deadline``
+    (``time.monotonic()``); the last error is raised once the deadline has passed."""
+    failures = 0
+    while True:
+        try:
+            return fn()
+        except TRANSIENT_ERRORS:
+            failures += 1
+            delay = backoff_delay(failures, cap)
+            if time.monotonic() + delay > deadline:
+                raise
+            if failures == 1:
+                log.warning("%s: database or broker unreachable; retrying", what)
+            time.sleep(delay)
+
+
+def is_disk_full(exc: BaseException) -> bool:
+    """Whether ``exc`` (or an error it wraps) is the file system running out of space."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT):
+            return True
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
+def _wall_deadline(job, settings: Settings) -> float | None:
+    """Epoch seconds at which the job's wall-clock budget ends (None: no budget or not started)."""
+    if settings.max_job_wall_s <= 0 or job.started_at is None:
+        return None
+    return job.started_at.timestamp() + settings.max_job_wall_s
+
+
+class _ProgressWriter:
+    """The stage's progress callback: rate-limited row writes that double as cancel checks.
+
+    A write the database refuses is skipped (the stage goes on; the heartbeat keeps the lease or
+    the sweeper takes the attempt back), so an outage shorter than the lease costs nothing."""
+
+    def __init__(self, ctx: StageContext, job_id: uuid.UUID, stage: str, token: str,
+                 wall_deadline: float | None = None):
         self.ctx, self.job_id, self.stage, self.token = ctx, job_id, stage, token
+        self.wall_deadline = wall_deadline
         self.last_write = 0.0
         self.writes = 0
         self.seconds_in_writes = 0.0
 
     def __call__(self, fraction: float, message: str = "") -> None:
+        if self.wall_deadline is not None and time.time() > self.wall_deadline:
+            raise JobOverBudget(str(self.job_id))
         now = time.monotonic()
         if now - self.last_write < self.ctx.settings.progress_interval_s and fraction < 1.0:
             return
         self.last_write = now
-        status = self.write(job_fraction(self.stage, fraction), f"{self.stage}: {message}".rstrip(": "))
+        try:
+            status = self.write(job_fraction(self.stage, fraction), f"{self.stage}: {message}".rstrip(": "))
+        except TRANSIENT_ERRORS:
+            log.info("progress of job %s not written: database unreachable", self.job_id)
+            return
         if status != JobStatus.running.value:
             if status == "lease_lost":
                 raise LeaseLost(str(self.job_id))
@@ -103,10 +191,11 @@ class _ProgressWriter:
 
 
 class _Heartbeat:
-    """Renews the lease from a thread, so long steps without progress calls keep it."""
+    """Renews the job's and the attempt's lease from a thread, so long steps without progress
+    calls keep them; stops once the lease was taken away."""
 
-    def __init__(self, ctx: StageContext, job_id: uuid.UUID, token: str):
-        self.ctx, self.job_id, self.token = ctx, job_id, token
+    def __init__(self, ctx: StageContext, job_id: uuid.UUID, token: str, run_id: int | None = None):
+        self.ctx, self.job_id, self.token, self.run_id = ctx, job_id, token, run_id
         self.stop_event = threading.Event()
         self.thread = threading.Thread(target=self.run, name=f"lease-{job_id}", daemon=True)
 
@@ -123,8 +212,9 @@ class _Heartbeat:
         while not self.stop_event.wait(interval):
             try:
                 with session_scope(self.ctx.settings.database_url) as session:
-                    if not repo.renew_lease(session, job_id=self.job_id, token=self.token,
-                                            seconds=self.ctx.settings.lease_seconds):
+                    if not repo.renew_attempt_lease(session, job_id=self.job_id, run_id=self.run_id,
+                                                    token=self.token,
+                                                    seconds=self.ctx.settings.lease_seconds):
                         return
             except Exception:  # a missed renewal is retried; the stage itself decides the outcome
                 log.warning("lease renewal failed for job %s", self.job_id, exc_info=True)
@@ -144,6 +234,68 @@ def _later_stages(stage: str) -> list[str]:
     return list(STAGE_NAMES[STAGE_NAMES.index(stage) + 1:])
 
 
+# --- attempt directories --------------------------------------------------------------------------
+
+def _stage_outputs(stages, stage: str) -> set[str]:
+    outputs = getattr(stages, "STAGE_OUTPUTS", None) or {}
+    return set(outputs.get(stage, ()))
+
+
+def _link_or_copy(source: Path, target: Path) -> None:
+    try:
+        os.link(source, target)
+    except OSError:  # a file system without hard links
+        shutil.copy2(source, target)
+
+
+def make_attempt_dir(workdir: Path, run_id: int, skip: set[str]) -> Path:
+    """A private directory for one attempt: links to the job's files (inputs, earlier stages'
+    outputs, markers) except the names in ``skip`` (this stage's outputs, which the attempt
+    writes afresh, so it can never write into a file the job directory still serves)."""
+    scratch = workdir / ATTEMPTS_DIR / str(run_id)
+    shutil.rmtree(scratch, ignore_errors=True)
+    scratch.mkdir(parents=True)
+    for entry in workdir.iterdir():
+        if entry.name == ATTEMPTS_DIR or entry.name in skip:
+            continue
+        if entry.is_dir():
+            (scratch / entry.name).mkdir()
+            for inner in entry.iterdir():
+                if inner.is_file():
+                    _link_or_copy(inner, scratch / entry.name / inner.name)
+        elif entry.is_file():
+            _link_or_copy(entry, scratch / entry.name)
+    return scratch
+
+
+def _move_outputs(scratch: Path, workdir: Path, names: list[str]) -> None:
+    """Rename the attempt's outputs, then its new or changed markers, into the job directory."""
+    for name in names:
+        source = scratch / name
+        if source.exists():  # absent: moved by an earlier try of this commit
+            os.replace(source, workdir / name)
+    for marker in sorted((scratch / ".stages").glob("*")) if (scratch / ".stages").is_dir() else []:
+        target = workdir / ".stages" / marker.name
+        if target.exists() and os.path.samefile(marker, target):
+            continue  # a link to the job's own marker: nothing new
+        target.parent.mkdir(exist_ok=True)
+        os.replace(marker, target)
+
+
+def _remove_other_attempt_dirs(workdir: Path, keep: Path) -> None:
+    """Leftovers of attempts taken back (a lost host's partial outputs); a late one still running
+    there fails, fenced, without touching the job."""
+    for other in (workdir / ATTEMPTS_DIR).iterdir():
+        if other != keep:
+            shutil.rmtree(other, ignore_errors=True)
+
+
+def remove_attempt_dir(workdir: Path, run_id: int) -> None:
+    shutil.rmtree(Path(workdir) / ATTEMPTS_DIR / str(run_id), ignore_errors=True)
+
+
+# --- one delivery ---------------------------------------------------------------------------------
+
 def run_stage_delivery(ctx: StageContext, stage: str, job_id: str) -> Outcome:
     """Handle one delivery of ``stage`` for ``job_id`` (see the module docstring)."""
     settings = ctx.settings
@@ -154,19 +306,32 @@ def run_stage_delivery(ctx: StageContext, stage: str, job_id: str) -> Outcome:
         job = repo.get_job(session, job_id=job_uuid)
         if job is None or job.is_terminal:
             return Outcome.stop_chain
+        wall_deadline = _wall_deadline(job, settings)
+        if wall_deadline is not None and time.time() > wall_deadline:
+            repo.mark_failed(session, job_id=job_uuid, code="job_timeout",
+                             message=_over_budget_message(settings))
+            return Outcome.stop_chain
         if not repo.acquire_lease(session, job_id=job_uuid, token=token, seconds=settings.lease_seconds):
             return Outcome.retry_later
     try:
         with ctx.store.workdir(job_uuid) as workdir:
             return _run_with_lease(ctx, stages, stage, job_uuid, token, workdir)
     finally:
-        with session_scope(settings.database_url) as session:
-            repo.release_lease(session, job_id=job_uuid, token=token)
+        try:
+            with session_scope(settings.database_url) as session:
+                repo.release_lease(session, job_id=job_uuid, token=token)
+        except TRANSIENT_ERRORS:  # it lapses by itself
+            log.warning("could not release the lease of job %s", job_uuid)
+
+
+def _over_budget_message(settings: Settings) -> str:
+    return f"the job ran past its wall-clock budget of {settings.max_job_wall_s:.0f} s"
 
 
 def _run_with_lease(ctx: StageContext, stages, stage: str, job_id: uuid.UUID, token: str,
                     workdir: Path) -> Outcome:
     settings = ctx.settings
+    deadline = time.monotonic() + settings.hard_limit(stage)
     try:
         done = stages.stage_is_done(stage, workdir)
     except Exception:  # job.json or inputs gone (deleted under a queued job): nothing can run
@@ -181,7 +346,7 @@ def _run_with_lease(ctx: StageContext, stages, stage: str, job_id: uuid.UUID, to
         crashed = repo.unfinished_attempts(session, job_id=job_id, stage=stage)
         if not done and crashed >= settings.max_stage_attempts:
             repo.mark_failed(session, job_id=job_id, code="worker_lost",
-                             message=f"the {stage} stage stopped its worker {crashed} times")
+                             message=f"the {stage} stage lost its worker {crashed} times")
             repo.close_unfinished_attempts(session, job_id=job_id, outcome=StageOutcome.lost,
                                            error_code="worker_lost")
             return Outcome.stop_chain
@@ -189,69 +354,109 @@ def _run_with_lease(ctx: StageContext, stages, stage: str, job_id: uuid.UUID, to
                                task_id=ctx.task_id, progress=job_fraction(stage, 1.0 if done else 0.0),
                                token=token, skipped=done)
         run_id = run.id
+        if not done:
+            repo.set_attempt_lease(session, run_id=run_id, token=token, seconds=settings.lease_seconds)
+        job = repo.get_job(session, job_id=job_id)
+        wall_deadline = _wall_deadline(job, settings) if job is not None else None
     if done:
         names = stages.run_stage(stage, workdir)  # returns the recorded names without work
-        return _finish(ctx, stage, job_id, run_id, workdir, names, StageOutcome.skipped)
-
-    progress = _ProgressWriter(ctx, job_id, stage, token)
+        return _commit(ctx, stage, job_id, run_id, token, workdir, None, names, StageOutcome.skipped,
+                       deadline)
+    scratch = None
     try:
-        with _Heartbeat(ctx, job_id, token):
-            names = stages.run_stage(stage, workdir, progress)
+        scratch = make_attempt_dir(workdir, run_id, _stage_outputs(stages, stage))
+        progress = _ProgressWriter(ctx, job_id, stage, token, wall_deadline)
+        with _Heartbeat(ctx, job_id, token, run_id):
+            names = stages.run_stage(stage, scratch, progress)
+        return _commit(ctx, stage, job_id, run_id, token, workdir, scratch, names,
+                       StageOutcome.succeeded, deadline)
     except Canceled:
-        _close(settings, run_id, StageOutcome.canceled, None)
+        _close(settings, run_id, StageOutcome.canceled, None, deadline)
         return Outcome.stop_chain
     except LeaseLost:
-        _close(settings, run_id, StageOutcome.lost, "lease_lost")
+        _close(settings, run_id, StageOutcome.lost, "lease_lost", deadline, token=token)
+        return Outcome.stop_chain
+    except JobOverBudget:
+        _fail(settings, job_id, run_id, token, "job_timeout", _over_budget_message(settings), deadline)
         return Outcome.stop_chain
     except InputError as exc:
-        _fail(settings, job_id, run_id, exc.code, exc.message)
+        _fail(settings, job_id, run_id, token, exc.code, exc.message, deadline)
         return Outcome.stop_chain
     except SoftTimeLimitExceeded:
-        _fail(settings, job_id, run_id, "stage_timeout",
-              f"the {stage} stage ran past its limit of {settings.soft_limit(stage):.0f} s")
+        _fail(settings, job_id, run_id, token, "stage_timeout",
+              f"the {stage} stage ran past its limit of {settings.soft_limit(stage):.0f} s", deadline)
         return Outcome.stop_chain
     except TRANSIENT_ERRORS:
-        _close(settings, run_id, StageOutcome.failed, "transient")
+        _close(settings, run_id, StageOutcome.failed, "transient", deadline)
         raise
     except Exception as exc:
+        if is_disk_full(exc) or shutil.disk_usage(workdir).free < _LOW_DISK_BYTES:
+            log.warning("stage %s of job %s: the artifact disk is full", stage, job_id)
+            _fail(settings, job_id, run_id, token, "storage_full",
+                  f"the {stage} stage's outputs do not fit on the artifact disk", deadline)
+            return Outcome.stop_chain
         log.exception("stage %s of job %s failed", stage, job_id)
         code = PIPELINE_ERROR_CODES.get(type(exc), "internal_error")
-        _fail(settings, job_id, run_id, code, f"the {stage} stage failed ({type(exc).__name__})")
+        _fail(settings, job_id, run_id, token, code, f"the {stage} stage failed ({type(exc).__name__})", deadline)
         return Outcome.stop_chain
-    return _finish(ctx, stage, job_id, run_id, workdir, names, StageOutcome.succeeded)
+    finally:
+        if scratch is not None:
+            remove_attempt_dir(workdir, run_id)
 
 
-def _finish(ctx: StageContext, stage: str, job_id: uuid.UUID, run_id: int, workdir: Path,
-            names: list[str], outcome: StageOutcome) -> Outcome:
-    infos = _artifact_infos(workdir, names)
-    with session_scope(ctx.settings.database_url) as session:
-        repo.record_artifacts(session, job_id=job_id, stage=stage, infos=infos)
-        repo.finish_stage(session, run_id=run_id, outcome=outcome)
-        if stage == STAGE_NAMES[-1]:
-            repo.mark_succeeded(session, job_id=job_id)
-            return Outcome.stop_chain
-        job = repo.get_job(session, job_id=job_id)
-        return Outcome.stop_chain if job is None or job.is_terminal else Outcome.continue_chain
+def _commit(ctx: StageContext, stage: str, job_id: uuid.UUID, run_id: int, token: str, workdir: Path,
+            scratch: Path | None, names: list[str], outcome: StageOutcome, deadline: float) -> Outcome:
+    """Move the attempt's outputs in and record them, under the fence, retrying while the
+    database is away; raises `LeaseLost` when the attempt was taken back meanwhile."""
+    settings = ctx.settings
+
+    def once() -> Outcome:
+        with session_scope(settings.database_url) as session:
+            fenced_run = run_id if outcome is StageOutcome.succeeded else None  # skipped: finished
+            if not repo.fence_attempt(session, job_id=job_id, run_id=fenced_run, token=token,
+                                      seconds=settings.lease_seconds):
+                raise LeaseLost(str(job_id))
+            if scratch is not None:
+                _move_outputs(scratch, workdir, names)
+                _remove_other_attempt_dirs(workdir, keep=scratch)
+            repo.record_artifacts(session, job_id=job_id, stage=stage, infos=_artifact_infos(workdir, names))
+            repo.finish_stage(session, run_id=run_id, outcome=outcome)
+            if stage == STAGE_NAMES[-1]:
+                repo.mark_succeeded(session, job_id=job_id)
+                return Outcome.stop_chain
+            job = repo.get_job(session, job_id=job_id)
+            return Outcome.stop_chain if job is None or job.is_terminal else Outcome.continue_chain
+
+    return retry_transient(once, deadline=deadline, cap=settings.transient_backoff_max_s,
+                           what=f"committing {stage} of job {job_id}")
 
 
-def _close(settings: Settings, run_id: int, outcome: StageOutcome, code: str | None) -> None:
-    with session_scope(settings.database_url) as session:
-        repo.finish_stage(session, run_id=run_id, outcome=outcome, error_code=code)
+def _close(settings: Settings, run_id: int, outcome: StageOutcome, code: str | None, deadline: float,
+           token: str | None = None) -> None:
+    def once() -> None:
+        with session_scope(settings.database_url) as session:
+            if token is None:
+                repo.finish_stage(session, run_id=run_id, outcome=outcome, error_code=code)
+            else:  # only if the sweeper has not closed it already
+                repo.finish_running_stage(session, run_id=run_id, token=token, outcome=outcome,
+                                          error_code=code)
+
+    retry_transient(once, deadline=deadline, cap=settings.transient_backoff_max_s,
+                    what=f"closing stage attempt {run_id}")
 
 
-def _fail(settings: Settings, job_id: uuid.UUID, run_id: int, code: str, message: str) -> None:
-    with session_scope(settings.database_url) as session:
-        repo.finish_stage(session, run_id=run_id, outcome=StageOutcome.failed, error_code=code)
-        repo.mark_failed(session, job_id=job_id, code=code, message=message)
+def _fail(settings: Settings, job_id: uuid.UUID, run_id: int, token: str, code: str, message: str,
+          deadline: float) -> None:
+    """Fail the job, fenced like a commit: a delivery whose attempt was taken back (it came back
+    late) fails nothing but its own attempt, never the job another delivery is running."""
+    def once() -> None:
+        with session_scope(settings.database_url) as session:
+            if not repo.fence_attempt(session, job_id=job_id, run_id=run_id, token=token,
+                                      seconds=settings.lease_seconds):
+                log.info("job %s: attempt %s was taken back; not failing the job", job_id, run_id)
+                return
+            repo.finish_stage(session, run_id=run_id, outcome=StageOutcome.failed, error_code=code)
+            repo.mark_failed(session, job_id=job_id, code=code, message=message)
 
-
-def _transient_errors() -> tuple[type[BaseException], ...]:
-    """Errors worth a retry with backoff: the database or the broker was briefly unreachable."""
-    import redis.exceptions
-    import sqlalchemy.exc
-
-    return (sqlalchemy.exc.OperationalError, sqlalchemy.exc.InterfaceError,
-            redis.exceptions.ConnectionError, redis.exceptions.TimeoutError)
-
-
-TRANSIENT_ERRORS = _transient_errors()
+    retry_transient(once, deadline=deadline, cap=settings.transient_backoff_max_s,
+                    what=f"failing job {job_id}")

@@ -14,10 +14,15 @@ from pipeline.config import AnimateOptions
 from worker import repository as repo
 from worker.artifacts import sha256_file, store_from_settings
 from worker.db import session_scope
+from worker.execution import is_disk_full
 from worker.models import Job
 from worker.settings import Settings, get_settings
 
 log = logging.getLogger(__name__)
+
+
+class StorageFull(Exception):
+    """The artifact disk has no room for a new job (the API answers 507 storage_full)."""
 
 
 def submit_job(*, upload: Path, kind: str, prompt: str, options: AnimateOptions,
@@ -41,9 +46,15 @@ def submit_job(*, upload: Path, kind: str, prompt: str, options: AnimateOptions,
                     raise repo.IdempotencyConflict(existing)
                 return existing, False
     job_id = uuid.uuid4()
-    with store.workdir(job_id) as workdir:
-        prepare_job_dir(workdir, Path(upload), kind, prompt, options, mask=Path(mask) if mask else None)
-        job_file = _upload_in(workdir)
+    try:
+        with store.workdir(job_id) as workdir:
+            prepare_job_dir(workdir, Path(upload), kind, prompt, options, mask=Path(mask) if mask else None)
+            job_file = _upload_in(workdir)
+    except BaseException as exc:
+        store.delete(job_id)  # no half-written directory without a row
+        if is_disk_full(exc):
+            raise StorageFull("the artifact disk has no room for the upload") from exc
+        raise
     try:
         with session_scope(settings.database_url) as session:
             job, created = repo.create_job(

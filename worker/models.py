@@ -157,7 +157,8 @@ class Artifact(Base):
 
 class StageRun(Base):
     __tablename__ = "stage_runs"
-    __table_args__ = (Index("ix_stage_runs_job", "job_id", "id"),)
+    __table_args__ = (Index("ix_stage_runs_job", "job_id", "id"),
+                      Index("ix_stage_runs_outcome_lease", "outcome", "lease_expires_at"))
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     job_id: Mapped[uuid.UUID] = mapped_column(
@@ -170,6 +171,10 @@ class StageRun(Base):
     finished_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime)
     outcome: Mapped[str] = mapped_column(String(16), nullable=False, default=StageOutcome.running.value)
     error_code: Mapped[str | None] = mapped_column(String(64))
+    # The running attempt's lease (the delivery's token), renewed by its heartbeat; the sweeper
+    # takes an attempt whose lease lapsed back, and artifacts are committed only under it.
+    lease_token: Mapped[str | None] = mapped_column(String(64))
+    lease_expires_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime)
 
     job: Mapped[Job] = relationship(back_populates="stage_runs")
 

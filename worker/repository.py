@@ -648,3 +648,115 @@ def get_job_details(session: Session, *, job_id: uuid.UUID | str, owner_id=ANY_O
     query = query.options(joinedload(Job.artifacts), joinedload(Job.stage_runs))
     result = session.execute(query.execution_options(populate_existing=True))
     return result.unique().scalar_one_or_none()
+
+
+# --- attempt leases and recovery -------------------------------------------------------------------
+
+def set_attempt_lease(session: Session, *, run_id: int, token: str, seconds: float) -> None:
+    """Give a new attempt the delivery's lease (called right after `start_stage`)."""
+    session.execute(update(StageRun).where(StageRun.id == run_id).values(
+        lease_token=token, lease_expires_at=utcnow() + dt.timedelta(seconds=seconds)))
+
+
+def renew_attempt_lease(session: Session, *, job_id: uuid.UUID | str, run_id: int | None, token: str,
+                        seconds: float) -> bool:
+    """The heartbeat: extend the job's lease and its running attempt's; False once either was
+    taken away (the sweeper declared the attempt lost, or another delivery took the job)."""
+    expires = utcnow() + dt.timedelta(seconds=seconds)
+    held = session.execute(update(Job).where(Job.id == _uuid(job_id), Job.lease_token == token).values(
+        lease_expires_at=expires)).rowcount == 1
+    if run_id is None:
+        return held
+    attempt = session.execute(update(StageRun).where(
+        StageRun.id == run_id, StageRun.lease_token == token,
+        StageRun.outcome == StageOutcome.running.value).values(lease_expires_at=expires)).rowcount == 1
+    return held and attempt
+
+
+def fence_attempt(session: Session, *, job_id: uuid.UUID | str, run_id: int | None, token: str,
+                  seconds: float) -> bool:
+    """The commit fence: True while the attempt is still running under ``token`` and the job is
+    still running under the same lease. The UPDATE locks the job's row (PostgreSQL; SQLite locks
+    the database) until the caller's transaction ends, so no other delivery can take the lease
+    while this one moves its files in and records them."""
+    expires = utcnow() + dt.timedelta(seconds=seconds)
+    job = session.execute(update(Job).where(
+        Job.id == _uuid(job_id), Job.lease_token == token, Job.status == JobStatus.running.value).values(
+        lease_expires_at=expires, updated_at=utcnow())).rowcount == 1
+    if not job or run_id is None:
+        return job
+    return session.execute(update(StageRun).where(
+        StageRun.id == run_id, StageRun.lease_token == token,
+        StageRun.outcome == StageOutcome.running.value).values(lease_expires_at=expires)).rowcount == 1
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class LostAttempt:
+    job_id: uuid.UUID
+    run_id: int
+    stage: str
+    token: str | None
+    started_at: dt.datetime
+    options: dict
+
+
+def lapsed_attempts(session: Session, *, expired_before: dt.datetime, limit: int = 100) -> list[LostAttempt]:
+    """Running attempts of running jobs whose lease lapsed before the given time (their worker
+    stopped renewing: the host died, or lost the database for longer than the lease)."""
+    rows = session.execute(select(StageRun.job_id, StageRun.id, StageRun.stage, StageRun.lease_token,
+                                  StageRun.started_at, Job.options)
+                           .join(Job, Job.id == StageRun.job_id).where(
+        StageRun.outcome == StageOutcome.running.value, Job.status == JobStatus.running.value,
+        or_(StageRun.lease_expires_at < expired_before,
+            and_(StageRun.lease_expires_at.is_(None), StageRun.started_at < expired_before)))
+        .order_by(StageRun.id).limit(limit))
+    return [LostAttempt(*row) for row in rows]
+
+
+def mark_attempt_lost(session: Session, *, job_id: uuid.UUID | str, run_id: int, token: str | None,
+                      expired_before: dt.datetime, error_code: str = "lease_expired") -> bool:
+    """Close a lapsed attempt as lost and free the job's lease if its delivery still held it;
+    only one caller gets True (the attempt must still be running with the same lapsed lease)."""
+    now = utcnow()
+    token_matches = StageRun.lease_token.is_(None) if token is None else StageRun.lease_token == token
+    closed = session.execute(update(StageRun).where(
+        StageRun.id == run_id, StageRun.outcome == StageOutcome.running.value, token_matches,
+        or_(StageRun.lease_expires_at.is_(None), StageRun.lease_expires_at < expired_before)).values(
+        outcome=StageOutcome.lost.value, finished_at=now, error_code=error_code,
+        lease_expires_at=None)).rowcount == 1
+    if closed and token is not None:
+        session.execute(update(Job).where(Job.id == _uuid(job_id), Job.lease_token == token).values(
+            lease_token=None, lease_expires_at=None, updated_at=now))
+    return closed
+
+
+def running_jobs_needing(session: Session, *, queue: str, stage: str, limit: int = 100) -> list[Job]:
+    """Active jobs routed to ``queue`` whose ``stage`` has not finished (they still need a
+    consumer of that queue)."""
+    done = select(StageRun.id).where(
+        StageRun.job_id == Job.id, StageRun.stage == stage,
+        StageRun.outcome.in_([StageOutcome.succeeded.value, StageOutcome.skipped.value])).exists()
+    return list(session.scalars(select(Job).where(Job.status.in_(_ACTIVE), Job.queue == queue, ~done)
+                                .order_by(Job.created_at).limit(limit)))
+
+
+def release_idempotency_key(session: Session, *, job_id: uuid.UUID | str) -> None:
+    """Forget a job's idempotency key (it outlived ``idempotency_ttl_s``): the key may be reused."""
+    session.execute(update(Job).where(Job.id == _uuid(job_id)).values(idempotency_key=None))
+
+
+def finish_running_stage(session: Session, *, run_id: int, token: str, outcome: StageOutcome,
+                         error_code: str | None = None) -> bool:
+    """Close the attempt if it is still running under ``token`` (not already closed as lost)."""
+    return session.execute(update(StageRun).where(
+        StageRun.id == run_id, StageRun.lease_token == token,
+        StageRun.outcome == StageOutcome.running.value).values(
+        outcome=outcome.value, error_code=error_code, finished_at=utcnow())).rowcount == 1
+
+
+def running_jobs_started_before(session: Session, *, started_before: dt.datetime, now: dt.datetime,
+                                limit: int = 100) -> list[Job]:
+    """Running jobs whose first stage started before the given time and whose lease is not live."""
+    return list(session.scalars(select(Job).where(
+        Job.status == JobStatus.running.value, Job.started_at < started_before,
+        or_(Job.lease_token.is_(None), Job.lease_expires_at < now)).order_by(Job.started_at).limit(limit)))

@@ -37,12 +37,18 @@ class Settings(BaseSettings):
         default_factory=lambda: {"init": 600.0, "optimize": 3600.0, "secondary": 900.0, "render": 1200.0})
     soft_limit_fraction: float = Field(0.9, gt=0.0, le=1.0)
     max_stage_attempts: int = Field(3, ge=1,
-                                    description="a stage that kills its worker this often fails the job")
-    transient_retries: int = Field(5, ge=0)
+                                    description="a stage whose worker is lost this often fails the job")
+    # The database or broker unreachable: a task waits and retries, backing off up to this, for
+    # as long as the stage's hard limit allows (its own budget, not Celery's retry count).
+    transient_backoff_max_s: float = Field(15.0, gt=0.0)
+    # The whole job's wall-clock budget from its first stage's start (0: none).
+    max_job_wall_s: float = Field(3600.0, ge=0.0)
 
     # A running stage holds a lease on its job row, renewed by a heartbeat; a duplicate delivery
     # waits while the lease is live, and takes over once the holder stopped renewing it.
     lease_seconds: float = Field(30.0, gt=0.0)
+    # An attempt whose lease lapsed this long ago is lost: the sweeper re-enqueues its stage.
+    lease_grace_s: float = Field(10.0, ge=0.0)
     progress_interval_s: float = Field(0.25, ge=0.0, description="least time between progress writes")
     # Unacknowledged messages are handed to another worker after this long (Redis transport); it
     # must exceed the longest stage, or a live stage is redelivered (harmless, but wasted polling).
@@ -52,6 +58,12 @@ class Settings(BaseSettings):
     # Sweeper: re-enqueue queued jobs whose message is missing, fail stages past their hard limit.
     sweep_interval_s: float = Field(30.0, ge=0.0, description="0 disables the sweeper in `worker`")
     queued_timeout_s: float = Field(60.0, gt=0.0)
+
+    # Workers register the queues they consume in Redis (`worker.registry`); a job needing a queue
+    # nobody has consumed for `routing_wait_s` fails with guidance_unavailable.
+    registry_interval_s: float = Field(5.0, gt=0.0)
+    registry_stale_s: float = Field(20.0, gt=0.0, description="a consumer older than this is gone")
+    routing_wait_s: float = Field(120.0, gt=0.0)
 
     # Retention (`sketch2motion gc`).
     retention_days: float = Field(30.0, gt=0.0)

@@ -6,9 +6,18 @@
 * A ``running`` job between stages (no attempt running, no live lease) untouched as long, whose
   messages are gone too (the chain's next step was never sent), gets its remaining stages
   enqueued again.
-* A ``running`` job whose current attempt outlived its stage's hard limit, whose lease nobody
-  renews (no live worker) and whose message had time to be redelivered, is failed with
-  ``stage_timeout``.
+* A running attempt whose lease lapsed more than ``lease_grace_s`` ago (its worker host died,
+  or lost the database for longer than the lease) is marked ``lost`` and its stage enqueued
+  again, judged from the database alone: the broker would hand the dead worker's message back
+  only after its visibility timeout (hours). An attempt that had already run past its stage's
+  hard limit fails the job with ``stage_timeout`` instead, and a stage lost
+  ``max_stage_attempts`` times fails it with ``worker_lost``.
+* A ``running`` job whose current attempt outlived its stage's hard limit and whose lease nobody
+  renews (no live worker) is failed with ``stage_timeout``.
+* A job that needs the ``gpu`` queue (MoSDS guidance) when no worker has consumed it for
+  ``routing_wait_s`` fails with ``guidance_unavailable`` (`worker.registry`).
+* A running job past its wall-clock budget (``max_job_wall_s``) with no live lease fails with
+  ``job_timeout``.
 
 `run_forever` is the loop `sketch2motion worker` starts in a thread; `gc` is retention.
 """
@@ -39,6 +48,12 @@ class SweepReport:
     timed_out: list[str] = dataclasses.field(default_factory=list)
     still_in_broker: list[str] = dataclasses.field(default_factory=list)
     resumed: list[str] = dataclasses.field(default_factory=list)
+    recovered: list[str] = dataclasses.field(default_factory=list)   # lost attempts re-enqueued
+    failed: list[str] = dataclasses.field(default_factory=list)      # given up (typed codes)
+
+    @property
+    def changed(self) -> bool:
+        return bool(self.requeued or self.resumed or self.timed_out or self.recovered or self.failed)
 
 
 def broker_task_ids(settings: Settings) -> set[str]:
@@ -92,9 +107,101 @@ def sweep_once(settings: Settings, *, now: dt.datetime | None = None) -> SweepRe
         if claimed:
             enqueue_job(job_id, settings=settings)
             report.requeued.append(str(job_id))
-    report.resumed = resume_stalled(settings, cutoff=cutoff, in_broker=in_broker if stale else None)
     report.timed_out = fail_overdue(settings, now=now)
+    report.recovered, report.failed = recover_lost_attempts(settings, now=now)
+    report.resumed = resume_stalled(settings, cutoff=cutoff, in_broker=in_broker if stale else None)
+    report.failed += fail_unroutable(settings, now=now) + fail_over_budget(settings, now=now)
     return report
+
+
+def _remaining_stages(session, job_id) -> tuple[str, ...]:
+    done = repo.finished_stages(session, job_id=job_id)
+    return tuple(s for s in STAGE_NAMES if s not in done)
+
+
+def recover_lost_attempts(settings: Settings, *, now: dt.datetime) -> tuple[list[str], list[str]]:
+    """Take back attempts whose lease lapsed; returns (re-enqueued job ids, failed job ids)."""
+    from worker.tasks import enqueue_job
+
+    expired_before = now - dt.timedelta(seconds=settings.lease_grace_s)
+    recovered, failed = [], []
+    with session_scope(settings.database_url) as session:
+        lapsed = repo.lapsed_attempts(session, expired_before=expired_before)
+    for attempt in lapsed:
+        job_id = str(attempt.job_id)
+        ran_for = (now - attempt.started_at).total_seconds()
+        with session_scope(settings.database_url) as session:
+            if not repo.mark_attempt_lost(session, job_id=attempt.job_id, run_id=attempt.run_id,
+                                          token=attempt.token, expired_before=expired_before):
+                continue  # another sweeper, or the worker came back and closed it
+            lost = repo.unfinished_attempts(session, job_id=attempt.job_id, stage=attempt.stage)
+            remaining = _remaining_stages(session, attempt.job_id)
+            if ran_for >= settings.hard_limit(attempt.stage):
+                code, message = "stage_timeout", (f"the {attempt.stage} stage exceeded its limit of "
+                                                  f"{settings.hard_limit(attempt.stage):.0f} s")
+            elif lost >= settings.max_stage_attempts:
+                code, message = "worker_lost", f"the {attempt.stage} stage lost its worker {lost} times"
+            else:
+                code = message = None
+            if code is not None:
+                if repo.mark_failed(session, job_id=attempt.job_id, code=code, message=message):
+                    failed.append(job_id)
+                continue
+        if remaining:
+            enqueue_job(attempt.job_id, settings=settings, stages=remaining)
+            recovered.append(job_id)
+    return recovered, failed
+
+
+def fail_unroutable(settings: Settings, *, now: dt.datetime) -> list[str]:
+    """Fail jobs waiting for the gpu queue when no worker has consumed it for ``routing_wait_s``."""
+    import redis
+
+    from worker.registry import last_seen
+
+    gpu_queue = settings.queue("gpu")
+    with session_scope(settings.database_url) as session:
+        waiting = [job.id for job in repo.running_jobs_needing(session, queue=gpu_queue, stage="optimize")]
+    if not waiting:
+        return []
+    client = redis.Redis.from_url(settings.broker_url, socket_timeout=5)
+    try:
+        seen = last_seen(client, gpu_queue)
+    finally:
+        client.close()
+    if seen is not None and now.timestamp() - seen < settings.routing_wait_s:
+        return []
+    failed = []
+    with session_scope(settings.database_url) as session:
+        for job_id in waiting:
+            job = repo.get_job(session, job_id=job_id)
+            if job is None or (now - job.created_at).total_seconds() < settings.routing_wait_s:
+                continue  # give a fresh job the same wait a GPU worker restart would need
+            if repo.mark_failed(session, job_id=job_id, code="guidance_unavailable",
+                                message=f"no GPU worker for MoSDS guidance has been seen for "
+                                        f"{settings.routing_wait_s:.0f} s"):
+                repo.close_unfinished_attempts(session, job_id=job_id, outcome=StageOutcome.lost,
+                                               error_code="guidance_unavailable")
+                failed.append(str(job_id))
+    return failed
+
+
+def fail_over_budget(settings: Settings, *, now: dt.datetime) -> list[str]:
+    """Fail running jobs past their wall-clock budget that no live delivery is running (a live
+    one fails itself at its next progress report)."""
+    if settings.max_job_wall_s <= 0:
+        return []
+    started_before = now - dt.timedelta(seconds=settings.max_job_wall_s)
+    failed = []
+    with session_scope(settings.database_url) as session:
+        for job in repo.running_jobs_started_before(session, started_before=started_before, now=now):
+            if repo.mark_failed(session, job_id=job.id, code="job_timeout",
+                                message=f"the job ran past its wall-clock budget of "
+                                        f"{settings.max_job_wall_s:.0f} s"):
+                repo.close_unfinished_attempts(session, job_id=job.id, outcome=StageOutcome.lost,
+                                               error_code="job_timeout")
+                failed.append(str(job.id))
+    return failed
 
 
 def resume_stalled(settings: Settings, *, cutoff: dt.datetime, in_broker: set[str] | None) -> list[str]:
@@ -121,14 +228,11 @@ def resume_stalled(settings: Settings, *, cutoff: dt.datetime, in_broker: set[st
 
 
 def fail_overdue(settings: Settings, *, now: dt.datetime) -> list[str]:
-    # A dead worker's message comes back after the visibility timeout; only when that chance has
-    # passed too is the job given up on.
-    redelivery = settings.broker_visibility_timeout_s + 2 * settings.broker_restore_interval_s
-    limits = {stage: max(settings.hard_limit(stage), redelivery) for stage in settings.stage_time_limits}
+    limits = {stage: settings.hard_limit(stage) for stage in settings.stage_time_limits}
     failed = []
     with session_scope(settings.database_url) as session:
         for job, run in repo.overdue_running_jobs(session, now=now, hard_limits=limits,
-                                                  default_limit=max(3600.0, redelivery)):
+                                                  default_limit=3600.0):
             limit = settings.hard_limit(run.stage)
             if repo.mark_failed(session, job_id=job.id, code="stage_timeout",
                                 message=f"the {run.stage} stage exceeded its limit of {limit:.0f} s "
@@ -143,9 +247,10 @@ def run_forever(settings: Settings, stop: threading.Event) -> None:
     while not stop.wait(settings.sweep_interval_s):
         try:
             report = sweep_once(settings)
-            if report.requeued or report.resumed or report.timed_out:
-                log.info("sweeper: requeued %s, resumed %s, timed out %s",
-                         report.requeued, report.resumed, report.timed_out)
+            if report.changed:
+                log.info("sweeper: requeued %s, resumed %s, recovered %s, timed out %s, failed %s",
+                         report.requeued, report.resumed, report.recovered, report.timed_out,
+                         report.failed)
         except Exception:
             log.warning("sweep failed", exc_info=True)
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import socket
+import time
 import uuid
 
 from celery import Task, chain
@@ -17,27 +18,36 @@ from worker import repository as repo
 from worker.artifacts import store_from_settings
 from worker.celery_app import app, stage_task_name
 from worker.db import session_scope
-from worker.execution import TRANSIENT_ERRORS, Outcome, StageContext, run_stage_delivery
+from worker.execution import TRANSIENT_ERRORS, Outcome, StageContext, backoff_delay, run_stage_delivery
 from worker.settings import STAGE_NAMES, Settings, get_settings
 
 log = logging.getLogger(__name__)
-_TASK_OPTIONS = dict(bind=True, ignore_result=True, acks_late=True, autoretry_for=TRANSIENT_ERRORS,
-                     retry_backoff=2, retry_backoff_max=60, retry_jitter=True, max_retries=5)
+# No autoretry: `_deliver` retries transient errors itself, on a time budget rather than a count.
+_TASK_OPTIONS = dict(bind=True, ignore_result=True, acks_late=True, max_retries=None)
 
 
-def _deliver(task: Task, stage: str, job_id: str) -> str:
+def _deliver(task: Task, stage: str, job_id: str, transient_since: float | None) -> str:
     settings = get_settings()
     ctx = StageContext(settings=settings, store=store_from_settings(settings),
                        worker_host=task.request.hostname or socket.gethostname(), task_id=task.request.id)
     try:
         outcome = run_stage_delivery(ctx, stage, job_id)
     except TRANSIENT_ERRORS:
-        if task.request.retries >= (task.max_retries or 0):
+        since = transient_since if transient_since is not None else time.time()
+        waited = time.time() - since
+        if waited >= settings.hard_limit(stage):
             _give_up(settings, job_id, stage)
-        raise  # autoretry_for: back off and try again (or, out of retries, end the task)
+            return Outcome.stop_chain.value
+        # Wait on the broker (not in the worker): back off, within the stage's time limit.
+        failures = int(task.request.retries or 0) + 1
+        countdown = min(backoff_delay(failures, settings.transient_backoff_max_s),
+                        settings.hard_limit(stage) - waited)
+        raise task.retry(countdown=max(countdown, 0.1), max_retries=None,
+                         kwargs={"transient_since": since}) from None
     if outcome is Outcome.retry_later:
         # Another delivery holds a live lease; look again once it may have lapsed.
-        raise task.retry(countdown=max(0.5, settings.lease_seconds / 3), max_retries=None)
+        raise task.retry(countdown=max(0.5, settings.lease_seconds / 3), max_retries=None,
+                         kwargs={"transient_since": transient_since})
     if outcome is Outcome.stop_chain:
         task.request.chain = None
         task.request.callbacks = None
@@ -45,33 +55,34 @@ def _deliver(task: Task, stage: str, job_id: str) -> str:
 
 
 def _give_up(settings: Settings, job_id: str, stage: str) -> None:
-    """Out of retries for a transient error: fail the job rather than leave it running."""
+    """Out of time for a transient error: fail the job rather than leave it running."""
     try:
         with session_scope(settings.database_url) as session:
             repo.mark_failed(session, job_id=job_id, code="service_unavailable",
-                             message=f"the {stage} stage could not reach the database or broker")
-    except Exception:  # still unreachable: the sweeper's checks are the last line
+                             message=f"the {stage} stage could not reach the database or broker "
+                                     f"within its limit of {settings.hard_limit(stage):.0f} s")
+    except Exception:  # still unreachable: the sweeper's lease checks are the last line
         log.warning("could not mark job %s failed", job_id, exc_info=True)
 
 
 @app.task(name=stage_task_name("init"), **_TASK_OPTIONS)
-def init_stage(self: Task, job_id: str) -> str:
-    return _deliver(self, "init", job_id)
+def init_stage(self: Task, job_id: str, transient_since: float | None = None) -> str:
+    return _deliver(self, "init", job_id, transient_since)
 
 
 @app.task(name=stage_task_name("optimize"), **_TASK_OPTIONS)
-def optimize_stage(self: Task, job_id: str) -> str:
-    return _deliver(self, "optimize", job_id)
+def optimize_stage(self: Task, job_id: str, transient_since: float | None = None) -> str:
+    return _deliver(self, "optimize", job_id, transient_since)
 
 
 @app.task(name=stage_task_name("secondary"), **_TASK_OPTIONS)
-def secondary_stage(self: Task, job_id: str) -> str:
-    return _deliver(self, "secondary", job_id)
+def secondary_stage(self: Task, job_id: str, transient_since: float | None = None) -> str:
+    return _deliver(self, "secondary", job_id, transient_since)
 
 
 @app.task(name=stage_task_name("render"), **_TASK_OPTIONS)
-def render_stage(self: Task, job_id: str) -> str:
-    return _deliver(self, "render", job_id)
+def render_stage(self: Task, job_id: str, transient_since: float | None = None) -> str:
+    return _deliver(self, "render", job_id, transient_since)
 
 
 STAGE_TASKS = {"init": init_stage, "optimize": optimize_stage, "secondary": secondary_stage,

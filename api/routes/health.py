@@ -1,4 +1,5 @@
-"""``/healthz`` (the process answers), ``/readyz`` (database and broker answer), ``/metrics``."""
+"""``/healthz`` (the process answers), ``/readyz`` (database and broker answer; free space on the
+artifact disk), ``/metrics``."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from fastapi.responses import JSONResponse, Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
 from api.schemas import Health, Readiness
+from api.submit import free_bytes
 from worker import repository
 from worker.db import session_scope
 
@@ -38,6 +40,16 @@ async def _broker_ok(redis) -> tuple[bool, str]:
         return False, type(exc).__name__
 
 
+def _storage_check(settings) -> dict:
+    try:
+        free = free_bytes(settings)
+    except OSError as exc:
+        return {"ok": False, "detail": type(exc).__name__, "free_bytes": None}
+    ok = free >= settings.min_free_bytes
+    return {"ok": ok, "detail": "" if ok else f"under {settings.min_free_bytes} bytes free",
+            "free_bytes": free}
+
+
 @router.get("/readyz", response_model=Readiness, summary="Readiness: database and broker reachable",
             responses={503: {"model": Readiness, "description": "a dependency is unreachable"}})
 async def readyz(request: Request):
@@ -50,11 +62,15 @@ async def readyz(request: Request):
         except asyncio.TimeoutError:
             return False, "timeout"
 
-    database, broker = await asyncio.gather(
+    database, broker, storage = await asyncio.gather(
         bounded(run_in_threadpool(_database_ok, settings.database_url)),
-        bounded(_broker_ok(request.app.state.redis)))
+        bounded(_broker_ok(request.app.state.redis)),
+        run_in_threadpool(_storage_check, settings))
     checks = {"database": {"ok": database[0], "detail": database[1]},
-              "broker": {"ok": broker[0], "detail": broker[1]}}
+              "broker": {"ok": broker[0], "detail": broker[1]},
+              "storage": storage}
+    # A full disk still serves reads and downloads, so it shows here without making the API
+    # unready; submissions answer 507 meanwhile.
     ready = database[0] and broker[0]
     body = Readiness(status="ready" if ready else "not_ready", checks=checks)
     return JSONResponse(body.model_dump(), status_code=200 if ready else 503,

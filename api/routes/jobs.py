@@ -40,7 +40,7 @@ _IDEMPOTENCY_PATTERN = r"^[\x21-\x7e]{1,200}$"
     responses={202: {"description": "Accepted; poll the Location header",
                      "headers": {"Location": {"description": "the job's URL",
                                               "schema": {"type": "string"}}}},
-               **error_responses(400, 409, 413, 415, 422, *AUTH_ERRORS)})
+               **error_responses(400, 409, 413, 415, 422, 507, *AUTH_ERRORS)})
 async def create_job(
     request: Request, response: Response, key: CurrentKey, settings: SettingsDep,
     idempotency_key: Annotated[str | None, Header(
@@ -59,7 +59,7 @@ async def create_job(
         await run_in_threadpool(check_contents, checked, limits)
         state = request.app.state
         result = await submit(settings, state.submit_lock, state.enqueue, key, checked,
-                              idempotency_key)
+                              idempotency_key, state.redis)
     finally:
         shutil.rmtree(tmpdir, ignore_errors=True)
     body = await run_in_threadpool(_read_job_out, settings.database_url, result.job_id)
@@ -133,6 +133,7 @@ async def job_events_stream(job: OwnedJob, request: Request, settings: SettingsD
             return None if row is None else job_snapshot(session, row)
 
     stream = job_events(lambda: run_in_threadpool(read), request.is_disconnected,
-                        poll_s=settings.events_poll_s, heartbeat_s=settings.events_heartbeat_s)
+                        poll_s=settings.events_poll_s, heartbeat_s=settings.events_heartbeat_s,
+                        poll_max_s=settings.events_poll_max_s)
     return StreamingResponse(stream, media_type="text/event-stream",
                              headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})

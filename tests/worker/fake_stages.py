@@ -19,6 +19,7 @@ from pipeline.progress import null_progress
 STAGES = ("init", "optimize", "secondary", "render")
 OUTPUTS = {"init": ["rig.glb", "init.json"], "optimize": ["motion.npz"], "secondary": ["secondary.npz"],
            "render": ["animation.glb", "report.json"]}
+STAGE_OUTPUTS = OUTPUTS
 
 
 def _marker(stage: str, workdir: Path) -> Path:
@@ -42,7 +43,10 @@ def run_stage(stage: str, workdir: Path, progress=null_progress) -> list[str]:
     job = json.loads((workdir / "job.json").read_text())
     if stage == "init" and job["prompt"] == "fail-input":
         raise InputError("no_shape_found", "the drawing is blank", field="sketch")
-    with open(workdir / "work.log", "a") as log:
+    # Count work in the job directory itself, also when the worker runs the stage in an attempt
+    # directory (`.attempts/<run id>` inside it).
+    job_dir = workdir.parent.parent if workdir.parent.name == ".attempts" else workdir
+    with open(job_dir / "work.log", "a") as log:
         log.write(stage + "\n")
     steps = int(os.environ.get("FAKE_STAGE_STEPS", "4"))
     delay = float(os.environ.get("FAKE_STAGE_DELAY", "0"))

@@ -7,6 +7,7 @@ import datetime as dt
 import os
 import shutil
 import subprocess
+import time
 import uuid
 from pathlib import Path
 
@@ -196,8 +197,9 @@ def test_dockerfile_runs_as_non_root_with_cpu_torch_and_a_healthcheck():
     assert {".git", ".venv", "tests"} <= set(ignored)
 
 
-def test_a_task_out_of_transient_retries_fails_its_job(env_settings, monkeypatch):
+def test_a_task_whose_outage_outlasts_the_stage_limit_fails_its_job(env_settings, monkeypatch):
     import sqlalchemy.exc
+    from celery.exceptions import Retry
 
     from worker import tasks
 
@@ -210,12 +212,34 @@ def test_a_task_out_of_transient_retries_fails_its_job(env_settings, monkeypatch
 
     monkeypatch.setattr(tasks, "run_stage_delivery", unreachable)
     task = tasks.optimize_stage
-    task.push_request(retries=task.max_retries, hostname="w@h", id=str(uuid.uuid4()))
+    limit = env_settings.hard_limit("optimize")
+    # Still within the budget, however many retries it took: the task is retried (called
+    # directly, Celery raises Retry instead of sending the message).
+    task.push_request(retries=40, hostname="w@h", id=str(uuid.uuid4()), called_directly=True)
     try:
-        with pytest.raises(sqlalchemy.exc.OperationalError):
-            task.run(str(job_id))
+        with pytest.raises(Retry):
+            task.run(str(job_id), transient_since=time.time() - limit / 2)
+    finally:
+        task.pop_request()
+    with session_scope(env_settings.database_url) as s:
+        assert repo.get_job(s, job_id=job_id).status == "running"
+    # Past it, however many retries that took: the job fails with a code.
+    task.push_request(retries=1, hostname="w@h", id=str(uuid.uuid4()))
+    try:
+        assert task.run(str(job_id), transient_since=time.time() - limit - 1) == "stop"
     finally:
         task.pop_request()
     with session_scope(env_settings.database_url) as s:
         job = repo.get_job(s, job_id=job_id)
     assert (job.status, job.error_code) == ("failed", "service_unavailable")
+
+
+def test_backoff_doubles_from_a_quarter_second_up_to_the_cap(monkeypatch):
+    import random
+
+    from worker.execution import backoff_delay
+
+    monkeypatch.setattr(random, "uniform", lambda low, high: 1.0)  # no jitter
+    assert [backoff_delay(n, 15.0) for n in range(1, 9)] == [0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 15.0, 15.0]
+    monkeypatch.setattr(random, "uniform", lambda low, high: high)
+    assert backoff_delay(3, 15.0) == 1.25
