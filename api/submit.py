@@ -31,9 +31,10 @@ from api.errors import ApiError
 from api.ratelimit import SubmitLock, active_jobs_exceeded, unavailable
 from api.uploads import CheckedUpload
 from pipeline.cost import estimate_seconds
-from worker import jobs, registry, repository
-from worker.db import session_scope
-from worker.models import ApiKey
+from store import repository
+from store.db import session_scope
+from store.models import ApiKey
+from worker import jobs, registry
 from worker.tasks import wants_gpu
 
 

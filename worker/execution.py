@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import errno
 import importlib
 import logging
 import os
@@ -44,11 +43,11 @@ from typing import TypeVar
 from celery.exceptions import SoftTimeLimitExceeded
 
 from pipeline.errors import Canceled, ExportError, InputError, SimulationDivergedError
-from worker import repository as repo
-from worker.artifacts import ArtifactInfo, LocalArtifactStore, media_type_for, sha256_file
-from worker.db import session_scope
-from worker.models import JobStatus, StageOutcome
-from worker.settings import STAGE_NAMES, Settings
+from store import repository as repo
+from store.artifacts import ArtifactInfo, LocalArtifactStore, is_disk_full, media_type_for, sha256_file
+from store.db import session_scope
+from store.models import JobStatus, StageOutcome
+from store.settings import STAGE_NAMES, Settings
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -130,16 +129,6 @@ def retry_transient(fn: Callable[[], T], *, deadline: float, cap: float, what: s
                 log.warning("%s: database or broker unreachable; retrying", what)
             time.sleep(delay)
 
-
-def is_disk_full(exc: BaseException) -> bool:
-    """Whether ``exc`` (or an error it wraps) is the file system running out of space."""
-    seen = set()
-    while exc is not None and id(exc) not in seen:
-        seen.add(id(exc))
-        if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT):
-            return True
-        exc = exc.__cause__ or exc.__context__
-    return False
 
 
 def _wall_deadline(job, settings: Settings) -> float | None:

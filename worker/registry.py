@@ -17,7 +17,7 @@ import logging
 import threading
 import time
 
-from worker.settings import Settings
+from store.settings import Settings
 
 log = logging.getLogger(__name__)
 KEY_PREFIX = "s2m:consumers:"

@@ -12,8 +12,8 @@ from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
 from api.schemas import Health, Readiness
 from api.submit import free_bytes
-from worker import repository
-from worker.db import session_scope
+from store import repository
+from store.db import session_scope
 
 router = APIRouter(tags=["operations"])
 

@@ -27,9 +27,10 @@ from pipeline.config import AnimateOptions
 from pipeline.cost import estimate_seconds
 from tests.api.conftest import REPO, make_app, noise_png
 from tests.api.test_jobs import job_dirs, post_job, stored_jobs
-from worker import registry, repository
-from worker.db import session_scope
-from worker.models import Job
+from store import repository
+from store.db import session_scope
+from store.models import Job
+from worker import registry
 
 STATIC_INDEX = REPO / "api" / "static" / "index.html"
 COSTLY = {"frames": 240, "optimize": {"iterations": 5000}, "render": {"size": 1080, "supersample": 4}}

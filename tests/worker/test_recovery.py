@@ -17,11 +17,12 @@ from sqlalchemy import update
 
 from tests.worker import fake_stages
 from tests.worker.test_execution import _history, _job, _queued_job, ctx  # noqa: F401 (fixture)
-from worker import execution, repository as repo, sweeper
-from worker.artifacts import sha256_file
-from worker.db import session_scope
-from worker.execution import Outcome, is_disk_full, retry_transient, run_stage_delivery
-from worker.models import Job, StageRun, utcnow
+from store import repository as repo
+from store.artifacts import is_disk_full, sha256_file
+from store.db import session_scope
+from store.models import Job, StageRun, utcnow
+from worker import execution, sweeper
+from worker.execution import Outcome, retry_transient, run_stage_delivery
 
 
 @pytest.fixture
