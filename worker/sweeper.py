@@ -1,7 +1,8 @@
 """The sweeper: repairs what the broker cannot.
 
 * A job left ``queued`` longer than ``queued_timeout_s`` whose messages are nowhere in the broker
-  (its enqueue failed after the row was committed) is enqueued again. Only one sweeper wins the
+  (its enqueue failed after the row was committed, a Redis restart lost them, or a dead worker
+  had reserved them) is enqueued again. Only one sweeper wins the
   conditional update, so several workers may sweep at once.
 * A ``running`` job between stages (no attempt running, no live lease) untouched as long, whose
   messages are gone too (the chain's next step was never sent), gets its remaining stages
@@ -29,6 +30,7 @@ import datetime as dt
 import json
 import logging
 import threading
+import time
 
 from store import repository as repo
 from store.artifacts import store_from_settings
@@ -56,11 +58,17 @@ class SweepReport:
         return bool(self.requeued or self.resumed or self.timed_out or self.recovered or self.failed)
 
 
-def broker_task_ids(settings: Settings) -> set[str]:
-    """Ids of every task message waiting in our queues or reserved (unacked) by a worker."""
+def broker_task_ids(settings: Settings, *, now: float | None = None) -> set[str]:
+    """Ids of every task message waiting in our queues or reserved (unacked) by a worker recently.
+
+    A message reserved longer ago than ``queued_timeout_s`` whose job still waits is taken to be
+    a dead worker's: kombu would hand it back only after the visibility timeout (hours), so it does
+    not count as being in the broker. (A live worker's is at worst delivered twice, which the
+    lease and the stage markers make harmless.)"""
     import redis
 
     client = redis.Redis.from_url(settings.broker_url, socket_timeout=5)
+    now = time.time() if now is None else now
     try:
         ids: set[str] = set()
         for logical in ("cpu", "gpu"):
@@ -68,7 +76,8 @@ def broker_task_ids(settings: Settings) -> set[str]:
             for key in [base] + [f"{base}{_PRIORITY_SEP}{p}" for p in _PRIORITY_STEPS]:
                 for raw in client.lrange(key, 0, -1):
                     ids.update(_message_ids(raw))
-        for raw in client.hvals("unacked"):
+        recent = client.zrangebyscore("unacked_index", now - settings.queued_timeout_s, "+inf")
+        for raw in client.hmget("unacked", recent) if recent else []:
             try:
                 ids.update(_message_ids(json.loads(raw)[0]))
             except (ValueError, IndexError, TypeError, KeyError):

@@ -3,7 +3,9 @@
 Each stage writes its outputs atomically and then a marker; ``work.log`` in the job directory
 gets one line per stage actually executed, so tests can count real work. Behaviour is steered by
 environment variables: FAKE_STAGE_STEPS progress calls per stage, FAKE_STAGE_DELAY seconds
-between them, and the prompt "fail-input" makes init raise an InputError.
+between them, and prompts steer faults: "fail-input" makes init raise an InputError,
+"crash-worker" makes optimize end its worker process abruptly (every attempt), and "big-output"
+makes render write FAKE_BIG_OUTPUT_BYTES (64 MiB by default) for a disk that cannot hold them.
 """
 
 from __future__ import annotations
@@ -48,6 +50,12 @@ def run_stage(stage: str, workdir: Path, progress=null_progress) -> list[str]:
     job_dir = workdir.parent.parent if workdir.parent.name == ".attempts" else workdir
     with open(job_dir / "work.log", "a") as log:
         log.write(stage + "\n")
+    if stage == "optimize" and job["prompt"] == "crash-worker":
+        os._exit(70)  # as if the machine died mid-stage: no clean-up, no exception
+    if stage == "render" and job["prompt"] == "big-output":
+        with open(workdir / "animation.glb", "wb") as out:
+            for _ in range(int(os.environ.get("FAKE_BIG_OUTPUT_BYTES", str(64 << 20))) >> 20):
+                out.write(b"\0" * (1 << 20))
     steps = int(os.environ.get("FAKE_STAGE_STEPS", "4"))
     delay = float(os.environ.get("FAKE_STAGE_DELAY", "0"))
     for step in range(steps):

@@ -1,0 +1,203 @@
+"""Faults on a real deployment (tests/faults/cluster.py): PostgreSQL behind a proxy, a redis-server
+of our own, `sketch2motion serve`, a `sketch2motion worker` killed with SIGKILL (main process and
+children) and restarted.
+
+For each fault, five jobs are in flight (submitted a moment apart, so the fault meets them in
+different stages), and each of the five must end ``succeeded`` with whole artifacts (every file
+served matches the sha256 and size of the artifact list) within 2 minutes of the fault ending.
+Jobs that cannot succeed end with their typed code: a stage that keeps killing its worker
+(``worker_lost``), MoSDS without a GPU worker (``guidance_unavailable``, at submit and after a
+bounded wait), an over-budget request (``job_too_costly``) and a full disk (``storage_full``).
+No job of the suite is left non-terminal.
+
+The fake stages (tests/worker/fake_stages.py: each stage six steps of 0.25 s) keep the suite
+short; test_real_stages.py repeats the lost-host trials on the real pipeline.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import time
+
+import pytest
+
+from tests.api.conftest import drawing_png
+from tests.faults.cluster import TERMINAL, Cluster, job_ids_in
+
+pytestmark = [pytest.mark.services, pytest.mark.slow]
+TRIALS = 5
+RECOVERY_LIMIT_S = 120.0
+SPACING_S = 1.0  # between the submissions of one trial set
+DISK_BYTES = 48 << 20
+
+
+@pytest.fixture(scope="module")
+def disk(tmp_path_factory):
+    """The artifact root: a 48 MiB tmpfs when the tests may mount one (root), else a directory
+    (the full-disk test is then skipped)."""
+    root = tmp_path_factory.mktemp("fault-artifacts")
+    mounted = os.geteuid() == 0 and subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={DISK_BYTES}", "tmpfs", str(root)],
+        capture_output=True).returncode == 0
+    yield root, mounted
+    if mounted:
+        subprocess.run(["umount", "-l", str(root)], check=False)
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory, disk):
+    deployment = Cluster(tmp_path_factory.mktemp("faults"), artifact_root=disk[0],
+                         extra_env={"FAKE_STAGE_STEPS": "6", "FAKE_STAGE_DELAY": "0.25"})
+    try:
+        yield deployment.start(workers=1, concurrency=TRIALS)
+    finally:
+        deployment.close()
+
+
+@pytest.fixture(scope="module")
+def upload() -> bytes:
+    return drawing_png()
+
+
+def _submit_set(cluster, upload, prompt: str = "a dog running happily", count: int = TRIALS) -> list[str]:
+    ids = []
+    for index in range(count):
+        response = cluster.submit(upload, prompt=f"{prompt} {index}")
+        assert response.status_code == 202, response.text
+        ids.append(response.json()["id"])
+        time.sleep(SPACING_S)
+    return ids
+
+
+def _wait_until_running(cluster, ids, timeout=60.0):
+    jobs = cluster.wait(ids, timeout, until=lambda job: job["status"] == "running" or job["status"] in TERMINAL)
+    assert all(job["status"] == "running" for job in jobs.values()), jobs
+
+
+def _assert_recovered(cluster, ids, fault_ended: float, worker_logs=True):
+    jobs = cluster.wait(ids, RECOVERY_LIMIT_S + 10)
+    report = []
+    for job_id, job in jobs.items():
+        delay = (job["finished_at"].timestamp() - fault_ended) if job["finished_at"] else None
+        report.append((job_id[:8], job["status"], job["error_code"], delay, job["attempts"]))
+    problems = [r for r in report if r[1] != "succeeded" or r[3] is None or r[3] > RECOVERY_LIMIT_S]
+    logs = "\n".join(w.tail(3000) for w in cluster.workers) if problems and worker_logs else ""
+    assert not problems, f"{problems}\n{logs}"
+    for job_id in ids:
+        assert cluster.whole_artifacts(job_id) == [], job_id
+    return report
+
+
+def test_a_lost_worker_host_is_recovered_from_the_database(cluster, upload):
+    ids = _submit_set(cluster, upload)
+    _wait_until_running(cluster, ids[-1:])
+    in_flight = [i for i in ids if cluster.job(i)["status"] == "running"]
+    worker = cluster.kill_worker()  # main process and pool children: the host is gone
+    time.sleep(2)
+    worker.restart()
+    fault_ended = time.time()
+    report = _assert_recovered(cluster, ids, fault_ended)
+    # Each job that was running lost an attempt, and its stage was run again.
+    lost = [job_id for job_id in in_flight if any(a[2] == "lost" for a in cluster.job(job_id)["attempts"])]
+    assert len(lost) >= 3, report
+    print("\nlost host:", report)
+
+
+@pytest.mark.parametrize("outage_s", [8.0, 20.0])
+def test_a_database_outage_is_waited_out(cluster, upload, outage_s):
+    ids = _submit_set(cluster, upload)
+    _wait_until_running(cluster, ids[-1:])
+    cluster.database_outage(outage_s)
+    report = _assert_recovered(cluster, ids, time.time())
+    print(f"\ndatabase outage {outage_s:.0f} s:", report)
+
+
+def test_jobs_in_flight_survive_a_redis_restart(cluster, upload):
+    ids = _submit_set(cluster, upload)
+    _wait_until_running(cluster, ids[-1:])
+    cluster.restart_redis(down_seconds=2.0)  # no persistence: every queued and unacked message is gone
+    report = _assert_recovered(cluster, ids, time.time())
+    print("\nredis restart:", report)
+
+
+def test_dropped_database_connections_are_reopened(cluster, upload):
+    ids = _submit_set(cluster, upload)
+    _wait_until_running(cluster, ids[-1:])
+    assert cluster.drop_database_connections() > 0  # pg_terminate_backend
+    report = _assert_recovered(cluster, ids, time.time())
+    print("\ndropped connections:", report)
+
+
+def test_a_stage_that_exhausts_its_attempts_fails_with_a_code(cluster, upload):
+    response = cluster.submit(upload, prompt="crash-worker")
+    job_id = response.json()["id"]
+    job = cluster.wait([job_id], 120)[job_id]
+    assert (job["status"], job["error_code"]) == ("failed", "worker_lost"), job
+    optimize = [a for a in job["attempts"] if a[0] == "optimize"]
+    assert len(optimize) == 3 and all(a[2] == "lost" for a in optimize), optimize
+
+
+def test_mosds_without_a_gpu_worker_fails_fast(cluster, upload):
+    import redis
+
+    from worker import registry
+
+    mosds = {"guidance": {"backend": "mosds"}}
+    refused = cluster.submit(upload, options=mosds)
+    assert (refused.status_code, refused.json()["code"]) == (503, "guidance_unavailable")
+    # A GPU worker is seen, the job is accepted, then the worker disappears: bounded wait.
+    client = redis.Redis.from_url(cluster.redis.url)
+    try:
+        registry.heartbeat(client, [cluster.env["S2M_QUEUE_PREFIX"] + "gpu"], "gpu-0@gone")
+        accepted = cluster.submit(upload, options=mosds)
+        assert accepted.status_code == 202, accepted.text
+    finally:
+        client.close()
+    job_id = accepted.json()["id"]
+    started = time.monotonic()
+    job = cluster.wait([job_id], 60)[job_id]
+    assert (job["status"], job["error_code"]) == ("failed", "guidance_unavailable"), job
+    assert time.monotonic() - started < float(cluster.env["S2M_ROUTING_WAIT_S"]) + 15
+    assert [a[0] for a in job["attempts"] if a[2] == "succeeded"] == ["init"]  # init ran on the CPU
+
+
+def test_an_over_budget_request_is_refused_with_its_limit(cluster, upload):
+    response = cluster.submit(upload, options={"frames": 240, "optimize": {"iterations": 5000},
+                                               "render": {"size": 1080, "supersample": 4}})
+    body = response.json()
+    assert (response.status_code, body["code"]) == (422, "job_too_costly")
+    assert "the limit is 600 s" in body["message"]
+
+
+def test_a_full_disk_fails_submits_and_jobs_with_storage_full(cluster, upload, disk):
+    root, mounted = disk
+    if not mounted:
+        pytest.skip("mounting a tmpfs needs root")
+    before = {p.name for p in root.iterdir()}
+    # A job whose outputs do not fit (64 MiB on a 48 MiB disk) fails with storage_full.
+    job_id = cluster.submit(upload, prompt="big-output").json()["id"]
+    job = cluster.wait([job_id], 60)[job_id]
+    assert (job["status"], job["error_code"]) == ("failed", "storage_full"), job
+    # A disk too full for the next upload: 507, and no directory is left behind.
+    filler = root / "filler"
+    with open(filler, "wb") as out:
+        out.write(b"\0" * max(shutil.disk_usage(root).free - (3 << 20), 0))
+    try:
+        response = cluster.submit(upload)
+        assert (response.status_code, response.json()["code"]) == (507, "storage_full")
+        with cluster.client() as client:
+            storage = client.get("/readyz").json()["checks"]["storage"]
+        assert storage["ok"] is False and storage["free_bytes"] < 4 << 20
+        assert {p.name for p in root.iterdir()} == before | {job_id, "filler"}
+    finally:
+        filler.unlink()
+    assert cluster.submit(upload).status_code == 202  # space again: accepted again
+
+
+def test_no_job_of_the_suite_is_left_non_terminal(cluster):
+    ids = [job_id for job_id, _ in job_ids_in(cluster)]
+    jobs = cluster.wait(ids, 90)
+    stuck = {job_id: job["status"] for job_id, job in jobs.items() if job["status"] not in TERMINAL}
+    assert ids and not stuck, stuck
