@@ -10,7 +10,7 @@ Jobs that cannot succeed end with their typed code: a stage that keeps killing i
 bounded wait), an over-budget request (``job_too_costly``) and a full disk (``storage_full``).
 No job of the suite is left non-terminal.
 
-The fake stages (tests/worker/fake_stages.py: each stage six steps of 0.25 s) keep the suite
+The fake stages (tests/worker/fake_stages.py: each stage four steps of 0.25 s) keep the suite
 short; test_real_stages.py repeats the lost-host trials on the real pipeline.
 """
 
@@ -29,7 +29,7 @@ from tests.faults.cluster import TERMINAL, Cluster, job_ids_in
 pytestmark = [pytest.mark.services, pytest.mark.slow]
 TRIALS = 5
 RECOVERY_LIMIT_S = 120.0
-SPACING_S = 1.0  # between the submissions of one trial set
+SPACING_S = 0.6  # between the submissions of one trial set
 DISK_BYTES = 48 << 20
 
 
@@ -49,7 +49,7 @@ def disk(tmp_path_factory):
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory, disk):
     deployment = Cluster(tmp_path_factory.mktemp("faults"), artifact_root=disk[0],
-                         extra_env={"FAKE_STAGE_STEPS": "6", "FAKE_STAGE_DELAY": "0.25"})
+                         extra_env={"FAKE_STAGE_STEPS": "4", "FAKE_STAGE_DELAY": "0.25"})
     try:
         yield deployment.start(workers=1, concurrency=TRIALS)
     finally:
