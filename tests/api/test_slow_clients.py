@@ -15,7 +15,8 @@ import httpx
 import pytest
 
 from tests.api.conftest import REPO, free_port, key_maker, wait_for_port
-from tests.api.test_live import CLI, _stop
+from api.cli import stop_process
+from tests.api.test_live import CLI
 
 pytestmark = [pytest.mark.slow, pytest.mark.services]
 HEADER_TIMEOUT_S, BODY_TIMEOUT_S = 1.0, 2.0
@@ -36,7 +37,7 @@ def server(settings, tmp_path_factory):
         wait_for_port(port, timeout=60, proc=process)
         yield port
     finally:
-        _stop(process)
+        stop_process(process)
 
 
 class SlowConnection(threading.Thread):
