@@ -43,6 +43,10 @@ def celery_config(settings: Settings) -> dict:
         # and the sweeper re-sends whatever message the restart lost.
         "worker_cancel_long_running_tasks_on_connection_loss": False,
         "broker_connection_max_retries": None,  # wait out a broker outage of any length
+        # After a reconnect Celery would lower the prefetch count by the tasks still running and
+        # raise it again as they finish; with Redis that restoration can leave a worker that no
+        # longer takes tasks. With a prefetch of one per process there is nothing to save.
+        "worker_enable_prefetch_count_reduction": False,
         "worker_send_task_events": False,
         "task_default_queue": settings.queue("cpu"),
         "task_annotations": {
