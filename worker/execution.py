@@ -347,12 +347,12 @@ def _run_with_lease(ctx: StageContext, stages, stage: str, job_id: uuid.UUID, to
             repo.set_attempt_lease(session, run_id=run_id, token=token, seconds=settings.lease_seconds)
         job = repo.get_job(session, job_id=job_id)
         wall_deadline = _wall_deadline(job, settings) if job is not None else None
-    if done:
-        names = stages.run_stage(stage, workdir)  # returns the recorded names without work
-        return _commit(ctx, stage, job_id, run_id, token, workdir, None, names, StageOutcome.skipped,
-                       deadline)
     scratch = None
     try:
+        if done:
+            names = stages.run_stage(stage, workdir)  # returns the recorded names without work
+            return _commit(ctx, stage, job_id, run_id, token, workdir, None, names,
+                           StageOutcome.skipped, deadline)
         scratch = make_attempt_dir(workdir, run_id, _stage_outputs(stages, stage))
         progress = _ProgressWriter(ctx, job_id, stage, token, wall_deadline)
         with _Heartbeat(ctx, job_id, token, run_id):
@@ -396,7 +396,8 @@ def _run_with_lease(ctx: StageContext, stages, stage: str, job_id: uuid.UUID, to
 def _commit(ctx: StageContext, stage: str, job_id: uuid.UUID, run_id: int, token: str, workdir: Path,
             scratch: Path | None, names: list[str], outcome: StageOutcome, deadline: float) -> Outcome:
     """Move the attempt's outputs in and record them, under the fence, retrying while the
-    database is away; raises `LeaseLost` when the attempt was taken back meanwhile."""
+    database is away; raises `LeaseLost` when the attempt was taken back meanwhile (`Canceled`
+    when the job was canceled)."""
     settings = ctx.settings
 
     def once() -> Outcome:
@@ -404,6 +405,9 @@ def _commit(ctx: StageContext, stage: str, job_id: uuid.UUID, run_id: int, token
             fenced_run = run_id if outcome is StageOutcome.succeeded else None  # skipped: finished
             if not repo.fence_attempt(session, job_id=job_id, run_id=fenced_run, token=token,
                                       seconds=settings.lease_seconds):
+                job = repo.get_job(session, job_id=job_id)
+                if job is not None and job.status == JobStatus.canceled.value:
+                    raise Canceled(f"job {job_id} was canceled")
                 raise LeaseLost(str(job_id))
             if scratch is not None:
                 _move_outputs(scratch, workdir, names)
