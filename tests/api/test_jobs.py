@@ -434,7 +434,7 @@ def test_unexpected_parser_failures_become_422_not_500(tmp_path, monkeypatch):
     from pipeline.io import inputs
     from pipeline.io.limits import InputLimits
 
-    def broken(path, kind, limits, mask=None):
+    def broken(path, kind, limits, mask=None, crop=None):
         raise IndexError("a bug in a parser")
 
     monkeypatch.setattr(inputs, "check_upload", broken)
