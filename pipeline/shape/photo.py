@@ -191,16 +191,18 @@ def find_sheet_quad(rgb: np.ndarray) -> np.ndarray | None:
     like = paper_likeness(small)
     like = cv2.GaussianBlur(like, (0, 0), 2.0)
     level, _ = cv2.threshold((like * 255).astype(np.uint8), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    paper = (like * 255) > level
-    # Ink on the sheet is not table: close over strokes, then keep the biggest region, holes filled.
-    r = max(2, int(0.02 * max(small.shape[:2])))
-    paper = cv2.morphologyEx(paper.astype(np.uint8), cv2.MORPH_CLOSE, _ellipse(r))
-    paper = cv2.morphologyEx(paper, cv2.MORPH_OPEN, _ellipse(max(1, r // 2)))
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(paper, connectivity=4)
-    if n <= 1:
+    level /= 255.0
+    strict = _paper_region(like > level)
+    if strict is None:
         return None
-    best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    region = _fill_holes(lab == best)
+    # Hysteresis: paper dimmed by a shadow or vignette (below Otsu's level, but well above the
+    # table) still belongs to the sheet when it touches clearly bright paper; unless that lets a
+    # pale table in, which then runs into the frame's border.
+    below = like[like <= level]
+    low = level - 0.5 * (level - float(np.median(below))) if below.size else level
+    region = _paper_region(_hysteresis(like > low, like > level))
+    if region is None or _border_fraction(region) > _border_fraction(strict) + 0.01:
+        region = strict
     frac = float(region.mean())
     if not (_MIN_SHEET <= frac <= _MAX_SHEET):
         return None
@@ -252,6 +254,32 @@ def _sample(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return img[y, x]
 
 
+def _paper_region(paper: np.ndarray) -> np.ndarray | None:
+    """The largest region of (H, W) bool paper pixels, strokes closed over and holes filled."""
+    r = max(2, int(0.02 * max(paper.shape)))
+    paper = cv2.morphologyEx(paper.astype(np.uint8), cv2.MORPH_CLOSE, _ellipse(r))
+    paper = cv2.morphologyEx(paper, cv2.MORPH_OPEN, _ellipse(max(1, r // 2)))
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(paper, connectivity=4)
+    if n <= 1:
+        return None
+    return _fill_holes(lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA])))
+
+
+def _border_fraction(region: np.ndarray) -> float:
+    """Fraction of the frame's border pixels that ``region`` covers."""
+    border = np.concatenate([region[0], region[-1], region[:, 0], region[:, -1]])
+    return float(border.mean())
+
+
+def _hysteresis(weak: np.ndarray, strong: np.ndarray) -> np.ndarray:
+    """Components of ``weak`` (H, W) bool that contain a pixel of ``strong``."""
+    n, lab = cv2.connectedComponents(weak.astype(np.uint8), connectivity=4)
+    keep = np.zeros(n, bool)
+    keep[np.unique(lab[strong & weak])] = True
+    keep[0] = False
+    return keep[lab]
+
+
 def _ellipse(r: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
 
@@ -265,17 +293,39 @@ def _fill_holes(mask: np.ndarray) -> np.ndarray:
 
 
 def _quadrilateral(region: np.ndarray) -> np.ndarray | None:
-    """(4, 2) corners of the quadrilateral best fitting a convex-ish region, or None."""
+    """(4, 2) corners of the quadrilateral best fitting a convex-ish region, or None.
+
+    The hull is simplified to a few sides; the four longest are the sheet's edges, and their
+    intersections its corners, so a corner lost in shadow (a chamfer) is put back.
+    """
     contours, _ = cv2.findContours(region.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     hull = cv2.convexHull(max(contours, key=cv2.contourArea))
     perimeter = cv2.arcLength(hull, True)
-    for eps in np.linspace(0.01, 0.08, 15):
-        approx = cv2.approxPolyDP(hull, eps * perimeter, True)
-        if len(approx) == 4:
-            return approx[:, 0, :].astype(np.float64)
-        if len(approx) < 4:
-            break
+    for eps in (0.01, 0.015, 0.02, 0.03, 0.05):
+        poly = cv2.approxPolyDP(hull, eps * perimeter, True)[:, 0, :].astype(np.float64)
+        if len(poly) < 4:
+            return None
+        if len(poly) <= 8:
+            return _corners_of_longest_sides(poly)
     return None
+
+
+def _corners_of_longest_sides(poly: np.ndarray) -> np.ndarray | None:
+    """Corners where the four longest sides of a convex (N, 2) polygon (N ≥ 4) meet, in order."""
+    ends = np.roll(poly, -1, axis=0)
+    lengths = np.linalg.norm(ends - poly, axis=1)
+    keep = np.sort(np.argsort(-lengths)[:4])           # the four longest, in order round the hull
+    corners = []
+    for a, b in zip(keep, np.roll(keep, -1)):
+        p, r = poly[a], ends[a] - poly[a]
+        q, t = poly[b], ends[b] - poly[b]
+        denom = r[0] * t[1] - r[1] * t[0]
+        if abs(denom) < 1e-9 * (np.linalg.norm(r) * np.linalg.norm(t) + 1e-12):
+            return None                                 # parallel neighbours: not a quadrilateral
+        u = ((q[0] - p[0]) * t[1] - (q[1] - p[1]) * t[0]) / denom
+        corners.append(p + u * r)
+    quad = np.array(corners)
+    return quad if np.isfinite(quad).all() else None
 
 
 def _clockwise(quad: np.ndarray) -> np.ndarray:

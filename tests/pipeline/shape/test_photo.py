@@ -129,8 +129,8 @@ def test_the_sheet_is_found_where_it_was_laid():
         p = _photo(name)
         quad = find_sheet_quad(p.displayed)
         assert quad is not None, name
-        # Corners within 1.5 % of the frame of where the generator put them.
-        assert np.abs(quad - p.sheet).max() < 0.015 * max(p.displayed.shape), (name, quad, p.sheet)
+        # Corners within 1 % of the frame of where the generator put them.
+        assert np.abs(quad - p.sheet).max() < 0.01 * max(p.displayed.shape), (name, quad, p.sheet)
 
 
 def test_no_sheet_on_scans_and_pages_that_fill_the_frame():
