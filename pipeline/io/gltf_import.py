@@ -35,6 +35,11 @@ _COMPONENTS = {5120: ("i1", 1), 5121: ("u1", 1), 5122: ("<i2", 2), 5123: ("<u2",
                5125: ("<u4", 4), 5126: ("<f4", 4)}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 _NORMALIZE = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
+# Numbers a file may make us decode, per vertex the limits allow: positions, UVs, colours, joints
+# and weights (≈ 16) and up to 64 morph targets of 3 (192), with room to spare. An accessor
+# without a bufferView is zeros of any declared size, so the sum is what bounds the memory a
+# hostile file can claim; triangle indices (3 per face) come on top.
+_NUMBERS_PER_VERTEX = 256
 log = logging.getLogger(__name__)
 
 
@@ -129,6 +134,7 @@ class _GltfReader:
             raise InputError("unsupported_format", "only glTF 2.0 is supported")
         self._check_uris()
         self._buffers: dict[int, bytes] = {}
+        self._numbers_left = _NUMBERS_PER_VERTEX * limits.max_vertices + 3 * limits.max_faces
 
     # -- container
 
@@ -211,6 +217,7 @@ class _GltfReader:
             raise InputError("invalid_mesh", f"accessor {index} is malformed")
         dtype, size = _COMPONENTS[comp]
         width = _WIDTH[kind]
+        self._claim(count * width, f"accessor {index}")
         if "bufferView" in acc:
             data, off, stride = self._view_bytes(acc["bufferView"])
             off += int(acc.get("byteOffset", 0))
@@ -236,8 +243,17 @@ class _GltfReader:
             raise InputError("invalid_mesh", f"accessor {index} contains NaN or infinite values")
         return arr
 
+    def _claim(self, numbers: int, what: str) -> None:
+        """Count ``numbers`` against what the limits let a file decode (``mesh_too_large``)."""
+        self._numbers_left -= numbers
+        if self._numbers_left < 0:
+            raise InputError("mesh_too_large", f"{what} makes the file decode more numbers than a "
+                             f"mesh of {self.limits.max_vertices} vertices and "
+                             f"{self.limits.max_faces} faces needs", field="mesh")
+
     def _apply_sparse(self, sparse: dict, arr: np.ndarray, comp: int, width: int) -> np.ndarray:
         n = int(sparse.get("count", 0))
+        self._claim(2 * n * width, "a sparse accessor")
         idx_info, val_info = sparse.get("indices", {}), sparse.get("values", {})
         idx_dtype, idx_size = _COMPONENTS.get(idx_info.get("componentType"), (None, 0))
         val_dtype, val_size = _COMPONENTS[comp]

@@ -431,3 +431,18 @@ def test_the_texture_pixel_limit_both_ways(tmp_path):
     assert "64×48" in err.value.message
     back = load_asset(path, InputLimits(max_texture_pixels=48 * 64)).mesh.texture
     np.testing.assert_array_equal(back[..., :3], texture)  # PNG inside the GLB: lossless
+
+
+@pytest.mark.parametrize("count", [10**6, 10**9, 2**62])
+def test_an_accessor_of_zeros_cannot_claim_unbounded_memory(tmp_path, count):
+    """An accessor without a bufferView is `count` zeros: declared, not sent. A colour accessor of
+    a billion of them is refused before anything is allocated."""
+    doc = json.loads(json.dumps(_GOOD_DOC))
+    doc["accessors"].append({"componentType": 5126, "type": "VEC4", "count": count})
+    doc["meshes"][0]["primitives"][0]["attributes"]["COLOR_0"] = len(doc["accessors"]) - 1
+    path = tmp_path / "claims.glb"
+    path.write_bytes(_glb(doc, _GOOD_BIN))
+    with pytest.raises(InputError) as err:
+        load_asset(path, InputLimits(max_vertices=1000, max_faces=1000))
+    assert (err.value.code, err.value.field) == ("mesh_too_large", "mesh")
+    assert "accessor 2" in err.value.message
