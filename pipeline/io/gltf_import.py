@@ -281,6 +281,9 @@ class _GltfReader:
         """(N, 4, 4) world matrix of every node and (N,) parent node index (-1 at roots)."""
         nodes = self._list("nodes")
         N = len(nodes)
+        if N > self.limits.max_nodes:
+            raise InputError("mesh_too_large", f"the scene has {N} nodes; the limit is "
+                             f"{self.limits.max_nodes}", field="mesh")
         parent = np.full(N, -1, dtype=np.int64)
         for i, node in enumerate(nodes):
             for c in node.get("children", []) if isinstance(node, dict) else []:
@@ -534,6 +537,10 @@ class _GltfReader:
         fps = float(round(1.0 / np.median(dt), 3)) if np.median(dt) > 0 else 24.0
         T = len(times)
         nodes = self._list("nodes")
+        if T * len(nodes) > self.limits.max_animation_keys:  # every node is sampled at every key
+            raise InputError("mesh_too_large", f"the animation has {T} keyframes for {len(nodes)} "
+                             f"nodes; the limit is {self.limits.max_animation_keys} keyframes × "
+                             "nodes", field="mesh")
         local = {i: np.repeat(_trs_matrix(nodes[i])[None], T, 0) for i in range(len(nodes))}
         trs = {i: {"translation": np.asarray(nodes[i].get("translation", [0, 0, 0]), float),
                    "rotation": np.asarray(nodes[i].get("rotation", [0, 0, 0, 1]), float),

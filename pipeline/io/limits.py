@@ -26,6 +26,9 @@ class InputLimits(BaseModel):
     max_texture_pixels: int = Field(4096 * 4096, ge=64, description="a texture inside an uploaded mesh")
     max_vertices: int = Field(200_000, ge=3, description="an uploaded mesh, all primitives together")
     max_faces: int = Field(400_000, ge=1, description="triangles of an uploaded mesh")
+    max_nodes: int = Field(10_000, ge=1, description="nodes of an uploaded glTF scene")
+    max_animation_keys: int = Field(1_000_000, ge=1,
+                                    description="an uploaded animation's keyframes × scene nodes")
 
     @classmethod
     def from_fields(cls, source: BaseModel) -> "InputLimits":

@@ -446,3 +446,49 @@ def test_an_accessor_of_zeros_cannot_claim_unbounded_memory(tmp_path, count):
         load_asset(path, InputLimits(max_vertices=1000, max_faces=1000))
     assert (err.value.code, err.value.field) == ("mesh_too_large", "mesh")
     assert "accessor 2" in err.value.message
+
+
+def _rig_document(tmp_path) -> tuple[dict, bytes]:
+    """The JSON and BIN chunks of a rigged biped GLB from our exporter."""
+    from pipeline.io.gltf_export import export_glb
+    from tools.synthetic import make_rig
+
+    path = tmp_path / "rig.glb"
+    export_glb(make_rig("biped"), path)
+    data = path.read_bytes()
+    length = struct.unpack_from("<I", data, 12)[0]
+    return json.loads(data[20:20 + length]), data[20 + length + 8:]
+
+
+@pytest.mark.parametrize(("keys", "refused"), [(1000, False), (10**6, True)])
+def test_an_animation_is_held_to_keyframes_times_nodes(tmp_path, keys, refused):
+    """Every node is sampled at every keyframe, so a long animation of zeros (declared, not
+    sent) in a scene of many nodes used to claim gigabytes."""
+    doc, binary = _rig_document(tmp_path)
+    first = len(doc["accessors"])
+    doc["accessors"] += [{"componentType": 5126, "type": "SCALAR", "count": keys},
+                         {"componentType": 5126, "type": "VEC4", "count": keys}]
+    doc["animations"] = [{"samplers": [{"input": first, "output": first + 1}],
+                          "channels": [{"sampler": 0, "target": {"node": 1, "path": "rotation"}}]}]
+    path = tmp_path / "anim.glb"
+    path.write_bytes(_glb(doc, binary))
+    limits = InputLimits(max_animation_keys=100 * 1000)
+    if not refused:
+        assert load_asset(path, limits).motion.num_frames == keys
+        return
+    with pytest.raises(InputError) as err:
+        load_asset(path, limits)
+    assert err.value.code == "mesh_too_large"
+    assert f"{keys} keyframes for {len(doc['nodes'])} nodes" in err.value.message
+
+
+def test_a_scene_is_held_to_the_node_limit(tmp_path):
+    doc, binary = _rig_document(tmp_path)
+    doc["nodes"] += [{} for _ in range(50)]
+    path = tmp_path / "many.glb"
+    path.write_bytes(_glb(doc, binary))
+    total = len(doc["nodes"])
+    assert load_asset(path, InputLimits(max_nodes=total)).rig is not None
+    with pytest.raises(InputError) as err:
+        load_asset(path, InputLimits(max_nodes=total - 1))
+    assert err.value.code == "mesh_too_large" and f"{total} nodes" in err.value.message
