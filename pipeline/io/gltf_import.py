@@ -489,7 +489,8 @@ class _GltfReader:
                 stack.extend(reversed(kids[n]))
         names = [str(nodes[n].get("name") or f"joint_{n}") for n in order]
         pos = [world[n][:3, 3] for n in order]
-        par = [order.index(jpar[n]) if jpar[n] != -1 else -1 for n in order]
+        rank = {n: k for k, n in enumerate(order)}           # node → its joint index
+        par = [rank[jpar[n]] if jpar[n] != -1 else -1 for n in order]
         synthetic_root = len(roots) > 1
         if synthetic_root:                                    # one root: add a common parent
             names = ["root"] + names
@@ -503,7 +504,7 @@ class _GltfReader:
         shift = 1 if synthetic_root else 0
         remap = np.zeros(len(joints_nodes), dtype=np.int64)
         for k, n in enumerate(joints_nodes):
-            remap[k] = order.index(n) + shift
+            remap[k] = rank[n] + shift
         labels, sides = _labels_from_file(nodes, order, names, synthetic_root)
         skel = Skeleton(names, np.array(par), np.array(pos), labels=labels, sides=sides)
         extras = self.doc.get("extras")
