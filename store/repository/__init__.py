@@ -11,11 +11,15 @@ from store.repository._common import ANY_OWNER
 from store.repository.attempts import (
     acquire_lease,
     close_unfinished_attempts,
+    fence_attempt,
+    finish_running_stage,
     finish_stage,
     finished_stages,
     later_stage_started,
     release_lease,
+    renew_attempt_lease,
     renew_lease,
+    set_attempt_lease,
     stage_attempts,
     stage_history,
     start_stage,
@@ -43,6 +47,7 @@ from store.repository.jobs import (
     mark_succeeded,
     queue_position,
     record_artifacts,
+    release_idempotency_key,
 )
 from store.repository.keys import (
     TOKEN_PREFIX,
@@ -64,11 +69,16 @@ from store.repository.reads import (
     read_owned_job,
 )
 from store.repository.sweeps import (
+    LostAttempt,
     claim_stale_queued,
     claim_stalled_running,
+    lapsed_attempts,
+    mark_attempt_lost,
     overdue_running_jobs,
+    running_jobs_needing,
+    running_jobs_started_before,
     stale_queued_jobs,
     stalled_running_jobs,
 )
 
-__all__ = ['ANY_OWNER', 'TOKEN_PREFIX', 'hash_token', 'create_api_key', 'authenticate_api_key', 'get_active_key', 'get_api_key', 'list_api_keys', 'revoke_api_key', 'IdempotencyConflict', 'create_job', 'find_job_by_idempotency_key', 'get_job', 'JobPage', 'decode_cursor', 'list_jobs', 'count_active_jobs', 'count_jobs_by_status', 'queue_position', 'list_artifacts', 'get_artifact', 'cancel_job', 'mark_enqueued', 'record_artifacts', 'mark_succeeded', 'mark_failed', 'jobs_created_before', 'delete_job', 'existing_job_ids', 'stage_history', 'finished_stages', 'acquire_lease', 'renew_lease', 'release_lease', 'stage_attempts', 'unfinished_attempts', 'close_unfinished_attempts', 'later_stage_started', 'start_stage', 'finish_stage', 'write_progress', 'claim_stale_queued', 'stale_queued_jobs', 'stalled_running_jobs', 'claim_stalled_running', 'overdue_running_jobs', 'ping', 'finished_stage_seconds', 'ArtifactRecord', 'StageRunRecord', 'JobRecord', 'read_owned_job', 'get_job_details']
+__all__ = ['ANY_OWNER', 'TOKEN_PREFIX', 'hash_token', 'create_api_key', 'authenticate_api_key', 'get_active_key', 'get_api_key', 'list_api_keys', 'revoke_api_key', 'IdempotencyConflict', 'create_job', 'find_job_by_idempotency_key', 'get_job', 'JobPage', 'decode_cursor', 'list_jobs', 'count_active_jobs', 'count_jobs_by_status', 'queue_position', 'list_artifacts', 'get_artifact', 'cancel_job', 'mark_enqueued', 'record_artifacts', 'mark_succeeded', 'mark_failed', 'jobs_created_before', 'delete_job', 'existing_job_ids', 'stage_history', 'finished_stages', 'acquire_lease', 'renew_lease', 'release_lease', 'stage_attempts', 'unfinished_attempts', 'close_unfinished_attempts', 'later_stage_started', 'start_stage', 'finish_stage', 'write_progress', 'claim_stale_queued', 'stale_queued_jobs', 'stalled_running_jobs', 'claim_stalled_running', 'overdue_running_jobs', 'ping', 'finished_stage_seconds', 'ArtifactRecord', 'StageRunRecord', 'JobRecord', 'read_owned_job', 'get_job_details', 'set_attempt_lease', 'renew_attempt_lease', 'fence_attempt', 'finish_running_stage', 'LostAttempt', 'lapsed_attempts', 'mark_attempt_lost', 'running_jobs_needing', 'running_jobs_started_before', 'release_idempotency_key']

@@ -125,3 +125,50 @@ def write_progress(session: Session, *, job_id: uuid.UUID | str, token: str, pro
     status = session.scalar(select(Job.status).where(Job.id == job_uuid))
     # Still running, but under another delivery's lease: ours lapsed and was taken over.
     return "lease_lost" if status == JobStatus.running.value else status
+
+
+def set_attempt_lease(session: Session, *, run_id: int, token: str, seconds: float) -> None:
+    """Give a new attempt the delivery's lease (called right after `start_stage`)."""
+    session.execute(update(StageRun).where(StageRun.id == run_id).values(
+        lease_token=token, lease_expires_at=utcnow() + dt.timedelta(seconds=seconds)))
+
+
+def renew_attempt_lease(session: Session, *, job_id: uuid.UUID | str, run_id: int | None, token: str,
+                        seconds: float) -> bool:
+    """The heartbeat: extend the job's lease and its running attempt's; False once either was
+    taken away (the sweeper declared the attempt lost, or another delivery took the job)."""
+    expires = utcnow() + dt.timedelta(seconds=seconds)
+    held = session.execute(update(Job).where(Job.id == as_uuid(job_id), Job.lease_token == token).values(
+        lease_expires_at=expires)).rowcount == 1
+    if run_id is None:
+        return held
+    attempt = session.execute(update(StageRun).where(
+        StageRun.id == run_id, StageRun.lease_token == token,
+        StageRun.outcome == StageOutcome.running.value).values(lease_expires_at=expires)).rowcount == 1
+    return held and attempt
+
+
+def fence_attempt(session: Session, *, job_id: uuid.UUID | str, run_id: int | None, token: str,
+                  seconds: float) -> bool:
+    """The commit fence: True while the attempt is still running under ``token`` and the job is
+    still running under the same lease. The UPDATE locks the job's row (PostgreSQL; SQLite locks
+    the database) until the caller's transaction ends, so no other delivery can take the lease
+    while this one moves its files in and records them."""
+    expires = utcnow() + dt.timedelta(seconds=seconds)
+    job = session.execute(update(Job).where(
+        Job.id == as_uuid(job_id), Job.lease_token == token, Job.status == JobStatus.running.value).values(
+        lease_expires_at=expires, updated_at=utcnow())).rowcount == 1
+    if not job or run_id is None:
+        return job
+    return session.execute(update(StageRun).where(
+        StageRun.id == run_id, StageRun.lease_token == token,
+        StageRun.outcome == StageOutcome.running.value).values(lease_expires_at=expires)).rowcount == 1
+
+
+def finish_running_stage(session: Session, *, run_id: int, token: str, outcome: StageOutcome,
+                         error_code: str | None = None) -> bool:
+    """Close the attempt if it is still running under ``token`` (not already closed as lost)."""
+    return session.execute(update(StageRun).where(
+        StageRun.id == run_id, StageRun.lease_token == token,
+        StageRun.outcome == StageOutcome.running.value).values(
+        outcome=outcome.value, error_code=error_code, finished_at=utcnow())).rowcount == 1

@@ -229,3 +229,8 @@ def existing_job_ids(session: Session, *, job_ids: Iterable[str]) -> set[str]:
         chunk = ids[start:start + 500]
         found.update(str(j) for j in session.scalars(select(Job.id).where(Job.id.in_(chunk))))
     return found
+
+
+def release_idempotency_key(session: Session, *, job_id: uuid.UUID | str) -> None:
+    """Forget a job's idempotency key (it outlived ``idempotency_ttl_s``): the key may be reused."""
+    session.execute(update(Job).where(Job.id == as_uuid(job_id)).values(idempotency_key=None))
