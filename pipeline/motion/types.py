@@ -4,7 +4,7 @@ foot-contact schedule, and the bundle the init stage saves (`MotionInit`)."""
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -12,37 +12,8 @@ import torch
 
 from pipeline.errors import ShapeError
 from pipeline.motion.nurbs import evaluate_nurbs, sample_times
+from pipeline.motion.spec import DIRECTIONS, ActionSpec  # noqa: F401 (re-exported)
 from pipeline.types import MotionParams
-
-DIRECTIONS = ("forward", "backward", "left", "right", "circle")
-
-
-@dataclass
-class ActionSpec:
-    """The action read from a prompt.
-
-    action: canonical action name (see `pipeline.motion.prompt.ACTIONS`); speed and intensity:
-    multipliers around 1.0 (frequency and amplitude); direction: one of `DIRECTIONS`;
-    confidence in [0, 1]; evidence: short human-readable reasons (matched words, similarity);
-    stroke: the plane a swimming body beats in, "lateral" (fish: side to side) or "vertical"
-    (whales, dolphins: flukes up and down).
-    """
-
-    action: str
-    speed: float = 1.0
-    intensity: float = 1.0
-    direction: str = "forward"
-    confidence: float = 1.0
-    evidence: list[str] = field(default_factory=list)
-    stroke: str = "lateral"
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "ActionSpec":
-        return cls(**{k: d[k] for k in ("action", "speed", "intensity", "direction", "confidence",
-                                        "evidence", "stroke") if k in d})
 
 
 @dataclass
@@ -129,7 +100,9 @@ class MotionInit:
     """Output of `init_motion`: the initial motion the optimiser refines.
 
     frames/fps: the sampling the motion was designed for (T, fps); morphology: the body class the
-    action was generated for; cyclic: whether joint rotations loop (frame 0 == frame T−1).
+    action was generated for; cyclic: whether joint rotations loop (frame 0 == frame T−1);
+    program: the prompt's motion program (`MotionProgram.to_dict`); spans: frames [start, end]
+    and verbs of each performed segment; interpretation: what was performed, in words.
     """
 
     action: ActionSpec
@@ -141,6 +114,9 @@ class MotionInit:
     fps: int = 24
     morphology: str = "biped"
     requested_action: str = ""
+    program: dict | None = None
+    spans: list[dict] = field(default_factory=list)
+    interpretation: str = ""
 
     def motion_params(self) -> MotionParams:
         return self.nurbs.to_motion_params(self.frames)
@@ -152,6 +128,7 @@ class MotionInit:
             "morphology": self.morphology, "cyclic": self.cyclic, "notes": list(self.notes),
             "frames": self.frames, "fps": self.fps, "foot_joints": self.contacts.foot_joints,
             "num_ctrl": self.nurbs.num_ctrl, "degree": self.nurbs.degree,
+            "program": self.program, "spans": self.spans, "interpretation": self.interpretation,
         }
 
     def save(self, path: str | Path) -> None:
@@ -171,4 +148,5 @@ class MotionInit:
             contacts = ContactSchedule(z["foot_joints"].tolist(), z["planted"])
         return cls(ActionSpec.from_dict(meta["action"]), nurbs, contacts, bool(meta["cyclic"]),
                    list(meta["notes"]), int(meta["frames"]), int(meta["fps"]), meta["morphology"],
-                   meta.get("requested_action", ""))
+                   meta.get("requested_action", ""), meta.get("program"), list(meta.get("spans", [])),
+                   meta.get("interpretation", ""))
