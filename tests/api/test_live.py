@@ -284,7 +284,7 @@ def test_phone_photos_exif_jpeg_and_heic_rig_upright(live, tmp_path):
     import numpy as np
     from PIL import Image
 
-    from pipeline.io.gltf_import import load_asset
+    from pipeline.io.inputs import load_asset
     from pipeline.shape.silhouette import mask_iou
 
     sk, uploads = _phone_uploads()
