@@ -57,10 +57,18 @@ def frame_bounds(weights: list[float], frames: int) -> list[tuple[int, int]]:
     return [(edges[k], edges[k + 1]) for k in range(n)]
 
 
+UNSUPPORTED_PATHS = {"sideways": "sideways travel is not performed: the body moves along its facing",
+                     "zigzag": "a zigzag path is not performed: the body moves along its facing"}
+
+
 def _performed(body: Body, spec: ActionSpec, notes: list[str]) -> ActionSpec:
     action, note = feasible_action(body, spec.action)
     if note:
         notes.append(note)
+    if spec.path in UNSUPPORTED_PATHS:
+        notes.append(UNSUPPORTED_PATHS[spec.path])
+    if spec.path == "in_place" and action not in LOCOMOTION:
+        spec = replace(spec, path=None)
     if spec.part in PART_KINDS:
         kind, _ = limbs_for_part(body, spec.part)
         wanted = PART_KINDS[spec.part][0]

@@ -131,3 +131,5 @@ def test_missing_part_is_said_in_words():
     assert any("no hand" in n and "fin" in n for n in init.notes)
     lamp = init_motion(make_rig("non-living"), "a lamp waves", AnimateOptions(frames=24))
     assert any("sway" in n for n in lamp.notes)
+    zigzag = init_motion(make_rig("biped"), "a man walking in a zigzag", AnimateOptions(frames=24))
+    assert any("zigzag" in n and "not performed" in n for n in zigzag.notes)
