@@ -163,7 +163,7 @@ def photo_table(sheet_path: Path | None = None) -> None:
                 ends.append(worst_hand_foot)
             if sheet_path is not None:
                 tile = Image.fromarray(skeleton_overlay(res))
-                tile.thumbnail((420, 420))
+                tile.thumbnail((320, 320))
                 tiles.append((photo.name, f"IoU {iou:.3f}", tile))
             rows.append([photo.name, f"{photo.displayed.shape[1]}×{photo.displayed.shape[0]}",
                          photo.orientation, "yes" if res.frame.sheet is not None else "NO", iou, centre,
@@ -184,7 +184,7 @@ def contact_sheet(tiles: list[tuple[str, str, Image.Image]], path: Path, columns
     """Labelled thumbnails in a grid, written as PNG."""
     from PIL import ImageDraw  # noqa: PLC0415
 
-    cell = 420
+    cell = 320
     rows = (len(tiles) + columns - 1) // columns
     sheet = Image.new("RGB", (columns * cell, rows * (cell + 24)), "white")
     draw = ImageDraw.Draw(sheet)
@@ -193,7 +193,7 @@ def contact_sheet(tiles: list[tuple[str, str, Image.Image]], path: Path, columns
         sheet.paste(tile, (x + (cell - tile.width) // 2, y + 22))
         draw.text((x + 6, y + 4), f"{name}  {note}", fill=(20, 20, 20))
     path.parent.mkdir(parents=True, exist_ok=True)
-    sheet.save(path)
+    sheet.save(path, quality=85)  # a JPEG keeps the picture small enough to keep in the repository
 
 
 def big_photo_table(repeat: int) -> None:
@@ -241,7 +241,7 @@ def main() -> None:
         sketch_table()
         examples_table()
         speed_table(args.repeat)
-    photo_table(ROOT / "bench" / "out" / "photo_overlays.png")
+    photo_table(ROOT / "bench" / "out" / "photo_overlays.jpg")
     big_photo_table(args.repeat)
 
 
