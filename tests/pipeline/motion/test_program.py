@@ -133,3 +133,20 @@ def test_missing_part_is_said_in_words():
     assert any("sway" in n for n in lamp.notes)
     zigzag = init_motion(make_rig("biped"), "a man walking in a zigzag", AnimateOptions(frames=24))
     assert any("zigzag" in n and "not performed" in n for n in zigzag.notes)
+
+
+def test_parse_prompt_json_prints_the_program():
+    import json
+
+    from click.testing import CliRunner
+
+    from pipeline.cli.prompt import command
+
+    out = CliRunner().invoke(command, ["--json", "--no-model", "a cat walks, then sits and wags its tail"])
+    assert out.exit_code == 0, out.output
+    rec = json.loads(out.output)
+    assert rec["action"] == "walk"                        # the single-action class, as before
+    assert rec["interpretation"] == "walk forward, then sit + tail: wag"
+    segs = rec["program"]["segments"]
+    assert [s["spec"]["action"] for s in segs] == ["walk", "sit"]
+    assert segs[1]["layers"][0]["action"] == "wag" and segs[1]["layers"][0]["part"] == "tail"
