@@ -122,7 +122,7 @@ def check_contents(checked: CheckedUpload) -> None:
     """
     try:
         inputs.check_upload(checked.upload.path, checked.kind, checked.limits,
-                            mask=checked.mask.path if checked.mask else None)
+                            mask=checked.mask.path if checked.mask else None, crop=checked.options.crop)
     except InputError as exc:
         if exc.field in (None, "file"):  # the pipeline does not know the form's field names
             exc.field = checked.kind

@@ -260,6 +260,10 @@ BAD_INPUTS = [
      422, "invalid_options", "options.fps"),
     ("too many iterations", lambda tmp: job_files(drawing_png(), options={"optimize": {"iterations": 10**6}}),
      422, "invalid_options", "options.optimize.iterations"),
+    ("a crop outside the drawing", lambda tmp: job_files(drawing_png(), options={"crop": [300, 0, 50, 50]}),
+     422, "invalid_crop", "options.crop"),
+    ("a crop of negative width", lambda tmp: job_files(drawing_png(), options={"crop": [0, 0, -5, 50]}),
+     422, "invalid_options", "options"),
     ("an unknown option", lambda tmp: job_files(drawing_png(), options={"frames": 12, "colour": "red"}),
      422, "invalid_options", "options.colour"),
     ("options that are not JSON", lambda tmp: ({"sketch": ("a.png", drawing_png(), "image/png")},
@@ -430,7 +434,7 @@ def test_unexpected_parser_failures_become_422_not_500(tmp_path, monkeypatch):
     from pipeline.io import inputs
     from pipeline.io.limits import InputLimits
 
-    def broken(path, kind, limits, mask=None):
+    def broken(path, kind, limits, mask=None, crop=None):
         raise IndexError("a bug in a parser")
 
     monkeypatch.setattr(inputs, "check_upload", broken)
