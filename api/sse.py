@@ -3,10 +3,10 @@
 The SQL row is the source of truth, so the stream re-reads it (a primary-key read) and sends an
 event only when status, stage, progress or message changed. It re-reads every ``poll_s`` while
 the job changes; once it has not changed for a second, each read that finds nothing new waits
-half as long again, up to ``poll_max_s``, so a stream on a job that sits queued or stuck costs a read every ``poll_max_s``, not 1/poll_s
-reads a second for as long as the client stays. A comment line is
-sent as a heartbeat so proxies keep the connection open; the stream ends after the job reached a
-terminal status or when the client goes away.
+half as long again, up to ``poll_max_s``: a stream on a job that sits queued or stuck costs one
+read every ``poll_max_s``, not 1/poll_s reads a second for as long as the client stays. A comment
+line is sent as a heartbeat so proxies keep the connection open; the stream ends after the job
+reached a terminal status or when the client goes away.
 """
 
 from __future__ import annotations

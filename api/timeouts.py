@@ -83,7 +83,7 @@ class SlowClientProtocol(HttpToolsProtocol):
 
     # --- protocol and parser callbacks ----------------------------------------------------------
 
-    def connection_made(self, transport) -> None:  # type: ignore[override]
+    def connection_made(self, transport) -> None:
         super().connection_made(transport)
         self._arm(self._header_s, self._headers_too_slow)
 

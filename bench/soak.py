@@ -10,10 +10,10 @@ one every ``--every`` seconds while, every ``--fault-every`` seconds, one of
   unacknowledged message lost);
 * ``db connections dropped``: ``pg_terminate_backend`` of every connection the deployment holds;
 
-is chosen at random (in shuffled rounds, so each kind strikes). Prints a markdown table: jobs lost (not ``succeeded`` 2 minutes after the
-last fault), stages committed twice, artifacts whose file does not match its recorded sha256,
-stage attempts repeated because of a fault, and p50/p99 of the added delay (a job's latency minus
-the baseline's median).
+is chosen at random (in shuffled rounds, so each kind strikes). Prints a markdown table: jobs
+lost (not ``succeeded`` 2 minutes after the last fault), stages committed twice, artifacts whose
+file does not match its recorded sha256, stage attempts repeated because of a fault, and p50/p99
+of the added delay (a job's latency minus the baseline's median).
 
     .venv/bin/python bench/soak.py                   # 100 jobs, fake stages (about 5 minutes)
     .venv/bin/python bench/soak.py --real --jobs 20  # the real pipeline with tiny options

@@ -76,10 +76,11 @@ def broker_task_ids(settings: Settings, *, now: float | None = None) -> set[str]
             for key in [base] + [f"{base}{_PRIORITY_SEP}{p}" for p in _PRIORITY_STEPS]:
                 for raw in client.lrange(key, 0, -1):
                     ids.update(_message_ids(raw))
-        recent = client.zrangebyscore("unacked_index", now - settings.queued_timeout_s, "+inf")
-        for raw in client.hmget("unacked", recent) if recent else []:
+        recent: list = list(client.zrangebyscore("unacked_index", now - settings.queued_timeout_s, "+inf"))
+        reserved: list = list(client.hmget("unacked", recent)) if recent else []
+        for entry in reserved:
             try:
-                ids.update(_message_ids(json.loads(raw)[0]))
+                ids.update(_message_ids(json.loads(entry)[0]))
             except (ValueError, IndexError, TypeError, KeyError):
                 continue
         return ids
@@ -145,21 +146,24 @@ def recover_lost_attempts(settings: Settings, *, now: dt.datetime) -> tuple[list
                 continue  # another sweeper, or the worker came back and closed it
             lost = repo.unfinished_attempts(session, job_id=attempt.job_id, stage=attempt.stage)
             remaining = _remaining_stages(session, attempt.job_id)
-            if ran_for >= settings.hard_limit(attempt.stage):
-                code, message = "stage_timeout", (f"the {attempt.stage} stage exceeded its limit of "
-                                                  f"{settings.hard_limit(attempt.stage):.0f} s")
-            elif lost >= settings.max_stage_attempts:
-                code, message = "worker_lost", f"the {attempt.stage} stage lost its worker {lost} times"
-            else:
-                code = message = None
-            if code is not None:
-                if repo.mark_failed(session, job_id=attempt.job_id, code=code, message=message):
+            give_up = _give_up_reason(settings, attempt.stage, ran_for, lost)
+            if give_up is not None:
+                if repo.mark_failed(session, job_id=attempt.job_id, code=give_up[0], message=give_up[1]):
                     failed.append(job_id)
                 continue
         if remaining:
             enqueue_job(attempt.job_id, settings=settings, stages=remaining)
             recovered.append(job_id)
     return recovered, failed
+
+
+def _give_up_reason(settings: Settings, stage: str, ran_for: float, lost: int) -> tuple[str, str] | None:
+    """(code, message) when a lost attempt's stage should not be tried again, else None."""
+    if ran_for >= settings.hard_limit(stage):
+        return "stage_timeout", f"the {stage} stage exceeded its limit of {settings.hard_limit(stage):.0f} s"
+    if lost >= settings.max_stage_attempts:
+        return "worker_lost", f"the {stage} stage lost its worker {lost} times"
+    return None
 
 
 def fail_unroutable(settings: Settings, *, now: dt.datetime) -> list[str]:

@@ -149,3 +149,20 @@ def make_services(tmp_path_factory, database_url: str, **overrides: str):
     upgrade_database(settings.database_url)
     reconfigure(settings)
     return services, settings
+
+
+@pytest.fixture
+def ctx(sqlite_url, tmp_path, monkeypatch):
+    """An in-process stage context on SQLite with the fake stages (tests/worker/fake_stages.py)."""
+    from store.artifacts import LocalArtifactStore
+    from store.db import upgrade_database
+    from store.settings import Settings
+    from worker.execution import StageContext
+
+    monkeypatch.setenv("FAKE_STAGE_STEPS", "4")
+    monkeypatch.setenv("FAKE_STAGE_DELAY", "0")
+    upgrade_database(sqlite_url)
+    settings = Settings(database_url=sqlite_url, artifact_root=tmp_path / "artifacts",
+                        stages_module="tests.worker.fake_stages", lease_seconds=30, progress_interval_s=0.0)
+    return StageContext(settings=settings, store=LocalArtifactStore(settings.artifact_root),
+                        worker_host="test", task_id="t1")

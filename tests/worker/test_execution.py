@@ -12,20 +12,9 @@ import pytest
 
 from store import repository as repo
 from store.artifacts import ArtifactNotFound, LocalArtifactStore, check_name, sha256_file
-from store.db import session_scope, upgrade_database
-from store.settings import STAGE_NAMES, Settings
+from store.db import session_scope
+from store.settings import STAGE_NAMES
 from worker.execution import Outcome, StageContext, job_fraction, run_stage_delivery
-
-
-@pytest.fixture
-def ctx(sqlite_url, tmp_path, monkeypatch):
-    monkeypatch.setenv("FAKE_STAGE_STEPS", "4")
-    monkeypatch.setenv("FAKE_STAGE_DELAY", "0")
-    upgrade_database(sqlite_url)
-    settings = Settings(database_url=sqlite_url, artifact_root=tmp_path / "artifacts",
-                        stages_module="tests.worker.fake_stages", lease_seconds=30, progress_interval_s=0.0)
-    return StageContext(settings=settings, store=LocalArtifactStore(settings.artifact_root),
-                        worker_host="test", task_id="t1")
 
 
 def _queued_job(ctx: StageContext, prompt: str = "a dog running") -> uuid.UUID:

@@ -16,7 +16,7 @@ import sqlalchemy.exc
 from sqlalchemy import update
 
 from tests.worker import fake_stages
-from tests.worker.test_execution import _history, _job, _queued_job, ctx  # noqa: F401 (fixture)
+from tests.worker.test_execution import _history, _job, _queued_job
 from store import repository as repo
 from store.artifacts import is_disk_full, sha256_file
 from store.db import session_scope
