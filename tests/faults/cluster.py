@@ -5,7 +5,7 @@ message), one `sketch2motion serve` and `sketch2motion worker` processes (each i
 process group, so a SIGKILL takes the main process and its pool children at once: a lost host).
 
 Used by the fault tests (tests/faults/test_faults.py) and the soak run (bench/soak.py). Timings
-are shortened through the ``S2M_`` settings (leases of 2 s, a sweep every second), but the
+are shortened through the ``S2M_`` settings (leases of 4 s, a sweep every second), but the
 broker's visibility timeout keeps its production value of two hours, so nothing here recovers
 by waiting for the broker.
 """
@@ -38,7 +38,7 @@ DEPLOYMENT_APP = "s2m-deployment"
 
 # Recovery timings of the deployment (production defaults in store/settings.py).
 FAST_SETTINGS = {
-    "S2M_LEASE_SECONDS": "2", "S2M_LEASE_GRACE_S": "1", "S2M_SWEEP_INTERVAL_S": "1",
+    "S2M_LEASE_SECONDS": "4", "S2M_LEASE_GRACE_S": "2", "S2M_SWEEP_INTERVAL_S": "1",
     "S2M_QUEUED_TIMEOUT_S": "5", "S2M_PROGRESS_INTERVAL_S": "0.2", "S2M_TRANSIENT_BACKOFF_MAX_S": "2",
     "S2M_REGISTRY_INTERVAL_S": "1", "S2M_REGISTRY_STALE_S": "4", "S2M_ROUTING_WAIT_S": "6",
     "S2M_BROKER_RESTORE_INTERVAL_S": "1", "S2M_MAX_ACTIVE_JOBS": "1000",
@@ -65,7 +65,8 @@ class TcpProxy:
         listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         listener.bind(("127.0.0.1", self.port))
         listener.listen(256)
-        self._listener = listener
+        with self._lock:
+            self._listener = listener
         threading.Thread(target=self._accept, args=(listener,), daemon=True).start()
         return self
 
@@ -82,6 +83,10 @@ class TcpProxy:
                 continue
             upstream.settimeout(None)
             with self._lock:
+                if self._listener is not listener:  # blocked while this one was connecting
+                    client.close()
+                    upstream.close()
+                    continue
                 self._open.update((client, upstream))
             for source, sink in ((client, upstream), (upstream, client)):
                 threading.Thread(target=self._pump, args=(source, sink), daemon=True).start()
@@ -112,9 +117,10 @@ class TcpProxy:
         return len(sockets) // 2
 
     def block(self) -> None:
-        if self._listener is not None:
-            self._listener.close()
-            self._listener = None
+        with self._lock:
+            listener, self._listener = self._listener, None
+        if listener is not None:
+            listener.close()
         self.drop_connections()
 
     def unblock(self) -> None:

@@ -90,6 +90,13 @@ def _assert_recovered(cluster, ids, fault_ended: float, worker_logs=True):
     return report
 
 
+def _print_trials(fault: str, report) -> None:
+    """One row per trial: the stage whose attempt the fault cost, seconds from its end to done."""
+    for job_id, status, _, delay, attempts in report:
+        lost = ",".join(a[0] for a in attempts if a[2] == "lost") or "-"
+        print(f"| {fault} | {job_id} | {status} | {lost} | {delay:.1f} |")
+
+
 def test_a_lost_worker_host_is_recovered_from_the_database(cluster, upload):
     ids = _submit_set(cluster, upload)
     _wait_until_running(cluster, ids[-1:])
@@ -102,7 +109,7 @@ def test_a_lost_worker_host_is_recovered_from_the_database(cluster, upload):
     # Each job that was running lost an attempt, and its stage was run again.
     lost = [job_id for job_id in in_flight if any(a[2] == "lost" for a in cluster.job(job_id)["attempts"])]
     assert len(lost) >= 3, report
-    print("\nlost host:", report)
+    _print_trials("worker host lost", report)
 
 
 @pytest.mark.parametrize("outage_s", [8.0, 20.0])
@@ -111,7 +118,7 @@ def test_a_database_outage_is_waited_out(cluster, upload, outage_s):
     _wait_until_running(cluster, ids[-1:])
     cluster.database_outage(outage_s)
     report = _assert_recovered(cluster, ids, time.time())
-    print(f"\ndatabase outage {outage_s:.0f} s:", report)
+    _print_trials(f"database refusing connections {outage_s:.0f} s", report)
 
 
 def test_jobs_in_flight_survive_a_redis_restart(cluster, upload):
@@ -119,7 +126,7 @@ def test_jobs_in_flight_survive_a_redis_restart(cluster, upload):
     _wait_until_running(cluster, ids[-1:])
     cluster.restart_redis(down_seconds=2.0)  # no persistence: every queued and unacked message is gone
     report = _assert_recovered(cluster, ids, time.time())
-    print("\nredis restart:", report)
+    _print_trials("Redis restarted", report)
 
 
 def test_dropped_database_connections_are_reopened(cluster, upload):
@@ -127,7 +134,7 @@ def test_dropped_database_connections_are_reopened(cluster, upload):
     _wait_until_running(cluster, ids[-1:])
     assert cluster.drop_database_connections() > 0  # pg_terminate_backend
     report = _assert_recovered(cluster, ids, time.time())
-    print("\ndropped connections:", report)
+    _print_trials("database connections terminated", report)
 
 
 def test_a_stage_that_exhausts_its_attempts_fails_with_a_code(cluster, upload):

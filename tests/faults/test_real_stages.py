@@ -18,7 +18,10 @@ pytestmark = [pytest.mark.services, pytest.mark.slow]
 
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
-    deployment = Cluster(tmp_path_factory.mktemp("faults-real"), stages_module="pipeline.stages")
+    # Real stages on a busy 2-core machine: a lease long enough that a slow heartbeat is not
+    # taken for a lost host.
+    deployment = Cluster(tmp_path_factory.mktemp("faults-real"), stages_module="pipeline.stages",
+                         extra_env={"S2M_LEASE_SECONDS": "10", "S2M_LEASE_GRACE_S": "5"})
     try:
         yield deployment.start(workers=1, concurrency=TRIALS)
     finally:
