@@ -32,7 +32,7 @@ from pipeline.progress import Progress, null_progress, sub_progress
 
 STAGES = ("init", "optimize", "secondary", "render")
 STAGE_OUTPUTS: dict[str, tuple[str, ...]] = {
-    "init": ("rig.glb", "init.npz", "init.json", "overlay.png"),
+    "init": ("rig.glb", "init.npz", "init.json", "overlay.png", "mask.png"),
     "optimize": ("motion.npz", "optimize.json"),
     "secondary": ("secondary.npz",),
     "render": ("animation.glb", "preview.mp4", "thumbnail.png", "contact_sheet.png", "report.json",
@@ -222,6 +222,8 @@ def _run_init(workdir: Path, progress: Progress) -> list[str]:
     init.save(tmp)
     tmp.replace(workdir / "init.npz")
     _save_png(workdir / "overlay.png", skeleton_overlay(result))
+    if result.mask is not None:  # the silhouette used, resubmittable as `mask`
+        _save_png(workdir / "mask.png", result.mask.astype(np.uint8) * 255)
     a = init.action
     _write_json(workdir / "init.json", {
         "morphology": result.rig.morphology,
@@ -232,8 +234,11 @@ def _run_init(workdir: Path, progress: Progress) -> list[str]:
         "interpretation": init.interpretation, "program": init.program, "spans": init.spans,
         "vertices": int(len(result.rig.mesh.vertices)), "faces": int(len(result.rig.mesh.faces)),
         "rig_timings": result.timings,
+        "photo": None if result.frame is None else {
+            **result.frame.record(), "left_out": [list(b) for b in result.left_out]},
     })
-    return list(STAGE_OUTPUTS["init"])
+    # mask.png exists for drawings only (a mesh has no silhouette).
+    return [n for n in STAGE_OUTPUTS["init"] if (workdir / n).exists()]
 
 
 def _morphology_from_prompt(rig, prompt: str, options: AnimateOptions):
