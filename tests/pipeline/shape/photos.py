@@ -174,7 +174,7 @@ def cat_in(ink: str):
 
 
 def medium_drawing(name: str, sheet) -> Drawing:
-    make = _gallery()
+    """A gallery sheet drawn again (another medium or a new character) and its truth."""
     rgb = np.asarray(sheet.render().convert("RGB"))
     return Drawing(name, rgb, _gallery_mask(sheet))
 
@@ -236,13 +236,11 @@ def _table(shape: tuple[int, int], rng: np.random.Generator) -> np.ndarray:
     base = base + rng.uniform(-15, 15, 3)
     y, x = np.mgrid[0:H, 0:W].astype(np.float32)
     angle = rng.uniform(0, np.pi)
-    u = np.cos(angle) * x + np.sin(angle) * y
-    v = -np.sin(angle) * x + np.cos(angle) * y
+    v = -np.sin(angle) * x + np.cos(angle) * y   # across the grain
     wobble = cv2.GaussianBlur(rng.normal(0, 1, (H // 16 + 1, W // 16 + 1)).astype(np.float32), (0, 0), 2)
     wobble = cv2.resize(wobble, (W, H), interpolation=cv2.INTER_LINEAR) * 40
     grain = np.sin((v + wobble) / rng.uniform(6, 14)) * (18 if kind == 0 else 4)
     speckle = cv2.GaussianBlur(rng.normal(0, 8, (H, W)).astype(np.float32), (0, 0), 1.2)
-    del u
     return base[None, None, :] + (grain + speckle)[..., None]
 
 
