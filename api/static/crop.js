@@ -65,7 +65,8 @@ export class CropBox {
   show() {
     const has = Boolean(this.crop);
     this.box.hidden = !has;
-    this.clearButton.hidden = !has;
+    // The button keeps its place while hidden, so the picture does not move under a drag.
+    this.clearButton.classList.toggle('invisible', !has);
     this.note.textContent = has ? `Using only ${this.crop[2]} × ${this.crop[3]} px at (${this.crop[0]}, ${this.crop[1]})`
                                 : 'Drag over the picture to use only part of it.';
     if (!has) return;

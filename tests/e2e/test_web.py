@@ -135,6 +135,22 @@ def _succeeded(session: dict) -> dict:
     return job
 
 
+def test_a_crop_drawn_on_the_preview_reaches_the_job(session):
+    import re
+
+    crop = session["observed"]["crop"]
+    assert not crop["boxHidden"] and not crop["clearHidden"]
+    found = re.search(r"(\d+) × (\d+) px at \((\d+), (\d+)\)", crop["note"])
+    assert found, crop["note"]
+    w, h, x, y = map(int, found.groups())
+    # Dragged from 5 % to 95 % of the 384 px drawing.
+    assert abs(x - 19) <= 3 and abs(y - 19) <= 3 and abs(w - 346) <= 4 and abs(h - 346) <= 4
+    job = _succeeded(session)
+    with session["client"]() as client:
+        init = client.get(f"/v1/jobs/{job['id']}/artifacts/init.json").json()
+    assert init["photo"]["crop"] == [x, y, w, h]
+
+
 def test_invalid_upload_shows_the_api_message_next_to_its_field(session):
     expected, seen = session["expected_error"], session["observed"]["invalid"]
     assert expected["field"] == "sketch"

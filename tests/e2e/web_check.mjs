@@ -184,6 +184,20 @@ async function submitValid(page) {
     const img = document.querySelector('#preview-image');
     return { width: img.naturalWidth, height: img.naturalHeight, name: document.querySelector('#upload-name').textContent };
   });
+  // Draw a crop box over most of the picture: it is sent as options.crop in image pixels.
+  await page.locator('#preview-image').scrollIntoViewIfNeeded();
+  const picture = await page.locator('#preview-image').boundingBox();
+  await page.mouse.move(picture.x + picture.width * 0.05, picture.y + picture.height * 0.05);
+  await page.mouse.down();
+  await page.mouse.move(picture.x + picture.width * 0.95, picture.y + picture.height * 0.95, { steps: 6 });
+  await page.mouse.up();
+  const after = await page.locator('#preview-image').boundingBox();
+  result.crop = await page.evaluate(([before, moved]) => ({
+    before, moved,
+    boxHidden: document.querySelector('#crop-box').hidden,
+    clearHidden: document.querySelector('#crop-clear').classList.contains('invisible'),
+    note: document.querySelector('#crop-note').textContent,
+  }), [picture, after]);
   await page.fill('#prompt', config.prompt);
   await fillOptions(page);
   const jobId = await submitJob(page);
