@@ -8,6 +8,8 @@ framework-specific body or a 500 for something it sent. `ApiError` is what the A
 from __future__ import annotations
 
 import logging
+from collections.abc import Awaitable, Callable
+from typing import Any, TypeVar, cast
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -25,6 +27,7 @@ _UNAVAILABLE = (OperationalError, InterfaceError, PoolTimeoutError, RedisConnect
                 RedisTimeoutError)
 
 log = logging.getLogger(__name__)
+E = TypeVar("E", bound=Exception)
 
 # Codes a framework HTTPException (routing, method checks) is reported under.
 _STATUS_CODES = {
@@ -113,11 +116,16 @@ async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
     return error_response(500, "internal_error", "internal server error")
 
 
+def _handle(app: FastAPI, exc_type: type[E], handler: Callable[[Request, E], Awaitable[JSONResponse]]) -> None:
+    # Starlette types every handler as taking any Exception; it calls this one with ``exc_type``s only.
+    app.add_exception_handler(exc_type, cast(Any, handler))
+
+
 def install_error_handlers(app: FastAPI) -> None:
-    app.add_exception_handler(ApiError, _api_error)
-    app.add_exception_handler(InputError, _input_error)
-    app.add_exception_handler(RequestValidationError, _request_validation)
-    app.add_exception_handler(StarletteHTTPException, _http_exception)
+    _handle(app, ApiError, _api_error)
+    _handle(app, InputError, _input_error)
+    _handle(app, RequestValidationError, _request_validation)
+    _handle(app, StarletteHTTPException, _http_exception)
     for exc_type in _UNAVAILABLE:
         app.add_exception_handler(exc_type, _dependency_down)
     app.add_exception_handler(Exception, _unexpected)

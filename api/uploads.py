@@ -19,6 +19,7 @@ import unicodedata
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, BinaryIO
 
 import numpy as np
 from python_multipart.exceptions import FormParserError
@@ -27,6 +28,11 @@ from starlette.requests import ClientDisconnect, Request
 
 from api.errors import ApiError
 from pipeline.errors import InputError
+
+if TYPE_CHECKING:
+    from python_multipart.multipart import MultipartCallbacks
+
+    from pipeline.config import AnimateOptions
 
 FILE_FIELDS = ("sketch", "mesh", "mask")
 TEXT_FIELDS = ("prompt", "options")
@@ -60,7 +66,7 @@ class UploadedFile:
     size: int = 0
     sha256: str = ""
     head: bytes = b""
-    format: str | None = None
+    format: str = ""  # sniffed by `require_format`
 
 
 @dataclass
@@ -80,7 +86,7 @@ class CheckedUpload:
     upload: UploadedFile
     mask: UploadedFile | None
     prompt: str
-    options: object  # pipeline.config.AnimateOptions
+    options: AnimateOptions
     options_json: dict
 
     def fingerprint(self) -> str:
@@ -108,8 +114,8 @@ class _FormCollector:
         self._disposition = b""
         self._name: str | None = None
         self._file: UploadedFile | None = None
-        self._handle = None
-        self._hash = None
+        self._handle: BinaryIO | None = None
+        self._hash: hashlib._Hash | None = None
         self._text = bytearray()
         self.error: ApiError | None = None
 
@@ -155,11 +161,13 @@ class _FormCollector:
         if len(self._file.head) < SNIFF_BYTES:
             self._file.head += chunk[: SNIFF_BYTES - len(self._file.head)]
         self._file.size += len(chunk)
+        assert self._hash is not None and self._handle is not None  # opened with the file part
         self._hash.update(chunk)
         self._handle.write(chunk)
 
     def on_part_end(self) -> None:
         if self._file is not None:
+            assert self._hash is not None and self._handle is not None and self._name is not None
             self._handle.close()
             self._handle = None
             self._file.sha256 = self._hash.hexdigest()
@@ -175,10 +183,11 @@ class _FormCollector:
         if self._handle is not None:
             self._handle.close()
 
-    def callbacks(self) -> dict:
-        return {name: getattr(self, name) for name in (
-            "on_part_begin", "on_header_field", "on_header_value", "on_header_end",
-            "on_headers_finished", "on_part_data", "on_part_end")}
+    def callbacks(self) -> MultipartCallbacks:
+        return {"on_part_begin": self.on_part_begin, "on_header_field": self.on_header_field,
+                "on_header_value": self.on_header_value, "on_header_end": self.on_header_end,
+                "on_headers_finished": self.on_headers_finished, "on_part_data": self.on_part_data,
+                "on_part_end": self.on_part_end}
 
 
 def too_large(limit: int) -> ApiError:
@@ -294,7 +303,7 @@ def check_prompt(text: str | None, limits: UploadLimits) -> str:
     return prompt
 
 
-def check_options(text: str | None):
+def check_options(text: str | None) -> tuple[AnimateOptions, dict]:
     """Parse the ``options`` field with the shared `AnimateOptions` (422 invalid_options)."""
     from pipeline.config import AnimateOptions
 
@@ -321,7 +330,8 @@ def check_form(form: JobForm, limits: UploadLimits) -> CheckedUpload:
     if mask is not None and mesh is not None:
         raise ApiError(422, "invalid_request", "`mask` goes with a `sketch`, not a mesh",
                        field="mask")
-    upload = sketch or mesh
+    upload = sketch if sketch is not None else mesh
+    assert upload is not None  # one of them, checked above
     prompt = check_prompt(form.texts.get("prompt"), limits)
     options, options_json = check_options(form.texts.get("options"))
     require_format(upload)
@@ -596,7 +606,7 @@ def _check_ply(path: Path, limits: UploadLimits) -> None:
 
     try:
         mesh = trimesh.load(path, file_type="ply", force="mesh", process=False)
-        vertices = np.asarray(mesh.vertices, dtype=np.float64)
+        vertices = np.asarray(getattr(mesh, "vertices", ()), dtype=np.float64)  # none: a bare scene
     except Exception:  # trimesh raises many types for corrupt files; all mean "unreadable"
         raise _invalid("the PLY file cannot be parsed") from None
     if len(vertices) == 0:

@@ -53,7 +53,8 @@ def build_model(device: torch.device, smoke: bool = False):
     with torch.device(device):       # initialise the random weights on the GPU (seconds, not minutes)
         unet = UNet3DConditionModel(**{**UNET, **(SMOKE["unet"] if smoke else {})})
         vae = AutoencoderKL(**{**VAE, **(SMOKE["vae"] if smoke else {})})
-        text = CLIPTextModel(CLIPTextConfig(**{**TEXT, **(SMOKE["text"] if smoke else {})}, eos_token_id=vocab["<|endoftext|>"],
+        text = CLIPTextModel(CLIPTextConfig(**{**TEXT, **(SMOKE["text"] if smoke else {})},
+                                            eos_token_id=vocab["<|endoftext|>"],
                                             bos_token_id=vocab["<|startoftext|>"], pad_token_id=vocab["<|endoftext|>"]))
     dtype = torch.float32 if smoke else torch.float16
     for m in (unet, vae, text):

@@ -152,7 +152,8 @@ def secondary_speed(options, repeats: int):
         quad = make_rig("quadruped", rings=rings, segs=segs)
         init = init_motion(quad, PROMPTS["walk"], options)
         motion = init.motion_params()
-        runs = [timed(lambda: simulate_secondary(quad, motion, options)) for _ in range(repeats)]
+        runs = [timed(lambda quad=quad, motion=motion: simulate_secondary(quad, motion, options))
+                for _ in range(repeats)]
         sec, wall, cpu = min(runs, key=lambda r: r[1])
         print(row([f"quadruped {rings}×{segs}", len(quad.mesh.vertices), len(sec.vertex_ids), f"{wall:.2f}",
                    f"{cpu:.2f}"]))

@@ -5,8 +5,9 @@
 Prints one table. Throughput is pixel-samples × faces per second, so CPU and GPU runs (and
 other meshes) compare on one scale; it is given per wall second and per CPU second of this
 process (on a shared machine the CPU time is the fair measure of the code's cost). For the
-OpenGL row the CPU column misses llvmpipe's own worker threads. When moderngl can open an offscreen EGL context, the same
-posed mesh is also drawn with OpenGL (Mesa llvmpipe on a CPU-only machine) for comparison.
+OpenGL row the CPU column misses llvmpipe's own worker threads. When moderngl can open an
+offscreen EGL context, the same posed mesh is also drawn with OpenGL (Mesa llvmpipe on a CPU-only
+machine) for comparison.
 """
 
 from __future__ import annotations

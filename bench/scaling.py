@@ -7,8 +7,9 @@ set by ``rig.face_budget``, so its vertex axis reaches the ~30k vertices the bud
 `init_motion`; optimize = `optimize_motion` (guidance none, ``--iterations`` iterations, so the
 exponent is that of one iteration); secondary = `simulate_secondary`; render = `write_preview`
 (MP4, thumbnail, contact sheet; ``--render-size`` px without supersampling, so the curve is
-cheap to measure — the default preview is 512 px at 2× supersampling). Apart from init's vertex axis, the inputs are procedural tube
-characters (`pipeline.synthetic`) of the requested size: a quadruped for vertices and frames, a
+cheap to measure — the default preview is 512 px at 2× supersampling). Apart from init's vertex
+axis, the inputs are procedural tube characters (`pipeline.synthetic`) of the requested size: a
+quadruped for vertices and frames, a
 centipede of the requested joint count at ~5k vertices for joints. On the frames and joints axes
 "init" is `init_motion` alone (rigging a drawing does not depend on either). The preview uses
 the fixed three-quarter view: the default "auto" view follows a character once its walk is

@@ -135,9 +135,9 @@ def forward_kinematics(rot: torch.Tensor, root: torch.Tensor, offsets: torch.Ten
         raise ShapeError(f"{len(parents)} parents for {J} joints")
     R_local = axis_angle_to_matrix(rot)                        # (T, J, 3, 3)
     t_local = rest_offsets[None] + offsets                     # (T, J, 3)
-    R_glob: list[torch.Tensor | None] = [None] * J
-    t_glob: list[torch.Tensor | None] = [None] * J
-    R_glob[0], t_glob[0] = R_local[:, 0], t_local[:, 0] + root
+    # Filled level by level: a joint's parent is always done before it.
+    R_glob: dict[int, torch.Tensor] = {0: R_local[:, 0]}
+    t_glob: dict[int, torch.Tensor] = {0: t_local[:, 0] + root}
     for joints, pars in _levels(parents):
         jl, pl = list(joints), list(pars)
         Rp = torch.stack([R_glob[p] for p in pl], 1)           # (T, n, 3, 3)
@@ -146,8 +146,8 @@ def forward_kinematics(rot: torch.Tensor, root: torch.Tensor, offsets: torch.Ten
         tj = (Rp @ t_local[:, jl, :, None])[..., 0] + tp       # (T, n, 3)
         for k, j in enumerate(jl):
             R_glob[j], t_glob[j] = Rj[:, k], tj[:, k]
-    R = torch.stack(R_glob, 1)                                 # (T, J, 3, 3)
-    t = torch.stack(t_glob, 1)                                 # (T, J, 3)
+    R = torch.stack([R_glob[j] for j in range(J)], 1)          # (T, J, 3, 3)
+    t = torch.stack([t_glob[j] for j in range(J)], 1)          # (T, J, 3)
     bottom = torch.tensor([0, 0, 0, 1], dtype=rot.dtype, device=rot.device).expand(T, J, 1, 4)
     return torch.cat([torch.cat([R, t[..., None]], -1), bottom], -2)
 

@@ -256,7 +256,7 @@ def _pixel_stats(path: Path, image_size: int) -> tuple[int, tuple, tuple]:
 
 
 def _load(model_cls_name: str, model_dir, env: str, what: str, device) -> EncoderBundle:
-    import transformers  # heavy; only metrics that need a model pay for it
+    import transformers  # noqa: PLC0415 (heavy; only metrics that need a model pay for it)
 
     path = _model_dir(model_dir, env, what)
     try:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -32,6 +33,9 @@ from pipeline.physics import losses as L
 from pipeline.physics.secondary import torch_threads
 from pipeline.progress import Progress, null_progress
 from pipeline.types import MotionParams, Rig
+
+if TYPE_CHECKING:  # the renderer is imported only where the guided path renders
+    from pipeline.render import Cameras, Material
 
 # Bodies that stand on the ground: their lowest vertex must touch it in grounded frames.
 GROUNDED_MORPHOLOGIES = ("biped", "quadruped", "non-living")
@@ -276,8 +280,8 @@ class _ClipRenderer:
     rig: Rig
     rt: RigTensors
     frame_ids: torch.Tensor        # (N,) frames shown to the guidance
-    cameras: object                # pipeline.render.Cameras
-    material: object               # pipeline.render.Material
+    cameras: Cameras
+    material: Material
     size: int
     device: torch.device
 
@@ -409,8 +413,8 @@ def _optimize(rig: Rig, init: MotionInit, options: AnimateOptions, progress: Pro
         if render is not None and weights["mosds"]:
             g = guidance(render(rot, root, offsets), prompt, gen, u)
             terms["mosds"] = g.loss
-            for k, v in g.stats.items():
-                history.setdefault(f"mosds_{k}", []).append(v)
+            for k, value in g.stats.items():
+                history.setdefault(f"mosds_{k}", []).append(value)
         total = sum((weights[k] * v for k, v in terms.items()), torch.zeros(()))
         if not torch.isfinite(total):
             raise SimulationDivergedError(f"optimisation diverged at iteration {it}")

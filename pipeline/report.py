@@ -143,7 +143,8 @@ h1{{font-size:1.4rem}} h2{{font-size:1.1rem;margin-top:1.6rem}}
 .row{{display:flex;flex-wrap:wrap;gap:1rem;align-items:flex-start}}
 figure{{margin:0}} img,video{{max-width:100%;border:1px solid #ddd;border-radius:6px}}
 figure img{{max-height:320px}} figcaption{{font-size:.85rem;color:#666}}
-table{{border-collapse:collapse;font-size:.9rem}} th,td{{border-bottom:1px solid #eee;padding:.2rem .6rem;text-align:left}}
+table{{border-collapse:collapse;font-size:.9rem}}
+th,td{{border-bottom:1px solid #eee;padding:.2rem .6rem;text-align:left}}
 th{{font-weight:600;color:#444}}
 </style></head><body>
 <h1>“{html.escape(report['prompt'])}”</h1>

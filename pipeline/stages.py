@@ -162,9 +162,10 @@ def run_stage(stage: str, workdir: Path, progress: Progress = null_progress) -> 
     if stage not in STAGES:
         raise ValueError(f"unknown stage {stage!r}")
     workdir = Path(workdir)
-    if stage_is_done(stage, workdir):
+    record = stage_record(stage, workdir) if stage_is_done(stage, workdir) else None
+    if record is not None:
         progress(1.0, "already done")
-        return list(stage_record(stage, workdir)["artifacts"])
+        return list(record["artifacts"])
     for name in STAGE_INPUTS[stage]:
         if not (workdir / name).exists():
             raise FileNotFoundError(f"stage {stage} needs {name}; run the earlier stages first")

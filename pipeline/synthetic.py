@@ -45,7 +45,7 @@ def _quadruped() -> list[_Joint]:
         ("tail_2", "tail_1", (0, 0.66, -0.75), "tail", "center", 0.03),
         ("tail_3", "tail_2", (0, 0.68, -0.92), "tail", "center", 0.02),
     ]
-    for end, anchor, z, kind in (("front", "chest", 0.30, "arm"), ("hind", "pelvis", -0.35, "leg")):
+    for end, anchor, z, _kind in (("front", "chest", 0.30, "arm"), ("hind", "pelvis", -0.35, "leg")):
         for side, s in (("left", 1), ("right", -1)):
             J += [
                 (f"{side}_{end}_upper", anchor, (s * 0.12, 0.50, z), "leg_upper", side, 0.05),
@@ -131,8 +131,7 @@ def _tube(a: np.ndarray, b: np.ndarray, r: float, rings: int, segs: int
     ang = np.linspace(0, 2 * np.pi, segs, endpoint=False)
     circle = np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * w   # (segs, 3)
     s = np.linspace(0, 1, rings)
-    verts = [a + d * (si * length) + r * circle for si in s]
-    verts = np.concatenate(verts)
+    verts = np.concatenate([a + d * (si * length) + r * circle for si in s])
     tips = np.stack([a - d * r, b + d * r])
     verts = np.concatenate([verts, tips])
     params = np.concatenate([np.repeat(s, segs), [0.0, 1.0]])

@@ -301,7 +301,7 @@ class Rig:
 
 def joint_radius_from_mesh(positions: np.ndarray, vertices: np.ndarray) -> np.ndarray:
     """(J, 3) joints, (V, 3) surface vertices → (J,) float64 distance to the nearest vertex."""
-    from scipy.spatial import cKDTree
+    from scipy.spatial import cKDTree  # noqa: PLC0415
 
     return cKDTree(np.asarray(vertices, np.float64)).query(np.asarray(positions, np.float64))[0]
 

@@ -12,6 +12,7 @@ service chose).
 
 from __future__ import annotations
 
+import builtins
 import contextlib
 import dataclasses
 import hashlib
@@ -95,7 +96,7 @@ class ArtifactStore(Protocol):
     def delete(self, job_id: uuid.UUID | str, name: str | None = None) -> None:
         """Delete one artifact, or the whole job when ``name`` is None (missing is not an error)."""
 
-    def job_ids(self) -> list[str]: ...
+    def job_ids(self) -> builtins.list[str]: ...
 
     def modified_at(self, job_id: uuid.UUID | str) -> float: ...
 
@@ -170,7 +171,7 @@ class LocalArtifactStore:
         with contextlib.suppress(FileNotFoundError):
             self.path(job_id, name).unlink()
 
-    def job_ids(self) -> list[str]:
+    def job_ids(self) -> builtins.list[str]:
         if not self.root.is_dir():
             return []
         ids = []

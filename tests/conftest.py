@@ -40,3 +40,16 @@ def gltf_validator():
         return reports[0] if len(reports) == 1 else reports
 
     return check
+
+
+# Fixtures that reach the real PostgreSQL server or start Redis: a test using any of them (directly
+# or through other fixtures) belongs to the `services` tier, which `make test-fast` leaves out.
+SERVICE_FIXTURES = frozenset({"pg_admin", "pg_url", "pg_database", "redis_server", "live_service"})
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        params = getattr(getattr(item, "callspec", None), "params", {})
+        # `db_url` picks its backend at run time; its PostgreSQL half needs the server.
+        if SERVICE_FIXTURES.intersection(item.fixturenames) or params.get("db_url") == "postgresql":
+            item.add_marker(pytest.mark.services)

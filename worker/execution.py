@@ -36,7 +36,8 @@ from store.settings import STAGE_NAMES, Settings
 log = logging.getLogger(__name__)
 
 # Failures that are not the user's and not transient, but common enough to name for clients.
-PIPELINE_ERROR_CODES = {SimulationDivergedError: "simulation_diverged", ExportError: "export_failed"}
+PIPELINE_ERROR_CODES: dict[type[Exception], str] = {SimulationDivergedError: "simulation_diverged",
+                                                    ExportError: "export_failed"}
 
 # Share of the job's progress bar each stage fills (optimize dominates the wall time).
 STAGE_WEIGHTS = {"init": 0.25, "optimize": 0.45, "secondary": 0.10, "render": 0.20}

@@ -65,9 +65,8 @@ def broker_task_ids(settings: Settings) -> set[str]:
 
 def _message_ids(message: bytes | str | dict) -> set[str]:
     try:
-        if not isinstance(message, dict):
-            message = json.loads(message)
-        task_id = message.get("headers", {}).get("id")
+        decoded = message if isinstance(message, dict) else json.loads(message)
+        task_id = decoded.get("headers", {}).get("id")
     except (ValueError, AttributeError):
         return set()
     return {task_id} if task_id else set()
@@ -177,8 +176,8 @@ def gc(settings: Settings, *, older_than_days: float, now: dt.datetime | None = 
     on_disk = store.job_ids()
     with session_scope(settings.database_url) as session:
         known = repo.existing_job_ids(session, job_ids=on_disk)
-    for job_id in on_disk:
-        if job_id not in known and store.modified_at(job_id) < cutoff.timestamp():
-            store.delete(job_id)
+    for dir_id in on_disk:
+        if dir_id not in known and store.modified_at(dir_id) < cutoff.timestamp():
+            store.delete(dir_id)
             report.orphan_dirs_deleted += 1
     return report

@@ -12,7 +12,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
 from api.deps import CurrentKey, OwnedJob, SessionDep, SettingsDep
-from api.errors import ApiError
+from api.errors import ApiError, not_found
 from api.schemas import AUTH_ERRORS, CREATE_JOB_BODY, JobList, JobOut, JobStatusName, error_responses
 from api.serialize import job_out, job_snapshot, job_url
 from api.sse import job_events
@@ -72,6 +72,8 @@ async def create_job(
 def _read_job_out(database_url: str, job_id) -> JobOut:
     with session_scope(database_url) as session:
         job = repository.get_job_details(session, job_id=job_id)
+        if job is None:  # deleted between the submit and this read
+            raise not_found("job")
         return job_out(JobRecord.from_job(job, repository.queue_position(session, job=job)))
 
 

@@ -39,7 +39,7 @@ class _EntryPointGroup(click.Group):
             return ep.load()
         except (ImportError, AttributeError) as exc:  # a part not installed in this deployment
             return click.Command(name, help=f"(unavailable: {exc})",
-                                 callback=lambda: _unavailable(name, exc))
+                                 callback=lambda error=exc: _unavailable(name, error))
 
 
 def _unavailable(name: str, exc: Exception) -> None:

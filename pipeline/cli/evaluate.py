@@ -20,6 +20,7 @@ import time
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 import numpy as np
@@ -28,6 +29,9 @@ from pipeline.cli.animate import build_options, upload_kind
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
 from pipeline.stages import STAGES, prepare_job_dir, run_stage
+
+if TYPE_CHECKING:  # the model-based metrics load lazily
+    from pipeline.metrics import EncoderBundle
 
 VARIANTS: dict[str, dict] = {  # variant name → AnimateOptions overrides
     "full": {},
@@ -96,7 +100,8 @@ def read_cases(inputs_dir: Path, prompts_file: Path, only: tuple[str, ...] = ())
         rows = list(csv.DictReader(fh, delimiter="\t"))
     if rows and not {"drawing", "prompt"} <= set(rows[0]):
         raise InputError("invalid_options", f"{prompts_file} needs the columns drawing and prompt")
-    cases, counts = [], {}
+    cases: list[Case] = []
+    counts: dict[str, int] = {}
     for row in rows:
         key, prompt = row["drawing"].strip(), row["prompt"].strip()
         if not key or not prompt or (only and key not in only):
@@ -118,6 +123,8 @@ def _drawing_kinds(inputs_dir: Path) -> dict[str, str]:
     import importlib.util  # noqa: PLC0415
 
     spec = importlib.util.spec_from_file_location("make_drawings", script)
+    if spec is None or spec.loader is None:
+        return {}
     module = importlib.util.module_from_spec(spec)
     sys.modules.setdefault("make_drawings", module)
     try:
@@ -186,8 +193,8 @@ def render_views(workdir: Path, frames: int = 4, views: int = 4, size: int = 224
 class ModelScorer:
     """T2VA / MVFC with models loaded once for all cases; None where a model is not configured."""
 
-    xclip: object | None = None
-    clip: object | None = None
+    xclip: EncoderBundle | None = None
+    clip: EncoderBundle | None = None
     notes: list[str] = field(default_factory=list)
 
     @classmethod

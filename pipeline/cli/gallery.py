@@ -72,7 +72,8 @@ def validate_all(paths: list[Path]) -> list[dict | None]:
 
     if not paths or not validator_available():
         return [None] * len(paths)
-    return validate_files(paths, timeout=60 + 10 * len(paths))
+    reports: list[dict | None] = list(validate_files(paths, timeout=60 + 10 * len(paths)))
+    return reports
 
 
 def apply_checks(entry: Entry, report: dict, workdir: Path) -> None:
@@ -116,8 +117,8 @@ def build_gallery(cases: list[Case], out_dir: Path, options, echo=click.echo) ->
         entry.seconds = time.perf_counter() - t0
         echo(f"{case.name:<14} {entry.seconds:6.1f} s  {entry.error or entry.morphology + ' / ' + entry.action}")
         entries.append(entry)
-    for entry, report in zip([e for e, _ in glbs], validate_all([p for _, p in glbs])):
-        apply_validation(entry, report)
+    for entry, validation in zip([e for e, _ in glbs], validate_all([p for _, p in glbs])):
+        apply_validation(entry, validation)
     return entries
 
 
@@ -148,7 +149,8 @@ def _card(e: Entry, drawings_rel: str) -> str:
                 + (f'<p class="error">{html.escape("; ".join(e.glb_errors[:3]))}</p>' if e.glb_errors else "")
                 + f'<p><a href="{job}/report.html">report</a> · <a href="{job}/animation.glb">GLB</a>'
                   f' · <a href="{job}/contact_sheet.png">contact sheet</a></p>'
-                  f'<a href="{job}/contact_sheet.png"><img class="sheet" src="{job}/contact_sheet.png" alt="frames"></a>')
+                  f'<a href="{job}/contact_sheet.png">'
+                  f'<img class="sheet" src="{job}/contact_sheet.png" alt="frames"></a>')
     return (f'<div class="card {"pass" if e.passed() else "fail"}"><h3>{html.escape(e.prompt)}</h3>'
             f'<div class="pair">{drawing}</div>{body}</div>')
 
@@ -170,7 +172,8 @@ body{{font:14px/1.4 system-ui,sans-serif;margin:0 auto;max-width:1400px;padding:
 .grid{{display:grid;grid-template-columns:repeat(auto-fill,minmax(330px,1fr));gap:1rem}}
 .card{{border:1px solid #ddd;border-radius:8px;padding:.6rem;background:#fff}}
 .card.fail{{border-color:#d33;background:#fff6f6}} h3{{font-size:1rem;margin:.2rem 0 .5rem}}
-video,.sheet{{width:100%;border-radius:6px;border:1px solid #eee}} .drawing{{width:45%;float:right;margin-left:.4rem;border:1px solid #eee}}
+video,.sheet{{width:100%;border-radius:6px;border:1px solid #eee}}
+.drawing{{width:45%;float:right;margin-left:.4rem;border:1px solid #eee}}
 .badge{{display:inline-block;border-radius:4px;padding:0 .35rem;margin:.1rem;font-size:.8rem}}
 .ok{{background:#dfd}} .bad{{background:#fcc}} .na{{background:#eee;color:#777}} .error{{color:#b00}}
 table{{border-collapse:collapse}} th,td{{border-bottom:1px solid #eee;padding:.2rem .7rem;text-align:left}}

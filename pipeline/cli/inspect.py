@@ -43,10 +43,11 @@ def summarise(asset: LoadedAsset) -> dict:
         }
     if asset.motion is not None:
         T = asset.motion.num_frames
+        travel = asset.motion.root[-1] - asset.motion.root[0]
         out["animation"] = {"frames": T, "fps": asset.fps,
                             "duration_s": round((T - 1) / asset.fps, 5) if asset.fps else None,
                             "max_rotation_rad": round(float(np.linalg.norm(asset.motion.rot, axis=-1).max()), 5),
-                            "root_travel_m": round(float(np.linalg.norm(asset.motion.root[-1] - asset.motion.root[0])), 5),
+                            "root_travel_m": round(float(np.linalg.norm(travel)), 5),
                             "morph_animated_vertices": int(len(asset.secondary.vertex_ids))
                             if asset.secondary is not None else 0}
     return out

@@ -12,6 +12,7 @@ import json
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import torch
 import torch.nn.functional as F
@@ -20,6 +21,9 @@ from pipeline.config import GuidanceOptions
 from pipeline.errors import InputError
 from pipeline.guidance.base import Guidance, GuidanceOutput
 from pipeline.guidance import sds
+
+if TYPE_CHECKING:  # the `diffusion` extra, imported when a model is loaded
+    from transformers import CLIPTextModel, CLIPTokenizer
 
 _WEIGHT_FILES = {
     "unet": ("diffusion_pytorch_model", ".safetensors", ".bin"),
@@ -62,7 +66,8 @@ def check_model_dir(path: Path | str | None) -> dict[str, str | None]:
             missing.append(f"{sub}/{_WEIGHT_FILES[sub][0]}.safetensors")
         variants[sub] = variant
     tok = root / "tokenizer"
-    if not ((tok / "vocab.json").is_file() and (tok / "merges.txt").is_file()) and not (tok / "tokenizer.json").is_file():
+    has_bpe_files = (tok / "vocab.json").is_file() and (tok / "merges.txt").is_file()
+    if not has_bpe_files and not (tok / "tokenizer.json").is_file():
         missing.append("tokenizer/vocab.json + tokenizer/merges.txt (or tokenizer/tokenizer.json)")
     if not (root / "scheduler" / "scheduler_config.json").is_file():
         missing.append("scheduler/scheduler_config.json")
@@ -76,10 +81,10 @@ def check_model_dir(path: Path | str | None) -> dict[str, str | None]:
 class T2VModel:
     """The frozen parts of a text-to-video model on one device."""
 
-    unet: torch.nn.Module
-    vae: torch.nn.Module
-    text_encoder: torch.nn.Module
-    tokenizer: object
+    unet: Any                             # diffusers' UNet3DConditionModel and AutoencoderKL: its
+    vae: Any                              # types do not show their config, encode or __call__
+    text_encoder: CLIPTextModel
+    tokenizer: CLIPTokenizer
     alphas_cumprod: torch.Tensor          # (num_train_timesteps,) float32 on the CPU
     dtype: torch.dtype
     device: torch.device
@@ -90,7 +95,7 @@ class T2VModel:
 
 
 def _alphas_cumprod(scheduler_dir: Path) -> torch.Tensor:
-    from diffusers import DDPMScheduler
+    from diffusers import DDPMScheduler  # noqa: PLC0415
 
     config = json.loads((scheduler_dir / "scheduler_config.json").read_text())
     return DDPMScheduler.from_config(config).alphas_cumprod.float()
@@ -102,13 +107,13 @@ def load_t2v_model(path: Path | str | None, device: torch.device | str | None = 
 
     device defaults to CUDA when present; dtype to fp16 on CUDA and fp32 elsewhere.
     """
-    variants = check_model_dir(path)
-    root = Path(path)
+    variants = check_model_dir(path)  # refuses a missing path
+    root = Path(str(path))
     device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
     dtype = dtype or (torch.float16 if device.type == "cuda" else torch.float32)
     try:
-        from diffusers import AutoencoderKL, UNet3DConditionModel
-        from transformers import CLIPTextModel, CLIPTokenizer
+        from diffusers import AutoencoderKL, UNet3DConditionModel  # noqa: PLC0415
+        from transformers import CLIPTextModel, CLIPTokenizer  # noqa: PLC0415
     except ImportError as exc:  # the `diffusion` extra is not installed
         raise InputError("guidance_unavailable", f"diffusers/transformers are not installed ({exc}); "
                          "install the 'diffusion' extra", "guidance.backend") from None
@@ -123,7 +128,8 @@ def load_t2v_model(path: Path | str | None, device: torch.device | str | None = 
     except (OSError, ValueError, KeyError) as exc:
         raise InputError("guidance_unavailable", f"text-to-video model in {root} could not be loaded: {exc}",
                          "guidance.backend") from None
-    for m in (unet, vae, text_encoder):
+    frozen: list[torch.nn.Module] = [unet, vae, text_encoder]
+    for m in frozen:
         m.requires_grad_(False)
         m.eval()
         m.to(device)

@@ -30,7 +30,7 @@ def _make_none(options: GuidanceOptions, model_dir: Path | None, device) -> Guid
 
 
 def _make_mosds(options: GuidanceOptions, model_dir: Path | None, device) -> Guidance:
-    from pipeline.guidance.mosds import MoSDSGuidance, load_t2v_model
+    from pipeline.guidance.mosds import MoSDSGuidance, load_t2v_model  # noqa: PLC0415
 
     directory = model_dir if model_dir is not None else GuidanceSettings().t2v_model_dir
     return MoSDSGuidance(load_t2v_model(directory, device=device), options)

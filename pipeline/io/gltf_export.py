@@ -161,11 +161,12 @@ def _mesh_primitive(b: _GltfBuilder, rig: Rig, morph: MorphCompression | None,
             "indices": b.accessor(mesh.faces.reshape(-1), _UINT, _ELEMENT_ARRAY_BUFFER)}
     if morph is not None and len(morph.targets):
         V = len(mesh.vertices)
-        prim["targets"] = []
+        targets = []
         for target in morph.targets:                         # (D, 3) → dense (V, 3)
             dense = np.zeros((V, 3), np.float32)
             dense[dynamic_ids] = target
-            prim["targets"].append({"POSITION": b.accessor(dense, _FLOAT, _ARRAY_BUFFER, minmax=True)})
+            targets.append({"POSITION": b.accessor(dense, _FLOAT, _ARRAY_BUFFER, minmax=True)})
+        prim["targets"] = targets
     return prim
 
 
@@ -207,7 +208,7 @@ def _animation(b: _GltfBuilder, anim: Animation, morph: MorphCompression | None,
 def build_glb(obj: Animation | Rig, morph_targets: int = 8) -> tuple[bytes, MorphCompression | None]:
     """Serialise a rig (rest pose) or an animation into GLB bytes."""
     anim = obj if isinstance(obj, Animation) else None
-    rig = anim.rig if anim else obj
+    rig = obj.rig if isinstance(obj, Animation) else obj
     skel = rig.skeleton
     J = skel.num_joints
     b = _GltfBuilder()
@@ -218,10 +219,10 @@ def build_glb(obj: Animation | Rig, morph_targets: int = 8) -> tuple[bytes, Morp
         dyn = anim.secondary.vertex_ids
     prim = _mesh_primitive(b, rig, morph, dyn)
     _material(b, rig, doc)
-    nodes = []
+    nodes: list[dict[str, object]] = []
     rest = skel.rest_offsets
     for j in range(J):
-        node = {"name": skel.names[j], "translation": [float(x) for x in rest[j]]}
+        node: dict[str, object] = {"name": skel.names[j], "translation": [float(x) for x in rest[j]]}
         kids = skel.children(j)
         if kids:
             node["children"] = kids
@@ -235,6 +236,7 @@ def build_glb(obj: Animation | Rig, morph_targets: int = 8) -> tuple[bytes, Morp
         mesh_doc["extras"] = {"targetNames": [f"secondary_{k}" for k in range(len(prim["targets"]))]}
     doc["nodes"] = nodes
     doc["meshes"] = [mesh_doc]
+    assert rig.inverse_bind is not None  # filled in by Rig.__post_init__
     ibm = np.transpose(rig.inverse_bind, (0, 2, 1)).reshape(J, 16)   # glTF matrices are column-major
     doc["skins"] = [{"joints": list(range(J)), "skeleton": 0, "inverseBindMatrices": b.accessor(ibm, _FLOAT)}]
     doc["scenes"] = [{"nodes": [0, mesh_node]}]

@@ -27,7 +27,7 @@ import torch
 from PIL import Image
 
 from pipeline.errors import InputError
-from pipeline.kinematics import matrix_to_axis_angle, quaternion_to_axis_angle
+from pipeline.kinematics import matrix_to_axis_angle
 from pipeline.types import MORPHOLOGIES, Mesh, MotionParams, Rig, SecondaryMotion, Skeleton
 
 DEFAULT_MAX_VERTICES = 200_000
@@ -108,7 +108,7 @@ def _count_ply(data: bytes) -> tuple[int, int]:
 
 
 def _load_trimesh(data: bytes, fmt: str, max_vertices: int, max_faces: int) -> LoadedAsset:
-    import trimesh
+    import trimesh  # noqa: PLC0415
 
     nv, nf = _count_obj(data) if fmt == "obj" else _count_ply(data)
     _check_budget(nv, nf, max_vertices, max_faces)
@@ -121,7 +121,7 @@ def _load_trimesh(data: bytes, fmt: str, max_vertices: int, max_faces: int) -> L
         raise
     except Exception as exc:  # trimesh raises many types on malformed input
         raise InputError("invalid_mesh", f"cannot parse {fmt.upper()} file: {exc}") from None
-    if not hasattr(loaded, "faces") or len(getattr(loaded, "faces", [])) == 0:
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:  # a point cloud, a bare scene
         raise InputError("invalid_mesh", f"{fmt.upper()} file has no triangles")
     _check_budget(len(loaded.vertices), len(loaded.faces), max_vertices, max_faces)
     verts = np.asarray(loaded.vertices, dtype=np.float64)
@@ -405,7 +405,6 @@ class _GltfReader:
     def read(self) -> LoadedAsset:
         world, parent = self._world_matrices()
         prims = self._primitives()
-        skins = self._list("skins")
         skinned = [p for p in prims if "skin" in self._list("nodes")[p[0]]
                    and "JOINTS_0" in p[1]["attributes"]]
         skin_index = self._list("nodes")[skinned[0][0]]["skin"] if skinned else None
@@ -551,7 +550,8 @@ class _GltfReader:
             remap[k] = order.index(n) + shift
         labels, sides = _labels_from_file(nodes, order, names, synthetic_root)
         skel = Skeleton(names, np.array(par), np.array(pos), labels=labels, sides=sides)
-        extras = self.doc.get("extras") if isinstance(self.doc.get("extras"), dict) else {}
+        doc_extras = self.doc.get("extras")
+        extras = doc_extras if isinstance(doc_extras, dict) else {}
         morphology = extras.get("morphology")
         rig = Rig(mesh, skel, remap[jidx], jw,
                   morphology=morphology if morphology in MORPHOLOGIES else "biped",
@@ -673,7 +673,7 @@ def _labels_from_file(nodes: list, order: list[int], names: list[str], synthetic
                       ) -> tuple[list[str], list[str]]:
     """Joint labels/sides stored in node extras (our own files), else a neutral default with the
     side read from the name; `pipeline.rigging` refines labels from names and geometry."""
-    from pipeline.types import JOINT_LABELS, SIDES
+    from pipeline.types import JOINT_LABELS, SIDES  # noqa: PLC0415
 
     labels, sides = [], []
     if synthetic_root:

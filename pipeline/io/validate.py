@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+from collections.abc import Sequence
 from pathlib import Path
 
 _ROOT = Path(__file__).resolve().parents[2]
@@ -19,7 +20,7 @@ def validator_available() -> bool:
     return bool(shutil.which("node")) and (_ROOT / "node_modules" / "gltf-validator").is_dir()
 
 
-def validate_files(paths: list[str | Path], timeout: float = 120.0) -> list[dict]:
+def validate_files(paths: Sequence[str | Path], timeout: float = 120.0) -> list[dict]:
     """Validate several files in one Node process; returns one report dict per file.
 
     A report has ``issues.numErrors``, ``issues.numWarnings`` and ``issues.messages`` (the

@@ -89,9 +89,9 @@ def probe_mp4(path: Path | str) -> VideoInfo:
     with av.open(str(path)) as box:
         stream = box.streams.video[0]
         frames = sum(1 for _ in box.decode(stream))
-        return VideoInfo(stream.codec_context.name, stream.codec_context.pix_fmt, frames,
+        return VideoInfo(stream.codec_context.name, stream.codec_context.pix_fmt or "", frames,
                          stream.codec_context.width, stream.codec_context.height,
-                         float(stream.average_rate or stream.base_rate))
+                         float(stream.average_rate or stream.base_rate or 0.0))
 
 
 def read_mp4(path: Path | str) -> np.ndarray:

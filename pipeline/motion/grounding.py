@@ -32,7 +32,8 @@ def pose_root_free(rt: RigTensors, rot: np.ndarray, skin_indices: np.ndarray, sk
         lowest = torch.empty(T, dtype=torch.float32)
         for t0 in range(0, T, 32):                     # frame chunks keep the temporaries small
             ry = row_y[t0:t0 + 32]
-            y = sum(w[:, k] * (ry[:, idx[:, k]] * vh).sum(-1) for k in range(idx.shape[1]))  # (t, V)
+            y = sum((w[:, k] * (ry[:, idx[:, k]] * vh).sum(-1) for k in range(idx.shape[1])),
+                    torch.zeros(()))                                                    # (t, V)
             lowest[t0:t0 + 32] = y.min(1).values
     return G[:, :, :3, 3].numpy().astype(np.float64), lowest.numpy().astype(np.float64)
 
@@ -112,6 +113,7 @@ def fit_root_steps(R: np.ndarray, joints: np.ndarray, contact_joints: list[int],
     for t in range(len(D)):
         planted_now = np.nonzero(both[t])[0]
         if planted_now.size:
+            assert feet is not None  # a foot is planted only where there are contact joints
             for f in planted_now:
                 rows.append(D[t]); rhs.append(-(feet[t + 1, f] - feet[t, f])); w.append(1.0)
         else:

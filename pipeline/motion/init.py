@@ -82,8 +82,8 @@ def num_control_points(frames: int, cycles: int, cyclic: bool, turning: bool = F
 
 def rest_nurbs(num_joints: int, frames: int) -> NurbsMotion:
     N = num_control_points(frames, 1, True)
-    return NurbsMotion(np.zeros((num_joints, N, 3)), np.ones((num_joints, N)), np.zeros((N, 3)),
-                       np.ones(N), clamped_uniform_knots(N))
+    return NurbsMotion.from_arrays(np.zeros((num_joints, N, 3)), np.ones((num_joints, N)), np.zeros((N, 3)),
+                                   np.ones(N), clamped_uniform_knots(N))
 
 
 def control_weights(body: Body, design: Design, knots: np.ndarray) -> np.ndarray:
@@ -180,5 +180,4 @@ def project(rig: Rig, body: Body, design: Design) -> NurbsMotion:
                                           np.diff(root[:, [0, 2]], axis=0), root[0, [0, 2]])
     root_fit = _evaluate(root_ctrl, w_root[0], knots, T)
     root_ctrl[:, 1] -= lowest[0] + root_fit[0, 1]        # frame 0's lowest vertex exactly on y = 0
-    return NurbsMotion(ctrl.astype(np.float32), W.astype(np.float32), root_ctrl.astype(np.float32),
-                       w_root[0].astype(np.float32), knots.astype(np.float32))
+    return NurbsMotion.from_arrays(ctrl, W, root_ctrl, w_root[0], knots)

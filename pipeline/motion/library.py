@@ -19,7 +19,9 @@ feet the design plants.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator
@@ -681,7 +683,7 @@ def trunk(body: Body) -> set[int]:
     """Joints from the root up to the first fork (a tree's trunk up to its crown, a lamp's whole
     arm). Above a fork the branches ride on it: swaying each with its own lag would fold a
     crown drawn as one round blob."""
-    children = [[] for _ in range(body.num_joints)]
+    children: list[list[int]] = [[] for _ in range(body.num_joints)]
     for j in range(1, body.num_joints):
         children[int(body.parents[j])].append(j)
     out, j = {0}, 0
@@ -775,9 +777,9 @@ def punch(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
     return b.design(cyclic=False)
 
 
-GENERATORS = {
-    "idle": idle, "walk": lambda *a: gait(*a, "walk"), "run": lambda *a: gait(*a, "run"),
-    "crawl": lambda *a: gait(*a, "crawl"), "jump": jump, "hop": hop, "wave": wave, "dance": dance,
+GENERATORS: dict[str, Callable[[Body, ActionSpec, int, int], Design]] = {
+    "idle": idle, "walk": partial(gait, name="walk"), "run": partial(gait, name="run"),
+    "crawl": partial(gait, name="crawl"), "jump": jump, "hop": hop, "wave": wave, "dance": dance,
     "fly": fly, "swim": swim, "wag": wag, "spin": spin, "nod": nod, "kick": kick, "punch": punch,
     "sway": sway,
 }

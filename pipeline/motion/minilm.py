@@ -13,9 +13,13 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
+
+if TYPE_CHECKING:
+    from tokenizers import Tokenizer
 
 
 @dataclass
@@ -23,7 +27,7 @@ class MiniLM:
     """Weights (name → tensor) and the tokenizer of one BERT sentence encoder."""
 
     weights: dict[str, torch.Tensor]
-    tokenizer: object
+    tokenizer: Tokenizer
     num_layers: int
     num_heads: int
     eps: float

@@ -10,6 +10,8 @@ Shapes: N control points, D dimensions, T samples; ``...`` is any batch (joints,
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import torch
 
@@ -107,20 +109,22 @@ def normal_equations(R: np.ndarray, sw: np.ndarray, values: np.ndarray, degree: 
     Rr = np.take_along_axis(R, np.broadcast_to(cols, (M, T, k)), axis=2)
     H = np.zeros((M, N * N))
     flat = (cols[:, :, None] * N + cols[:, None, :]).reshape(-1)        # (T·k·k,)
-    np.add.at(H, (slice(None), flat), (Rl[..., :, None] * Rr[..., None, :]).reshape(M, -1))
+    # numpy's stubs reject a tuple index in ufunc.at, which numpy itself accepts.
+    np.add.at(H, (slice(None), flat), (Rl[..., :, None] * Rr[..., None, :]).reshape(M, -1))  # type: ignore[arg-type]
     g = np.zeros((M, N, values.shape[2]))
-    np.add.at(g, (slice(None), cols.reshape(-1)), (Rl[..., None] * values[:, :, None, :]).reshape(M, T * k, -1))
+    np.add.at(g, (slice(None), cols.reshape(-1)),  # type: ignore[arg-type]
+              (Rl[..., None] * values[:, :, None, :]).reshape(M, T * k, -1))
     return H.reshape(M, N, N), g
 
 
 def fit_nurbs(values: np.ndarray, weights: np.ndarray, knots: np.ndarray,
-              constraints: list[tuple[np.ndarray, np.ndarray]] | None = None,
+              constraints: Sequence[tuple[np.ndarray, np.ndarray | float]] | None = None,
               smoothing: float = 1e-6, degree: int = 3, sample_weights: np.ndarray | None = None
               ) -> np.ndarray:
     """Least-squares control points of M rational curves sampled at the frames.
 
     values: (M, T, D) dense trajectories at s_t = t/(T−1); weights: (M, N) rational weights;
-    knots: (N + degree + 1,); constraints: list of (a (T,), r (M, D)): exact linear conditions
+    knots: (N + degree + 1,); constraints: list of (a (T,), r (M, D) or broadcastable to it): exact linear conditions
     Σ_t a_t C(s_t) = r on the evaluated frames (e.g. loop seams), solved through the KKT system.
     ``smoothing`` is a small penalty on second differences of the control points that keeps the
     system well conditioned when a span holds few samples. ``sample_weights`` (M, T) ≥ 0 weight

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -83,6 +84,16 @@ class NurbsMotion:
     knots: torch.Tensor
     degree: int = 3
 
+    @classmethod
+    def from_arrays(cls, rot_ctrl: np.ndarray, rot_weights: np.ndarray, root_ctrl: np.ndarray,
+                    root_weights: np.ndarray, knots: np.ndarray) -> "NurbsMotion":
+        """From numpy arrays of the shapes above (float32 tensors, no gradient)."""
+        def tensor(a: np.ndarray) -> torch.Tensor:
+            return torch.as_tensor(np.asarray(a), dtype=torch.float32)
+
+        return cls(tensor(rot_ctrl), tensor(rot_weights), tensor(root_ctrl), tensor(root_weights),
+                   tensor(knots))
+
     def __post_init__(self) -> None:
         for name in ("rot_ctrl", "rot_weights", "root_ctrl", "root_weights", "knots"):
             v = getattr(self, name)
@@ -158,9 +169,11 @@ class MotionInit:
         """One .npz: the NURBS arrays, the contact schedule and the JSON summary (key ``meta``)."""
         arrays = self.nurbs.arrays()
         with open(path, "wb") as fh:  # a file object: np.savez would append ".npz" to other names
-            np.savez(fh, **arrays, planted=self.contacts.planted,
-                     foot_joints=np.asarray(self.contacts.foot_joints, dtype=np.int64),
-                     meta=np.array(json.dumps(self.summary())))
+            payload: dict[str, Any] = {
+                **arrays, "planted": self.contacts.planted,
+                "foot_joints": np.asarray(self.contacts.foot_joints, dtype=np.int64),
+                "meta": np.array(json.dumps(self.summary()))}
+            np.savez(fh, **payload)
 
     @classmethod
     def load(cls, path: str | Path) -> "MotionInit":

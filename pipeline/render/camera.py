@@ -119,8 +119,8 @@ def preset_angles(view: str, frames: int) -> tuple[torch.Tensor, torch.Tensor]:
     if view not in VIEW_ANGLES:
         raise InputError("invalid_options", f"unknown view {view!r}; valid: {', '.join(VIEWS)}",
                          field="render.view")
-    az, el = VIEW_ANGLES[view]
-    return torch.tensor([[az]], dtype=torch.float64), torch.tensor([[el]], dtype=torch.float64)
+    azimuth, elevation = VIEW_ANGLES[view]
+    return torch.tensor([[azimuth]], dtype=torch.float64), torch.tensor([[elevation]], dtype=torch.float64)
 
 
 def motion_bounds(vertices: torch.Tensor, include_ground: bool = True) -> torch.Tensor:

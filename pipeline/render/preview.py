@@ -13,6 +13,7 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -126,7 +127,7 @@ def build_stage(vertices: torch.Tensor, size: int, options: RenderOptions, facin
     h = character_size(vertices)                     # sets floor grid and margins
     margin = 0.35 * h
     region = (float(lo[0]) - margin, float(lo[2]) - margin, float(hi[0]) + margin, float(hi[2]) + margin)
-    return Stage(cams, region, size, h, tuple(options.background))
+    return Stage(cams, region, size, h, options.background)
 
 
 def _nice_spacing(x: float) -> float:
@@ -235,7 +236,7 @@ def write_preview(animation: Animation, out_dir: Path | str, options: RenderOpti
     n = min(SHEET_FRAMES, T)
     sheet_ids = [i * T // n for i in range(n)]
     kept: dict[int, np.ndarray] = {}
-    best = {"score": -1.0, "frame": None}
+    best: dict[str, Any] = {"score": -1.0, "frame": None}
 
     def frames():
         for t, frame, alpha in render_preview_frames(animation, options, device=device, progress=progress):
@@ -276,7 +277,7 @@ def contact_sheet(frames: list[np.ndarray], times: list[float],
     for i, (frame, t) in enumerate(zip(frames, times)):
         r, c = divmod(i, cols)
         x, y = gap + c * (SHEET_TILE + gap), gap + r * (SHEET_TILE + gap)
-        tile = Image.fromarray(frame).resize((SHEET_TILE, SHEET_TILE), Image.LANCZOS)
+        tile = Image.fromarray(frame).resize((SHEET_TILE, SHEET_TILE), Image.Resampling.LANCZOS)
         sheet.paste(tile, (x, y))
         draw.text((x + 6, y + 4), f"t = {t:.2f} s", fill=(60, 60, 70))
     return np.asarray(sheet)

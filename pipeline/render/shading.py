@@ -55,7 +55,9 @@ class Material:
         return cls(uv, tex, col)
 
     def to(self, device: str | torch.device, dtype: torch.dtype = torch.float32) -> "Material":
-        move = (lambda t: None if t is None else t.to(device, dtype))
+        def move(t: torch.Tensor | None) -> torch.Tensor | None:
+            return None if t is None else t.to(device, dtype)
+
         return Material(move(self.uv), move(self.texture), move(self.colors), self.base_color)
 
 

@@ -12,7 +12,8 @@ from pipeline.types import Mesh, Rig, Skeleton
 
 def joint_names(labels: list[str], sides: list[str]) -> list[str]:
     """Readable unique names: 'pelvis', 'left_arm_upper', 'left_arm_upper_2', 'spine_3'..."""
-    names, count = [], {}
+    names: list[str] = []
+    count: dict[str, int] = {}
     for j, (lab, side) in enumerate(zip(labels, sides)):
         base = "pelvis" if j == 0 else (lab if side == "center" else f"{side}_{lab}")
         count[base] = count.get(base, 0) + 1

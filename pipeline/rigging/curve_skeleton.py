@@ -58,8 +58,8 @@ def _grid_graph(skel: np.ndarray, radius_map: np.ndarray) -> tuple[np.ndarray, n
     index[tuple(coords.T)] = np.arange(len(coords))
     rows, cols, vals = [], [], []
     D = skel.ndim
-    for off in product((-1, 0, 1), repeat=D):
-        off = np.array(off)
+    for step in product((-1, 0, 1), repeat=D):
+        off = np.array(step)
         if not off.any() or tuple(off) < (0,) * D:  # each undirected neighbour pair once
             continue
         nb = coords + off
@@ -178,6 +178,7 @@ def _prune(nbrs: list[list[int]], coords: np.ndarray, radius: np.ndarray, ratio:
             return alive, branches, pruned
         tip_first = worst.end if deg[worst.end] == 1 else worst.start
         # Remove every point of the spur except the junction it hangs from.
+        assert worst.idx is not None  # `_branches` records every branch's point indices
         removed = worst.idx[1:] if tip_first == worst.end else worst.idx[:-1]
         alive[removed] = False
         pruned.append((coords[tip_first].astype(np.float64), removed, float(worst.length)))
@@ -202,8 +203,9 @@ def split_at_bends(points: np.ndarray, radius: np.ndarray, fractions: list[float
     """Add joints where a bone would cut a corner of its path.
 
     points: (P, D) path, radius: (P,) local half-width along it; ``fractions``: sorted arc-length
-    fractions of the joints after the path's start (its parent joint). A bone whose path strays from its chord by more than
-    0.6 of the local half-width (the chord leaves the body) or 0.03·``size`` is split at the point
+    fractions of the joints after the path's start (its parent joint). A bone whose path strays from
+    its chord by more than 0.6 of the local half-width (the chord leaves the body) or 0.03·``size``
+    is split at the point
     farthest from it, until none does or the branch has `MAX_BONES_PER_BRANCH` bones. Both new
     bones must be at least two half-widths and 0.05·``size`` long. With ``keep_last`` the bone
     ending at the limb's tip stays whole: the tip joint owns the end of the body only when the
@@ -451,13 +453,12 @@ def _limit_joints(tree: JointTree, max_joints: int) -> JointTree:
     for j in range(1, J):
         depth[j] = depth[tree.parents[j]] + 1
     order = np.argsort(depth, kind="stable")
-    for j in order[:max_joints]:
-        keep[j] = True
+    keep[order[:max_joints]] = True
     new_index = -np.ones(J, np.int64)
     new_index[keep] = np.arange(keep.sum())
     parents = []
-    for j in np.nonzero(keep)[0]:
-        p = tree.parents[j]
+    for kept in np.nonzero(keep)[0]:
+        p = tree.parents[kept]
         while p >= 0 and not keep[p]:
             p = tree.parents[p]
         parents.append(new_index[p] if p >= 0 else -1)

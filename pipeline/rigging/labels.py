@@ -201,7 +201,7 @@ def radial_limbs(P: np.ndarray, cs: list[Chain], kinds: list[str], r: np.ndarray
     among a spider's legs is one more leg."""
     size = max(float(np.ptp(P, axis=0).max()), 1e-9)
     # Ears and hair are the head's, unless the "head" is a fork inside the body that legs leave.
-    fork = cs[head].joints[-1] if head_inside_body(P, cs, head) else None
+    fork = cs[head].joints[-1] if head is not None and head_inside_body(P, cs, head) else None
     out = [i for i, c in enumerate(cs) if c.terminal and chain_length(P, c) > 0.25 * size
            and np.linalg.norm(P[c.base] - P[0]) < 0.5 * size
            and (kinds[i] not in ("ear", "hair") or c.base == fork)]

@@ -40,9 +40,9 @@ def silhouette_joint_tree(mask: np.ndarray, max_joints: int = 96) -> JointTree:
     """
     h, w = mask.shape
     scale = min(1.0, _SKELETON_LONG_SIDE / max(h, w))
-    small = cv2.resize(mask.astype(np.float32), (max(1, round(w * scale)), max(1, round(h * scale))),
-                       interpolation=cv2.INTER_AREA)
-    small = cv2.GaussianBlur(small, (0, 0), 1.0) > 0.5
+    shrunk = cv2.resize(mask.astype(np.float32), (max(1, round(w * scale)), max(1, round(h * scale))),
+                        interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(shrunk, (0, 0), 1.0) > 0.5
     small = np.pad(small, 1)
     if small.sum() < 20:
         raise InputError("no_shape_found", "the silhouette is too small to find a skeleton", field="file")

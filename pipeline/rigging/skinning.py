@@ -53,10 +53,10 @@ def joint_segments(positions: np.ndarray, parents: np.ndarray, leaf_radius: np.n
         starts.append(P[p])
         ends.append(leaf_seg[c][0] if c in leaf_seg else P[c])
         owner.append(p)
-    for j, (a, b) in leaf_seg.items():
+    for leaf, (a, b) in leaf_seg.items():
         starts.append(a)
         ends.append(b)
-        owner.append(j)
+        owner.append(leaf)
     return np.asarray(starts, np.float64), np.asarray(ends, np.float64), np.asarray(owner, np.int64)
 
 

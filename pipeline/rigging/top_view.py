@@ -91,7 +91,9 @@ def standing_rotations(rest: np.ndarray, legs: list[list[int]]) -> np.ndarray:
     """
     rot = np.zeros_like(rest, dtype=np.float64)
     legs = [c for c in legs if len(c) >= 3]
-    axes, L1, L2 = [], [], []
+    axes: list[np.ndarray] = []
+    upper: list[float] = []
+    lower: list[float] = []
     for c in legs:
         d = rest[c[-1]] - rest[c[0]]
         d[1] = 0.0
@@ -99,11 +101,11 @@ def standing_rotations(rest: np.ndarray, legs: list[list[int]]) -> np.ndarray:
         a = a / max(np.linalg.norm(a), 1e-12)
         axes.append(a)
         # Only the parts of the segments across the axis rise or fall when turned about it.
-        for seg, out in ((rest[c[1]] - rest[c[0]], L1), (rest[c[-1]] - rest[c[1]], L2)):
+        for seg, out in ((rest[c[1]] - rest[c[0]], upper), (rest[c[-1]] - rest[c[1]], lower)):
             out.append(float(np.linalg.norm(seg - (seg @ a) * a)))
     if not legs:
         return rot
-    L1, L2 = np.array(L1), np.array(L2)
+    L1, L2 = np.array(upper), np.array(lower)
     median = float(np.median(L1 + L2))
     reach = L2 * np.sin(MAX_DROP) - L1 * np.sin(FEMUR_RISE)
     h = float(np.clip(reach.min(), MIN_CLEARANCE * median, MAX_CLEARANCE * median))

@@ -63,7 +63,7 @@ def load_mask(path: str | Path, shape: tuple[int, int], max_pixels: int = 40_000
         inside = np.asarray(img.convert("L")) >= 128
     if inside.shape != tuple(shape):
         pil = Image.fromarray(inside.astype(np.uint8) * 255)
-        inside = np.asarray(pil.resize((shape[1], shape[0]), Image.NEAREST)) >= 128
+        inside = np.asarray(pil.resize((shape[1], shape[0]), Image.Resampling.NEAREST)) >= 128
     return inside
 
 
@@ -74,5 +74,6 @@ def resize_long_side(image: np.ndarray, long_side: int) -> tuple[np.ndarray, flo
     if abs(scale - 1.0) < 1e-6:
         return image, 1.0
     size = (max(1, round(w * scale)), max(1, round(h * scale)))
-    out = np.asarray(Image.fromarray(image).resize(size, Image.LANCZOS if scale < 1 else Image.BICUBIC))
+    resample = Image.Resampling.LANCZOS if scale < 1 else Image.Resampling.BICUBIC
+    out = np.asarray(Image.fromarray(image).resize(size, resample))
     return out, size[0] / w

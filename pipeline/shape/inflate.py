@@ -102,7 +102,7 @@ def _split_chords(V: np.ndarray, F: np.ndarray, rim: np.ndarray
     (non-manifold) and a triangle with three outline vertices would be flat at z = 0 on both
     sheets. Its midpoint is interior and gets depth, which removes both cases.
     """
-    outline_edges = set()
+    outline_edges: set[tuple[int, ...]] = set()
     for _ in range(4):
         E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
         uniq, counts = np.unique(E, axis=0, return_counts=True)
@@ -112,13 +112,13 @@ def _split_chords(V: np.ndarray, F: np.ndarray, rim: np.ndarray
                   if tuple(e) not in outline_edges]
         if not chords:
             break
-        V, F, rim = list(V), [list(f) for f in F], list(rim)
+        points, tris, on_rim = list(V), [list(f) for f in F], list(rim)
         for a, b in chords:
-            m = len(V)
-            V.append((np.asarray(V[a]) + np.asarray(V[b])) / 2)
-            rim.append(False)
+            m = len(points)
+            points.append((np.asarray(points[a]) + np.asarray(points[b])) / 2)
+            on_rim.append(False)
             new_faces = []
-            for f in F:
+            for f in tris:
                 if a in f and b in f:
                     i = f.index(a)
                     if f[(i + 1) % 3] == b:  # edge a→b in this face's winding
@@ -129,8 +129,8 @@ def _split_chords(V: np.ndarray, F: np.ndarray, rim: np.ndarray
                         new_faces += [[a, c, m], [m, c, b]]
                 else:
                     new_faces.append(f)
-            F = new_faces
-        V, F, rim = np.asarray(V), np.asarray(F, np.int64), np.asarray(rim, bool)
+            tris = new_faces
+        V, F, rim = np.asarray(points), np.asarray(tris, np.int64), np.asarray(on_rim, bool)
     return V, F, rim
 
 
@@ -181,10 +181,10 @@ def inflate(mask: np.ndarray, face_budget: int = 8000, thickness: float = 1.0) -
             raise InputError("no_shape_found", "the silhouette has no outline to inflate", field="file")
         V2, F, rim = _triangulate(loops, max_area=np.sqrt(3) / 4 * spacing ** 2 * 1.15)
         V2, F, rim = _split_chords(V2, F, rim)
-        faces = 2 * len(F)
-        if faces <= face_budget * 1.1:
+        face_count = 2 * len(F)
+        if face_count <= face_budget * 1.1:
             break
-        spacing *= np.sqrt(faces / face_budget) * 1.03
+        spacing *= np.sqrt(face_count / face_budget) * 1.03
     hf = thickness * height_field(V2, F, rim)
 
     # Winding: make the front sheet face +z in the right-handed (u, −v, z) frame.

@@ -71,4 +71,16 @@ from store.repository.sweeps import (
     stalled_running_jobs,
 )
 
-__all__ = ['ANY_OWNER', 'TOKEN_PREFIX', 'hash_token', 'create_api_key', 'authenticate_api_key', 'get_active_key', 'get_api_key', 'list_api_keys', 'revoke_api_key', 'IdempotencyConflict', 'create_job', 'find_job_by_idempotency_key', 'get_job', 'JobPage', 'decode_cursor', 'list_jobs', 'count_active_jobs', 'count_jobs_by_status', 'queue_position', 'list_artifacts', 'get_artifact', 'cancel_job', 'mark_enqueued', 'record_artifacts', 'mark_succeeded', 'mark_failed', 'jobs_created_before', 'delete_job', 'existing_job_ids', 'stage_history', 'finished_stages', 'acquire_lease', 'renew_lease', 'release_lease', 'stage_attempts', 'unfinished_attempts', 'close_unfinished_attempts', 'later_stage_started', 'start_stage', 'finish_stage', 'write_progress', 'claim_stale_queued', 'stale_queued_jobs', 'stalled_running_jobs', 'claim_stalled_running', 'overdue_running_jobs', 'ping', 'finished_stage_seconds', 'ArtifactRecord', 'StageRunRecord', 'JobRecord', 'read_owned_job', 'get_job_details']
+__all__ = [
+    "ANY_OWNER", "TOKEN_PREFIX", "hash_token", "create_api_key", "authenticate_api_key", "get_active_key",
+    "get_api_key", "list_api_keys", "revoke_api_key", "IdempotencyConflict", "create_job",
+    "find_job_by_idempotency_key", "get_job", "JobPage", "decode_cursor", "list_jobs",
+    "count_active_jobs", "count_jobs_by_status", "queue_position", "list_artifacts", "get_artifact",
+    "cancel_job", "mark_enqueued", "record_artifacts", "mark_succeeded", "mark_failed",
+    "jobs_created_before", "delete_job", "existing_job_ids", "stage_history", "finished_stages",
+    "acquire_lease", "renew_lease", "release_lease", "stage_attempts", "unfinished_attempts",
+    "close_unfinished_attempts", "later_stage_started", "start_stage", "finish_stage", "write_progress",
+    "claim_stale_queued", "stale_queued_jobs", "stalled_running_jobs", "claim_stalled_running",
+    "overdue_running_jobs", "ping", "finished_stage_seconds", "ArtifactRecord", "StageRunRecord",
+    "JobRecord", "read_owned_job", "get_job_details",
+]

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import uuid
+from typing import Any, cast
+
+from sqlalchemy import CursorResult, Result
 
 from store.models import ACTIVE_STATUSES, TERMINAL_STATUSES
 
@@ -22,3 +25,8 @@ ANY_OWNER = _AnyOwner()  # internal callers (tasks, sweeper) that need no owners
 
 def as_uuid(value: uuid.UUID | str) -> uuid.UUID:
     return value if isinstance(value, uuid.UUID) else uuid.UUID(str(value))
+
+
+def rowcount(result: Result[Any]) -> int:
+    """Rows matched by an UPDATE or DELETE (`Session.execute` is typed as returning any result)."""
+    return cast(CursorResult[Any], result).rowcount

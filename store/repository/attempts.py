@@ -10,7 +10,7 @@ from sqlalchemy import func, or_, select, update
 from sqlalchemy.orm import Session
 
 from store.models import Job, JobStatus, StageOutcome, StageRun, utcnow
-from store.repository._common import TERMINAL_VALUES, as_uuid
+from store.repository._common import TERMINAL_VALUES, as_uuid, rowcount
 
 
 def stage_history(session: Session, *, job_id: uuid.UUID | str) -> list[StageRun]:
@@ -33,14 +33,14 @@ def acquire_lease(session: Session, *, job_id: uuid.UUID | str, token: str, seco
         Job.id == as_uuid(job_id), Job.status.not_in(TERMINAL_VALUES),
         or_(Job.lease_token.is_(None), Job.lease_token == token, Job.lease_expires_at < now)).values(
         lease_token=token, lease_expires_at=now + dt.timedelta(seconds=seconds), updated_at=now))
-    return result.rowcount == 1
+    return rowcount(result) == 1
 
 
 def renew_lease(session: Session, *, job_id: uuid.UUID | str, token: str, seconds: float) -> bool:
     now = utcnow()
     result = session.execute(update(Job).where(Job.id == as_uuid(job_id), Job.lease_token == token).values(
         lease_expires_at=now + dt.timedelta(seconds=seconds)))
-    return result.rowcount == 1
+    return rowcount(result) == 1
 
 
 def release_lease(session: Session, *, job_id: uuid.UUID | str, token: str) -> None:
@@ -120,7 +120,7 @@ def write_progress(session: Session, *, job_id: uuid.UUID | str, token: str, pro
         Job.id == job_uuid, Job.lease_token == token, Job.status == JobStatus.running.value).values(
         progress=min(max(float(progress), 0.0), 1.0), message=message[:200], updated_at=now,
         lease_expires_at=now + dt.timedelta(seconds=lease_seconds)))
-    if result.rowcount == 1:
+    if rowcount(result) == 1:
         return JobStatus.running.value
     status = session.scalar(select(Job.status).where(Job.id == job_uuid))
     # Still running, but under another delivery's lease: ours lapsed and was taken over.

@@ -14,7 +14,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from store.models import Artifact, Job, JobStatus, StageRun, utcnow
-from store.repository._common import ACTIVE_VALUES, TERMINAL_VALUES, ANY_OWNER, as_uuid
+from store.repository._common import ACTIVE_VALUES, ANY_OWNER, TERMINAL_VALUES, as_uuid, rowcount
 
 
 class IdempotencyConflict(Exception):
@@ -166,7 +166,7 @@ def cancel_job(session: Session, *, job_id: uuid.UUID | str, owner_id=ANY_OWNER)
     now = utcnow()
     result = session.execute(update(Job).where(Job.id == job.id, Job.status.in_(ACTIVE_VALUES)).values(
         status=JobStatus.canceled.value, message="canceled", finished_at=now, updated_at=now))
-    changed = result.rowcount == 1
+    changed = rowcount(result) == 1
     session.refresh(job)
     return job, changed
 
@@ -195,7 +195,7 @@ def mark_succeeded(session: Session, *, job_id: uuid.UUID | str) -> bool:
     result = session.execute(update(Job).where(Job.id == as_uuid(job_id), Job.status.not_in(TERMINAL_VALUES)).values(
         status=JobStatus.succeeded.value, progress=1.0, message="done", finished_at=now, updated_at=now,
         lease_token=None, lease_expires_at=None))
-    return result.rowcount == 1
+    return rowcount(result) == 1
 
 
 def mark_failed(session: Session, *, job_id: uuid.UUID | str, code: str, message: str) -> bool:
@@ -204,7 +204,7 @@ def mark_failed(session: Session, *, job_id: uuid.UUID | str, code: str, message
         status=JobStatus.failed.value, error_code=code[:64], error_message=message[:2000],
         message=f"failed: {code}"[:200], finished_at=now, updated_at=now,
         lease_token=None, lease_expires_at=None))
-    return result.rowcount == 1
+    return rowcount(result) == 1
 
 
 def jobs_created_before(session: Session, *, cutoff: dt.datetime, statuses: Iterable[str] | None = None,

@@ -61,10 +61,10 @@ def list_api_keys(session: Session, *, include_revoked: bool = True) -> list[Api
 def revoke_api_key(session: Session, *, key: str) -> ApiKey | None:
     """Revoke by id or by the displayed prefix (must be unambiguous); None when nothing matched."""
     try:
-        found = [session.get(ApiKey, uuid.UUID(key))]
+        by_id = session.get(ApiKey, uuid.UUID(key))
+        found = [] if by_id is None else [by_id]
     except ValueError:
         found = list(session.scalars(select(ApiKey).where(ApiKey.prefix == key)))
-    found = [k for k in found if k is not None]
     if len(found) != 1:
         return None
     if found[0].revoked_at is None:

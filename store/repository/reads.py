@@ -28,7 +28,8 @@ def finished_stage_seconds(session: Session, *, since: dt.datetime,
         StageRun.finished_at >= since).order_by(StageRun.id.desc()).limit(limit))
     seconds: dict[str, list[float]] = {}
     for stage, started, finished in rows:
-        seconds.setdefault(stage, []).append((finished - started).total_seconds())
+        if finished is not None:  # filtered above; the row type does not know
+            seconds.setdefault(stage, []).append((finished - started).total_seconds())
     return seconds
 
 

@@ -9,7 +9,7 @@ from sqlalchemy import and_, or_, select, update
 from sqlalchemy.orm import Session
 
 from store.models import Job, JobStatus, StageOutcome, StageRun, utcnow
-from store.repository._common import as_uuid
+from store.repository._common import as_uuid, rowcount
 
 
 def claim_stale_queued(session: Session, *, job_id: uuid.UUID | str, enqueued_before: dt.datetime) -> bool:
@@ -18,7 +18,7 @@ def claim_stale_queued(session: Session, *, job_id: uuid.UUID | str, enqueued_be
     result = session.execute(update(Job).where(
         Job.id == as_uuid(job_id), Job.status == JobStatus.queued.value, _stale(enqueued_before)).values(
         enqueued_at=now, updated_at=now))
-    return result.rowcount == 1
+    return rowcount(result) == 1
 
 
 def stale_queued_jobs(session: Session, *, enqueued_before: dt.datetime, limit: int = 100) -> list[Job]:
@@ -50,7 +50,7 @@ def claim_stalled_running(session: Session, *, job_id: uuid.UUID | str, updated_
     result = session.execute(update(Job).where(
         Job.id == as_uuid(job_id), Job.status == JobStatus.running.value,
         Job.updated_at < updated_before).values(updated_at=utcnow()))
-    return result.rowcount == 1
+    return rowcount(result) == 1
 
 
 def overdue_running_jobs(session: Session, *, now: dt.datetime, hard_limits: dict[str, float],

@@ -92,7 +92,8 @@ def session(live_service, web_toolchain, tmp_path_factory) -> dict:
         "options": {"frames": OPTIONS["frames"], "iterations": OPTIONS["optimize"]["iterations"],
                     "renderSize": OPTIONS["render"]["size"],
                     "supersample": OPTIONS["render"]["supersample"]},
-        "badFrames": BAD_FRAMES, "outDir": str(ARTIFACTS), "jobTimeoutMs": JOB_TIMEOUT_S * 1000, "chromium": str(web_toolchain),
+        "badFrames": BAD_FRAMES, "outDir": str(ARTIFACTS), "jobTimeoutMs": JOB_TIMEOUT_S * 1000,
+        "chromium": str(web_toolchain),
     }
     for old in ARTIFACTS.glob("*.png"):
         old.unlink()

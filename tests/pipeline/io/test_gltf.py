@@ -16,7 +16,7 @@ from pipeline.io.gltf_export import build_glb, compress_residuals, export_glb
 from pipeline.io.gltf_import import load_asset, load_asset_bytes
 from pipeline.kinematics import pose_numpy
 from pipeline.synthetic import make_rig
-from pipeline.types import Animation, Mesh, MotionParams, Rig, SecondaryMotion, Skeleton
+from pipeline.types import Animation, Mesh, MotionParams, Rig, SecondaryMotion
 
 
 def _animation(kind="quadruped", T=20, seed=0, dynamic=60, with_offsets=True):

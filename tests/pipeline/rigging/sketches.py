@@ -47,7 +47,8 @@ class _Canvas:
         self.details.append(("arc", c, axes, a0, a1))
 
 
-def _render(cv: _Canvas, seed: int, gaps: int = 3, gap_len: int = 20, ink=(40, 40, 60)) -> tuple[np.ndarray, np.ndarray]:
+def _render(cv: _Canvas, seed: int, gaps: int = 3, gap_len: int = 20,
+            ink=(40, 40, 60)) -> tuple[np.ndarray, np.ndarray]:
     """Outline the mask with a wobbly pen, leave gaps, add details, light it unevenly."""
     rng = np.random.default_rng(seed)
     mask = cv2.morphologyEx(cv.mask, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)).astype(bool)
