@@ -23,8 +23,10 @@ def test_no_import_breaks_the_layering():
 
 def test_the_package_graph_has_the_expected_edges_and_no_others():
     graph = _tool().build(1)
-    assert set(graph.edges) == {("api", "worker"), ("api", "store"), ("api", "pipeline"),
-                                ("worker", "store"), ("worker", "pipeline"), ("migrations", "store")}
+    edges = {(a, b) for a, b in graph.edges if a != "tools"}
+    assert edges == {("api", "worker"), ("api", "store"), ("api", "pipeline"), ("worker", "store"),
+                     ("worker", "pipeline"), ("store", "pipeline"), ("migrations", "store")}
+    assert not {b for a, b in graph.edges if a == "pipeline"}  # the library imports none of them
 
 
 def test_lazy_and_relative_imports_are_seen(tmp_path, monkeypatch):

@@ -6,8 +6,9 @@
 
 Every ``import`` counts, including those inside functions (the library imports heavy modules
 lazily). The allowed direction is ``api → worker → store``, ``api → store``, ``worker → pipeline``,
-``api → pipeline``, ``store → pipeline`` (the stage list only) and ``migrations → store``; the
-library, ``pipeline``, imports none of the others. Exit status 1 when an import breaks that.
+``api → pipeline``, ``store → pipeline`` (plain data only: the stage list, the input limits),
+``migrations → store`` and ``tools →`` anything; the library, ``pipeline``, imports none of the
+others. Exit status 1 when an import breaks that.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("api", "worker", "store", "pipeline", "migrations")
+PACKAGES = ("api", "worker", "store", "pipeline", "migrations", "tools")
 # What each package may import (besides itself and third-party code).
 ALLOWED: dict[str, set[str]] = {
     "pipeline": set(),
@@ -28,9 +29,10 @@ ALLOWED: dict[str, set[str]] = {
     "worker": {"store", "pipeline"},
     "api": {"worker", "store", "pipeline"},
     "migrations": {"store"},
+    "tools": {"api", "worker", "store", "pipeline"},  # developer tools, outside the library
 }
 # Imports of `store` from `pipeline` are limited to these modules (data, no behaviour).
-STORE_MAY_IMPORT = {"pipeline.stages"}
+STORE_MAY_IMPORT = {"pipeline.stages", "pipeline.io.limits"}
 
 
 @dataclass
@@ -169,7 +171,7 @@ def services(graph: Graph) -> Graph:
 
 
 COLORS = {"api": "#f4a261", "worker": "#e76f51", "store": "#2a9d8f", "pipeline": "#8ab17d",
-          "migrations": "#b0b0b0"}
+          "migrations": "#b0b0b0", "tools": "#a8b8d8"}
 
 
 def _positions(graph: Graph, columns: bool) -> tuple[dict[str, tuple[float, float]], dict[str, int]]:
