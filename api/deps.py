@@ -5,27 +5,24 @@
 revocation and the job's owner are checked by the same query that reads the job (the hot path of
 polling clients: two statements on one autocommit connection, one threadpool hop, one Redis
 call), and a job of another key is answered exactly like a job that does not exist (404), so ids
-do not leak.
+do not leak. `DatabaseDep` is the app's `api.database.Database`, the only way to the job store.
 """
 
 from __future__ import annotations
 
-import asyncio
 import uuid
-from collections.abc import AsyncIterator, Callable
 from typing import Annotated
 
 from fastapi import Depends, Path, Request
-from fastapi.concurrency import run_in_threadpool
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from sqlalchemy.exc import DBAPIError
+from sqlalchemy import Connection
 from sqlalchemy.orm import Session
 
 from api.config import ApiSettings
+from api.database import Database
 from api.errors import ApiError, not_found
 from api.ratelimit import RateLimiter
 from store import repository
-from store.db import get_session_factory, read_only_engine
 from store.models import ApiKey
 from store.repository import JobRecord
 
@@ -36,39 +33,12 @@ def get_settings(request: Request) -> ApiSettings:
     return request.app.state.settings
 
 
+def get_database(request: Request) -> Database:
+    return request.app.state.db
+
+
 SettingsDep = Annotated[ApiSettings, Depends(get_settings)]
-
-
-def _db_slots(request: Request) -> asyncio.Semaphore:
-    """At most ``db_sessions`` request sessions per process (one semaphore per event loop)."""
-    loop = asyncio.get_running_loop()
-    slots = getattr(request.app.state, "db_slots", None)
-    if slots is None or slots[0] is not loop:
-        slots = (loop, asyncio.Semaphore(request.app.state.settings.db_sessions))
-        request.app.state.db_slots = slots
-    return slots[1]
-
-
-async def get_session(request: Request, settings: SettingsDep) -> AsyncIterator[Session]:
-    """One session per request, closed as soon as the route returns; writes commit explicitly.
-
-    Sessions are rationed below the connection pool's size, waiting on the event loop. Without
-    that, under load every threadpool thread can end up blocked waiting for a pooled connection
-    while the requests holding the connections wait for a thread to run their next step: a
-    deadlock that only the pool timeout breaks. The clean-up runs on the event loop for the
-    same reason (closing returns the connection: one local round trip).
-    """
-    slots = _db_slots(request)
-    await slots.acquire()
-    session = get_session_factory(settings.database_url)()
-    try:
-        yield session
-    finally:
-        session.close()
-        slots.release()
-
-
-SessionDep = Annotated[Session, Depends(get_session, scope="function")]
+DatabaseDep = Annotated[Database, Depends(get_database)]
 
 
 def _unauthorized(code: str, message: str) -> ApiError:
@@ -88,23 +58,6 @@ def _invalid_key() -> ApiError:
     return _unauthorized("invalid_api_key", "the API key is unknown or revoked")
 
 
-def _with_session(url: str, read: Callable, *args):
-    session = get_session_factory(url)()
-    try:
-        return read(session, *args)
-    finally:
-        session.close()
-
-
-async def run_in_session(request: Request, read: Callable, *args):
-    """``read(session, *args)`` on the threadpool with its own session: one thread hop for the
-    whole database part of a request. Sessions are rationed below the connection pool's size
-    (`_db_slots`), waiting on the event loop, so threads never queue for pooled connections."""
-    async with _db_slots(request):
-        return await run_in_threadpool(_with_session, request.app.state.settings.database_url,
-                                       read, *args)
-
-
 async def _count_request(request: Request, key_id) -> None:
     limiter: RateLimiter = request.app.state.rate_limiter
     bucket = "read" if request.method in ("GET", "HEAD") else "write"
@@ -118,9 +71,9 @@ def _read_key(session: Session, key_hash: str) -> ApiKey | None:
     return key
 
 
-async def authenticate(request: Request, credentials: Credentials) -> ApiKey:
+async def authenticate(request: Request, credentials: Credentials, db: DatabaseDep) -> ApiKey:
     """The caller's active key (401 otherwise), counted against its rate limit."""
-    key = await run_in_session(request, _read_key, _token_hash(credentials))
+    key = await db.session(_read_key, _token_hash(credentials))
     if key is None:
         raise _invalid_key()
     await _count_request(request, key.id)
@@ -130,28 +83,7 @@ async def authenticate(request: Request, credentials: Credentials) -> ApiKey:
 CurrentKey = Annotated[ApiKey, Depends(authenticate)]
 
 
-def _with_connection(url: str, read: Callable, *args):
-    try:
-        with read_only_engine(url).connect() as connection:
-            return read(connection, *args)
-    except DBAPIError as exc:  # a pooled connection the server closed (restart, idle timeout)
-        if not exc.connection_invalidated:
-            raise
-    with read_only_engine(url).connect() as connection:
-        return read(connection, *args)
-
-
-async def run_read(request: Request, read: Callable, *args):
-    """``read(connection, *args)`` on the threadpool with a pooled autocommit connection (no
-    BEGIN/ROLLBACK or ping round trips around single-snapshot reads; a read that finds its
-    connection dead runs once more on a fresh one), under the same ration. ``read`` must be a
-    pure read: it may run twice."""
-    async with _db_slots(request):
-        return await run_in_threadpool(_with_connection, request.app.state.settings.database_url,
-                                       read, *args)
-
-
-def _read_owned_job(connection, job_id: uuid.UUID, key_hash: str):
+def _read_owned_job(connection: Connection, job_id: uuid.UUID, key_hash: str):
     return repository.read_owned_job(connection, job_id=job_id, key_hash=key_hash)
 
 
@@ -159,11 +91,12 @@ JobId = Annotated[uuid.UUID, Path(description="the job's id", openapi_examples={
     "job": {"value": "0b9a2c3e-5d1f-4f6a-9c1e-2a7f3d4b5c6d"}})]
 
 
-async def owned_job(request: Request, job_id: JobId, credentials: Credentials) -> JobRecord:
+async def owned_job(request: Request, job_id: JobId, credentials: Credentials,
+                    db: DatabaseDep) -> JobRecord:
     """The caller's job (its artifacts, stage runs and queue position included); 401 for a bad
     key, 404 for a job that does not exist or belongs to another key (after counting the
     request against the key's rate limit, like every authenticated request)."""
-    owner_id, job = await run_read(request, _read_owned_job, job_id, _token_hash(credentials))
+    owner_id, job = await db.read(_read_owned_job, job_id, _token_hash(credentials))
     if owner_id is None:
         raise _invalid_key()
     await _count_request(request, owner_id)

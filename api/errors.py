@@ -20,7 +20,7 @@ from sqlalchemy.exc import InterfaceError, OperationalError
 from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from pipeline.errors import InputError
+from pipeline.errors import ErrorCode, InputError
 
 # The database or Redis down or saturated: answered 503 with Retry-After, not 500.
 _UNAVAILABLE = (OperationalError, InterfaceError, PoolTimeoutError, RedisConnectionError,
@@ -30,31 +30,31 @@ log = logging.getLogger(__name__)
 E = TypeVar("E", bound=Exception)
 
 # Codes a framework HTTPException (routing, method checks) is reported under.
-_STATUS_CODES = {
-    400: "bad_request",
-    401: "unauthorized",
-    403: "forbidden",
-    404: "not_found",
-    405: "method_not_allowed",
-    406: "not_acceptable",
-    409: "conflict",
-    413: "upload_too_large",
-    415: "unsupported_media_type",
-    416: "range_not_satisfiable",
-    422: "invalid_request",
-    429: "rate_limited",
-    503: "service_unavailable",
+_STATUS_CODES: dict[int, ErrorCode] = {
+    400: ErrorCode.bad_request,
+    401: ErrorCode.unauthorized,
+    403: ErrorCode.forbidden,
+    404: ErrorCode.not_found,
+    405: ErrorCode.method_not_allowed,
+    406: ErrorCode.not_acceptable,
+    409: ErrorCode.conflict,
+    413: ErrorCode.upload_too_large,
+    415: ErrorCode.unsupported_media_type,
+    416: ErrorCode.range_not_satisfiable,
+    422: ErrorCode.invalid_request,
+    429: ErrorCode.rate_limited,
+    503: ErrorCode.service_unavailable,
 }
 
 
 class ApiError(Exception):
     """An error answered as ``status`` with body ``{code, message, field}`` and optional headers."""
 
-    def __init__(self, status: int, code: str, message: str, field: str | None = None,
+    def __init__(self, status: int, code: ErrorCode | str, message: str, field: str | None = None,
                  headers: dict[str, str] | None = None):
-        super().__init__(f"{status} {code}: {message}")
+        self.code = ErrorCode(code)  # an unlisted code is a bug, refused before it reaches a client
+        super().__init__(f"{status} {self.code}: {message}")
         self.status = status
-        self.code = code
         self.message = message
         self.field = field
         self.headers = headers or {}
@@ -65,11 +65,11 @@ def not_found(what: str = "job") -> ApiError:
     return ApiError(404, "not_found", f"{what} not found")
 
 
-def error_body(code: str, message: str, field: str | None = None) -> dict:
-    return {"code": code, "message": message, "field": field}
+def error_body(code: ErrorCode | str, message: str, field: str | None = None) -> dict:
+    return {"code": ErrorCode(code).value, "message": message, "field": field}
 
 
-def error_response(status: int, code: str, message: str, field: str | None = None,
+def error_response(status: int, code: ErrorCode | str, message: str, field: str | None = None,
                    headers: dict[str, str] | None = None) -> JSONResponse:
     return JSONResponse(error_body(code, message, field), status_code=status, headers=headers)
 
@@ -97,7 +97,7 @@ async def _request_validation(request: Request, exc: RequestValidationError) -> 
 
 
 async def _http_exception(request: Request, exc: StarletteHTTPException) -> JSONResponse:
-    code = _STATUS_CODES.get(exc.status_code, "http_error")
+    code = _STATUS_CODES.get(exc.status_code, ErrorCode.http_error)
     message = exc.detail if isinstance(exc.detail, str) else code.replace("_", " ")
     headers = dict(exc.headers) if exc.headers else None
     return error_response(exc.status_code, code, message, None, headers)

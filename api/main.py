@@ -22,13 +22,14 @@ from redis import Redis
 from redis import asyncio as aioredis
 
 from api.config import ApiSettings, as_api_settings
+from api.database import Database
 from api.errors import install_error_handlers
 from api.metrics import Metrics, MetricsMiddleware, ServiceCollector
 from api.ratelimit import RateLimiter, SubmitLock
 from api.routes import artifacts, health, jobs
 from store import repository
 from store.artifacts import store_from_settings
-from store.db import session_scope, upgrade_database
+from store.db import upgrade_database
 from store.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -55,10 +56,10 @@ def _worker_enqueue(settings: Settings):
     return enqueue
 
 
-def _service_collector(settings: ApiSettings) -> ServiceCollector:
+def _service_collector(settings: ApiSettings, db: Database) -> ServiceCollector:
+    # Called while /metrics renders, which holds a database slot (`Database.call`).
     def jobs_by_status() -> dict[str, int]:
-        with session_scope(settings.database_url) as session:
-            return repository.count_jobs_by_status(session)
+        return db.session_here(repository.count_jobs_by_status)
 
     def queue_depths() -> dict[str, int]:
         client = Redis.from_url(settings.broker_url, socket_timeout=1, socket_connect_timeout=1)
@@ -69,8 +70,7 @@ def _service_collector(settings: ApiSettings) -> ServiceCollector:
 
     def stage_durations() -> dict[str, list[float]]:
         since = dt.datetime.now(dt.timezone.utc) - dt.timedelta(days=1)
-        with session_scope(settings.database_url) as session:
-            return repository.finished_stage_seconds(session, since=since)
+        return db.session_here(lambda session: repository.finished_stage_seconds(session, since=since))
 
     return ServiceCollector(jobs_by_status, queue_depths, stage_durations)
 
@@ -103,9 +103,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   lifespan=lifespan, docs_url="/docs", redoc_url=None)
     redis = aioredis.from_url(settings.broker_url, socket_timeout=2, socket_connect_timeout=1,
                               health_check_interval=30)
+    db = Database(settings.database_url, settings.db_sessions)
     metrics = Metrics()
-    metrics.add_service_collector(_service_collector(settings))
+    metrics.add_service_collector(_service_collector(settings, db))
     app.state.settings = settings
+    app.state.db = db
     app.state.store = store_from_settings(settings)
     app.state.redis = redis
     app.state.metrics = metrics

@@ -11,6 +11,9 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from pipeline.config import AnimateOptions
+from pipeline.errors import ErrorCode
+
 JobStatusName = Literal["queued", "running", "succeeded", "failed", "canceled"]
 _JOB_ID = "0b9a2c3e-5d1f-4f6a-9c1e-2a7f3d4b5c6d"
 
@@ -18,7 +21,7 @@ _JOB_ID = "0b9a2c3e-5d1f-4f6a-9c1e-2a7f3d4b5c6d"
 class ErrorBody(BaseModel):
     """Every error answer: a stable machine code, a readable message, the offending field."""
 
-    code: str = Field(description="stable identifier clients can match on")
+    code: ErrorCode = Field(description="stable identifier clients can match on (README: error codes)")
     message: str
     field: str | None = Field(None, description="request field at fault, when there is one")
 
@@ -92,7 +95,7 @@ AUTH_ERRORS = (401, 429, 503, 500)
 
 
 class JobError(BaseModel):
-    code: str
+    code: ErrorCode
     message: str
 
 
@@ -109,6 +112,15 @@ class StageTiming(BaseModel):
     attempt: int
     outcome: str
     seconds: float | None = Field(None, description="null while the stage runs")
+
+
+class StageProgress(BaseModel):
+    """One stage of the pipeline (all of them, in order) and how far this job is through it."""
+
+    stage: str
+    label: str = Field(description="what the web page calls the stage")
+    state: Literal["pending", "running", "done", "failed", "canceled"]
+    fraction: float = Field(ge=0.0, le=1.0, description="of this stage's own work")
 
 
 class JobLinks(BaseModel):
@@ -143,14 +155,16 @@ class JobOut(BaseModel):
     queue_position: int | None = Field(None, description="1 = next to start; null unless queued")
     prompt: str
     input_kind: Literal["sketch", "mesh"]
-    options: dict = Field(description="the effective options (defaults filled in)")
+    options: AnimateOptions = Field(description="the effective options (defaults filled in)")
     attempts: int
     created_at: dt.datetime
     started_at: dt.datetime | None = None
     finished_at: dt.datetime | None = None
     timings: dict[str, float] = Field(default_factory=dict,
                                       description="seconds of each finished stage")
-    stages: list[StageTiming] = Field(default_factory=list)
+    stages: list[StageTiming] = Field(default_factory=list, description="every attempt, oldest first")
+    stage_progress: list[StageProgress] = Field(
+        default_factory=list, description="every stage of the pipeline in order, with its state")
     error: JobError | None = None
     artifacts: list[ArtifactOut] = Field(default_factory=list)
     links: JobLinks

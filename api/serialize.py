@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from sqlalchemy.orm import Session
 
-from api.schemas import ArtifactOut, JobError, JobLinks, JobOut, StageTiming
+from api.schemas import ArtifactOut, JobError, JobLinks, JobOut, StageProgress, StageTiming
+from pipeline.config import AnimateOptions
+from pipeline.errors import ErrorCode
+from pipeline.stages import STAGE_INFO, STAGES, stage_fraction
 from store import repository
 from store.models import Job
 from store.repository import JobRecord
@@ -20,6 +23,28 @@ def artifact_url(job_id, name: str) -> str:
     return f"{job_url(job_id)}/artifacts/{name}"
 
 
+def stage_progress(status: str, stage: str | None, progress: float,
+                   outcomes: dict[str, str] | None = None) -> list[StageProgress]:
+    """Each stage's state and fraction: stages before the current one are done (unless their last
+    attempt failed), the current one runs (its share of ``progress``) or shows where the job
+    stopped, later ones are pending. ``outcomes``: each stage's last attempt outcome, if known."""
+    outcomes = outcomes or {}
+    current = STAGES.index(stage) if stage in STAGES else -1
+    out = []
+    for index, info in enumerate(STAGE_INFO):
+        outcome = outcomes.get(info.name)
+        state, fraction = "pending", 0.0
+        if status == "succeeded" or outcome in ("succeeded", "skipped") or \
+                (index < current and outcome != "failed"):
+            state, fraction = "done", 1.0
+        elif index == current and status == "running":
+            state, fraction = "running", stage_fraction(info.name, progress)
+        elif index == current and status in ("failed", "canceled"):
+            state, fraction = status, 1.0  # a full bar marks where the job stopped
+        out.append(StageProgress(stage=info.name, label=info.label, state=state, fraction=fraction))
+    return out
+
+
 def job_out(job: JobRecord) -> JobOut:
     """The response body of a job."""
     artifacts = [ArtifactOut(name=a.name, size=a.size, media_type=a.media_type,
@@ -27,20 +52,29 @@ def job_out(job: JobRecord) -> JobOut:
                  for a in job.artifacts]
     timings = {run.stage: round(run.seconds, 3) for run in job.stage_runs
                if run.outcome in ("succeeded", "skipped") and run.seconds is not None}
-    error = (JobError(code=job.error_code, message=job.error_message or job.error_code)
+    error = (JobError(code=_listed(job.error_code), message=job.error_message or job.error_code)
              if job.error_code else None)
     return JobOut(
         id=job.id, status=job.status, stage=job.stage, progress=min(max(job.progress, 0.0), 1.0),
         message=job.message, queue_position=job.queue_position,
-        prompt=job.prompt, input_kind=job.input_kind, options=job.options or {},
+        prompt=job.prompt, input_kind=job.input_kind,
+        options=AnimateOptions.model_validate(job.options or {}),
         attempts=job.attempts, created_at=job.created_at, started_at=job.started_at,
         finished_at=job.finished_at, timings=timings,
         stages=[StageTiming(stage=r.stage, attempt=r.attempt, outcome=r.outcome,
                             seconds=None if r.seconds is None else round(r.seconds, 3))
                 for r in job.stage_runs],
+        stage_progress=stage_progress(job.status, job.stage, job.progress,
+                                      {r.stage: r.outcome for r in job.stage_runs}),
         error=error, artifacts=artifacts,
         links=JobLinks(self=job_url(job.id), events=f"{job_url(job.id)}/events",
                        artifacts={a.name: a.url for a in artifacts}))
+
+
+def _listed(code: str) -> ErrorCode:
+    """A stored job error code as an `ErrorCode`; a row written by an older release with a code
+    since retired reads as internal_error (its message still says what happened)."""
+    return ErrorCode(code) if code in ErrorCode.__members__ else ErrorCode.internal_error
 
 
 def job_snapshot(session: Session, job: Job) -> dict:
@@ -48,5 +82,6 @@ def job_snapshot(session: Session, job: Job) -> dict:
     return {"id": str(job.id), "status": job.status, "stage": job.stage,
             "progress": round(min(max(job.progress, 0.0), 1.0), 4), "message": job.message,
             "queue_position": repository.queue_position(session, job=job),
-            "error": ({"code": job.error_code, "message": job.error_message}
+            "stage_progress": [s.model_dump() for s in stage_progress(job.status, job.stage, job.progress)],
+            "error": ({"code": _listed(job.error_code).value, "message": job.error_message}
                       if job.error_code else None)}

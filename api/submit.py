@@ -19,9 +19,10 @@ import logging
 import uuid
 from dataclasses import dataclass
 
-from fastapi.concurrency import run_in_threadpool
+from sqlalchemy.orm import Session
 
 from api.config import ApiSettings
+from api.database import Database
 from api.errors import ApiError
 from api.ratelimit import SubmitLock, active_jobs_exceeded
 from api.uploads import FILE_FIELDS, JobForm, UploadedFile
@@ -30,7 +31,6 @@ from pipeline.errors import InputError
 from pipeline.io import inputs
 from pipeline.io.limits import InputLimits
 from store import repository
-from store.db import session_scope
 from store.models import ApiKey
 from worker import jobs
 
@@ -123,28 +123,24 @@ def _conflict(key: str) -> ApiError:
                     "used with a different request body", field="Idempotency-Key")
 
 
-def find_replay(settings: ApiSettings, owner: ApiKey, idempotency_key: str | None,
+def find_replay(session: Session, owner: ApiKey, idempotency_key: str,
                 fingerprint: str) -> uuid.UUID | None:
     """The job an earlier identical request made under this key (409 if the body differs)."""
-    if idempotency_key is None:
+    job = repository.find_job_by_idempotency_key(session, owner_id=owner.id,
+                                                 idempotency_key=idempotency_key)
+    if job is None:
         return None
-    with session_scope(settings.database_url) as session:
-        job = repository.find_job_by_idempotency_key(session, owner_id=owner.id,
-                                                     idempotency_key=idempotency_key)
-        if job is None:
-            return None
-        if job.request_checksum != fingerprint:
-            raise _conflict(idempotency_key)
-        return job.id
+    if job.request_checksum != fingerprint:
+        raise _conflict(idempotency_key)
+    return job.id
+
+
+def _active_jobs(session: Session, owner: ApiKey) -> int:
+    return repository.count_active_jobs(session, owner_id=owner.id)
 
 
 def _create(settings: ApiSettings, owner: ApiKey, checked: CheckedUpload,
             idempotency_key: str | None, fingerprint: str) -> Submitted:
-    if settings.max_active_jobs > 0:
-        with session_scope(settings.database_url) as session:
-            active = repository.count_active_jobs(session, owner_id=owner.id)
-        if active >= settings.max_active_jobs:
-            raise active_jobs_exceeded(active, settings.max_active_jobs)
     try:
         job, created = jobs.submit_job(
             upload=checked.upload.path, kind=checked.kind, prompt=checked.prompt,
@@ -156,15 +152,19 @@ def _create(settings: ApiSettings, owner: ApiKey, checked: CheckedUpload,
     return Submitted(job.id, created)
 
 
-async def submit(settings: ApiSettings, lock: SubmitLock, enqueue, owner: ApiKey,
+async def submit(db: Database, settings: ApiSettings, lock: SubmitLock, enqueue, owner: ApiKey,
                  checked: CheckedUpload, idempotency_key: str | None) -> Submitted:
     fingerprint = checked.fingerprint()
-    replay = await run_in_threadpool(find_replay, settings, owner, idempotency_key, fingerprint)
-    if replay is not None:
-        return Submitted(replay, False)
+    if idempotency_key is not None:
+        replay = await db.session(find_replay, owner, idempotency_key, fingerprint)
+        if replay is not None:
+            return Submitted(replay, False)
     async with lock.hold(str(owner.id)):
-        result = await run_in_threadpool(_create, settings, owner, checked, idempotency_key,
-                                         fingerprint)
+        if settings.max_active_jobs > 0:
+            active = await db.session(_active_jobs, owner)
+            if active >= settings.max_active_jobs:
+                raise active_jobs_exceeded(active, settings.max_active_jobs)
+        result = await db.call(_create, settings, owner, checked, idempotency_key, fingerprint)
     if result.created:
-        await run_in_threadpool(enqueue, result.job_id)
+        await db.call(enqueue, result.job_id)  # records the task ids on the row
     return result

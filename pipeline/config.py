@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from pipeline.errors import InputError
 
@@ -59,6 +59,16 @@ class OptimizeOptions(_Options):
     schedule: dict[str, tuple[float, float]] = Field(
         default_factory=lambda: {"mosds": (1.0, 0.3), "smooth": (0.5, 1.0), "offset": (1.0, 2.0)})
     plateau_patience: int = Field(25, ge=1)
+
+    @field_validator("schedule")
+    @classmethod
+    def _schedule_names_losses(cls, schedule: dict[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
+        # A misspelt loss would silently keep its weight: refuse it, naming the valid ones.
+        valid = list(LossWeights.model_fields)
+        unknown = sorted(set(schedule) - set(valid))
+        if unknown:
+            raise ValueError(f"unknown loss {unknown[0]!r} in the schedule; valid: {', '.join(valid)}")
+        return schedule
     plateau_tolerance: float = Field(1e-4, ge=0)
     contact_threshold: float = Field(0.03, gt=0, description="τ, fraction of character height")
 

@@ -20,7 +20,9 @@ import hashlib
 import json
 import shutil
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -30,7 +32,59 @@ from pipeline.io.gltf_export import export_glb, write_atomic
 from pipeline.io.limits import InputLimits
 from pipeline.progress import Progress, null_progress, sub_progress
 
-STAGES = ("init", "optimize", "secondary", "render")
+
+
+@dataclass(frozen=True)
+class StageInfo:
+    """One stage as the service shows it: ``weight`` is its share of a job's progress bar (by
+    typical wall time: optimize dominates), ``label`` what the web page calls it."""
+
+    name: str
+    label: str
+    weight: float
+
+
+# The stage list, in order: the worker's tasks and queues, its progress, the API's per-stage
+# progress and the web page all read it from here.
+STAGE_INFO: tuple[StageInfo, ...] = (
+    StageInfo("init", "Rig", 0.25),
+    StageInfo("optimize", "Motion", 0.45),
+    StageInfo("secondary", "Secondary", 0.10),
+    StageInfo("render", "Render", 0.20),
+)
+STAGES: tuple[str, ...] = tuple(info.name for info in STAGE_INFO)
+
+
+class StageRunner(Protocol):
+    """The stage contract the worker runs jobs through. This module implements it; a test can
+    hand the worker a stand-in with the same functions (tests/worker/fake_stages.py)."""
+
+    STAGES: tuple[str, ...]
+
+    def stage_is_done(self, stage: str, workdir: Path) -> bool:
+        """Whether ``stage``'s artifacts in ``workdir`` are complete for its current inputs."""
+        ...
+
+    def run_stage(self, stage: str, workdir: Path, progress: Progress = ...) -> list[str]:
+        """Run ``stage`` unless it is done; returns the names of its artifacts."""
+        ...
+
+
+def job_fraction(stage: str, fraction: float) -> float:
+    """A job's overall progress when ``fraction`` of ``stage`` is done (each stage fills its
+    weight of the bar)."""
+    index = STAGES.index(stage)
+    before = sum(info.weight for info in STAGE_INFO[:index])
+    return min(1.0, before + STAGE_INFO[index].weight * min(max(fraction, 0.0), 1.0))
+
+
+def stage_fraction(stage: str, job_progress: float) -> float:
+    """Inverse of `job_fraction`: how much of ``stage`` a job's overall progress shows done."""
+    index = STAGES.index(stage)
+    before = sum(info.weight for info in STAGE_INFO[:index])
+    return min(max((job_progress - before) / STAGE_INFO[index].weight, 0.0), 1.0)
+
+
 STAGE_OUTPUTS: dict[str, tuple[str, ...]] = {
     "init": ("rig.glb", "init.npz", "init.json", "overlay.png"),
     "optimize": ("motion.npz", "optimize.json"),

@@ -9,12 +9,13 @@ from __future__ import annotations
 import functools
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from pipeline.io.limits import InputLimits
+from pipeline.stages import STAGES
 
-STAGE_NAMES = ("init", "optimize", "secondary", "render")
+STAGE_NAMES = STAGES  # the stage list is the pipeline's (`pipeline.stages.STAGE_INFO`)
 
 
 class Settings(BaseSettings, InputLimits):
@@ -28,9 +29,6 @@ class Settings(BaseSettings, InputLimits):
                               description="SQLAlchemy URL; postgresql+psycopg://... in production")
     broker_url: str = Field("redis://127.0.0.1:6379/0", description="Celery broker (Redis)")
     artifact_root: Path = Field(Path("var/artifacts"), description="shared volume of job directories")
-
-    # The module implementing the stage contract (STAGES, run_stage, stage_is_done).
-    stages_module: str = "pipeline.stages"
 
     # Queue names; a prefix keeps parallel deployments (or test runs) on one Redis apart.
     queue_prefix: str = ""
@@ -70,6 +68,14 @@ class Settings(BaseSettings, InputLimits):
         if logical not in names:
             raise ValueError(f"unknown queue {logical!r}; valid: cpu, gpu")
         return self.queue_prefix + names[logical]
+
+    @field_validator("stage_time_limits")
+    @classmethod
+    def _limits_name_stages(cls, limits: dict[str, float]) -> dict[str, float]:
+        unknown = sorted(set(limits) - set(STAGES))
+        if unknown:
+            raise ValueError(f"unknown stage {unknown[0]!r} in stage_time_limits; valid: {', '.join(STAGES)}")
+        return limits
 
     def hard_limit(self, stage: str) -> float:
         return float(self.stage_time_limits.get(stage, 3600.0))

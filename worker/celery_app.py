@@ -76,10 +76,9 @@ def reconfigure(settings: Settings) -> None:
 def _preload_pipeline(**_) -> None:
     # Import the stage code (and torch) once in the main process, so every pool child forks
     # with it loaded instead of paying seconds of imports on its first task.
-    import importlib
-
-    importlib.import_module(get_settings().stages_module)
     import torch  # noqa: F401
+
+    import pipeline.stages  # noqa: F401
 
 
 @worker_process_init.connect

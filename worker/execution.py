@@ -5,7 +5,8 @@ A delivery of stage S for job J:
 2. takes the job's lease (a live lease held by another delivery → try again later);
 3. if S's artifacts already exist (a redelivered task), records a ``skipped`` attempt and lets the
    chain go on, unless a later stage has already started (then it is a stale duplicate: stop);
-4. otherwise runs `pipeline.stages.run_stage`, writing progress to the row at most every
+4. otherwise runs the stage (`StageContext.stages`, the `pipeline.stages.StageRunner` contract:
+   `pipeline.stages` itself unless a test hands in a stand-in), writing progress to the row at most every
    ``progress_interval_s`` and raising `Canceled` inside the stage once the row says canceled;
 5. records artifacts (size, media type, sha256) and the outcome; the last stage ends the job.
 
@@ -17,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import importlib
 import logging
 import threading
 import time
@@ -26,7 +26,9 @@ from pathlib import Path
 
 from celery.exceptions import SoftTimeLimitExceeded
 
-from pipeline.errors import Canceled, ExportError, InputError, SimulationDivergedError
+from pipeline import stages as pipeline_stages
+from pipeline.errors import Canceled, ErrorCode, ExportError, InputError, SimulationDivergedError
+from pipeline.stages import StageRunner, job_fraction
 from store import repository as repo
 from store.artifacts import ArtifactInfo, LocalArtifactStore, media_type_for, sha256_file
 from store.db import session_scope
@@ -36,17 +38,9 @@ from store.settings import STAGE_NAMES, Settings
 log = logging.getLogger(__name__)
 
 # Failures that are not the user's and not transient, but common enough to name for clients.
-PIPELINE_ERROR_CODES: dict[type[Exception], str] = {SimulationDivergedError: "simulation_diverged",
-                                                    ExportError: "export_failed"}
+PIPELINE_ERROR_CODES: dict[type[Exception], ErrorCode] = {
+    SimulationDivergedError: ErrorCode.simulation_diverged, ExportError: ErrorCode.export_failed}
 
-# Share of the job's progress bar each stage fills (optimize dominates the wall time).
-STAGE_WEIGHTS = {"init": 0.25, "optimize": 0.45, "secondary": 0.10, "render": 0.20}
-
-
-def job_fraction(stage: str, fraction: float) -> float:
-    """Job-level progress for ``fraction`` of ``stage`` done."""
-    before = sum(STAGE_WEIGHTS[s] for s in STAGE_NAMES[:STAGE_NAMES.index(stage)])
-    return min(1.0, before + STAGE_WEIGHTS[stage] * min(max(fraction, 0.0), 1.0))
 
 
 class Outcome(str, enum.Enum):
@@ -67,10 +61,7 @@ class StageContext:
     store: LocalArtifactStore
     worker_host: str
     task_id: str | None
-
-
-def stages_module(settings: Settings):
-    return importlib.import_module(settings.stages_module)
+    stages: StageRunner = pipeline_stages
 
 
 class _ProgressWriter:
@@ -150,7 +141,7 @@ def run_stage_delivery(ctx: StageContext, stage: str, job_id: str) -> Outcome:
     settings = ctx.settings
     job_uuid = uuid.UUID(str(job_id))
     token = uuid.uuid4().hex
-    stages = stages_module(settings)
+    stages = ctx.stages
     with session_scope(settings.database_url) as session:
         job = repo.get_job(session, job_id=job_uuid)
         if job is None or job.is_terminal:
@@ -165,7 +156,7 @@ def run_stage_delivery(ctx: StageContext, stage: str, job_id: str) -> Outcome:
             repo.release_lease(session, job_id=job_uuid, token=token)
 
 
-def _run_with_lease(ctx: StageContext, stages, stage: str, job_id: uuid.UUID, token: str,
+def _run_with_lease(ctx: StageContext, stages: StageRunner, stage: str, job_id: uuid.UUID, token: str,
                     workdir: Path) -> Outcome:
     settings = ctx.settings
     try:
@@ -216,7 +207,7 @@ def _run_with_lease(ctx: StageContext, stages, stage: str, job_id: uuid.UUID, to
         raise
     except Exception as exc:
         log.exception("stage %s of job %s failed", stage, job_id)
-        code = PIPELINE_ERROR_CODES.get(type(exc), "internal_error")
+        code = PIPELINE_ERROR_CODES.get(type(exc), ErrorCode.internal_error)
         _fail(settings, job_id, run_id, code, f"the {stage} stage failed ({type(exc).__name__})")
         return Outcome.stop_chain
     return _finish(ctx, stage, job_id, run_id, workdir, names, StageOutcome.succeeded)

@@ -5,13 +5,12 @@ from __future__ import annotations
 import asyncio
 
 from fastapi import APIRouter, Request
-from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
+from api.database import Database
 from api.schemas import Health, Readiness
 from store import repository
-from store.db import session_scope
 
 router = APIRouter(tags=["operations"])
 
@@ -21,10 +20,9 @@ async def healthz() -> Health:
     return Health()
 
 
-def _database_ok(url: str) -> tuple[bool, str]:
+async def _database_ok(db: Database) -> tuple[bool, str]:
     try:
-        with session_scope(url) as session:
-            repository.ping(session)
+        await db.session(repository.ping)
         return True, ""
     except Exception as exc:  # any failure means "not ready"; say which
         return False, type(exc).__name__
@@ -51,7 +49,7 @@ async def readyz(request: Request):
             return False, "timeout"
 
     database, broker = await asyncio.gather(
-        bounded(run_in_threadpool(_database_ok, settings.database_url)),
+        bounded(_database_ok(request.app.state.db)),
         bounded(_broker_ok(request.app.state.redis)))
     checks = {"database": {"ok": database[0], "detail": database[1]},
               "broker": {"ok": broker[0], "detail": broker[1]}}
@@ -64,6 +62,7 @@ async def readyz(request: Request):
 @router.get("/metrics", summary="Prometheus metrics", response_class=Response,
             responses={200: {"content": {CONTENT_TYPE_LATEST: {"schema": {"type": "string"}}},
                              "description": "text exposition format"}})
-def metrics(request: Request) -> Response:
-    data = generate_latest(request.app.state.metrics.registry)
+async def metrics(request: Request) -> Response:
+    # The service collector reads the job store while this renders: under a database slot.
+    data = await request.app.state.db.call(generate_latest, request.app.state.metrics.registry)
     return Response(data, media_type=CONTENT_TYPE_LATEST)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import shutil
 import tempfile
 from pathlib import Path
@@ -10,8 +11,9 @@ from typing import Annotated
 from fastapi import APIRouter, Header, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
+from sqlalchemy.orm import Session
 
-from api.deps import CurrentKey, OwnedJob, SessionDep, SettingsDep
+from api.deps import CurrentKey, DatabaseDep, OwnedJob, SettingsDep
 from api.errors import ApiError, not_found
 from api.schemas import AUTH_ERRORS, CREATE_JOB_BODY, JobList, JobOut, JobStatusName, error_responses
 from api.serialize import job_out, job_snapshot, job_url
@@ -19,7 +21,6 @@ from api.sse import job_events
 from api.submit import check_contents, check_form, submit
 from api.uploads import read_job_form
 from store import repository
-from store.db import session_scope
 from store.repository import JobRecord
 from worker import jobs
 
@@ -42,7 +43,7 @@ _IDEMPOTENCY_PATTERN = r"^[\x21-\x7e]{1,200}$"
                                               "schema": {"type": "string"}}}},
                **error_responses(400, 409, 413, 415, 422, *AUTH_ERRORS)})
 async def create_job(
-    request: Request, response: Response, key: CurrentKey, settings: SettingsDep,
+    request: Request, response: Response, key: CurrentKey, settings: SettingsDep, db: DatabaseDep,
     idempotency_key: Annotated[str | None, Header(
         alias="Idempotency-Key", pattern=_IDEMPOTENCY_PATTERN,
         description="retry-safe submission: the same key and body return the original job",
@@ -58,29 +59,40 @@ async def create_job(
         checked = check_form(form, limits)
         await run_in_threadpool(check_contents, checked)
         state = request.app.state
-        result = await submit(settings, state.submit_lock, state.enqueue, key, checked,
+        result = await submit(db, settings, state.submit_lock, state.enqueue, key, checked,
                               idempotency_key)
     finally:
         shutil.rmtree(tmpdir, ignore_errors=True)
-    body = await run_in_threadpool(_read_job_out, settings.database_url, result.job_id)
+    body = await db.session(_read_job_out, result.job_id)
     response.headers["Location"] = job_url(result.job_id)
     if not result.created:
         response.headers["Idempotent-Replayed"] = "true"
     return body
 
 
-def _read_job_out(database_url: str, job_id) -> JobOut:
-    with session_scope(database_url) as session:
-        job = repository.get_job_details(session, job_id=job_id)
-        if job is None:  # deleted between the submit and this read
-            raise not_found("job")
-        return job_out(JobRecord.from_job(job, repository.queue_position(session, job=job)))
+def _read_job_out(session: Session, job_id) -> JobOut:
+    job = repository.get_job_details(session, job_id=job_id)
+    if job is None:  # deleted between the submit and this read
+        raise not_found("job")
+    return job_out(JobRecord.from_job(job, repository.queue_position(session, job=job)))
+
+
+def _job_page(session: Session, owner_id, status, limit: int, cursor: str | None) -> JobList:
+    try:
+        page = repository.list_jobs(session, owner_id=owner_id, status=status, limit=limit,
+                                    cursor=cursor)
+    except ValueError:
+        raise ApiError(422, "invalid_cursor", "the cursor is not one this API returned",
+                       field="cursor") from None
+    return JobList(data=[job_out(JobRecord.from_job(job, repository.queue_position(session, job=job),
+                                                    with_history=False)) for job in page.jobs],
+                   next_cursor=page.next_cursor)
 
 
 @router.get("", response_model=JobList, summary="List this key's jobs, newest first",
             responses=error_responses(422, *AUTH_ERRORS))
-def list_jobs(
-    key: CurrentKey, session: SessionDep,
+async def list_jobs(
+    key: CurrentKey, db: DatabaseDep,
     status: Annotated[list[JobStatusName] | None, Query(
         description="only these statuses (repeat the parameter for several)",
         openapi_examples={"active": {"value": ["queued", "running"]},
@@ -91,15 +103,7 @@ def list_jobs(
         openapi_examples={"next page": {"value": "WyIyMDI2LTEyLTE0VDA1OjAwOjAwKzAwOjAwIiwgIjBiOWEi"
                                                  "XQ"}})] = None,
 ) -> JobList:
-    try:
-        page = repository.list_jobs(session, owner_id=key.id, status=status, limit=limit,
-                                    cursor=cursor)
-    except ValueError:
-        raise ApiError(422, "invalid_cursor", "the cursor is not one this API returned",
-                       field="cursor") from None
-    return JobList(data=[job_out(JobRecord.from_job(job, repository.queue_position(session, job=job),
-                                                    with_history=False)) for job in page.jobs],
-                   next_cursor=page.next_cursor)
+    return await db.session(_job_page, key.id, status, limit, cursor)
 
 
 @router.get("/{job_id}", response_model=JobOut, summary="Status, progress, timings, artifacts",
@@ -110,11 +114,11 @@ async def get_job(job: OwnedJob) -> JobOut:
 
 @router.delete("/{job_id}", response_model=JobOut, summary="Cancel a job",
                responses=error_responses(404, 422, *AUTH_ERRORS))
-def cancel_job(job: OwnedJob, settings: SettingsDep) -> JobOut:
+async def cancel_job(job: OwnedJob, settings: SettingsDep, db: DatabaseDep) -> JobOut:
     """A queued job never starts; a running one stops at its next progress report. Canceling a
     finished job changes nothing and answers its current state."""
-    jobs.cancel(job_id=job.id, owner_id=job.owner_id, settings=settings)
-    return _read_job_out(settings.database_url, job.id)
+    await db.call(functools.partial(jobs.cancel, job_id=job.id, owner_id=job.owner_id, settings=settings))
+    return await db.session(_read_job_out, job.id)
 
 
 @router.get("/{job_id}/events", summary="Server-sent events of progress until the job ends",
@@ -126,15 +130,14 @@ def cancel_job(job: OwnedJob, settings: SettingsDep) -> JobOut:
                                  "example": 'event: progress\nid: 1\ndata: {"status":"running",'
                                             '"stage":"optimize","progress":0.42}\n\n'}}},
                        **error_responses(404, 422, *AUTH_ERRORS)})
-async def job_events_stream(job: OwnedJob, request: Request, settings: SettingsDep):
+async def job_events_stream(job: OwnedJob, request: Request, settings: SettingsDep, db: DatabaseDep):
     job_id = job.id
 
-    def read() -> dict | None:
-        with session_scope(settings.database_url) as session:
-            row = repository.get_job(session, job_id=job_id)
-            return None if row is None else job_snapshot(session, row)
+    def read(session: Session) -> dict | None:
+        row = repository.get_job(session, job_id=job_id)
+        return None if row is None else job_snapshot(session, row)
 
-    stream = job_events(lambda: run_in_threadpool(read), request.is_disconnected,
+    stream = job_events(lambda: db.session(read), request.is_disconnected,
                         poll_s=settings.events_poll_s, heartbeat_s=settings.events_heartbeat_s)
     return StreamingResponse(stream, media_type="text/event-stream",
                              headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})

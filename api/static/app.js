@@ -3,9 +3,6 @@
 
 import { Viewer, webglAvailable } from './viewer.js';
 
-const STAGES = ['init', 'optimize', 'secondary', 'render'];
-const STAGE_WEIGHTS = { init: 0.25, optimize: 0.45, secondary: 0.10, render: 0.20 };
-const STAGE_LABELS = { init: 'Rig', optimize: 'Motion', secondary: 'Secondary', render: 'Render' };
 const TERMINAL = new Set(['succeeded', 'failed', 'canceled']);
 const KEY_STORAGE = 'sketch2motion.apiKey';
 const POLL_MS = 1500;
@@ -339,41 +336,36 @@ function formatSeconds(seconds) {
   return s < 60 ? `${s.toFixed(1)} s` : `${Math.floor(s / 60)} min ${Math.round(s % 60)} s`;
 }
 
-/** Per-stage state `{name, state, fraction, seconds}` from a job record.
+/** Per-stage state `{name, label, state, fraction, seconds}` of a job record.
  *
- * A stage is done once its last attempt succeeded (or was skipped because its artifacts
- * existed); the stage named by `job.stage` shows the live progress while the job runs. */
+ * The stages, their labels, states and fractions are the API's (`stage_progress`: every stage of
+ * the pipeline in order); the seconds are those of each stage's finished attempt. */
 function stageStates(job) {
   const timings = job.timings || {};
   const attempts = Array.isArray(job.stages) ? job.stages : [];
-  const current = STAGES.indexOf(job.stage);
-  return STAGES.map((name, index) => {
-    const last = attempts.filter((run) => run.stage === name).pop();
-    const seconds = timings[name] ?? (last ? last.seconds : null);
-    const outcome = last ? last.outcome : null;
-    let state = 'pending';
-    let fraction = 0;
-    if (job.status === 'succeeded' || outcome === 'succeeded' || outcome === 'skipped'
-        || (index < current && outcome !== 'failed')) {
-      state = 'done';
-      fraction = 1;
-    } else if (index === current && job.status === 'running') {
-      state = 'running';
-      fraction = stageFraction(job, index);
-    } else if (index === current && (job.status === 'failed' || job.status === 'canceled')) {
-      state = job.status;
-      fraction = 1;   // a full red (or grey) bar marks where the job stopped
-    }
-    return { name, state, fraction, seconds };
+  const stages = Array.isArray(job.stage_progress) ? job.stage_progress : [];
+  return stages.map((stage) => {
+    const last = attempts.filter((run) => run.stage === stage.stage).pop();
+    const seconds = timings[stage.stage] ?? (last ? last.seconds : null);
+    const fraction = Math.min(Math.max(Number(stage.fraction) || 0, 0), 1);
+    return { name: stage.stage, label: stage.label || stage.stage, state: stage.state, fraction, seconds };
   });
 }
 
-/** Progress within stage `index`. The API's `progress` is the whole job's, each stage filling a
- * fixed share of it (the worker's STAGE_WEIGHTS in worker/execution.py, mirrored here). */
-function stageFraction(job, index) {
-  const before = STAGES.slice(0, index).reduce((sum, name) => sum + STAGE_WEIGHTS[name], 0);
-  const fraction = ((Number(job.progress) || 0) - before) / STAGE_WEIGHTS[STAGES[index]];
-  return Math.min(Math.max(fraction, 0), 1);
+/** The card's row of `stage`, made on first sight (the stages come with the job record). */
+function stageItem(card, stage) {
+  const stages = $('.stages', card);
+  let item = $(`[data-stage="${stage.name}"]`, stages);
+  if (!item) {
+    item = document.createElement('li');
+    item.className = 'stage';
+    item.dataset.stage = stage.name;
+    item.innerHTML = '<span class="stage-name"></span><progress max="1" value="0"></progress><span class="stage-time"></span>';
+    $('.stage-name', item).textContent = stage.label;
+    $('progress', item).setAttribute('aria-label', `${stage.label} stage`);
+    stages.append(item);
+  }
+  return item;
 }
 
 function stageNote(stage) {
@@ -471,16 +463,6 @@ class JobList {
   createCard(id) {
     const card = $('#job-template').content.firstElementChild.cloneNode(true);
     card.dataset.jobId = id;
-    const stages = $('.stages', card);
-    for (const name of STAGES) {
-      const item = document.createElement('li');
-      item.className = 'stage';
-      item.dataset.stage = name;
-      item.innerHTML = '<span class="stage-name"></span><progress max="1" value="0"></progress><span class="stage-time"></span>';
-      $('.stage-name', item).textContent = STAGE_LABELS[name];
-      $('progress', item).setAttribute('aria-label', `${STAGE_LABELS[name]} stage`);
-      stages.append(item);
-    }
     $('.job-open', card).addEventListener('click', () => this.onOpen(this.jobs.get(id)));
     $('.job-cancel', card).addEventListener('click', () => this.cancel(id));
     return card;
@@ -501,11 +483,11 @@ class JobList {
     badge.className = `badge badge-${job.status || 'unknown'}`;
 
     for (const stage of stageStates(job)) {
-      const item = $(`[data-stage="${stage.name}"]`, card);
+      const item = stageItem(card, stage);
       item.dataset.state = stage.state;
       const bar = $('progress', item);
       bar.value = stage.fraction;
-      bar.setAttribute('aria-valuetext', `${STAGE_LABELS[stage.name]}: ${stage.state}, ${Math.round(stage.fraction * 100)}%`);
+      bar.setAttribute('aria-valuetext', `${stage.label}: ${stage.state}, ${Math.round(stage.fraction * 100)}%`);
       $('.stage-time', item).textContent = stageNote(stage);
     }
     // A failed job's error and a finished job's stage times say more than the last message.

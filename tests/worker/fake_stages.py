@@ -1,4 +1,5 @@
-"""A stand-in for `pipeline.stages` with the same contract, for unit tests of the task logic.
+"""A stand-in for `pipeline.stages` with the same contract (`pipeline.stages.StageRunner`), for
+unit tests of the task logic: `StageContext(..., stages=fake_stages)`.
 
 Each stage writes its outputs atomically and then a marker; ``work.log`` in the job directory
 gets one line per stage actually executed, so tests can count real work. Behaviour is steered by
@@ -15,8 +16,8 @@ from pathlib import Path
 
 from pipeline.errors import InputError
 from pipeline.progress import null_progress
-
-STAGES = ("init", "optimize", "secondary", "render")
+from pipeline.stages import STAGES  # the same stage list as the real stages
+__all__ = ["STAGES", "run_stage", "stage_is_done"]
 OUTPUTS = {"init": ["rig.glb", "init.json"], "optimize": ["motion.npz"], "secondary": ["secondary.npz"],
            "render": ["animation.glb", "report.json"]}
 

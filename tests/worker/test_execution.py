@@ -14,7 +14,9 @@ from store import repository as repo
 from store.artifacts import ArtifactNotFound, LocalArtifactStore, check_name, sha256_file
 from store.db import session_scope, upgrade_database
 from store.settings import STAGE_NAMES, Settings
-from worker.execution import Outcome, StageContext, job_fraction, run_stage_delivery
+from pipeline.stages import job_fraction
+from tests.worker import fake_stages
+from worker.execution import Outcome, StageContext, run_stage_delivery
 
 
 @pytest.fixture
@@ -23,9 +25,9 @@ def ctx(sqlite_url, tmp_path, monkeypatch):
     monkeypatch.setenv("FAKE_STAGE_DELAY", "0")
     upgrade_database(sqlite_url)
     settings = Settings(database_url=sqlite_url, artifact_root=tmp_path / "artifacts",
-                        stages_module="tests.worker.fake_stages", lease_seconds=30, progress_interval_s=0.0)
+                        lease_seconds=30, progress_interval_s=0.0)
     return StageContext(settings=settings, store=LocalArtifactStore(settings.artifact_root),
-                        worker_host="test", task_id="t1")
+                        worker_host="test", task_id="t1", stages=fake_stages)
 
 
 def _queued_job(ctx: StageContext, prompt: str = "a dog running") -> uuid.UUID:
@@ -223,7 +225,6 @@ def test_store_rejects_job_ids_that_are_not_uuids(tmp_path):
 def test_transient_errors_propagate_for_celery_to_retry(ctx, monkeypatch):
     import sqlalchemy.exc
 
-    from tests.worker import fake_stages
 
     def database_blip(stage, workdir, progress=None):
         raise sqlalchemy.exc.OperationalError("SELECT 1", {}, Exception("connection reset"))
@@ -242,7 +243,6 @@ def test_transient_errors_propagate_for_celery_to_retry(ctx, monkeypatch):
 
 def test_unexpected_errors_fail_the_job_without_a_traceback(ctx, monkeypatch):
     from pipeline.errors import SimulationDivergedError
-    from tests.worker import fake_stages
 
     def diverge(stage, workdir, progress=None):
         raise SimulationDivergedError("NaN in /secret/path at step 3")
