@@ -25,8 +25,9 @@ from api.config import ApiSettings, as_api_settings
 from api.database import Database
 from api.errors import install_error_handlers
 from api.metrics import Metrics, MetricsMiddleware, ServiceCollector
-from api.ratelimit import RateLimiter, SubmitLock
+from api.ratelimit import FailedAuthLimiter, RateLimiter, SubmitLock
 from api.routes import artifacts, health, jobs
+from api.security import SecurityHeadersMiddleware, content_security_policy
 from store import repository
 from store.artifacts import store_from_settings
 from store.db import upgrade_database
@@ -115,6 +116,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         redis, {"read": settings.rate_limit_reads_per_minute,
                 "write": settings.rate_limit_writes_per_minute}, settings.rate_limit_window_s)
     app.state.submit_lock = SubmitLock(redis)
+    app.state.failed_auth = FailedAuthLimiter(redis, settings.rate_limit_failed_auth_per_minute,
+                                              settings.rate_limit_window_s)
     app.state.enqueue = _worker_enqueue(settings)
 
     install_error_handlers(app)
@@ -128,5 +131,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                                           "Range", "If-None-Match", "Last-Event-ID"],
                            expose_headers=["Location", "ETag", "Content-Range", "Retry-After",
                                            "Idempotent-Replayed"])
+    app.add_middleware(SecurityHeadersMiddleware, csp=content_security_policy(STATIC_DIR / "index.html"))
     app.add_middleware(MetricsMiddleware, metrics=metrics)
     return app

@@ -27,6 +27,7 @@ class ErrorCode(enum.StrEnum):
     prompt_too_long = "prompt_too_long"
     prompt_invalid = "prompt_invalid"
     invalid_options = "invalid_options"
+    job_too_costly = "job_too_costly"
     guidance_unavailable = "guidance_unavailable"
     model_unavailable = "model_unavailable"
     # The request itself
@@ -49,11 +50,14 @@ class ErrorCode(enum.StrEnum):
     range_not_satisfiable = "range_not_satisfiable"
     rate_limited = "rate_limited"
     too_many_active_jobs = "too_many_active_jobs"
+    request_timeout = "request_timeout"
     http_error = "http_error"
     # The service (an answer, or a job that failed for reasons not the user's)
     internal_error = "internal_error"
     service_unavailable = "service_unavailable"
+    storage_full = "storage_full"
     stage_timeout = "stage_timeout"
+    job_timeout = "job_timeout"
     worker_lost = "worker_lost"
     simulation_diverged = "simulation_diverged"
     export_failed = "export_failed"
@@ -83,7 +87,8 @@ _DESCRIPTIONS: dict[ErrorCode, str] = {
     ErrorCode.prompt_too_long: "the prompt is longer than the limit",
     ErrorCode.prompt_invalid: "the prompt contains control characters",
     ErrorCode.invalid_options: "the options are not valid JSON or break a rule (the message says which)",
-    ErrorCode.guidance_unavailable: "MoSDS guidance was asked for but no text-to-video model is installed",
+    ErrorCode.job_too_costly: "the options need more worker time than the limit (fewer frames or iterations)",
+    ErrorCode.guidance_unavailable: "MoSDS guidance was asked for but no model or GPU worker is available",
     ErrorCode.model_unavailable: "a model the request needs (prompt encoder, metric model) cannot be loaded",
     ErrorCode.bad_request: "the HTTP request is malformed",
     ErrorCode.malformed_body: "the multipart body cannot be parsed",
@@ -104,10 +109,13 @@ _DESCRIPTIONS: dict[ErrorCode, str] = {
     ErrorCode.range_not_satisfiable: "the Range lies outside the artifact",
     ErrorCode.rate_limited: "too many requests for this key (see Retry-After)",
     ErrorCode.too_many_active_jobs: "this key has as many queued and running jobs as allowed",
+    ErrorCode.request_timeout: "the request's headers or body arrived too slowly",
     ErrorCode.http_error: "another HTTP-level refusal (the status says which)",
     ErrorCode.internal_error: "a fault of the service (logged; the message stays generic)",
     ErrorCode.service_unavailable: "the database or the queue is unreachable; retry later",
+    ErrorCode.storage_full: "the artifact disk is full (HTTP 507 at submit); try again later",
     ErrorCode.stage_timeout: "a stage ran past its time limit",
+    ErrorCode.job_timeout: "the job ran past its wall-clock budget",
     ErrorCode.worker_lost: "a stage stopped its worker (killed, out of memory) too many times",
     ErrorCode.simulation_diverged: "the optimisation or the simulation produced NaN or inf",
     ErrorCode.export_failed: "an artifact could not be written",
@@ -116,10 +124,11 @@ _KINDS: dict[ErrorCode, str] = {
     **{c: _INPUT for c in (ErrorCode.no_shape_found, ErrorCode.invalid_image, ErrorCode.image_too_large,
                            ErrorCode.unsupported_format, ErrorCode.mesh_too_large, ErrorCode.invalid_mesh,
                            ErrorCode.invalid_rig, ErrorCode.prompt_empty, ErrorCode.prompt_too_long,
-                           ErrorCode.prompt_invalid, ErrorCode.invalid_options,
+                           ErrorCode.prompt_invalid, ErrorCode.invalid_options, ErrorCode.job_too_costly,
                            ErrorCode.guidance_unavailable, ErrorCode.model_unavailable)},
     **{c: _SERVICE for c in (ErrorCode.internal_error, ErrorCode.service_unavailable,
-                             ErrorCode.stage_timeout, ErrorCode.worker_lost,
+                             ErrorCode.storage_full, ErrorCode.stage_timeout, ErrorCode.job_timeout,
+                             ErrorCode.worker_lost,
                              ErrorCode.simulation_diverged, ErrorCode.export_failed)},
 }
 _KINDS.update({c: _REQUEST for c in ErrorCode if c not in _KINDS})

@@ -15,6 +15,7 @@ from __future__ import annotations
 import builtins
 import contextlib
 import dataclasses
+import errno
 import hashlib
 import os
 import re
@@ -197,3 +198,14 @@ class LocalArtifactStore:
 
 def store_from_settings(settings) -> LocalArtifactStore:
     return LocalArtifactStore(settings.artifact_root)
+
+
+def is_disk_full(exc: BaseException | None) -> bool:
+    """Whether ``exc`` (or an error it wraps) is the file system running out of space."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT):
+            return True
+        exc = exc.__cause__ or exc.__context__
+    return False

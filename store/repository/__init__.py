@@ -11,11 +11,15 @@ from store.repository._common import ANY_OWNER
 from store.repository.attempts import (
     acquire_lease,
     close_unfinished_attempts,
+    fence_attempt,
+    finish_running_stage,
     finish_stage,
     finished_stages,
     later_stage_started,
     release_lease,
+    renew_attempt_lease,
     renew_lease,
+    set_attempt_lease,
     stage_attempts,
     stage_history,
     start_stage,
@@ -43,6 +47,7 @@ from store.repository.jobs import (
     mark_succeeded,
     queue_position,
     record_artifacts,
+    release_idempotency_key,
 )
 from store.repository.keys import (
     TOKEN_PREFIX,
@@ -64,9 +69,14 @@ from store.repository.reads import (
     read_owned_job,
 )
 from store.repository.sweeps import (
+    LostAttempt,
     claim_stale_queued,
     claim_stalled_running,
+    lapsed_attempts,
+    mark_attempt_lost,
     overdue_running_jobs,
+    running_jobs_needing,
+    running_jobs_started_before,
     stale_queued_jobs,
     stalled_running_jobs,
 )
@@ -82,5 +92,7 @@ __all__ = [
     "close_unfinished_attempts", "later_stage_started", "start_stage", "finish_stage", "write_progress",
     "claim_stale_queued", "stale_queued_jobs", "stalled_running_jobs", "claim_stalled_running",
     "overdue_running_jobs", "ping", "finished_stage_seconds", "ArtifactRecord", "StageRunRecord",
-    "JobRecord", "read_owned_job", "get_job_details",
+    "JobRecord", "read_owned_job", "get_job_details", "set_attempt_lease", "renew_attempt_lease",
+    "fence_attempt", "finish_running_stage", "LostAttempt", "lapsed_attempts", "mark_attempt_lost",
+    "running_jobs_needing", "running_jobs_started_before", "release_idempotency_key",
 ]

@@ -32,6 +32,9 @@ def _raised_codes() -> dict[str, str]:
                 for arg in args[:1]:
                     if re.fullmatch(r"[a-z_]+", arg.value):
                         found.setdefault(arg.value, f"{path.relative_to(REPO)}:{node.lineno}")
+            # Bodies written by hand (ASGI middleware answering before the app does).
+            for code in re.findall(r"""["']code["']\s*:\s*["']([a-z_]+)["']""", path.read_text(encoding="utf-8")):
+                found.setdefault(code, str(path.relative_to(REPO)))
     return found
 
 
