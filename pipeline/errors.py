@@ -18,6 +18,7 @@ class ErrorCode(enum.StrEnum):
     # The user's input (HTTP 422 at submit; or the job fails with it when found later)
     no_shape_found = "no_shape_found"
     invalid_image = "invalid_image"
+    invalid_crop = "invalid_crop"
     image_too_large = "image_too_large"
     unsupported_format = "unsupported_format"
     mesh_too_large = "mesh_too_large"
@@ -78,6 +79,7 @@ _SERVICE = "service"
 _DESCRIPTIONS: dict[ErrorCode, str] = {
     ErrorCode.no_shape_found: "the drawing (or mask) has no shape to rig: blank, too faint or too small",
     ErrorCode.invalid_image: "an image cannot be decoded, is truncated, or is too small",
+    ErrorCode.invalid_crop: "a crop leaves less than 16 × 16 pixels of the displayed image",
     ErrorCode.image_too_large: "an image has more pixels than the limit",
     ErrorCode.unsupported_format: "a file is not a format or glTF feature the pipeline reads",
     ErrorCode.mesh_too_large: "a mesh has more vertices or faces than the budget",
@@ -121,7 +123,8 @@ _DESCRIPTIONS: dict[ErrorCode, str] = {
     ErrorCode.export_failed: "an artifact could not be written",
 }
 _KINDS: dict[ErrorCode, str] = {
-    **{c: _INPUT for c in (ErrorCode.no_shape_found, ErrorCode.invalid_image, ErrorCode.image_too_large,
+    **{c: _INPUT for c in (ErrorCode.no_shape_found, ErrorCode.invalid_image, ErrorCode.invalid_crop,
+                           ErrorCode.image_too_large,
                            ErrorCode.unsupported_format, ErrorCode.mesh_too_large, ErrorCode.invalid_mesh,
                            ErrorCode.invalid_rig, ErrorCode.prompt_empty, ErrorCode.prompt_too_long,
                            ErrorCode.prompt_invalid, ErrorCode.invalid_options, ErrorCode.job_too_costly,

@@ -41,13 +41,14 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-# What the reader decodes. The service accepts the common web image formats only (`ACCEPTED`);
-# the CLI reads any drawing Pillow can (GIF, BMP and TIFF too). HEIC/HEIF is recognised, and
-# belongs in both lists once `pipeline.shape.image_io` decodes it.
-IMAGE_FORMATS = ("png", "jpeg", "webp", "gif", "bmp", "tiff")
+# What the reader decodes. The service accepts the common web image formats and HEIC/HEIF (an
+# iPhone's photos, through pillow-heif) only (`ACCEPTED`); the CLI reads any drawing Pillow can
+# (GIF, BMP and TIFF too).
+IMAGE_FORMATS = ("png", "jpeg", "webp", "heic", "gif", "bmp", "tiff")
 _HEIF_BRANDS = (b"heic", b"heix", b"hevc", b"hevx", b"heim", b"heis", b"mif1", b"msf1")
 MESH_FORMATS = ("glb", "gltf", "obj", "ply")
-ACCEPTED = {"sketch": ("png", "jpeg", "webp"), "mask": ("png", "jpeg", "webp"), "mesh": MESH_FORMATS}
+ACCEPTED = {"sketch": ("png", "jpeg", "webp", "heic"), "mask": ("png", "jpeg", "webp", "heic"),
+            "mesh": MESH_FORMATS}
 SNIFF_BYTES = 64 * 1024  # how much of a file `sniff_format` wants to see
 _MIN_IMAGE_SIDE = 8
 _MIN_MESH_SPAN = 1e-6
@@ -364,13 +365,19 @@ def _ply_counts(data: bytes) -> tuple[int, int]:
 # ----------------------------------------------------------------------------- whole uploads
 
 
-def check_upload(path: Path, kind: str, limits: InputLimits, mask: Path | None = None) -> None:
+def check_upload(path: Path, kind: str, limits: InputLimits, mask: Path | None = None,
+                 crop: tuple[int, int, int, int] | None = None) -> None:
     """Every check of a job's input files that needs their contents (blocking: decodes them).
 
-    kind: ``"sketch"`` (``mask`` optional) or ``"mesh"``. Raises `InputError` with the field set.
+    kind: ``"sketch"`` (``mask`` and ``crop`` optional; the crop in the drawing's displayed
+    pixels) or ``"mesh"``. Raises `InputError` with the field set.
     """
     if kind == "sketch":
-        check_image(Path(path), limits, "sketch")
+        width, height = check_image(Path(path), limits, "sketch")
+        if crop is not None:
+            from pipeline.shape.photo import check_crop  # noqa: PLC0415
+
+            check_crop(crop, (height, width))
         if mask is not None:  # the pipeline resizes a mask to the drawing
             check_image(Path(mask), limits, "mask")
     elif kind == "mesh":
