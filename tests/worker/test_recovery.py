@@ -16,7 +16,6 @@ import sqlalchemy.exc
 from sqlalchemy import update
 
 from tests.worker import fake_stages
-from tests.worker import test_execution
 from tests.worker.test_execution import _history, _job, _queued_job
 from store import repository as repo
 from store.artifacts import is_disk_full, sha256_file
@@ -24,8 +23,6 @@ from store.db import session_scope
 from store.models import Job, StageRun, utcnow
 from worker import execution, sweeper
 from worker.execution import Outcome, retry_transient, run_stage_delivery
-
-ctx = test_execution.ctx  # the same fixture: a stage context over fake stages on SQLite
 
 
 @pytest.fixture
