@@ -121,7 +121,7 @@ def main() -> None:
     args = parser.parse_args()
     rng = random.Random(args.seed)
     root = Path(tempfile.mkdtemp(prefix="s2m-soak-"))
-    cluster = Cluster(root, stages_module="pipeline.stages" if args.real else "tests.worker.fake_stages",
+    cluster = Cluster(root, fake_stages=not args.real,
                       extra_env={"FAKE_STAGE_STEPS": "4", "FAKE_STAGE_DELAY": "0.25"})
     options = SMALL_OPTIONS if args.real else None
     upload = drawing_png()

@@ -57,7 +57,7 @@ def _open_checked(path: Path, max_pixels: int) -> Image.Image:
                                  f"image is {w}×{h} = {w * h / 1e6:.1f} MP; the limit is "
                                  f"{max_pixels / 1e6:.1f} MP", field="file")
             img.load()
-            img = _upright(img)
+            upright = _upright(img)
     except InputError:
         raise
     except (Image.DecompressionBombError, Image.DecompressionBombWarning):
@@ -68,7 +68,7 @@ def _open_checked(path: Path, max_pixels: int) -> Image.Image:
                          field="file") from None
     if w == 0 or h == 0:
         raise InputError("unsupported_format", "image has no pixels", field="file")
-    return img
+    return upright
 
 
 def _upright(img: Image.Image) -> Image.Image:
@@ -114,7 +114,7 @@ def load_mask(path: str | Path, shape: tuple[int, int], max_pixels: int = 40_000
         inside = rgba[..., :3].astype(np.float32).mean(axis=2) >= 128
     if inside.shape != tuple(shape):
         pil = Image.fromarray(inside.astype(np.uint8) * 255)
-        inside = np.asarray(pil.resize((shape[1], shape[0]), Image.NEAREST)) >= 128
+        inside = np.asarray(pil.resize((shape[1], shape[0]), Image.Resampling.NEAREST)) >= 128
     return inside
 
 
@@ -130,6 +130,7 @@ def resize_long_side(image: np.ndarray, long_side: int) -> tuple[np.ndarray, flo
     if abs(scale - 1.0) < 1e-6:
         return image, 1.0
     size = (max(1, round(w * scale)), max(1, round(h * scale)))
-    out = np.asarray(Image.fromarray(image).resize(size, Image.LANCZOS if scale < 1 else Image.BICUBIC))
+    resample = Image.Resampling.LANCZOS if scale < 1 else Image.Resampling.BICUBIC
+    out = np.asarray(Image.fromarray(image).resize(size, resample))
     return out, size[0] / w
 

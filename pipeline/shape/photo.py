@@ -55,7 +55,7 @@ class PhotoFrame:
         h, w = self.working_shape
         corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], float)
         d = self.working_to_displayed(corners)
-        span = np.linalg.norm(d[1] - d[0]) + np.linalg.norm(d[2] - d[3])
+        span = float(np.linalg.norm(d[1] - d[0]) + np.linalg.norm(d[2] - d[3]))
         return 2 * max(w - 1, 1) / max(span, 1e-9)
 
     def working_to_displayed(self, uv: np.ndarray) -> np.ndarray:
@@ -148,8 +148,8 @@ def rectify(image: np.ndarray, quad: np.ndarray, working_size: int) -> tuple[np.
     """Warp the (4, 2) quadrilateral ``quad`` of ``image`` (H, W, C) to an upright rectangle whose long side
     is ``working_size``, its edge margin dropped. Returns (working image, (3, 3) working → image)."""
     tl, tr, br, bl = quad
-    width = 0.5 * (np.linalg.norm(tr - tl) + np.linalg.norm(br - bl))
-    height = 0.5 * (np.linalg.norm(bl - tl) + np.linalg.norm(br - tr))
+    width = 0.5 * float(np.linalg.norm(tr - tl) + np.linalg.norm(br - bl))
+    height = 0.5 * float(np.linalg.norm(bl - tl) + np.linalg.norm(br - tr))
     k = working_size / max(width, height)
     w, h = max(16, int(round(width * k))), max(16, int(round(height * k)))
     inset = _SHEET_INSET * max(w, h)

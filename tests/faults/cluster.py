@@ -33,6 +33,7 @@ from tests.api.conftest import RedisServer, free_port, wait_for_port
 REPO = Path(__file__).resolve().parents[2]
 PG_ADMIN_URL = os.environ.get("S2M_TEST_PG_ADMIN", "postgresql://postgres@127.0.0.1:5432/test")
 CLI = [str(REPO / ".venv" / "bin" / "python"), "-c", "from pipeline.cli import main; main()"]
+FAKE_WORKER_CLI = [str(REPO / ".venv" / "bin" / "python"), "-m", "tests.worker.fake_worker"]
 TERMINAL = ("succeeded", "failed", "canceled")
 DEPLOYMENT_APP = "s2m-deployment"
 
@@ -192,7 +193,7 @@ class Process:
 @dataclass
 class Cluster:
     root: Path
-    stages_module: str = "tests.worker.fake_stages"
+    fake_stages: bool = True  # workers run tests.worker.fake_stages (False: the real pipeline)
     artifact_root: Path | None = None
     extra_env: dict = field(default_factory=dict)
 
@@ -216,7 +217,7 @@ class Cluster:
             "S2M_DATABASE_URL": (f"postgresql+psycopg://postgres@127.0.0.1:{self.proxy.port}/"
                                  f"{self.database}?application_name={DEPLOYMENT_APP}"),
             "S2M_BROKER_URL": self.redis.url, "S2M_ARTIFACT_ROOT": str(self.artifact_root),
-            "S2M_QUEUE_PREFIX": f"faults{secrets.token_hex(3)}.", "S2M_STAGES_MODULE": self.stages_module,
+            "S2M_QUEUE_PREFIX": f"faults{secrets.token_hex(3)}.",
             "PYTHONPATH": str(REPO), **self.extra_env,
         }
         self.api = Process("api", [*CLI, "serve", "--host", "127.0.0.1", "--port", str(self.api_port),
@@ -237,7 +238,8 @@ class Cluster:
     def add_worker(self, concurrency: int = 4, queues: str = "cpu", index: int | None = None) -> Process:
         index = len(self.workers) if index is None else index
         node = f"w{index}-{secrets.token_hex(2)}@faults"
-        worker = Process(f"worker-{index}", [*CLI, "worker", "--queues", queues, "--concurrency",
+        cli = FAKE_WORKER_CLI if self.fake_stages else CLI
+        worker = Process(f"worker-{index}", [*cli, "worker", "--queues", queues, "--concurrency",
                                               str(concurrency), "--hostname", node, "--loglevel", "INFO"],
                          self.env, self.root / f"worker-{index}.log", ready_text=b" ready.")
         self.workers.append(worker.start())

@@ -14,7 +14,9 @@ from store import repository as repo
 from store.artifacts import ArtifactNotFound, LocalArtifactStore, check_name, sha256_file
 from store.db import session_scope
 from store.settings import STAGE_NAMES
-from worker.execution import Outcome, StageContext, job_fraction, run_stage_delivery
+from pipeline.stages import job_fraction
+from tests.worker import fake_stages
+from worker.execution import Outcome, StageContext, run_stage_delivery
 
 
 def _queued_job(ctx: StageContext, prompt: str = "a dog running") -> uuid.UUID:
@@ -212,7 +214,6 @@ def test_store_rejects_job_ids_that_are_not_uuids(tmp_path):
 def test_transient_errors_propagate_for_celery_to_retry(ctx, monkeypatch):
     import sqlalchemy.exc
 
-    from tests.worker import fake_stages
 
     def database_blip(stage, workdir, progress=None):
         raise sqlalchemy.exc.OperationalError("SELECT 1", {}, Exception("connection reset"))
@@ -231,7 +232,6 @@ def test_transient_errors_propagate_for_celery_to_retry(ctx, monkeypatch):
 
 def test_unexpected_errors_fail_the_job_without_a_traceback(ctx, monkeypatch):
     from pipeline.errors import SimulationDivergedError
-    from tests.worker import fake_stages
 
     def diverge(stage, workdir, progress=None):
         raise SimulationDivergedError("NaN in /secret/path at step 3")

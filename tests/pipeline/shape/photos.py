@@ -174,7 +174,7 @@ def cat_in(ink: str):
 
 
 def medium_drawing(name: str, sheet) -> Drawing:
-    make = _gallery()
+    _gallery()  # loads the generator and registers the extra inks a sheet may draw with
     rgb = np.asarray(sheet.render().convert("RGB"))
     return Drawing(name, rgb, _gallery_mask(sheet))
 
