@@ -31,8 +31,10 @@ from dataclasses import dataclass
 
 from fastapi.concurrency import run_in_threadpool
 from redis.exceptions import RedisError
+from sqlalchemy.orm import Session
 
 from api.config import ApiSettings
+from api.database import Database
 from api.errors import ApiError
 from api.ratelimit import SubmitLock, active_jobs_exceeded, unavailable
 from api.uploads import FILE_FIELDS, JobForm, UploadedFile
@@ -42,7 +44,6 @@ from pipeline.errors import InputError
 from pipeline.io import inputs
 from pipeline.io.limits import InputLimits
 from store import repository
-from store.db import session_scope
 from store.models import ApiKey
 from worker import jobs, registry
 from worker.tasks import wants_gpu
@@ -187,34 +188,30 @@ async def check_routing(checked: CheckedUpload, settings: ApiSettings, redis) ->
                        field="options.guidance.backend", headers={"Retry-After": "60"})
 
 
-def find_replay(settings: ApiSettings, owner: ApiKey, idempotency_key: str | None,
+def find_replay(session: Session, settings: ApiSettings, owner: ApiKey, idempotency_key: str,
                 fingerprint: str) -> uuid.UUID | None:
     """The job an earlier identical request made under this key (409 if the body differs).
 
     A key older than ``idempotency_ttl_s`` is forgotten: the request makes a new job."""
-    if idempotency_key is None:
+    job = repository.find_job_by_idempotency_key(session, owner_id=owner.id,
+                                                 idempotency_key=idempotency_key)
+    if job is None:
         return None
-    with session_scope(settings.database_url) as session:
-        job = repository.find_job_by_idempotency_key(session, owner_id=owner.id,
-                                                     idempotency_key=idempotency_key)
-        if job is None:
-            return None
-        age = dt.datetime.now(dt.timezone.utc) - job.created_at
-        if age.total_seconds() > settings.idempotency_ttl_s:
-            repository.release_idempotency_key(session, job_id=job.id)
-            return None
-        if job.request_checksum != fingerprint:
-            raise _conflict(idempotency_key)
-        return job.id
+    age = dt.datetime.now(dt.timezone.utc) - job.created_at
+    if age.total_seconds() > settings.idempotency_ttl_s:
+        repository.release_idempotency_key(session, job_id=job.id)
+        return None
+    if job.request_checksum != fingerprint:
+        raise _conflict(idempotency_key)
+    return job.id
+
+
+def _active_jobs(session: Session, owner: ApiKey) -> int:
+    return repository.count_active_jobs(session, owner_id=owner.id)
 
 
 def _create(settings: ApiSettings, owner: ApiKey, checked: CheckedUpload,
             idempotency_key: str | None, fingerprint: str) -> Submitted:
-    if settings.max_active_jobs > 0:
-        with session_scope(settings.database_url) as session:
-            active = repository.count_active_jobs(session, owner_id=owner.id)
-        if active >= settings.max_active_jobs:
-            raise active_jobs_exceeded(active, settings.max_active_jobs)
     try:
         job, created = jobs.submit_job(
             upload=checked.upload.path, kind=checked.kind, prompt=checked.prompt,
@@ -228,19 +225,23 @@ def _create(settings: ApiSettings, owner: ApiKey, checked: CheckedUpload,
     return Submitted(job.id, created)
 
 
-async def submit(settings: ApiSettings, lock: SubmitLock, enqueue, owner: ApiKey,
+async def submit(db: Database, settings: ApiSettings, lock: SubmitLock, enqueue, owner: ApiKey,
                  checked: CheckedUpload, idempotency_key: str | None, redis=None) -> Submitted:
     fingerprint = checked.fingerprint()
-    replay = await run_in_threadpool(find_replay, settings, owner, idempotency_key, fingerprint)
-    if replay is not None:
-        return Submitted(replay, False)
+    if idempotency_key is not None:
+        replay = await db.session(find_replay, settings, owner, idempotency_key, fingerprint)
+        if replay is not None:
+            return Submitted(replay, False)
     check_cost(checked, settings)
     if redis is not None:
         await check_routing(checked, settings, redis)
     await run_in_threadpool(check_storage, checked, settings)
     async with lock.hold(str(owner.id)):
-        result = await run_in_threadpool(_create, settings, owner, checked, idempotency_key,
-                                         fingerprint)
+        if settings.max_active_jobs > 0:
+            active = await db.session(_active_jobs, owner)
+            if active >= settings.max_active_jobs:
+                raise active_jobs_exceeded(active, settings.max_active_jobs)
+        result = await db.call(_create, settings, owner, checked, idempotency_key, fingerprint)
     if result.created:
-        await run_in_threadpool(enqueue, result.job_id)
+        await db.call(enqueue, result.job_id)  # records the task ids on the row
     return result

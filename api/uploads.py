@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, BinaryIO
 
 from python_multipart.exceptions import FormParserError
 from python_multipart.multipart import MultipartParser, parse_options_header
@@ -19,6 +20,9 @@ from starlette.requests import ClientDisconnect, Request
 from api.errors import ApiError
 from pipeline.io.inputs import SNIFF_BYTES
 from pipeline.io.limits import InputLimits
+
+if TYPE_CHECKING:
+    from python_multipart.multipart import MultipartCallbacks
 
 FILE_FIELDS = ("sketch", "mesh", "mask")
 TEXT_FIELDS = ("prompt", "options")
@@ -60,8 +64,8 @@ class _FormCollector:
         self._disposition = b""
         self._name: str | None = None
         self._file: UploadedFile | None = None
-        self._handle = None
-        self._hash = None
+        self._handle: BinaryIO | None = None
+        self._hash: hashlib._Hash | None = None
         self._text = bytearray()
         self.error: ApiError | None = None
 
@@ -107,11 +111,13 @@ class _FormCollector:
         if len(self._file.head) < SNIFF_BYTES:
             self._file.head += chunk[: SNIFF_BYTES - len(self._file.head)]
         self._file.size += len(chunk)
+        assert self._hash is not None and self._handle is not None  # opened with the file part
         self._hash.update(chunk)
         self._handle.write(chunk)
 
     def on_part_end(self) -> None:
         if self._file is not None:
+            assert self._hash is not None and self._handle is not None and self._name is not None
             self._handle.close()
             self._handle = None
             self._file.sha256 = self._hash.hexdigest()
@@ -127,10 +133,11 @@ class _FormCollector:
         if self._handle is not None:
             self._handle.close()
 
-    def callbacks(self) -> dict:
-        return {name: getattr(self, name) for name in (
-            "on_part_begin", "on_header_field", "on_header_value", "on_header_end",
-            "on_headers_finished", "on_part_data", "on_part_end")}
+    def callbacks(self) -> MultipartCallbacks:
+        return {"on_part_begin": self.on_part_begin, "on_header_field": self.on_header_field,
+                "on_header_value": self.on_header_value, "on_header_end": self.on_header_end,
+                "on_headers_finished": self.on_headers_finished, "on_part_data": self.on_part_data,
+                "on_part_end": self.on_part_end}
 
 
 def too_large(limit: int) -> ApiError:

@@ -12,6 +12,7 @@ service chose).
 
 from __future__ import annotations
 
+import builtins
 import contextlib
 import dataclasses
 import errno
@@ -96,7 +97,7 @@ class ArtifactStore(Protocol):
     def delete(self, job_id: uuid.UUID | str, name: str | None = None) -> None:
         """Delete one artifact, or the whole job when ``name`` is None (missing is not an error)."""
 
-    def job_ids(self) -> list[str]: ...
+    def job_ids(self) -> builtins.list[str]: ...
 
     def modified_at(self, job_id: uuid.UUID | str) -> float: ...
 
@@ -171,7 +172,7 @@ class LocalArtifactStore:
         with contextlib.suppress(FileNotFoundError):
             self.path(job_id, name).unlink()
 
-    def job_ids(self) -> list[str]:
+    def job_ids(self) -> builtins.list[str]:
         if not self.root.is_dir():
             return []
         ids = []
@@ -199,7 +200,7 @@ def store_from_settings(settings) -> LocalArtifactStore:
     return LocalArtifactStore(settings.artifact_root)
 
 
-def is_disk_full(exc: BaseException) -> bool:
+def is_disk_full(exc: BaseException | None) -> bool:
     """Whether ``exc`` (or an error it wraps) is the file system running out of space."""
     seen = set()
     current: BaseException | None = exc

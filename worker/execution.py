@@ -7,6 +7,8 @@ A delivery of stage S for job J:
 3. if S's artifacts already exist (a redelivered task), records a ``skipped`` attempt and lets the
    chain go on, unless a later stage has already started (then it is a stale duplicate: stop);
 4. otherwise records a ``running`` attempt holding the delivery's lease token, and runs the stage
+   (`StageContext.stages`: the `pipeline.stages.StageRunner` contract, `pipeline.stages` itself
+   unless a test hands in a stand-in)
    in a private attempt directory (``.attempts/<run id>`` of the job directory, holding links to
    the job's files), writing progress to the row at most every ``progress_interval_s`` and
    raising `Canceled` inside the stage once the row says canceled;
@@ -28,7 +30,6 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import importlib
 import logging
 import os
 import random
@@ -42,7 +43,9 @@ from typing import TypeVar
 
 from celery.exceptions import SoftTimeLimitExceeded
 
-from pipeline.errors import Canceled, ExportError, InputError, SimulationDivergedError
+from pipeline import stages as pipeline_stages
+from pipeline.errors import Canceled, ErrorCode, ExportError, InputError, SimulationDivergedError
+from pipeline.stages import StageRunner, job_fraction
 from store import repository as repo
 from store.artifacts import ArtifactInfo, LocalArtifactStore, is_disk_full, media_type_for, sha256_file
 from store.db import session_scope
@@ -53,18 +56,11 @@ log = logging.getLogger(__name__)
 T = TypeVar("T")
 
 # Failures that are not the user's and not transient, but common enough to name for clients.
-PIPELINE_ERROR_CODES = {SimulationDivergedError: "simulation_diverged", ExportError: "export_failed"}
+PIPELINE_ERROR_CODES: dict[type[Exception], ErrorCode] = {
+    SimulationDivergedError: ErrorCode.simulation_diverged, ExportError: ErrorCode.export_failed}
 ATTEMPTS_DIR = ".attempts"
 _LOW_DISK_BYTES = 1 << 20  # an error with less than this free on the job's disk is storage_full
 
-# Share of the job's progress bar each stage fills (optimize dominates the wall time).
-STAGE_WEIGHTS = {"init": 0.25, "optimize": 0.45, "secondary": 0.10, "render": 0.20}
-
-
-def job_fraction(stage: str, fraction: float) -> float:
-    """Job-level progress for ``fraction`` of ``stage`` done."""
-    before = sum(STAGE_WEIGHTS[s] for s in STAGE_NAMES[:STAGE_NAMES.index(stage)])
-    return min(1.0, before + STAGE_WEIGHTS[stage] * min(max(fraction, 0.0), 1.0))
 
 
 class Outcome(str, enum.Enum):
@@ -89,10 +85,18 @@ class StageContext:
     store: LocalArtifactStore
     worker_host: str
     task_id: str | None
+    stages: StageRunner = dataclasses.field(default_factory=lambda: _process_stages)
 
 
-def stages_module(settings: Settings):
-    return importlib.import_module(settings.stages_module)
+# The stages this process runs: `pipeline.stages`, unless a test's launcher hands in a stand-in
+# (`use_stages`) before the worker starts (its pool children fork with it).
+_process_stages: StageRunner = pipeline_stages
+
+
+def use_stages(runner: StageRunner) -> None:
+    """Run this process's stage deliveries through ``runner`` instead of `pipeline.stages`."""
+    global _process_stages
+    _process_stages = runner
 
 
 def _transient_errors() -> tuple[type[BaseException], ...]:
@@ -290,7 +294,7 @@ def run_stage_delivery(ctx: StageContext, stage: str, job_id: str) -> Outcome:
     settings = ctx.settings
     job_uuid = uuid.UUID(str(job_id))
     token = uuid.uuid4().hex
-    stages = stages_module(settings)
+    stages = ctx.stages
     with session_scope(settings.database_url) as session:
         job = repo.get_job(session, job_id=job_uuid)
         if job is None or job.is_terminal:
@@ -317,7 +321,7 @@ def _over_budget_message(settings: Settings) -> str:
     return f"the job ran past its wall-clock budget of {settings.max_job_wall_s:.0f} s"
 
 
-def _run_with_lease(ctx: StageContext, stages, stage: str, job_id: uuid.UUID, token: str,
+def _run_with_lease(ctx: StageContext, stages: StageRunner, stage: str, job_id: uuid.UUID, token: str,
                     workdir: Path) -> Outcome:
     settings = ctx.settings
     deadline = time.monotonic() + settings.hard_limit(stage)
@@ -385,7 +389,7 @@ def _run_with_lease(ctx: StageContext, stages, stage: str, job_id: uuid.UUID, to
                   f"the {stage} stage's outputs do not fit on the artifact disk", deadline)
             return Outcome.stop_chain
         log.exception("stage %s of job %s failed", stage, job_id)
-        code = PIPELINE_ERROR_CODES.get(type(exc), "internal_error")
+        code = PIPELINE_ERROR_CODES.get(type(exc), ErrorCode.internal_error)
         _fail(settings, job_id, run_id, token, code, f"the {stage} stage failed ({type(exc).__name__})", deadline)
         return Outcome.stop_chain
     finally:

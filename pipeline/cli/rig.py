@@ -56,7 +56,7 @@ def parse_crop(text: str | None) -> tuple[int, int, int, int] | None:
     if len(values) != 4:
         raise InputError("invalid_crop", f"--crop takes X,Y,WIDTH,HEIGHT in pixels, got {text!r}",
                          field="options.crop")
-    return values  # type: ignore[return-value]
+    return values
 
 
 @click.command("rig")

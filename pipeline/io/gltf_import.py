@@ -356,7 +356,6 @@ class _GltfReader:
     def read(self) -> LoadedAsset:
         world, parent = self._world_matrices()
         prims = self._primitives()
-        skins = self._list("skins")
         skinned = [p for p in prims if "skin" in self._list("nodes")[p[0]]
                    and "JOINTS_0" in p[1]["attributes"]]
         skin_index = self._list("nodes")[skinned[0][0]]["skin"] if skinned else None
@@ -634,7 +633,7 @@ def _labels_from_file(nodes: list, order: list[int], names: list[str], synthetic
                       ) -> tuple[list[str], list[str]]:
     """Joint labels/sides stored in node extras (our own files), else a neutral default with the
     side read from the name; `pipeline.rigging` refines labels from names and geometry."""
-    from pipeline.types import JOINT_LABELS, SIDES
+    from pipeline.types import JOINT_LABELS, SIDES  # noqa: PLC0415
 
     labels, sides = [], []
     if synthetic_root:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import cv2
 import numpy as np
 
@@ -91,7 +93,7 @@ def render_mesh(mesh: Mesh, size: int = 512, yaw: float = 0.5, skeleton: Skeleto
 
 
 def draw_photo_frame(image: np.ndarray, sheet: np.ndarray | None, crop: tuple[int, int, int, int] | None,
-                     left_out: list[tuple[int, int, int, int]] = ()) -> np.ndarray:
+                     left_out: Sequence[tuple[int, int, int, int]] = ()) -> np.ndarray:
     """(H, W, 3) overlay with what was used of a photo drawn on it (copy): the sheet found
     ((4, 2) corners, green), the crop (blue) and the marks left out (orange boxes)."""
     out = np.ascontiguousarray(image.copy())

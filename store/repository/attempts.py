@@ -10,7 +10,7 @@ from sqlalchemy import func, or_, select, update
 from sqlalchemy.orm import Session
 
 from store.models import Job, JobStatus, StageOutcome, StageRun, utcnow
-from store.repository._common import TERMINAL_VALUES, as_uuid
+from store.repository._common import TERMINAL_VALUES, as_uuid, rowcount
 
 
 def stage_history(session: Session, *, job_id: uuid.UUID | str) -> list[StageRun]:
@@ -33,14 +33,14 @@ def acquire_lease(session: Session, *, job_id: uuid.UUID | str, token: str, seco
         Job.id == as_uuid(job_id), Job.status.not_in(TERMINAL_VALUES),
         or_(Job.lease_token.is_(None), Job.lease_token == token, Job.lease_expires_at < now)).values(
         lease_token=token, lease_expires_at=now + dt.timedelta(seconds=seconds), updated_at=now))
-    return result.rowcount == 1
+    return rowcount(result) == 1
 
 
 def renew_lease(session: Session, *, job_id: uuid.UUID | str, token: str, seconds: float) -> bool:
     now = utcnow()
     result = session.execute(update(Job).where(Job.id == as_uuid(job_id), Job.lease_token == token).values(
         lease_expires_at=now + dt.timedelta(seconds=seconds)))
-    return result.rowcount == 1
+    return rowcount(result) == 1
 
 
 def release_lease(session: Session, *, job_id: uuid.UUID | str, token: str) -> None:
@@ -120,7 +120,7 @@ def write_progress(session: Session, *, job_id: uuid.UUID | str, token: str, pro
         Job.id == job_uuid, Job.lease_token == token, Job.status == JobStatus.running.value).values(
         progress=min(max(float(progress), 0.0), 1.0), message=message[:200], updated_at=now,
         lease_expires_at=now + dt.timedelta(seconds=lease_seconds)))
-    if result.rowcount == 1:
+    if rowcount(result) == 1:
         return JobStatus.running.value
     status = session.scalar(select(Job.status).where(Job.id == job_uuid))
     # Still running, but under another delivery's lease: ours lapsed and was taken over.
@@ -138,13 +138,13 @@ def renew_attempt_lease(session: Session, *, job_id: uuid.UUID | str, run_id: in
     """The heartbeat: extend the job's lease and its running attempt's; False once either was
     taken away (the sweeper declared the attempt lost, or another delivery took the job)."""
     expires = utcnow() + dt.timedelta(seconds=seconds)
-    held = session.execute(update(Job).where(Job.id == as_uuid(job_id), Job.lease_token == token).values(
-        lease_expires_at=expires)).rowcount == 1
+    held = rowcount(session.execute(update(Job).where(Job.id == as_uuid(job_id), Job.lease_token == token).values(
+        lease_expires_at=expires))) == 1
     if run_id is None:
         return held
-    attempt = session.execute(update(StageRun).where(
+    attempt = rowcount(session.execute(update(StageRun).where(
         StageRun.id == run_id, StageRun.lease_token == token,
-        StageRun.outcome == StageOutcome.running.value).values(lease_expires_at=expires)).rowcount == 1
+        StageRun.outcome == StageOutcome.running.value).values(lease_expires_at=expires))) == 1
     return held and attempt
 
 
@@ -155,20 +155,20 @@ def fence_attempt(session: Session, *, job_id: uuid.UUID | str, run_id: int | No
     the database) until the caller's transaction ends, so no other delivery can take the lease
     while this one moves its files in and records them."""
     expires = utcnow() + dt.timedelta(seconds=seconds)
-    job = session.execute(update(Job).where(
+    job = rowcount(session.execute(update(Job).where(
         Job.id == as_uuid(job_id), Job.lease_token == token, Job.status == JobStatus.running.value).values(
-        lease_expires_at=expires, updated_at=utcnow())).rowcount == 1
+        lease_expires_at=expires, updated_at=utcnow()))) == 1
     if not job or run_id is None:
         return job
-    return session.execute(update(StageRun).where(
+    return rowcount(session.execute(update(StageRun).where(
         StageRun.id == run_id, StageRun.lease_token == token,
-        StageRun.outcome == StageOutcome.running.value).values(lease_expires_at=expires)).rowcount == 1
+        StageRun.outcome == StageOutcome.running.value).values(lease_expires_at=expires))) == 1
 
 
 def finish_running_stage(session: Session, *, run_id: int, token: str, outcome: StageOutcome,
                          error_code: str | None = None) -> bool:
     """Close the attempt if it is still running under ``token`` (not already closed as lost)."""
-    return session.execute(update(StageRun).where(
+    return rowcount(session.execute(update(StageRun).where(
         StageRun.id == run_id, StageRun.lease_token == token,
         StageRun.outcome == StageOutcome.running.value).values(
-        outcome=outcome.value, error_code=error_code, finished_at=utcnow())).rowcount == 1
+        outcome=outcome.value, error_code=error_code, finished_at=utcnow()))) == 1

@@ -10,7 +10,7 @@ from sqlalchemy import and_, or_, select, update
 from sqlalchemy.orm import Session
 
 from store.models import Job, JobStatus, StageOutcome, StageRun, utcnow
-from store.repository._common import ACTIVE_VALUES, as_uuid
+from store.repository._common import ACTIVE_VALUES, as_uuid, rowcount
 
 
 def claim_stale_queued(session: Session, *, job_id: uuid.UUID | str, enqueued_before: dt.datetime) -> bool:
@@ -19,7 +19,7 @@ def claim_stale_queued(session: Session, *, job_id: uuid.UUID | str, enqueued_be
     result = session.execute(update(Job).where(
         Job.id == as_uuid(job_id), Job.status == JobStatus.queued.value, _stale(enqueued_before)).values(
         enqueued_at=now, updated_at=now))
-    return result.rowcount == 1
+    return rowcount(result) == 1
 
 
 def stale_queued_jobs(session: Session, *, enqueued_before: dt.datetime, limit: int = 100) -> list[Job]:
@@ -51,7 +51,7 @@ def claim_stalled_running(session: Session, *, job_id: uuid.UUID | str, updated_
     result = session.execute(update(Job).where(
         Job.id == as_uuid(job_id), Job.status == JobStatus.running.value,
         Job.updated_at < updated_before).values(updated_at=utcnow()))
-    return result.rowcount == 1
+    return rowcount(result) == 1
 
 
 def overdue_running_jobs(session: Session, *, now: dt.datetime, hard_limits: dict[str, float],
@@ -98,11 +98,11 @@ def mark_attempt_lost(session: Session, *, job_id: uuid.UUID | str, run_id: int,
     only one caller gets True (the attempt must still be running with the same lapsed lease)."""
     now = utcnow()
     token_matches = StageRun.lease_token.is_(None) if token is None else StageRun.lease_token == token
-    closed = session.execute(update(StageRun).where(
+    closed = rowcount(session.execute(update(StageRun).where(
         StageRun.id == run_id, StageRun.outcome == StageOutcome.running.value, token_matches,
         or_(StageRun.lease_expires_at.is_(None), StageRun.lease_expires_at < expired_before)).values(
         outcome=StageOutcome.lost.value, finished_at=now, error_code=error_code,
-        lease_expires_at=None)).rowcount == 1
+        lease_expires_at=None))) == 1
     if closed and token is not None:
         session.execute(update(Job).where(Job.id == as_uuid(job_id), Job.lease_token == token).values(
             lease_token=None, lease_expires_at=None, updated_at=now))

@@ -17,7 +17,7 @@ from pipeline.io.inputs import load_asset, load_asset_bytes
 from pipeline.io.limits import InputLimits
 from pipeline.kinematics import pose_numpy
 from tools.synthetic import make_rig
-from pipeline.types import Animation, Mesh, MotionParams, Rig, SecondaryMotion, Skeleton
+from pipeline.types import Animation, Mesh, MotionParams, Rig, SecondaryMotion
 
 
 def _animation(kind="quadruped", T=20, seed=0, dynamic=60, with_offsets=True):
