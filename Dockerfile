@@ -19,9 +19,10 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     S2M_DATABASE_URL=sqlite:////data/sketch2motion.db \
     S2M_ARTIFACT_ROOT=/data/artifacts
 
-# libgomp: torch's OpenMP runtime on slim images.
+# libgomp: torch's OpenMP runtime on slim images. libEGL + Mesa: the preview's OpenGL renderer
+# (llvmpipe on a CPU; without them the preview falls back to the torch rasterizer).
 RUN apt-get update \
-    && apt-get install -y --no-install-recommends libgomp1 \
+    && apt-get install -y --no-install-recommends libgomp1 libegl1 libegl-mesa0 libgl1-mesa-dri \
     && rm -rf /var/lib/apt/lists/*
 
 RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin app \

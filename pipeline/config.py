@@ -114,6 +114,8 @@ class RenderOptions(_Options):
     background: tuple[float, float, float] = (0.93, 0.94, 0.96)
     view: Literal["auto", "front", "three_quarter", "side", "orbit"] = Field(
         "auto", description="auto: the three-quarter view, or mostly the side for a profile drawing")
+    renderer: Literal["auto", "opengl", "torch"] = Field(
+        "auto", description="preview rasterizer: auto = OpenGL (headless EGL) when available, else torch")
 
 
 class AnimateOptions(_Options):

@@ -364,7 +364,7 @@ def load_animation(workdir: Path):
 
 
 def _run_render(workdir: Path, progress: Progress) -> list[str]:
-    from pipeline.render.preview import write_preview  # noqa: PLC0415
+    from pipeline.render.preview import preview_renderer, write_preview  # noqa: PLC0415
     from pipeline.report import build_report, write_report_html  # noqa: PLC0415
 
     t0 = time.perf_counter()
@@ -372,10 +372,12 @@ def _run_render(workdir: Path, progress: Progress) -> list[str]:
     anim = load_animation(workdir)
     progress(0.02, "writing the GLB")
     export = export_glb(anim, workdir / "animation.glb", morph_targets=options.secondary.morph_targets)
-    write_preview(anim, workdir, options.render, progress=sub_progress(progress, 0.05, 0.85))
+    renderer, why_not_gl = preview_renderer(options.render.renderer)
+    write_preview(anim, workdir, options.render, progress=sub_progress(progress, 0.05, 0.85), renderer=renderer)
     progress(0.9, "measuring")
     report = build_report(workdir, job, options, anim, export,
                           render_seconds=time.perf_counter() - t0)
+    report["renderer"] = {"preview": renderer, "requested": options.render.renderer, "note": why_not_gl}
     _write_json(workdir / "report.json", report)
     write_report_html(workdir, report)
     return list(STAGE_OUTPUTS["render"])

@@ -27,7 +27,7 @@ from pipeline.progress import ProgressFn, null_progress
 from pipeline.render.camera import Cameras, frame_cameras, pixel_rays
 from pipeline.render.frames import render_layers
 from pipeline.render.raster import rasterize
-from pipeline.render.shading import Lighting, Material, weld
+from pipeline.render.shading import Lighting, Material, vertex_normals, weld
 from pipeline.rigging.facing import drawing_normal
 from pipeline.types import Animation
 
@@ -152,6 +152,25 @@ def _grid_lines(xz: torch.Tensor, spacing: float, width: float) -> torch.Tensor:
     return cover
 
 
+def shadow_grid(region) -> tuple[float, int, int]:
+    """(cell size, columns G' along x, rows G along z) of the contact-shadow map over ``region``."""
+    x0, z0, x1, z1 = region
+    cell = max(x1 - x0, z1 - z0) / SHADOW_CELLS
+    return cell, max(8, math.ceil((x1 - x0) / cell)), max(8, math.ceil((z1 - z0) / cell))
+
+
+# Shadow = 0.55 · blur(core) + 0.45 · blur(wide) of the weighted coverage; σ in character heights.
+SHADOW_BLURS = ((0.55, 0.03), (0.45, 0.10))
+
+
+def gaussian_kernel(sigma: float) -> torch.Tensor:
+    """Normalised 1-D Gaussian taps (2r + 1,), r = max(1, ⌊3σ⌋); σ in cells."""
+    radius = max(1, int(3 * sigma))
+    x = torch.arange(-radius, radius + 1, dtype=torch.float32)
+    k = torch.exp(-0.5 * (x / max(sigma, 1e-3)) ** 2)
+    return k / k.sum()
+
+
 def shadow_maps(vertices: torch.Tensor, faces: torch.Tensor, region, height: float) -> torch.Tensor:
     """Soft contact shadow per frame. vertices: (T, V, 3) → (T, 1, G, G') in [0, 1].
 
@@ -159,8 +178,7 @@ def shadow_maps(vertices: torch.Tensor, faces: torch.Tensor, region, height: flo
     weighted by how close that lowest point is to the ground, then blurred twice (a tight
     contact core plus a wide penumbra)."""
     x0, z0, x1, z1 = region
-    cell = max(x1 - x0, z1 - z0) / SHADOW_CELLS
-    gw, gh = max(8, math.ceil((x1 - x0) / cell)), max(8, math.ceil((z1 - z0) / cell))
+    cell, gw, gh = shadow_grid(region)
     ymin = float(vertices[..., 1].min())
     screen = torch.stack([(vertices[..., 0] - x0) / cell, (vertices[..., 2] - z0) / cell,
                           vertices[..., 1] - ymin + 1.0], -1)
@@ -168,67 +186,141 @@ def shadow_maps(vertices: torch.Tensor, faces: torch.Tensor, region, height: flo
     lowest = torch.where(r.covered, 1.0 / r.inv_depth.clamp(min=1e-6) - 1.0 + ymin, torch.zeros(()))
     weight = r.covered.float() * torch.exp(-lowest.clamp(min=0) / (0.25 * height))
     w = weight[:, None]
-    core = _blur(w, 0.03 * height / cell)
-    wide = _blur(w, 0.10 * height / cell)
-    return (0.55 * core + 0.45 * wide).clamp(0, 1)
+    out = sum(share * _blur(w, sigma * height / cell) for share, sigma in SHADOW_BLURS)
+    return torch.as_tensor(out).clamp(0, 1)
 
 
 def _blur(img: torch.Tensor, sigma: float) -> torch.Tensor:
-    """Separable Gaussian blur of (N, 1, H, W)."""
-    radius = max(1, int(3 * sigma))
-    x = torch.arange(-radius, radius + 1, dtype=img.dtype)
-    k = torch.exp(-0.5 * (x / max(sigma, 1e-3)) ** 2)
-    k = k / k.sum()
+    """Separable Gaussian blur of (N, 1, H, W), edges replicated."""
+    k = gaussian_kernel(sigma).to(img.dtype)
+    radius = len(k) // 2
     img = Fn.conv2d(Fn.pad(img, (radius, radius, 0, 0), mode="replicate"), k.view(1, 1, 1, -1))
     return Fn.conv2d(Fn.pad(img, (0, 0, radius, radius), mode="replicate"), k.view(1, 1, -1, 1))
 
 
-def render_preview_frames(animation: Animation, options: RenderOptions, *, chunk: int = 8,
-                          device: str | torch.device = "cpu", progress: ProgressFn = null_progress):
-    """Yield (frame index, (H, W, 3) uint8 RGB, character alpha (H, W) float) for every frame."""
-    size = options.size + options.size % 2                              # yuv420p needs even sizes
-    verts = posed_vertices(animation, device)
-    T = verts.shape[0]
-    faces = torch.from_numpy(animation.rig.mesh.faces).to(device)
-    stage = build_stage(verts.cpu(), size, options, facing=drawing_normal(animation.rig))
-    material = Material.from_mesh(animation.rig.mesh, device)
-    cull = is_closed_and_oriented(animation.rig.mesh.faces, animation.rig.mesh.vertices)
-    height = character_size(verts)
-    shadows = shadow_maps(verts.cpu(), faces.cpu(), stage.region, height)
-    fixed_floor = stage.floor(0, 1) if stage.num_views == 1 else None
-    for t0 in range(0, T, chunk):
-        t1 = min(T, t0 + chunk)
-        cams = stage.cameras
+def preview_renderer(requested: str = "auto") -> tuple[str, str | None]:
+    """Which renderer draws the preview: ("opengl" | "torch", why not OpenGL or None).
+
+    "auto" and "opengl" use OpenGL when this process can open a headless context
+    (`pipeline.render.gl`), the torch rasterizer otherwise; "torch" always uses torch."""
+    if requested == "torch":
+        return "torch", None
+    from pipeline.render.gl import gl_unavailable_reason  # noqa: PLC0415 (OpenGL is optional)
+
+    reason = gl_unavailable_reason()
+    return ("torch", f"OpenGL unavailable: {reason}") if reason else ("opengl", None)
+
+
+@dataclass
+class PreviewScene:
+    """What every frame of one preview shares. vertices: (T, V, 3) posed, world space;
+    faces: (F, 3) int64; size: output side in pixels (even)."""
+
+    vertices: torch.Tensor
+    faces: torch.Tensor
+    stage: Stage
+    material: Material
+    cull: bool
+    size: int
+    supersample: int
+
+    @classmethod
+    def build(cls, animation: Animation, options: RenderOptions, device: str | torch.device = "cpu"
+              ) -> "PreviewScene":
+        size = options.size + options.size % 2                          # yuv420p needs even sizes
+        verts = posed_vertices(animation, device)
+        stage = build_stage(verts.cpu(), size, options, facing=drawing_normal(animation.rig))
+        return cls(verts, torch.from_numpy(animation.rig.mesh.faces).to(device), stage,
+                   Material.from_mesh(animation.rig.mesh, device),
+                   is_closed_and_oriented(animation.rig.mesh.faces, animation.rig.mesh.vertices),
+                   size, int(options.supersample))
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.vertices.shape[0])
+
+    def cameras(self, t0: int, t1: int) -> Cameras:
+        """The views of frames t0..t1−1: the single fixed view, or one per frame."""
+        cams = self.stage.cameras
+        if self.stage.num_views == 1:
+            return cams
+        return Cameras(cams.world_to_view[t0:t1], cams.eye[t0:t1], cams.fov_y, cams.aspect)
+
+    def shadows(self, t0: int, t1: int) -> torch.Tensor:
+        """(n, 1, G, G') contact shadows of frames t0..t1−1."""
+        return shadow_maps(self.vertices[t0:t1].cpu(), self.faces.cpu(), self.stage.region, self.stage.height)
+
+
+def _torch_chunks(scene: PreviewScene, chunk: int, device):
+    """Yield (t0, frames (n, H, W, 3) uint8, alpha (n, H, W) float) with the torch rasterizer."""
+    fixed_floor = scene.stage.floor(0, 1) if scene.stage.num_views == 1 else None
+    for t0 in range(0, scene.num_frames, chunk):
+        t1 = min(scene.num_frames, t0 + chunk)
         if fixed_floor is None:                                         # orbit, follow: per-frame views
-            cams = Cameras(cams.world_to_view[t0:t1], cams.eye[t0:t1], cams.fov_y, cams.aspect)
-            floor, grid = stage.floor(t0, t1)
+            floor, grid = scene.stage.floor(t0, t1)
         else:
             floor, grid = (x.expand(t1 - t0, -1, -1, -1) for x in fixed_floor)
         with torch.no_grad():
-            layers = render_layers(verts[t0:t1], faces, cams, size, material=material,
-                                   lighting=PREVIEW_LIGHTING, supersample=options.supersample,
-                                   soft_edges=False, cull_backfaces=cull, keep_faces=False,
-                                   device=device, max_pixels=PREVIEW_SAMPLES_PER_PASS)
+            layers = render_layers(scene.vertices[t0:t1], scene.faces, scene.cameras(t0, t1), scene.size,
+                                   material=scene.material, lighting=PREVIEW_LIGHTING,
+                                   supersample=scene.supersample, soft_edges=False, cull_backfaces=scene.cull,
+                                   keep_faces=False, device=device, max_pixels=PREVIEW_SAMPLES_PER_PASS)
         rgb, alpha = layers.rgb[:, 0].cpu(), layers.alpha[:, 0].cpu()
-        shade = Fn.grid_sample(shadows[t0:t1], grid, mode="bilinear", padding_mode="zeros",
+        shade = Fn.grid_sample(scene.shadows(t0, t1), grid, mode="bilinear", padding_mode="zeros",
                                align_corners=False)[:, 0]
         ground = floor * (1 - 0.5 * shade[..., None])
         out = rgb + (1 - alpha[..., None]) * ground
-        frames = (out.clamp(0, 1) * 255 + 0.5).to(torch.uint8).numpy()
-        for i in range(t1 - t0):
-            yield t0 + i, frames[i], alpha[i].numpy()
+        yield t0, (out.clamp(0, 1) * 255 + 0.5).to(torch.uint8).numpy(), alpha.numpy()
+
+
+def _gl_chunks(scene: PreviewScene, chunk: int, options: RenderOptions):
+    """Yield (t0, frames (n, H, W, 3) uint8, alpha (n, H, W) float) with OpenGL."""
+    from pipeline.render.gl import GLFrameSource, gl_context  # noqa: PLC0415
+
+    faces = scene.faces.cpu()
+    source = GLFrameSource(gl_context(), faces, scene.material, scene.vertices.shape[1], scene.size,
+                           scene.supersample, PREVIEW_LIGHTING, options.background, scene.cull)
+    try:
+        source.set_stage(scene.stage.region, scene.stage.height, _nice_spacing(scene.stage.height / 2))
+        for t0 in range(0, scene.num_frames, chunk):
+            t1 = min(scene.num_frames, t0 + chunk)
+            verts = scene.vertices[t0:t1].cpu()
+            with torch.no_grad():
+                normals = vertex_normals(verts, faces)
+            frames, alpha = source.render(verts, normals, scene.cameras(t0, t1))
+            yield t0, frames, alpha
+    finally:
+        source.release()
+
+
+def render_preview_frames(animation: Animation, options: RenderOptions, *, chunk: int = 8,
+                          device: str | torch.device = "cpu", progress: ProgressFn = null_progress,
+                          renderer: str = "torch"):
+    """Yield (frame index, (H, W, 3) uint8 RGB, character alpha (H, W) float) for every frame,
+    drawn by ``renderer`` ("opengl" or "torch"; see `preview_renderer`), ``chunk`` frames at a
+    time: only one chunk's images exist at once."""
+    scene = PreviewScene.build(animation, options, device)
+    T = scene.num_frames
+    chunks = _gl_chunks(scene, chunk, options) if renderer == "opengl" else _torch_chunks(scene, chunk, device)
+    for t0, frames, alpha in chunks:
+        for i in range(len(frames)):
+            yield t0 + i, frames[i], alpha[i]
+        t1 = t0 + len(frames)
         progress(0.9 * t1 / T, f"rendered frame {t1}/{T}")
 
 
 def write_preview(animation: Animation, out_dir: Path | str, options: RenderOptions | None = None,
-                  progress: ProgressFn = null_progress, *, device: str | torch.device = "cpu"
-                  ) -> dict[str, Path]:
+                  progress: ProgressFn = null_progress, *, device: str | torch.device = "cpu",
+                  renderer: str | None = None) -> dict[str, Path]:
     """Write preview.mp4, thumbnail.png and contact_sheet.png into ``out_dir``.
 
     The MP4 is H.264/yuv420p/+faststart at the animation's fps with exactly T frames; frame size
-    is ``options.size`` (rounded up to even). Returns {artifact name: path}.
+    is ``options.size`` (rounded up to even). Frames go to the encoder as they are drawn. The
+    renderer is ``renderer`` ("opengl" | "torch"), or the one `preview_renderer` picks for
+    ``options.renderer``. Returns {artifact name: path}.
     """
     options = options or RenderOptions()
+    renderer = renderer or preview_renderer(options.renderer)[0]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     T = animation.num_frames
@@ -239,12 +331,14 @@ def write_preview(animation: Animation, out_dir: Path | str, options: RenderOpti
     best: dict[str, Any] = {"score": -1.0, "frame": None}
 
     def frames():
-        for t, frame, alpha in render_preview_frames(animation, options, device=device, progress=progress):
+        for t, frame, alpha in render_preview_frames(animation, options, device=device, progress=progress,
+                                                     renderer=renderer):
+            # Copies: a frame is a view of its whole chunk, which must not outlive the chunk.
             if t in sheet_ids:
-                kept[t] = frame
+                kept[t] = frame.copy()
             score = _extent(alpha)
             if score > best["score"]:
-                best.update(score=score, frame=frame)
+                best.update(score=score, frame=frame.copy())
             yield frame
 
     paths = {"preview.mp4": write_mp4(frames(), out_dir / "preview.mp4", animation.fps)}

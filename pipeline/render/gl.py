@@ -1,0 +1,502 @@
+"""The preview drawn with OpenGL: moderngl on a headless EGL context (Mesa's llvmpipe on a CPU, the
+GPU's driver where there is one).
+
+The preview needs no gradients, so it does not need the differentiable torch rasterizer; this
+draws the same picture as `pipeline.render.preview`'s torch path (same cameras, lighting, floor,
+grid, fade and contact shadow) in two passes per frame:
+
+1. the character at ``supersample`` × the output size (a regular grid of samples per pixel, as
+   the torch path takes), premultiplied RGB with coverage in alpha, depth-tested;
+2. a full-screen pass at the output size that averages each pixel's samples, evaluates the
+   floor (ray ∩ y = 0, grid lines, fade) and the contact shadow at the pixel centre, and
+   composites the character over it.
+
+One context per process (`gl_context`), created on first use: a forked worker child opens its own.
+When no context can be opened (no libEGL, no driver) `gl_unavailable_reason` says why and the
+caller draws with torch instead.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+from typing import Any
+
+import numpy as np
+import torch
+
+from pipeline.render.camera import Cameras
+from pipeline.render.preview import SHADOW_BLURS, gaussian_kernel, shadow_grid
+from pipeline.render.shading import Lighting, Material
+
+_CHARACTER_VS = """
+#version 330
+uniform mat4 view_proj;     // world → clip
+uniform mat3 view_rot;      // world → camera rotation
+in vec3 pos;
+in vec3 nrm;
+in vec2 uv;
+in vec3 col;
+out vec3 n_cam;
+out float n_up;
+out vec2 v_uv;
+out vec3 v_col;
+void main() {
+    gl_Position = view_proj * vec4(pos, 1.0);
+    n_cam = view_rot * nrm;
+    n_up = nrm.y;
+    v_uv = uv;
+    v_col = col;
+}
+"""
+
+# mode 0: texture, 1: vertex colours, 2: base colour (the torch path's `_albedo` order).
+_CHARACTER_FS = """
+#version 330
+uniform sampler2D albedo_map;
+uniform int mode;
+uniform vec3 base_color;
+uniform vec3 light;
+uniform float ambient;
+uniform float diffuse;
+uniform float sky;
+in vec3 n_cam;
+in float n_up;
+in vec2 v_uv;
+in vec3 v_col;
+out vec4 color;
+void main() {
+    // Two-sided: a back face is lit from the side we see.
+    float side = gl_FrontFacing ? 1.0 : -1.0;
+    float inv_len = side / max(length(n_cam), 1e-12);
+    float lambert = max(dot(light, n_cam) * inv_len, 0.0);
+    float amb = ambient * (1.0 - sky + sky * (0.5 + 0.5 * n_up * inv_len));
+    vec3 albedo = base_color;
+    if (mode == 0) {
+        // glTF REPEAT, but only for coordinates really outside [0, 1] (as the torch path).
+        vec2 outside = vec2(lessThan(v_uv, vec2(-1e-4))) + vec2(greaterThan(v_uv, vec2(1.0 + 1e-4)));
+        vec2 t = mix(v_uv, v_uv - floor(v_uv), min(outside, 1.0));
+        albedo = texture(albedo_map, t).rgb;
+    } else if (mode == 1) {
+        albedo = v_col;
+    }
+    color = vec4(albedo * (amb + diffuse * lambert), 1.0);
+}
+"""
+
+_QUAD_VS = """
+#version 330
+in vec2 corner;
+void main() { gl_Position = vec4(corner, 0.0, 1.0); }
+"""
+
+# The floor a view sees, as `preview.Stage.floor` computes it: colour (grid lines, fade) and the
+# shadow-map coordinates of each pixel (9 where the ray misses the floor). Drawn once for a fixed
+# view, once per frame for a moving one.
+_FLOOR_FS = """
+#version 330
+uniform vec2 size;              // output W, H
+uniform mat3 view_to_world;
+uniform vec3 eye;
+uniform vec2 focal;             // NDC focal lengths f_x, f_y
+uniform vec3 background;
+uniform float spacing;          // grid spacing
+uniform float line_width;
+uniform vec4 region;            // x0, z0, x1, z1 of the shadow map
+uniform vec2 centre;            // region centre (x, z)
+uniform float reach;
+uniform float fade_length;
+layout(location = 0) out vec4 floor_color;
+layout(location = 1) out vec4 shadow_coord;
+
+float grid_line(float u) {
+    float foot = max(fwidth(u), 1e-6);
+    float d = abs(u / spacing - round(u / spacing)) * spacing;
+    float line = clamp(0.5 + (0.5 * line_width - d) / foot, 0.0, 1.0);
+    return line * min(line_width / foot, 1.0);   // thinner than a pixel far away: fade, not alias
+}
+
+void main() {
+    vec2 ndc = gl_FragCoord.xy / size * 2.0 - 1.0;
+    vec3 ray = view_to_world * normalize(vec3(ndc.x / focal.x, ndc.y / focal.y, -1.0));
+    bool down = ray.y < -1e-4;
+    float t = down ? -eye.y / min(ray.y, -1e-4) : 0.0;
+    vec2 xz = eye.xz + t * ray.xz;
+    float lines = max(grid_line(xz.x), grid_line(xz.y));
+    vec3 rgb = background * 0.94 * (1.0 - 0.10 * lines);
+    float fade = clamp((length(xz - centre) - reach) / fade_length, 0.0, 1.0);
+    fade = down ? fade * fade * (3.0 - 2.0 * fade) : 1.0;
+    floor_color = vec4(rgb * (1.0 - fade) + background * fade, 1.0);
+    vec2 uv = vec2((xz.x - region.x) / (region.z - region.x), (xz.y - region.y) / (region.w - region.y)) * 2.0 - 1.0;
+    shadow_coord = vec4(down ? uv : vec2(9.0), 0.0, 1.0);
+}
+"""
+
+# Each pixel: the mean of its s × s character samples over the shadowed floor.
+_COMPOSITE_FS = """
+#version 330
+uniform sampler2D character;    // (s·W, s·H): premultiplied rgb, coverage in a
+uniform sampler2D floor_color;  // (W, H)
+uniform sampler2D shadow_coord; // (W, H) uv in [−1, 1] over the shadow map
+uniform sampler2D shadow;       // contact shadow of this frame, one zero texel of border
+uniform vec4 shadow_uv;         // texcoord = uv·xy + zw
+out vec4 color;
+
+void main() {
+    ivec2 pixel = ivec2(gl_FragCoord.xy);
+    vec2 uv = texelFetch(shadow_coord, pixel, 0).xy;
+    float shade = uv.x < 8.0 ? texture(shadow, uv * shadow_uv.xy + shadow_uv.zw).r : 0.0;
+    vec3 ground = texelFetch(floor_color, pixel, 0).rgb * (1.0 - 0.5 * shade);
+    ivec2 base = pixel * SS;
+    vec4 acc = vec4(0.0);
+    for (int i = 0; i < SS; ++i)            // SS (samples per axis) is a constant: unrolled
+        for (int j = 0; j < SS; ++j)
+            acc += texelFetch(character, base + ivec2(j, i), 0);
+    acc /= float(SS * SS);
+    color = vec4(acc.rgb + (1.0 - acc.a) * ground, acc.a);
+}
+"""
+
+# The contact shadow, as `preview.shadow_maps` computes it: the character seen from below
+# (orthographic, the lowest surface wins the depth test), each cell weighted by how close that
+# surface is to the ground; then two separable Gaussian blurs (a contact core and a penumbra).
+_SHADOW_VS = """
+#version 330
+uniform vec4 to_cells;          // clip x = x·a + b, clip y = z·c + d (rows along z)
+uniform vec2 depth;             // clip z = (y − lo)·scale − 1
+in vec3 pos;
+out float height;
+void main() {
+    gl_Position = vec4(pos.x * to_cells.x + to_cells.y, pos.z * to_cells.z + to_cells.w,
+                       (pos.y - depth.x) * depth.y - 1.0, 1.0);
+    height = pos.y;
+}
+"""
+
+_SHADOW_FS = """
+#version 330
+uniform float falloff;          // 0.25 × character height
+in float height;
+out vec4 weight;
+void main() { weight = vec4(exp(-max(height, 0.0) / falloff), 0.0, 0.0, 1.0); }
+"""
+
+# The two blur passes are generated per stage with their taps written out as constants: llvmpipe
+# runs unrolled constant code several times faster than loops over uniform arrays.
+_BLUR_X_HEAD = """
+#version 330
+uniform sampler2D weights;
+out vec4 blurred;
+float at(ivec2 p, int dx, int last) { return texelFetch(weights, ivec2(clamp(p.x + dx, 0, last), p.y), 0).r; }
+void main() {
+    ivec2 p = ivec2(gl_FragCoord.xy);
+    int last = textureSize(weights, 0).x - 1;
+"""
+
+# Vertical pass into a map one texel larger on every side, whose border stays zero (so bilinear
+# lookups fade to zero past the edge, like the torch path's zero-padded grid_sample).
+_BLUR_Y_HEAD = """
+#version 330
+uniform sampler2D blurred;
+out vec4 shadow;
+vec2 at(ivec2 p, int dy, int last) { return texelFetch(blurred, ivec2(p.x, clamp(p.y + dy, 0, last)), 0).rg; }
+void main() {
+    ivec2 size = textureSize(blurred, 0);
+    ivec2 p = ivec2(gl_FragCoord.xy) - 1;
+    if (p.x < 0 || p.y < 0 || p.x >= size.x || p.y >= size.y) { shadow = vec4(0.0); return; }
+    int last = size.y - 1;
+"""
+
+
+def blur_shaders(kernels: list[np.ndarray], shares: list[float]) -> tuple[str, str]:
+    """Fragment shaders of the horizontal and vertical passes of two separable blurs.
+    kernels: two (2r + 1,) normalised tap arrays; the result is Σ shares[b] · blur_b, clamped."""
+    x_lines, y_lines = [], []
+    for b, k in enumerate(kernels):
+        r = len(k) // 2
+        x_terms = " + ".join(f"{float(k[i + r]):.9g} * at(p, {i}, last)" for i in range(-r, r + 1))
+        y_terms = " + ".join(f"{float(k[i + r]):.9g} * at(p, {i}, last)" for i in range(-r, r + 1))
+        x_lines.append(f"    float b{b} = {x_terms};")
+        y_lines.append(f"    vec2 b{b} = {y_terms};")
+    x_source = _BLUR_X_HEAD + "\n".join(x_lines) + "\n    blurred = vec4(b0, b1, 0.0, 1.0);\n}\n"
+    y_source = (_BLUR_Y_HEAD + "\n".join(y_lines) +
+                f"\n    shadow = vec4(clamp({shares[0]:.9g} * b0.x + {shares[1]:.9g} * b1.y, 0.0, 1.0), 0.0, 0.0, 1.0);\n}}\n")
+    return x_source, y_source
+
+
+
+_lock = threading.Lock()
+_state: dict[str, Any] = {}
+
+
+def gl_context():
+    """This process's moderngl context (headless EGL), or None when OpenGL is unavailable.
+
+    Opened once per process; the reason it could not be opened is kept for `gl_unavailable_reason`.
+    ``S2M_PREVIEW_GL=0`` turns OpenGL off (the torch path then draws every preview).
+    """
+    if _turned_off():
+        return None
+    with _lock:
+        if _state.get("pid") != os.getpid():            # first use, or a forked child
+            _state.clear()
+            _state["pid"] = os.getpid()
+            _state["ctx"], _state["reason"] = _open_context()
+        return _state["ctx"]
+
+
+def gl_unavailable_reason() -> str | None:
+    """Why `gl_context` gives None (None when it gives a context)."""
+    if _turned_off():
+        return "turned off (S2M_PREVIEW_GL=0)"
+    gl_context()
+    return _state.get("reason")
+
+
+def _turned_off() -> bool:
+    return os.environ.get("S2M_PREVIEW_GL", "1") == "0"
+
+
+def _open_context():
+    try:
+        import moderngl  # noqa: PLC0415 (optional: the torch path needs none of this)
+
+        ctx = moderngl.create_context(standalone=True, backend="egl")
+    except Exception as exc:  # no moderngl, no libEGL, no EGL device: any of them means torch
+        return None, f"{type(exc).__name__}: {exc}".strip()[:300]
+    return ctx, None
+
+
+class GLFrameSource:
+    """Draws the preview frames of one animation on a `gl_context`, one chunk at a time
+    (`render`); nothing of a past chunk is kept. `release` frees its GL objects."""
+
+    def __init__(self, ctx, faces: torch.Tensor, material: Material, vertex_count: int, size: int,
+                 supersample: int, lighting: Lighting, background: tuple[float, float, float],
+                 cull_backfaces: bool):
+        import moderngl  # noqa: PLC0415
+
+        self.ctx, self.size, self.ss, self.cull = ctx, int(size), int(supersample), cull_backfaces
+        self._objects: list[Any] = []
+        S, s = self.size, self.ss
+        self.character = self._keep(ctx.program(vertex_shader=_CHARACTER_VS, fragment_shader=_CHARACTER_FS))
+        self.floor = self._keep(ctx.program(vertex_shader=_QUAD_VS, fragment_shader=_FLOOR_FS))
+        composite_fs = _COMPOSITE_FS.replace("#version 330\n", f"#version 330\n#define SS {s}\n", 1)
+        self.composite = self._keep(ctx.program(vertex_shader=_QUAD_VS, fragment_shader=composite_fs))
+        self.shadow_program = self._keep(ctx.program(vertex_shader=_SHADOW_VS, fragment_shader=_SHADOW_FS))
+        self.positions = self._keep(ctx.buffer(reserve=vertex_count * 12))
+        self.normals = self._keep(ctx.buffer(reserve=vertex_count * 12))
+        uv, colors, mode = self._material(material, vertex_count)
+        attributes = [(self.positions, "3f", "pos"), (self.normals, "3f", "nrm"),
+                      (self._keep(ctx.buffer(uv.tobytes())), "2f", "uv"),
+                      (self._keep(ctx.buffer(colors.tobytes())), "3f", "col")]
+        index = self._keep(ctx.buffer(faces.to(torch.int32).cpu().numpy().tobytes()))
+        self.mesh = self._keep(ctx.vertex_array(self.character, attributes, index_buffer=index,
+                                                index_element_size=4))
+        self.underside = self._keep(ctx.vertex_array(self.shadow_program, [(self.positions, "3f", "pos")],
+                                                     index_buffer=index, index_element_size=4))
+        corners = self._keep(ctx.buffer(np.array([[-1, -1], [3, -1], [-1, 3]], np.float32).tobytes()))
+        self.corners = corners
+        self.quads = {name: self._keep(ctx.vertex_array(program, [(corners, "2f", "corner")]))
+                      for name, program in (("floor", self.floor), ("composite", self.composite))}
+        # Render targets: samples at s × the output size, the floor (colour, shadow-map uv), the frame.
+        self.samples = self._texture((S * s, S * s), 4, "f1")
+        self.sample_fbo = self._keep(ctx.framebuffer([self.samples],
+                                                     self._keep(ctx.depth_renderbuffer((S * s, S * s)))))
+        self.floor_color, self.shadow_coord = self._texture((S, S), 4, "f4"), self._texture((S, S), 4, "f4")
+        self.floor_fbo = self._keep(ctx.framebuffer([self.floor_color, self.shadow_coord]))
+        self.frame_fbo = self._keep(ctx.framebuffer([self._keep(ctx.renderbuffer((S, S), 4, dtype="f1"))]))
+        light = np.asarray(lighting.direction, np.float64)
+        _uniforms(self.character, albedo_map=0, mode=mode,
+                  base_color=tuple(float(c) for c in material.base_color),
+                  light=tuple(float(x) for x in light / np.linalg.norm(light)),
+                  ambient=float(lighting.ambient), diffuse=float(lighting.diffuse), sky=float(lighting.sky))
+        _uniforms(self.floor, size=(float(S), float(S)), background=tuple(float(c) for c in background))
+        _uniforms(self.composite, character=1, floor_color=2, shadow_coord=3, shadow=4)
+        self._floor_view: tuple | None = None
+
+    def _keep(self, obj):
+        self._objects.append(obj)
+        return obj
+
+    def _texture(self, size: tuple[int, int], components: int, dtype: str):
+        import moderngl  # noqa: PLC0415
+
+        tex = self._keep(self.ctx.texture(size, components, dtype=dtype))
+        tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        return tex
+
+    def _material(self, material: Material, V: int) -> tuple[np.ndarray, np.ndarray, int]:
+        """Per-vertex uv (V, 2), colours (V, 3) and the shader's albedo mode; uploads a texture."""
+        import moderngl  # noqa: PLC0415
+
+        uv = np.zeros((V, 2), np.float32)
+        colors = np.zeros((V, 3), np.float32)
+        if material.texture is not None and material.uv is not None:
+            # 8 bits per channel, as the drawing's texture is: exact, and the fastest to filter.
+            tex = material.texture.float().cpu().permute(1, 2, 0).numpy()                # (Ht, Wt, 3)
+            rgba = np.concatenate([np.round(tex * 255), np.full(tex.shape[:2] + (1,), 255.0)], -1)
+            texture = self._keep(self.ctx.texture((tex.shape[1], tex.shape[0]), 4, rgba.astype(np.uint8).tobytes()))
+            texture.filter = (moderngl.LINEAR, moderngl.LINEAR)
+            texture.repeat_x = texture.repeat_y = False                                  # clamp to edge
+            self.albedo = texture
+            return np.ascontiguousarray(material.uv.float().cpu().numpy()), colors, 0
+        self.albedo = None
+        if material.colors is not None:
+            return uv, np.ascontiguousarray(material.colors.float().cpu().numpy()), 1
+        return uv, colors, 2
+
+    def set_stage(self, region: tuple[float, float, float, float], height: float, spacing: float) -> None:
+        """The floor's placement: shadow-map region (x0, z0, x1, z1), character size, grid spacing."""
+        import moderngl  # noqa: PLC0415
+
+        x0, z0, x1, z1 = (float(v) for v in region)
+        _uniforms(self.floor, region=(x0, z0, x1, z1), centre=(0.5 * (x0 + x1), 0.5 * (z0 + z1)),
+                  reach=0.5 * math.hypot(x1 - x0, z1 - z0), fade_length=2.5 * height,
+                  spacing=float(spacing), line_width=0.012 * height)
+        # Shadow map: cell (i, j) covers x0 + [j, j+1)·cell, z0 + [i, i+1)·cell, as in the torch path.
+        cell, gw, gh = shadow_grid(region)
+        self.weights = self._texture((gw, gh), 1, "f4")
+        self.weight_fbo = self._keep(self.ctx.framebuffer([self.weights], self._keep(
+            self.ctx.depth_renderbuffer((gw, gh)))))
+        self.blurred = self._texture((gw, gh), 2, "f4")
+        self.blur_fbo = self._keep(self.ctx.framebuffer([self.blurred]))
+        self.shadow = self._texture((gw + 2, gh + 2), 1, "f4")
+        self.shadow.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        self.shadow.repeat_x = self.shadow.repeat_y = False
+        self.shadow_fbo = self._keep(self.ctx.framebuffer([self.shadow]))
+        _uniforms(self.shadow_program, falloff=0.25 * height,
+                  to_cells=(2 / (cell * gw), -2 * x0 / (cell * gw) - 1, 2 / (cell * gh), -2 * z0 / (cell * gh) - 1))
+        kernels = [gaussian_kernel(sigma * height / cell).numpy() for _, sigma in SHADOW_BLURS]
+        blur_x, blur_y = blur_shaders(kernels, [share for share, _ in SHADOW_BLURS])
+        for name, source, unit in (("blur_x", blur_x, 5), ("blur_y", blur_y, 6)):
+            program = self._keep(self.ctx.program(vertex_shader=_QUAD_VS, fragment_shader=source))
+            _uniforms(program, weights=unit, blurred=unit)
+            self.quads[name] = self._keep(self.ctx.vertex_array(program, [(self.corners, "2f", "corner")]))
+        # uv ∈ [−1, 1] over gw × gh texels → texcoord in the map padded by one texel per side.
+        _uniforms(self.composite, shadow_uv=(0.5 * gw / (gw + 2), 0.5 * gh / (gh + 2),
+                                             (0.5 * gw + 1) / (gw + 2), (0.5 * gh + 1) / (gh + 2)))
+
+    def render(self, vertices: torch.Tensor, normals: torch.Tensor, cameras: Cameras
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """One chunk of n frames. vertices, normals: (n, V, 3) world space; cameras: one view
+        (1, 1) or one per frame (n, 1). Call `set_stage` first.
+        Returns (frames (n, H, W, 3) uint8 RGB, top row first; alpha (n, H, W) float32)."""
+        n, S = vertices.shape[0], self.size
+        frames = np.empty((n, S, S, 3), np.uint8)
+        alpha = np.empty((n, S, S), np.float32)
+        positions = vertices.float().cpu().numpy()
+        normal_data = normals.float().cpu().numpy()
+        for i in range(n):
+            view = min(i, cameras.world_to_view.shape[0] - 1)
+            M = cameras.world_to_view[view, 0].double().cpu().numpy()           # (4, 4) world → view
+            eye = cameras.eye[view, 0].double().cpu().numpy()
+            self.positions.write(np.ascontiguousarray(positions[i]).tobytes())
+            self.normals.write(np.ascontiguousarray(normal_data[i]).tobytes())
+            self._draw_shadow(positions[i])
+            self._draw_floor(M, eye, cameras.focal)
+            self._draw_character(positions[i], M, cameras.focal)
+            rgba = self._composite()
+            frames[i] = rgba[..., :3]
+            alpha[i] = rgba[..., 3] * (1.0 / 255.0)
+        return frames, alpha
+
+    def _draw_shadow(self, positions: np.ndarray) -> None:
+        """This frame's contact shadow into ``self.shadow``. positions: (V, 3), already uploaded."""
+        import moderngl  # noqa: PLC0415
+
+        ctx = self.ctx
+        lo, hi = float(positions[:, 1].min()), float(positions[:, 1].max())
+        _uniforms(self.shadow_program, depth=(lo, 2.0 / max(hi - lo, 1e-6) * (1 - 1e-4)))
+        self.weight_fbo.use()
+        ctx.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        ctx.enable(moderngl.DEPTH_TEST)
+        ctx.disable(moderngl.CULL_FACE)
+        self.underside.render(moderngl.TRIANGLES)
+        ctx.disable(moderngl.DEPTH_TEST)
+        self.weights.use(5)
+        self.blur_fbo.use()
+        self.quads["blur_x"].render(moderngl.TRIANGLES)
+        self.blurred.use(6)
+        self.shadow_fbo.use()
+        self.quads["blur_y"].render(moderngl.TRIANGLES)
+
+    def _draw_floor(self, M: np.ndarray, eye: np.ndarray, focal: tuple[float, float]) -> None:
+        """The floor of this view, unless it is the view drawn last (a fixed camera: once)."""
+        import moderngl  # noqa: PLC0415
+
+        key = (M.tobytes(), eye.tobytes(), focal)
+        if key == self._floor_view:
+            return
+        self._floor_view = key
+        _uniforms(self.floor, view_to_world=_column_major(M[:3, :3].T), eye=tuple(float(x) for x in eye),
+                  focal=(float(focal[0]), float(focal[1])))
+        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        self.floor_fbo.use()
+        self.quads["floor"].render(moderngl.TRIANGLES)
+
+    def _draw_character(self, positions: np.ndarray, M: np.ndarray, focal: tuple[float, float]) -> None:
+        """positions: (V, 3) world space (uploaded with the normals); M: (4, 4) world → view."""
+        import moderngl  # noqa: PLC0415
+
+        ctx = self.ctx
+        _uniforms(self.character, view_proj=_column_major(_projection(focal, M, positions) @ M),
+                  view_rot=_column_major(M[:3, :3]))
+        self.sample_fbo.use()
+        ctx.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        ctx.enable(moderngl.DEPTH_TEST)
+        if self.cull:
+            ctx.enable(moderngl.CULL_FACE)
+            ctx.front_face, ctx.cull_face = "ccw", "back"
+        else:
+            ctx.disable(moderngl.CULL_FACE)
+        if self.albedo is not None:
+            self.albedo.use(0)
+        self.mesh.render(moderngl.TRIANGLES)
+
+    def _composite(self) -> np.ndarray:
+        """Average the samples over the shadowed floor. Returns (H, W, 4) uint8, top row first."""
+        import moderngl  # noqa: PLC0415
+
+        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        self.samples.use(1)
+        self.floor_color.use(2)
+        self.shadow_coord.use(3)
+        self.shadow.use(4)
+        self.frame_fbo.use()
+        self.quads["composite"].render(moderngl.TRIANGLES)
+        S = self.size
+        return np.frombuffer(self.frame_fbo.read(components=4), np.uint8).reshape(S, S, 4)[::-1]
+
+    def release(self) -> None:
+        for obj in reversed(self._objects):
+            obj.release()
+        self._objects.clear()
+
+
+def _uniforms(program, **values) -> None:
+    """Set uniforms the compiled program kept (drivers drop unused ones); bytes are raw data."""
+    for name, value in values.items():
+        if name not in program:
+            continue
+        if isinstance(value, (bytes, bytearray)):
+            program[name].write(value)
+        else:
+            program[name].value = value
+
+
+def _column_major(m: np.ndarray) -> bytes:
+    return np.ascontiguousarray(m.T, np.float32).tobytes()
+
+
+def _projection(focal: tuple[float, float], world_to_view: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """OpenGL perspective matrix (4, 4) whose near and far planes bracket this frame's vertices
+    (V, 3) (depth precision where the character is; the floor is drawn analytically)."""
+    fx, fy = focal
+    depth = -(positions @ world_to_view[:3, :3].T.astype(np.float32) + world_to_view[:3, 3])[:, 2]
+    near = max(float(depth.min()) * 0.5, 1e-3)
+    far = max(float(depth.max()) * 2.0, near * 4)
+    return np.array([[fx, 0, 0, 0], [0, fy, 0, 0],
+                     [0, 0, (far + near) / (near - far), 2 * far * near / (near - far)],
+                     [0, 0, -1, 0]], np.float64)
