@@ -26,23 +26,9 @@ def _loss_plot(workdir: Path, history: dict[str, list[float]]) -> str | None:
     curves = {k: v for k, v in history.items() if v and np.any(np.asarray(v) > 0)}
     if not curves:
         return None
-    import matplotlib  # noqa: PLC0415
+    from pipeline.io.plot import log_curves_png  # noqa: PLC0415
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)
-    for name, values in sorted(curves.items()):
-        v = np.maximum(np.asarray(values, dtype=float), 1e-12)
-        ax.plot(v, label=name, lw=2 if name == "total" else 1)
-    ax.set_yscale("log")
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("loss")
-    ax.legend(fontsize=7, ncol=3)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(workdir / "loss_curves.png")
-    plt.close(fig)
+    log_curves_png(curves, workdir / "loss_curves.png")
     return "loss_curves.png"
 
 

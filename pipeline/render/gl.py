@@ -215,13 +215,12 @@ def blur_shaders(kernels: list[np.ndarray], shares: list[float]) -> tuple[str, s
     x_lines, y_lines = [], []
     for b, k in enumerate(kernels):
         r = len(k) // 2
-        x_terms = " + ".join(f"{float(k[i + r]):.9g} * at(p, {i}, last)" for i in range(-r, r + 1))
-        y_terms = " + ".join(f"{float(k[i + r]):.9g} * at(p, {i}, last)" for i in range(-r, r + 1))
-        x_lines.append(f"    float b{b} = {x_terms};")
-        y_lines.append(f"    vec2 b{b} = {y_terms};")
+        terms = " + ".join(f"{float(k[i + r]):.9g} * at(p, {i}, last)" for i in range(-r, r + 1))
+        x_lines.append(f"    float b{b} = {terms};")
+        y_lines.append(f"    vec2 b{b} = {terms};")
+    mix = f"clamp({shares[0]:.9g} * b0.x + {shares[1]:.9g} * b1.y, 0.0, 1.0)"
     x_source = _BLUR_X_HEAD + "\n".join(x_lines) + "\n    blurred = vec4(b0, b1, 0.0, 1.0);\n}\n"
-    y_source = (_BLUR_Y_HEAD + "\n".join(y_lines) +
-                f"\n    shadow = vec4(clamp({shares[0]:.9g} * b0.x + {shares[1]:.9g} * b1.y, 0.0, 1.0), 0.0, 0.0, 1.0);\n}}\n")
+    y_source = _BLUR_Y_HEAD + "\n".join(y_lines) + f"\n    shadow = vec4({mix}, 0.0, 0.0, 1.0);\n}}\n"
     return x_source, y_source
 
 
@@ -275,8 +274,6 @@ class GLFrameSource:
     def __init__(self, ctx, faces: torch.Tensor, material: Material, vertex_count: int, size: int,
                  supersample: int, lighting: Lighting, background: tuple[float, float, float],
                  cull_backfaces: bool):
-        import moderngl  # noqa: PLC0415
-
         self.ctx, self.size, self.ss, self.cull = ctx, int(size), int(supersample), cull_backfaces
         self._objects: list[Any] = []
         S, s = self.size, self.ss

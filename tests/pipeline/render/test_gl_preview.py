@@ -54,7 +54,7 @@ def _open_sheet_rig() -> Rig:
     sphere = uv_sphere(radius=0.3, rings=10, segs=16)
     keep = sphere.faces[(sphere.vertices[sphere.faces][:, :, 1] < 0.2).all(1)]
     verts = sphere.vertices + np.array([0.0, 0.35, 0.0], np.float32)
-    V, J = len(verts), base.skeleton.num_joints
+    V = len(verts)
     idx = np.zeros((V, 4), np.int64)
     w = np.zeros((V, 4), np.float32)
     w[:, 0] = 1.0
