@@ -10,7 +10,8 @@ safe at zero rotation (no NaN gradients). Shapes: T frames, J joints, V vertices
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import warnings
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -99,15 +100,25 @@ def matrix_to_quaternion(R: torch.Tensor) -> torch.Tensor:
 
 @lru_cache(maxsize=64)
 def _levels(parents: tuple[int, ...]) -> tuple[tuple[tuple[int, ...], tuple[int, ...]], ...]:
-    """Joints grouped by depth: ((joints, their parents), ...) for depth 1, 2, ..."""
+    """Joints grouped by depth: ((joints, their parents' positions in the previous level), ...)
+    for depth 1, 2, ... (the root alone is level 0)."""
     depth = [0] * len(parents)
     for j in range(1, len(parents)):
         depth[j] = depth[parents[j]] + 1
     out = []
+    previous: tuple[int, ...] = (0,)
     for d in range(1, max(depth, default=0) + 1):
         js = tuple(j for j in range(len(parents)) if depth[j] == d)
-        out.append((js, tuple(parents[j] for j in js)))
+        out.append((js, tuple(previous.index(parents[j]) for j in js)))
+        previous = js
     return tuple(out)
+
+
+@lru_cache(maxsize=64)
+def _level_order(parents: tuple[int, ...]) -> tuple[int, ...]:
+    """Position of every joint in the depth-by-depth order `forward_kinematics` computes them in."""
+    order = [0] + [j for joints, _ in _levels(parents) for j in joints]
+    return tuple(order.index(j) for j in range(len(parents)))
 
 
 def _check_parents(parents: tuple[int, ...]) -> None:
@@ -135,19 +146,19 @@ def forward_kinematics(rot: torch.Tensor, root: torch.Tensor, offsets: torch.Ten
         raise ShapeError(f"{len(parents)} parents for {J} joints")
     R_local = axis_angle_to_matrix(rot)                        # (T, J, 3, 3)
     t_local = rest_offsets[None] + offsets                     # (T, J, 3)
-    # Filled level by level: a joint's parent is always done before it.
-    R_glob: dict[int, torch.Tensor] = {0: R_local[:, 0]}
-    t_glob: dict[int, torch.Tensor] = {0: t_local[:, 0] + root}
-    for joints, pars in _levels(parents):
-        jl, pl = list(joints), list(pars)
-        Rp = torch.stack([R_glob[p] for p in pl], 1)           # (T, n, 3, 3)
-        tp = torch.stack([t_glob[p] for p in pl], 1)           # (T, n, 3)
-        Rj = Rp @ R_local[:, jl]                               # (T, n, 3, 3)
-        tj = (Rp @ t_local[:, jl, :, None])[..., 0] + tp       # (T, n, 3)
-        for k, j in enumerate(jl):
-            R_glob[j], t_glob[j] = Rj[:, k], tj[:, k]
-    R = torch.stack([R_glob[j] for j in range(J)], 1)          # (T, J, 3, 3)
-    t = torch.stack([t_glob[j] for j in range(J)], 1)          # (T, J, 3)
+    # Level by level: every parent is in the level before, so one gather per level finds them.
+    R_prev, t_prev = R_local[:, :1], t_local[:, :1] + root[:, None]
+    Rs, ts = [R_prev], [t_prev]
+    for joints, parent_pos in _levels(parents):
+        index = torch.tensor(joints, device=rot.device)
+        pos = torch.tensor(parent_pos, device=rot.device)
+        Rp, tp = R_prev.index_select(1, pos), t_prev.index_select(1, pos)   # (T, n, 3, 3), (T, n, 3)
+        R_prev = Rp @ R_local.index_select(1, index)
+        t_prev = (Rp @ t_local.index_select(1, index)[..., None])[..., 0] + tp
+        Rs.append(R_prev); ts.append(t_prev)
+    order = torch.tensor(_level_order(parents), device=rot.device)
+    R = torch.cat(Rs, 1).index_select(1, order)                # (T, J, 3, 3) in joint order
+    t = torch.cat(ts, 1).index_select(1, order)                # (T, J, 3)
     bottom = torch.tensor([0, 0, 0, 1], dtype=rot.dtype, device=rot.device).expand(T, J, 1, 4)
     return torch.cat([torch.cat([R, t[..., None]], -1), bottom], -2)
 
@@ -165,27 +176,50 @@ def dense_skin_weights(indices: torch.Tensor, weights: torch.Tensor, num_joints:
     return W.scatter_add_(1, indices, weights)
 
 
+# Above this many joints the skinning matrix is stored sparse (CSR): each row has only 16 of its
+# 4J entries set (top-4 weights), and past ~32 joints the sparse product beats the dense GEMM.
+SPARSE_SKINNING_JOINTS = 32
+
+
+def skinning_matrix(rest_vertices: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """X (V, 4J) with X[i, 4j + c] = w_ij · (v_i, 1)_c, so that skinned vertices are one product
+    X · A (see `blend_vertices`). rest_vertices: (V, 3); weights: (V, J) dense, top-4 per row.
+
+    Sparse CSR when J > `SPARSE_SKINNING_JOINTS` (a row has ≤ 16 nonzeros), dense otherwise."""
+    V, J = weights.shape
+    check_shape("rest_vertices", rest_vertices.shape, (V, 3))
+    ones = torch.ones(V, 1, dtype=rest_vertices.dtype, device=rest_vertices.device)
+    vh = torch.cat([rest_vertices, ones], 1)                   # (V, 4)
+    X = (weights[:, :, None] * vh[:, None, :]).reshape(V, J * 4)
+    if J <= SPARSE_SKINNING_JOINTS:
+        return X
+    with warnings.catch_warnings():          # torch calls its CSR support "beta" on every use
+        warnings.simplefilter("ignore", UserWarning)
+        return X.to_sparse_csr()
+
+
+def blend_vertices(X: torch.Tensor, transforms: torch.Tensor) -> torch.Tensor:
+    """Skinned vertices from a `skinning_matrix` X (V, 4J) and transforms (T, J, 4, 4), A = G·B.
+
+    v_{t,i} = Σ_j Σ_c X[i, 4j + c] · A_{t,j}[:3, c]: a single (V, 4J) × (4J, 3T) product for every
+    frame at once, whose backward is one more product (no (V, T, 3, 4) intermediate).
+    Returns (T, V, 3)."""
+    T, J = transforms.shape[:2]
+    if X.shape[1] != 4 * J:
+        raise ShapeError(f"skinning matrix for {X.shape[1] // 4} joints, transforms for {J}")
+    A = transforms[:, :, :3, :].permute(1, 3, 0, 2).reshape(J * 4, T * 3)     # [(j, c), (t, r)]
+    return (X @ A).view(-1, T, 3).transpose(0, 1)
+
+
 def linear_blend_skinning(rest_vertices: torch.Tensor, weights: torch.Tensor,
                           transforms: torch.Tensor) -> torch.Tensor:
     """Skinned vertices v_{t,i} = Σ_j w_ij (A_{t,j} v_i).
 
     rest_vertices: (V, 3); weights: (V, J) dense, rows sum to 1; transforms: (T, J, 4, 4), A = G·B.
-    Returns (T, V, 3). The per-vertex blended matrix is formed first, which is far cheaper than
-    transforming every vertex by every joint.
+    Returns (T, V, 3). `RigTensors.pose` keeps the skinning matrix instead of rebuilding it.
     """
-    T, J = transforms.shape[:2]
-    V = rest_vertices.shape[0]
-    check_shape("rest_vertices", rest_vertices.shape, (V, 3))
-    check_shape("weights", weights.shape, (V, J))
-    # One (V, J) × (J, T·12) GEMM blends every frame's matrices at once: far faster than T small
-    # (V, J) × (J, 12) products.
-    A = transforms[:, :, :3, :].permute(1, 0, 2, 3).reshape(J, T * 12)
-    blended = (weights @ A).reshape(V, T, 3, 4)                # (V, J) × (J, T·12) → (V, T, 3, 4)
-    # Apply to homogeneous vertices as multiply-and-sum: on CPU its backward is several times
-    # cheaper than a batched (3×4)·(4×1) matmul or an einsum.
-    ones = torch.ones(V, 1, dtype=rest_vertices.dtype, device=rest_vertices.device)
-    vh = torch.cat([rest_vertices, ones], 1)                   # (V, 4)
-    return (blended * vh[:, None, None, :]).sum(-1).transpose(0, 1)   # (T, V, 3)
+    check_shape("weights", weights.shape, (rest_vertices.shape[0], transforms.shape[1]))
+    return blend_vertices(skinning_matrix(rest_vertices, weights), transforms)
 
 
 @dataclass
@@ -202,6 +236,14 @@ class RigTensors:
     rest_offsets: torch.Tensor
     inverse_bind: torch.Tensor
     parents: tuple[int, ...]
+    _skin: torch.Tensor | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def skin(self) -> torch.Tensor:
+        """The `skinning_matrix` of the rest vertices and weights (built on first use)."""
+        if self._skin is None:
+            self._skin = skinning_matrix(self.vertices, self.weights)
+        return self._skin
 
     @classmethod
     def from_rig(cls, rig: Rig, device: str | torch.device = "cpu",
@@ -222,8 +264,7 @@ class RigTensors:
              ) -> tuple[torch.Tensor, torch.Tensor]:
         """Motion → (skinned vertices (T, V, 3), global joint transforms (T, J, 4, 4))."""
         G = forward_kinematics(rot, root, offsets, self.rest_offsets, self.parents)
-        verts = linear_blend_skinning(self.vertices, self.weights,
-                                      skinning_transforms(G, self.inverse_bind))
+        verts = blend_vertices(self.skin, skinning_transforms(G, self.inverse_bind))
         return verts, G
 
 

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
+from pipeline.adamw import AdamW
 from pipeline.config import AnimateOptions
 from pipeline.errors import SimulationDivergedError
 from pipeline.guidance.base import Guidance
@@ -390,7 +391,7 @@ def _optimize(rig: Rig, init: MotionInit, options: AnimateOptions, progress: Pro
     # Adam steps ~lr whatever the gradient's size: fine against MoSDS's noisy pull, too coarse for
     # polishing an initial motion that is already near its optimum
     lr_scale = 1.0 if guided else REFINE_LR_SCALE
-    adam = torch.optim.AdamW([
+    adam = AdamW([
         {"params": [rot_ctrl], "lr": opt.lr_rot * lr_scale},
         {"params": [root_ctrl], "lr": opt.lr_root * lr_scale},
         {"params": [offsets], "lr": opt.lr_offset * lr_scale},

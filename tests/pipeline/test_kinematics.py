@@ -151,3 +151,29 @@ def test_dense_weights_match_sparse():
     W = dense_skin_weights(torch.from_numpy(rig.skin_indices), torch.from_numpy(rig.skin_weights), 9)
     assert np.allclose(W.numpy(), rig.dense_weights())
     assert np.allclose(W.sum(1).numpy(), 1.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("J", [5, 40])
+def test_skinning_matrix_product_matches_the_per_joint_sum_and_its_gradient(J):
+    """Dense (few joints) and sparse CSR (many) skinning matrices against an explicit
+    Σ_j w_ij A_j v_i, values and gradients w.r.t. the transforms."""
+    from pipeline.kinematics import SPARSE_SKINNING_JOINTS, blend_vertices, skinning_matrix
+
+    g = torch.Generator().manual_seed(J)
+    V, T = 50, 3
+    idx = torch.stack([torch.randperm(J, generator=g)[:4] for _ in range(V)])
+    w = torch.rand(V, 4, generator=g)
+    W = dense_skin_weights(idx, w / w.sum(1, keepdim=True), J)
+    rest = torch.randn(V, 3, generator=g, dtype=torch.float64).float()
+    A = torch.randn(T, J, 4, 4, generator=g, requires_grad=True)
+    X = skinning_matrix(rest, W)
+    assert X.is_sparse_csr == (J > SPARSE_SKINNING_JOINTS)
+    ours = blend_vertices(X, A)
+    vh = torch.cat([rest, torch.ones(V, 1)], 1)
+    ref = torch.einsum("vj,tjrc,vc->tvr", W, A[:, :, :3, :], vh)
+    torch.testing.assert_close(ours, ref, atol=1e-5, rtol=1e-5)
+    seed = torch.randn(T, V, 3, generator=g)
+    (ga,) = torch.autograd.grad((ours * seed).sum(), A)
+    (gr,) = torch.autograd.grad((ref * seed).sum(), A)
+    torch.testing.assert_close(ga, gr, atol=1e-4, rtol=1e-5)
+    assert torch.all(ga[:, :, 3] == 0)                                 # the bottom row is never read
