@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import shutil
 import time
 from dataclasses import dataclass
@@ -31,6 +32,8 @@ from pipeline.errors import InputError
 from pipeline.io.gltf_export import export_glb, write_atomic
 from pipeline.io.limits import InputLimits
 from pipeline.progress import Progress, null_progress, sub_progress
+
+log = logging.getLogger(__name__)
 
 
 
@@ -103,6 +106,41 @@ MEDIA_TYPES = {
     ".glb": "model/gltf-binary", ".mp4": "video/mp4", ".png": "image/png",
     ".json": "application/json", ".npz": "application/octet-stream", ".html": "text/html",
 }
+
+
+def warm_up() -> dict[str, float]:
+    """Pay this process's one-off costs before its first job, as a worker does at start: the
+    stages' imports, the sentence model and its prototype sentences, the preview's OpenGL
+    context. Each step that fails is left to the first job (which then reports the error).
+    Returns seconds per step."""
+    def imports() -> None:
+        import pipeline.io.video  # noqa: F401, PLC0415
+        import pipeline.motion  # noqa: F401, PLC0415
+        import pipeline.optimize  # noqa: F401, PLC0415
+        import pipeline.physics.secondary  # noqa: F401, PLC0415
+        import pipeline.render.preview  # noqa: F401, PLC0415
+        import pipeline.report  # noqa: F401, PLC0415
+        import pipeline.rigging  # noqa: F401, PLC0415
+
+    def sentence_model() -> None:
+        from pipeline.motion.prompt import parse_embedding  # noqa: PLC0415
+
+        parse_embedding(["warming up"])          # loads the model and embeds the prototypes
+
+    def opengl() -> None:
+        from pipeline.render.preview import preview_renderer  # noqa: PLC0415
+
+        preview_renderer("auto")
+
+    seconds: dict[str, float] = {}
+    for name, step in (("imports", imports), ("sentence model", sentence_model), ("opengl", opengl)):
+        t0 = time.perf_counter()
+        try:
+            step()
+        except Exception as exc:  # the first job meets it again and reports it
+            log.warning("warm-up step %s failed: %s", name, exc)
+        seconds[name] = time.perf_counter() - t0
+    return seconds
 
 
 # ----------------------------------------------------------------------------- job directory

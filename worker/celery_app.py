@@ -6,6 +6,8 @@ settings; ``celery -A worker.celery_app:app worker`` and `sketch2motion worker` 
 
 from __future__ import annotations
 
+import logging
+
 from celery import Celery
 from celery.signals import worker_init, worker_process_init
 
@@ -55,6 +57,9 @@ def celery_config(settings: Settings) -> dict:
             for stage in STAGE_NAMES
         },
         "worker_hijack_root_logger": False,
+        # A pool child warms up (sentence model, OpenGL) before it reports itself alive; under
+        # load that takes longer than Celery's default 4 s.
+        "worker_proc_alive_timeout": 120.0,
     }
 
 
@@ -103,6 +108,19 @@ def _fresh_connections_in_child(**_) -> None:
             pass
     except Exception:  # the database may be down at start; tasks retry on their own
         pass
+    _warm_up_stages()
+
+
+def _warm_up_stages() -> None:
+    """Let this process's stage runner pay its one-off costs (the sentence model, OpenGL) now,
+    so the first job is as fast as the next; a stand-in runner without `warm_up` skips it."""
+    from worker import execution
+
+    warm_up = getattr(execution.process_stages(), "warm_up", None)
+    if warm_up is not None:
+        seconds = warm_up()
+        logging.getLogger(__name__).info("stages warmed up: %s",
+                                         ", ".join(f"{k} {v:.2f} s" for k, v in seconds.items()))
 
 
 def warm_up_producer() -> None:

@@ -99,6 +99,11 @@ def use_stages(runner: StageRunner) -> None:
     _process_stages = runner
 
 
+def process_stages() -> StageRunner:
+    """The stage runner this process's deliveries use."""
+    return _process_stages
+
+
 def _transient_errors() -> tuple[type[BaseException], ...]:
     """Errors worth a retry with backoff: the database or the broker was briefly unreachable."""
     import redis.exceptions
