@@ -66,6 +66,7 @@ def build_report(workdir: Path, job: dict, options: AnimateOptions, anim: Animat
     history = opt.get("history", {})
     return {
         "prompt": job["prompt"],
+        "motion": job.get("motion"),
         "input_kind": job["kind"],
         "morphology": init_info["morphology"],
         "morphology_confidence": init_info["morphology_confidence"],
@@ -148,6 +149,12 @@ def _fmt(v) -> str:
     return str(v)
 
 
+def _title(report: dict) -> str:
+    if report.get("prompt"):
+        return f"“{report['prompt']}”"
+    return f"motion capture {report.get('motion') or ''}".strip()
+
+
 def write_report_html(workdir: Path, report: dict) -> Path:
     """report.html beside the artifacts; every picture and the video are relative links, so the
     folder can be moved or served as it is."""
@@ -182,7 +189,7 @@ table{{border-collapse:collapse;font-size:.9rem}}
 th,td{{border-bottom:1px solid #eee;padding:.2rem .6rem;text-align:left}}
 th{{font-weight:600;color:#444}}
 </style></head><body>
-<h1>“{html.escape(report['prompt'])}”</h1>
+<h1>{html.escape(_title(report))}</h1>
 <div class="row">
 <video src="{files['video']}" controls autoplay loop muted playsinline width="512"></video>
 <div>{_table(classification)}<p><a href="{files['glb']}" download>animation.glb</a> ·

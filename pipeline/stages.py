@@ -4,7 +4,7 @@ per stage).
 
 Job directory layout:
   job.json            prompt, options, input limits, input kind and checksums (`prepare_job_dir`)
-  input/upload.<ext>  the user's drawing or mesh; input/mask.png when given
+  input/upload.<ext>  the user's drawing or mesh; input/mask.img and input/motion.bvh when given
   <artifacts>         see `STAGE_OUTPUTS`
   .stages/<s>.json    completion marker: input fingerprint, seconds, artifact names
 
@@ -142,11 +142,13 @@ def _upload_suffix(path: Path, kind: str) -> str:
 
 
 def prepare_job_dir(workdir: Path, upload: Path, kind: str, prompt: str, options: AnimateOptions,
-                    mask: Path | None = None, limits: InputLimits | None = None) -> None:
+                    mask: Path | None = None, limits: InputLimits | None = None,
+                    motion: Path | None = None) -> None:
     """Copy the inputs into ``workdir`` and write job.json (idempotent for the same inputs).
 
     ``limits`` (the defaults when None) are the budgets the inputs were accepted under; the
-    stages read the inputs under the same ones (`job_limits`).
+    stages read the inputs under the same ones (`job_limits`). ``motion``: a BVH clip the init
+    stage retargets instead of generating motion from the prompt.
     """
     workdir = Path(workdir)
     (workdir / "input").mkdir(parents=True, exist_ok=True)
@@ -161,6 +163,12 @@ def prepare_job_dir(workdir: Path, upload: Path, kind: str, prompt: str, options
         if Path(mask).resolve() != mtarget.resolve():
             write_atomic(mtarget, Path(mask).read_bytes())
         job["mask"], job["mask_sha256"] = mtarget.name, _sha256(mtarget)
+    job["motion"] = None
+    if motion is not None:
+        btarget = workdir / "input" / "motion.bvh"
+        if Path(motion).resolve() != btarget.resolve():
+            write_atomic(btarget, Path(motion).read_bytes())
+        job["motion"], job["motion_sha256"] = btarget.name, _sha256(btarget)
     _write_json(workdir / "job.json", job)
 
 
@@ -268,7 +276,10 @@ def _run_init(workdir: Path, progress: Progress) -> list[str]:
                              limits=job_limits(job))
     progress(0.8, "reading the prompt")
     result.rig, note = _morphology_from_prompt(result.rig, job["prompt"], options)
-    init = init_motion(result.rig, job["prompt"], options)
+    if job.get("motion"):
+        init = _retarget_motion(workdir, job, result.rig, options)
+    else:
+        init = init_motion(result.rig, job["prompt"], options)
     if note:
         init.notes.insert(0, note)
     progress(0.95, "writing the rig")
@@ -294,6 +305,15 @@ def _run_init(workdir: Path, progress: Progress) -> list[str]:
     })
     # mask.png exists for drawings only (a mesh has no silhouette).
     return [n for n in STAGE_OUTPUTS["init"] if (workdir / n).exists()]
+
+
+def _retarget_motion(workdir: Path, job: dict, rig, options: AnimateOptions):
+    """The job's BVH clip on ``rig`` (`pipeline.motion.mocap`), read under the job's limits."""
+    from pipeline.io.inputs import load_motion  # noqa: PLC0415
+    from pipeline.motion.mocap import retarget  # noqa: PLC0415
+
+    clip = load_motion(workdir / "input" / job["motion"], job_limits(job))
+    return retarget(clip, rig, options, source_name=job["motion"])
 
 
 def _morphology_from_prompt(rig, prompt: str, options: AnimateOptions):

@@ -12,7 +12,7 @@ from tqdm import tqdm
 
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
-from pipeline.io.inputs import check_prompt, upload_kind
+from pipeline.io.inputs import check_prompt, load_motion, motion_frames, upload_kind
 from pipeline.stages import STAGES, prepare_job_dir, run_stage
 
 
@@ -50,13 +50,21 @@ class _Bar:
         self.bar.close()
 
 
+def _sets_frames(options_file: Path | None) -> bool:
+    return options_file is not None and "frames" in json.loads(options_file.read_text())
+
+
 @click.command("animate")
 @click.argument("input_path", metavar="INPUT", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("--prompt", required=True, help='what the character does, e.g. "a dog running happily"')
+@click.option("--prompt", help='what the character does, e.g. "a dog running happily" '
+              "(optional with --motion)")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="folder for the results")
 @click.option("--mask", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="silhouette image overriding the automatic one (white inside)")
+@click.option("--motion", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="a BVH motion capture clip to retarget instead of generating motion from text "
+                   "(frames default to the clip's length)")
 @click.option("--frames", type=int, help="number of frames (8–240, default 48)")
 @click.option("--fps", type=int, help="frames per second (8–60, default 24)")
 @click.option("--seed", type=int, help="random seed (same inputs + seed → same GLB)")
@@ -70,13 +78,22 @@ class _Bar:
 @click.option("--no-physics", is_flag=True, help="ablation: no physics regularisation")
 @click.option("--no-secondary", is_flag=True, help="ablation: no secondary motion")
 @click.option("--quiet", is_flag=True, help="no progress bars")
-def command(input_path: Path, prompt: str, out_dir: Path, mask: Path | None, options_file: Path | None,
-            quiet: bool, **flags) -> None:
-    """Turn a drawing or a mesh (INPUT) and a prompt into animation.glb, preview.mp4 and a report."""
+def command(input_path: Path, prompt: str | None, out_dir: Path, mask: Path | None,
+            motion: Path | None, options_file: Path | None, quiet: bool, **flags) -> None:
+    """Turn a drawing or a mesh (INPUT) and a prompt (or a BVH clip) into animation.glb,
+    preview.mp4 and a report."""
     try:
         options = build_options(options_file, **flags)
         kind = upload_kind(input_path)
-        prepare_job_dir(out_dir, input_path, kind, check_prompt(prompt), options, mask=mask)
+        if motion is not None:
+            clip = load_motion(motion)
+            if flags.get("frames") is None and not _sets_frames(options_file):
+                options = AnimateOptions.parse({**options.model_dump(mode="json"),
+                                                "frames": motion_frames(clip.duration, options.fps)})
+            prompt = check_prompt(prompt) if prompt and prompt.strip() else ""
+        else:
+            prompt = check_prompt(prompt)
+        prepare_job_dir(out_dir, input_path, kind, prompt, options, mask=mask, motion=motion)
         t0 = time.perf_counter()
         for i, stage in enumerate(STAGES, start=1):
             bar = None if quiet else _Bar(stage, i)

@@ -14,9 +14,8 @@ Everything a user sends (the API's uploads, the CLI's files) is read here, under
   decoded, then the parse (glTF/GLB by `pipeline.io.gltf_import`, OBJ and PLY here), non-finite
   coordinates, and degenerate geometry (all vertices at one point or on a line, no area).
 
-Motion capture (BVH) is recognised by `sniff_format` so a client is told it is not accepted, but is
-not read yet. Reading it belongs here: a ``MOTION_FORMATS`` entry, joint and frame budgets in
-`InputLimits`, and a ``load_motion`` beside `load_asset`.
+* **Motion capture** (`load_motion`): BVH only, read by the strict parser `pipeline.io.bvh` under
+  the byte, joint and frame budgets.
 """
 
 from __future__ import annotations
@@ -37,6 +36,7 @@ from pipeline.io.limits import InputLimits, check_mesh_budget
 
 if TYPE_CHECKING:
     from pipeline.config import AnimateOptions
+    from pipeline.io.bvh import BvhClip
     from pipeline.io.gltf_import import LoadedAsset
 
 log = logging.getLogger(__name__)
@@ -47,8 +47,9 @@ log = logging.getLogger(__name__)
 IMAGE_FORMATS = ("png", "jpeg", "webp", "heic", "gif", "bmp", "tiff")
 _HEIF_BRANDS = (b"heic", b"heix", b"hevc", b"hevx", b"heim", b"heis", b"mif1", b"msf1")
 MESH_FORMATS = ("glb", "gltf", "obj", "ply")
+MOTION_FORMATS = ("bvh",)
 ACCEPTED = {"sketch": ("png", "jpeg", "webp", "heic"), "mask": ("png", "jpeg", "webp", "heic"),
-            "mesh": MESH_FORMATS}
+            "mesh": MESH_FORMATS, "motion": MOTION_FORMATS}
 SNIFF_BYTES = 64 * 1024  # how much of a file `sniff_format` wants to see
 _MIN_IMAGE_SIDE = 8
 _MIN_MESH_SPAN = 1e-6
@@ -123,7 +124,7 @@ def require_format(head: bytes, field: str) -> str:
     if fmt not in allowed:
         found = f"looks like {fmt.upper()}" if fmt else "is not a recognised format"
         if fmt == "bvh":
-            found += " (motion capture is not supported yet)"
+            found += " (send motion capture as `motion`)"
         raise InputError("unsupported_format", f"the {field} file {found}; accepted: "
                          f"{', '.join(allowed)}", field=field)
     return fmt
@@ -362,15 +363,44 @@ def _ply_counts(data: bytes) -> tuple[int, int]:
     return counts.get(b"vertex", 0), counts.get(b"face", 0)
 
 
+# ----------------------------------------------------------------------------- motion capture
+
+MAX_MOTION_FRAMES_OUT = 240   # `AnimateOptions.frames`' upper bound
+
+
+def load_motion(path: str | Path, limits: InputLimits | None = None) -> BvhClip:
+    """Read a motion capture file (BVH, by content) within ``limits``: ``unsupported_format``,
+    ``invalid_motion`` or ``motion_too_large`` otherwise (field ``motion``)."""
+    from pipeline.io.bvh import read_bvh  # noqa: PLC0415
+
+    limits = limits or InputLimits()
+    path = Path(path)
+    size = path.stat().st_size if path.is_file() else 0
+    if size == 0:
+        raise InputError("invalid_motion", "the motion file is missing or empty", field="motion")
+    if size > limits.max_motion_bytes:
+        raise InputError("motion_too_large", f"the motion file has {size} bytes; the limit is "
+                         f"{limits.max_motion_bytes}", field="motion")
+    require_format(read_head(path), "motion")
+    return read_bvh(path.read_bytes(), limits)
+
+
+def motion_frames(duration: float, fps: int) -> int:
+    """Frames a job needs to play a clip of ``duration`` seconds at ``fps`` (8 to 240: a longer
+    clip is cut after its first 240 frames)."""
+    return int(min(MAX_MOTION_FRAMES_OUT, max(8, round(duration * fps) + 1)))
+
+
 # ----------------------------------------------------------------------------- whole uploads
 
 
 def check_upload(path: Path, kind: str, limits: InputLimits, mask: Path | None = None,
-                 crop: tuple[int, int, int, int] | None = None) -> None:
+                 crop: tuple[int, int, int, int] | None = None, motion: Path | None = None) -> None:
     """Every check of a job's input files that needs their contents (blocking: decodes them).
 
     kind: ``"sketch"`` (``mask`` and ``crop`` optional; the crop in the drawing's displayed
-    pixels) or ``"mesh"``. Raises `InputError` with the field set.
+    pixels) or ``"mesh"``; ``motion``, a BVH clip to animate with. Raises `InputError` with the
+    field set.
     """
     if kind == "sketch":
         width, height = check_image(Path(path), limits, "sketch")
@@ -384,3 +414,5 @@ def check_upload(path: Path, kind: str, limits: InputLimits, mask: Path | None =
         load_asset(path, limits)
     else:
         raise InputError("unsupported_format", f"unknown upload kind {kind!r}", field="kind")
+    if motion is not None:
+        load_motion(motion, limits)

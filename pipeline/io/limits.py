@@ -15,7 +15,7 @@ from pipeline.errors import InputError
 
 
 class InputLimits(BaseModel):
-    """Budgets of one request: its body, its text fields, images and meshes."""
+    """Budgets of one request: its body, its text fields, images, meshes and motion capture."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -29,6 +29,9 @@ class InputLimits(BaseModel):
     max_nodes: int = Field(10_000, ge=1, description="nodes of an uploaded glTF scene")
     max_animation_keys: int = Field(1_000_000, ge=1,
                                     description="an uploaded animation's keyframes × scene nodes")
+    max_motion_bytes: int = Field(16 * 1024 * 1024, ge=1024, description="a motion capture (BVH) file")
+    max_motion_joints: int = Field(512, ge=2, description="joints of a BVH file, end sites included")
+    max_motion_frames: int = Field(20_000, ge=1, description="frames of a BVH file")
 
     @classmethod
     def from_fields(cls, source: BaseModel) -> "InputLimits":
