@@ -71,7 +71,7 @@ def test_sniff_format_reads_content_not_names(head, expected):
 def test_formats_the_service_does_not_take_are_named_in_the_refusal():
     from pipeline.io.inputs import require_format
 
-    for head, words in [(b"HIERARCHY\nROOT Hips\n", "looks like BVH (motion capture is not supported yet)"),
+    for head, words in [(b"HIERARCHY\nROOT Hips\n", "looks like BVH (send motion capture as `motion`)"),
                         (b"GIF89a\x01\x00\x01\x00", "looks like GIF"),
                         (_glb({"asset": {"version": "2.0"}}), "looks like GLB"),
                         (b"%PDF-1.7\n", "is not a recognised format")]:
