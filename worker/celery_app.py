@@ -6,11 +6,15 @@ settings; ``celery -A worker.celery_app:app worker`` and `sketch2motion worker` 
 
 from __future__ import annotations
 
+import logging
+
 from celery import Celery
 from celery.signals import worker_init, worker_process_init
+from celery.worker.request import Request
 
 from store.settings import STAGE_NAMES, Settings, get_settings
 
+log = logging.getLogger(__name__)
 STAGE_TASK_PREFIX = "sketch2motion.stage."
 
 
@@ -56,6 +60,42 @@ def celery_config(settings: Settings) -> dict:
         },
         "worker_hijack_root_logger": False,
     }
+
+
+def channel_is_gone(channel) -> bool:
+    """Whether a message's channel was closed with its broker connection (a reconnect since)."""
+    transport = getattr(channel, "connection", None)
+    return bool(getattr(channel, "closed", False)) or transport is None or getattr(transport, "client", None) is None
+
+
+class StageRequest(Request):
+    """A stage task's request that does not acknowledge (or reject) on a dead channel.
+
+    A task that finishes after the broker connection was lost and re-established would be
+    acknowledged on the old connection's channel; kombu's Redis transport then fails with
+    ``AttributeError: 'NoneType' object has no attribute 'hostname'`` (the closed connection
+    has no client), which is not a connection error, so it escapes the consumer's loop and the
+    worker's shutdown hangs: a worker that never takes tasks again. The message belonged to the
+    lost connection: Redis hands it back after the visibility timeout (the stage is then found
+    committed and skipped) or lost it in the restart (the sweeper resends from the database).
+    """
+
+    acknowledged: bool
+
+    def acknowledge(self) -> None:
+        if not self._settled_on_dead_channel("acknowledged"):
+            super().acknowledge()
+
+    def reject(self, requeue: bool = False) -> None:
+        if not self._settled_on_dead_channel("rejected"):
+            super().reject(requeue=requeue)
+
+    def _settled_on_dead_channel(self, what: str) -> bool:
+        if self.acknowledged or not channel_is_gone(self._message.channel):
+            return False
+        log.warning("task %s ended after its broker connection was lost; not %s", self.id, what)
+        self.acknowledged = True
+        return True
 
 
 def create_app() -> Celery:

@@ -18,12 +18,12 @@ from store import repository as repo
 from store.artifacts import store_from_settings
 from store.db import session_scope
 from store.settings import STAGE_NAMES, Settings, get_settings
-from worker.celery_app import app, stage_task_name
+from worker.celery_app import StageRequest, app, stage_task_name
 from worker.execution import TRANSIENT_ERRORS, Outcome, StageContext, backoff_delay, run_stage_delivery
 
 log = logging.getLogger(__name__)
 # No autoretry: `_deliver` retries transient errors itself, on a time budget rather than a count.
-_TASK_OPTIONS = dict(bind=True, ignore_result=True, acks_late=True, max_retries=None)
+_TASK_OPTIONS = dict(bind=True, ignore_result=True, acks_late=True, max_retries=None, Request=StageRequest)
 
 
 def _deliver(task: Task, stage: str, job_id: str, transient_since: float | None) -> str:
