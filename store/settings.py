@@ -68,6 +68,12 @@ class Settings(BaseSettings, InputLimits):
     registry_stale_s: float = Field(20.0, gt=0.0, description="a consumer older than this is gone")
     routing_wait_s: float = Field(120.0, gt=0.0)
 
+    # The worker's consumer watchdog (`worker.watchdog`): a control ping of its own node every
+    # interval (0: off); silent this long with the broker up, the worker exits and its supervisor
+    # starts a fresh one.
+    watchdog_interval_s: float = Field(5.0, ge=0.0)
+    watchdog_stall_s: float = Field(60.0, gt=0.0)
+
     # Retention (`sketch2motion gc`).
     retention_days: float = Field(30.0, gt=0.0)
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import socket
+import sys
 import threading
 
 import click
@@ -24,12 +26,14 @@ def _settings():
 @click.option("--loglevel", "-l", default="INFO", show_default=True)
 @click.option("--sweep/--no-sweep", default=True, show_default=True,
               help="run the sweeper in this process (every S2M_SWEEP_INTERVAL_S seconds)")
-def worker_command(queues: str, concurrency: int, hostname: str | None, loglevel: str, sweep: bool) -> None:
+@click.option("--supervise/--no-supervise", default=True, show_default=True,
+              help="run the Celery worker in a child process and start a fresh one when its watchdog "
+                   "finds the consumer wedged (without: the process exits, for its orchestrator to restart)")
+def worker_command(queues: str, concurrency: int, hostname: str | None, loglevel: str, sweep: bool,
+                   supervise: bool) -> None:
     """Run a Celery worker for the pipeline stages (migrates the database first)."""
-    from store.db import upgrade_database
-    from worker.celery_app import app
-    from worker.registry import run_heartbeats
-    from worker.sweeper import run_forever
+    from store.db import dispose_engines, upgrade_database
+    from worker.supervisor import supervise as run_supervised
 
     settings = _settings()
     try:
@@ -40,19 +44,41 @@ def worker_command(queues: str, concurrency: int, hostname: str | None, loglevel
         raise click.BadParameter("no queue given", param_hint="--queues")
     upgrade_database(settings.database_url)
     settings.artifact_root.mkdir(parents=True, exist_ok=True)
+    # One node name for every child, so a restarted worker is the same node to the registry.
+    node = hostname or f"worker-{os.getpid()}@{socket.gethostname()}"
+    run = functools.partial(_run_node, settings, names, node, concurrency, loglevel, sweep)
+    if not supervise:
+        sys.exit(run())
+    dispose_engines()  # no pooled connection may cross the fork
+    sys.exit(run_supervised(run))
+
+
+def _run_node(settings, names: list[str], node: str, concurrency: int, loglevel: str, sweep: bool) -> int:
+    """One Celery worker with its sweeper, registry heartbeat and watchdog threads; returns its
+    exit code."""
+    from worker.celery_app import app
+    from worker.registry import run_heartbeats
+    from worker.sweeper import run_forever
+    from worker.watchdog import run_watchdog
+
     stop = threading.Event()
     if sweep and settings.sweep_interval_s > 0:
         threading.Thread(target=run_forever, args=(settings, stop), name="sweeper", daemon=True).start()
-    node = hostname or f"worker-{os.getpid()}@{socket.gethostname()}"
     # Announce the queues this worker consumes (the API refuses GPU jobs nobody would run).
     threading.Thread(target=run_heartbeats, args=(settings, names, node, stop), name="registry",
                      daemon=True).start()
+    if settings.watchdog_interval_s > 0:
+        threading.Thread(target=run_watchdog, name="watchdog", daemon=True,
+                         args=(app, node, settings.watchdog_interval_s, settings.watchdog_stall_s, stop)).start()
     try:
         app.worker_main(argv=["worker", "--queues", ",".join(names), "--concurrency", str(concurrency),
                               "--hostname", node, "--loglevel", loglevel, "--pool", "prefork",
                               "--without-gossip", "--without-mingle"])
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else 1
     finally:
         stop.set()
+    return 0
 
 
 @click.group("keys")

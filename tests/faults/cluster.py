@@ -45,7 +45,8 @@ FAST_SETTINGS = {
     "S2M_BROKER_RESTORE_INTERVAL_S": "1", "S2M_MAX_ACTIVE_JOBS": "1000",
     "S2M_RATE_LIMIT_READS_PER_MINUTE": "0", "S2M_RATE_LIMIT_WRITES_PER_MINUTE": "0",
     "S2M_RATE_LIMIT_FAILED_AUTH_PER_MINUTE": "0", "S2M_MIN_FREE_BYTES": str(4 << 20),
-    "S2M_EVENTS_POLL_S": "0.1", "HF_HUB_OFFLINE": "1", "TRANSFORMERS_OFFLINE": "1",
+    "S2M_EVENTS_POLL_S": "0.1", "S2M_WATCHDOG_INTERVAL_S": "1", "S2M_WATCHDOG_STALL_S": "10",
+    "HF_HUB_OFFLINE": "1", "TRANSFORMERS_OFFLINE": "1",
     "OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE",
 }
 
@@ -218,7 +219,7 @@ class Cluster:
                                  f"{self.database}?application_name={DEPLOYMENT_APP}"),
             "S2M_BROKER_URL": self.redis.url, "S2M_ARTIFACT_ROOT": str(self.artifact_root),
             "S2M_QUEUE_PREFIX": f"faults{secrets.token_hex(3)}.",
-            "PYTHONPATH": str(REPO), **self.extra_env,
+            "PYTHONPATH": str(REPO), "FAKE_WEDGE_FILE": str(self.root / "wedge"), **self.extra_env,
         }
         self.api = Process("api", [*CLI, "serve", "--host", "127.0.0.1", "--port", str(self.api_port),
                                    "--log-level", "warning"], self.env, self.root / "api.log",

@@ -137,6 +137,42 @@ def test_dropped_database_connections_are_reopened(cluster, upload):
     _print_trials("database connections terminated", report)
 
 
+def _celery_main_pid(worker) -> int:
+    """The pid of the Celery worker the `sketch2motion worker` supervisor runs as its child."""
+    import psutil
+
+    children = psutil.Process(worker.proc.pid).children()
+    assert len(children) == 1, children
+    return children[0].pid
+
+
+def test_a_wedged_consumer_is_replaced_by_its_supervisor(cluster, upload):
+    worker = cluster.workers[0]
+    supervisor, wedged_child = worker.proc.pid, _celery_main_pid(worker)
+    # The first job's init stage wedges the consumer (its event loop blocks for good, as after
+    # the soak's Redis restarts); two more jobs are in flight behind it.
+    wedging = cluster.submit(upload, prompt="wedge-consumer")
+    assert wedging.status_code == 202, wedging.text
+    ids = [wedging.json()["id"], *_submit_set(cluster, upload, count=2)]
+    deadline = time.monotonic() + 30
+    while b"fake wedge" not in worker._log_since_start() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    wedged_at = time.time()
+    assert b"fake wedge" in worker._log_since_start(), worker.tail()
+    report = _assert_recovered(cluster, ids, wedged_at)
+    stall_s = float(cluster.env["S2M_WATCHDOG_STALL_S"])
+    # The watchdog stopped the wedged child; the same supervisor started a fresh one by itself.
+    log = worker._log_since_start()
+    assert b"has not answered for" in log and b"starting a fresh one" in log, worker.tail()
+    assert worker.alive and worker.proc.pid == supervisor and _celery_main_pid(worker) != wedged_child
+    assert all(delay < stall_s + 60 for _, _, _, delay, _ in report), report
+    for job_id in ids:  # every stage committed exactly once, however often it was attempted
+        attempts = cluster.job(job_id)["attempts"]
+        committed = sorted(stage for stage, _, outcome in attempts if outcome == "succeeded")
+        assert committed == sorted(("init", "optimize", "secondary", "render")), attempts
+    _print_trials("consumer wedged (watchdog)", report)
+
+
 def test_a_stage_that_exhausts_its_attempts_fails_with_a_code(cluster, upload):
     response = cluster.submit(upload, prompt="crash-worker")
     job_id = response.json()["id"]

@@ -6,7 +6,9 @@ gets one line per stage actually executed, so tests can count real work. Behavio
 environment variables: FAKE_STAGE_STEPS progress calls per stage, FAKE_STAGE_DELAY seconds
 between them, and prompts steer faults: "fail-input" makes init raise an InputError,
 "crash-worker" makes optimize end its worker process abruptly (every attempt), and "big-output"
-makes render write FAKE_BIG_OUTPUT_BYTES (64 MiB by default) for a disk that cannot hold them.
+makes render write FAKE_BIG_OUTPUT_BYTES (64 MiB by default) for a disk that cannot hold them,
+and "wedge-consumer" makes init create FAKE_WEDGE_FILE, which wedges the fake worker's consumer
+(`tests.worker.fake_worker`).
 """
 
 from __future__ import annotations
@@ -51,6 +53,8 @@ def run_stage(stage: str, workdir: Path, progress=null_progress) -> list[str]:
     job_dir = workdir.parent.parent if workdir.parent.name == ".attempts" else workdir
     with open(job_dir / "work.log", "a") as log:
         log.write(stage + "\n")
+    if stage == "init" and job["prompt"] == "wedge-consumer" and os.environ.get("FAKE_WEDGE_FILE"):
+        Path(os.environ["FAKE_WEDGE_FILE"]).touch()
     if stage == "optimize" and job["prompt"] == "crash-worker":
         os._exit(70)  # as if the machine died mid-stage: no clean-up, no exception
     if stage == "render" and job["prompt"] == "big-output":
