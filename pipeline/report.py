@@ -95,7 +95,7 @@ def build_report(workdir: Path, job: dict, options: AnimateOptions, anim: Animat
                    "morph_max_error_m": export.morph_max_error,
                    "morph_rms_error_m": export.morph_rms_error,
                    "dynamic_vertices": int(len(anim.secondary.vertex_ids)) if anim.secondary else 0},
-        "files": {"glb": "animation.glb", "video": "preview.mp4", "thumbnail": "thumbnail.png",
+        "files": {"glb": "animation.glb", "bvh": "animation.bvh", "video": "preview.mp4", "thumbnail": "thumbnail.png",
                   "contact_sheet": "contact_sheet.png", "overlay": "overlay.png",
                   "loss_curves": plot},
     }

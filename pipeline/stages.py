@@ -28,6 +28,7 @@ import numpy as np
 
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
+from pipeline.io.bvh import animation_bvh
 from pipeline.io.gltf_export import export_glb, write_atomic
 from pipeline.io.limits import InputLimits
 from pipeline.progress import Progress, null_progress, sub_progress
@@ -89,8 +90,8 @@ STAGE_OUTPUTS: dict[str, tuple[str, ...]] = {
     "init": ("rig.glb", "init.npz", "init.json", "overlay.png", "mask.png"),
     "optimize": ("motion.npz", "optimize.json"),
     "secondary": ("secondary.npz",),
-    "render": ("animation.glb", "preview.mp4", "thumbnail.png", "contact_sheet.png", "report.json",
-               "report.html"),
+    "render": ("animation.glb", "animation.bvh", "preview.mp4", "thumbnail.png", "contact_sheet.png",
+               "report.json", "report.html"),
 }
 # What each stage reads besides job.json and the input files.
 STAGE_INPUTS: dict[str, tuple[str, ...]] = {
@@ -102,6 +103,7 @@ STAGE_INPUTS: dict[str, tuple[str, ...]] = {
 MEDIA_TYPES = {
     ".glb": "model/gltf-binary", ".mp4": "video/mp4", ".png": "image/png",
     ".json": "application/json", ".npz": "application/octet-stream", ".html": "text/html",
+    ".bvh": "text/plain",
 }
 
 
@@ -392,6 +394,7 @@ def _run_render(workdir: Path, progress: Progress) -> list[str]:
     anim = load_animation(workdir)
     progress(0.02, "writing the GLB")
     export = export_glb(anim, workdir / "animation.glb", morph_targets=options.secondary.morph_targets)
+    write_atomic(workdir / "animation.bvh", animation_bvh(anim).encode())
     write_preview(anim, workdir, options.render, progress=sub_progress(progress, 0.05, 0.85))
     progress(0.9, "measuring")
     report = build_report(workdir, job, options, anim, export,

@@ -42,6 +42,7 @@ MEDIA_TYPES = {
     ".obj": "text/plain",
     ".ply": "application/octet-stream",
     ".html": "text/html",
+    ".bvh": "text/plain",
 }
 
 

@@ -433,3 +433,24 @@ def _default_end_site(offset: np.ndarray) -> np.ndarray:
 
 def _fmt(v) -> str:
     return " ".join(f"{float(x):.6f}" for x in v)
+
+
+def animation_bvh(animation) -> str:
+    """An `Animation`'s skeleton and motion as BVH text: the rig's joints (names made BVH-safe),
+    rest offsets in metres, +Y up, the character facing +Z; the root's position channels carry
+    t_root + o_root + δ_root, and any other joint whose offsets δ move gets position channels
+    (o_j + δ_j), as the GLB's translation channels do. Secondary (vertex) motion has no place in
+    a BVH and is left out."""
+    from pipeline.kinematics import axis_angle_to_matrix  # noqa: PLC0415 (torch, lazily)
+
+    import torch  # noqa: PLC0415
+
+    sk = animation.rig.skeleton
+    motion = animation.motion
+    rest = sk.rest_offsets.astype(np.float64)
+    with torch.no_grad():
+        rotations = axis_angle_to_matrix(torch.as_tensor(motion.rot, dtype=torch.float64)).numpy()
+    translations = rest[None] + motion.offsets.astype(np.float64)
+    translations[:, 0] += motion.root
+    moving = np.abs(motion.offsets).max(axis=0).max(axis=-1) > 0
+    return write_bvh(sk.names, sk.parents, rest, rotations, translations, animation.fps, moving=moving)

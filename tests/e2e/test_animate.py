@@ -46,7 +46,7 @@ def _run(tmp_path, input_path, prompt, name, extra=()):
 
 def _check_outputs(out, gltf_validator, frames=12):
     for name in ("rig.glb", "init.npz", "init.json", "motion.npz", "optimize.json", "secondary.npz",
-                 "animation.glb", "preview.mp4", "thumbnail.png", "contact_sheet.png",
+                 "animation.glb", "animation.bvh", "preview.mp4", "thumbnail.png", "contact_sheet.png",
                  "report.json", "report.html"):
         assert (out / name).stat().st_size > 0, name
     gltf_validator(out / "rig.glb", out / "animation.glb")
@@ -80,6 +80,32 @@ def test_animate_rigged_glb_is_deterministic(tmp_path, gltf_validator):
     assert report["morphology"] == "quadruped" and report["action"] == "run"
     b = _run(tmp_path, glb, "a dog running", "b")
     assert (a / "animation.glb").read_bytes() == (b / "animation.glb").read_bytes()
+
+
+@pytest.mark.slow
+def test_animate_with_motion_capture(tmp_path, gltf_validator):
+    """--motion drives a quadruped rig with a BVH trot: no prompt, the clip's length (2 s at
+    12 fps = 25 frames) as the frame count, animation.bvh written back in the rig's skeleton."""
+    from pipeline.io.bvh import read_bvh  # noqa: PLC0415
+    from tools.synthetic_bvh import quadruped_trot_bvh  # noqa: PLC0415
+
+    glb, bvh = tmp_path / "dog.glb", tmp_path / "trot.bvh"
+    export_glb(make_rig("quadruped"), glb)
+    bvh.write_text(quadruped_trot_bvh())
+    opts = tmp_path / "opts.json"
+    opts.write_text(json.dumps({k: v for k, v in SMALL.items() if k != "frames"} | {"fps": 12}))
+    out = tmp_path / "trot"
+    res = CliRunner().invoke(command, [str(glb), "--motion", str(bvh), "--out", str(out),
+                                       "--options", str(opts), "--quiet"])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    report = _check_outputs(out, gltf_validator, frames=25)
+    assert report["motion"] == "motion.bvh" and report["prompt"] == ""
+    assert report["interpretation"]["text"].startswith("motion capture motion.bvh retargeted")
+    written = read_bvh((out / "animation.bvh").read_bytes())
+    assert written.num_frames == 25 and written.names[0] == "pelvis"
+    res = CliRunner().invoke(command, [str(glb), "--motion", str(glb), "--out", str(tmp_path / "x"),
+                                       "--quiet"])
+    assert res.exit_code == 2 and "unsupported_format" in res.output
 
 
 def test_animate_reports_input_errors(tmp_path):
