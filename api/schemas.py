@@ -232,15 +232,20 @@ CREATE_JOB_BODY = {
                          "description": "a mesh, rigged or not: GLB, glTF (embedded data), OBJ or PLY"},
                 "mask": {"type": "string", "format": "binary",
                          "description": "optional foreground mask of the drawing (white = inside)"},
+                "motion": {"type": "string", "format": "binary",
+                           "description": "optional BVH motion capture clip retargeted onto the rig "
+                                          "instead of motion from the prompt (frames default to "
+                                          "the clip's length)"},
                 "prompt": {"type": "string", "minLength": 1, "maxLength": 500,
-                           "description": "the motion, e.g. 'a dog running happily'"},
+                           "description": "the motion, e.g. 'a dog running happily' (optional "
+                                          "with `motion`)"},
                 "options": {"type": "string", "description": "JSON object of AnimateOptions, "
                             "e.g. {\"frames\": 48, \"fps\": 24}"},
             },
-            "required": ["prompt"],
         },
         "encoding": {"sketch": {"contentType": "image/png, image/jpeg, image/webp"},
                      "mask": {"contentType": "image/png, image/jpeg, image/webp"},
+                     "motion": {"contentType": "application/octet-stream, text/plain"},
                      "mesh": {"contentType": "model/gltf-binary, model/gltf+json, model/obj, "
                               "application/ply, application/octet-stream"}},
         "examples": {"drawing": {"summary": "a drawing and a prompt", "value": {

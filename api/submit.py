@@ -62,6 +62,7 @@ class CheckedUpload:
     options: AnimateOptions
     options_json: dict
     limits: InputLimits
+    motion: UploadedFile | None = None   # a BVH clip animating the job instead of the prompt
 
     def fingerprint(self) -> str:
         """Hash of everything that defines the job: the same job → the same fingerprint. The
@@ -70,7 +71,8 @@ class CheckedUpload:
         digest = hashlib.sha256()
         options = self.options.model_dump(mode="json")
         for part in (self.kind, self.upload.sha256, self.mask.sha256 if self.mask else "",
-                     self.prompt, json.dumps(options, sort_keys=True)):
+                     self.motion.sha256 if self.motion else "", self.prompt,
+                     json.dumps(options, sort_keys=True)):
             digest.update(part.encode() + b"\0")
         return digest.hexdigest()
 
@@ -94,7 +96,7 @@ def _require_format(upload: UploadedFile) -> str:
 
 def check_form(form: JobForm, limits: InputLimits) -> CheckedUpload:
     """Cheap checks of the form's shape, in the order a client would fix them."""
-    sketch, mesh, mask = (form.files.get(name) for name in FILE_FIELDS)
+    sketch, mesh, mask, motion = (form.files.get(name) for name in FILE_FIELDS)
     if sketch is not None and mesh is not None:
         raise ApiError(422, "invalid_request", "send either `sketch` or `mesh`, not both",
                        field="mesh")
@@ -105,13 +107,16 @@ def check_form(form: JobForm, limits: InputLimits) -> CheckedUpload:
     if upload is None:
         raise ApiError(422, "missing_upload", "send a drawing as `sketch` or a mesh as `mesh`",
                        field="sketch")
-    prompt = inputs.check_prompt(form.texts.get("prompt"), limits)
+    text = form.texts.get("prompt")
+    # a motion capture clip needs no words; a prompt sent with one is kept for the record
+    prompt = "" if motion is not None and not (text or "").strip() else inputs.check_prompt(text, limits)
     options, options_json = inputs.read_options(form.texts.get("options"))
     _require_format(upload)
-    if mask is not None:
-        _require_format(mask)
+    for extra in (mask, motion):
+        if extra is not None:
+            _require_format(extra)
     return CheckedUpload("sketch" if sketch is not None else "mesh", upload, mask, prompt,
-                         options, options_json, limits)
+                         options, options_json, limits, motion=motion)
 
 
 def check_contents(checked: CheckedUpload) -> None:
@@ -124,6 +129,8 @@ def check_contents(checked: CheckedUpload) -> None:
     try:
         inputs.check_upload(checked.upload.path, checked.kind, checked.limits,
                             mask=checked.mask.path if checked.mask else None, crop=checked.options.crop)
+        if checked.motion is not None:
+            _frames_from_motion(checked)
     except InputError as exc:
         if exc.field in (None, "file"):  # the pipeline does not know the form's field names
             exc.field = checked.kind
@@ -133,6 +140,16 @@ def check_contents(checked: CheckedUpload) -> None:
         code = "invalid_mesh" if checked.kind == "mesh" else "invalid_image"
         raise InputError(code, f"the {checked.kind} file cannot be read "
                          f"({type(exc).__name__})", field=checked.kind) from None
+
+
+def _frames_from_motion(checked: CheckedUpload) -> None:
+    """Read the BVH clip; without ``frames`` in the options the job plays the clip's length."""
+    assert checked.motion is not None
+    clip = inputs.load_motion(checked.motion.path, checked.limits)
+    if "frames" not in checked.options_json:
+        frames = inputs.motion_frames(clip.duration, checked.options.fps)
+        checked.options = AnimateOptions.parse({**checked.options.model_dump(mode="json"),
+                                                "frames": frames})
 
 
 def _conflict(key: str) -> ApiError:
@@ -166,7 +183,7 @@ def free_bytes(settings: ApiSettings) -> int:
 
 def check_storage(checked: CheckedUpload, settings: ApiSettings) -> None:
     """507 ``storage_full`` unless the upload fits with ``min_free_bytes`` to spare."""
-    needed = checked.upload.size + (checked.mask.size if checked.mask else 0)
+    needed = checked.upload.size + sum(f.size for f in (checked.mask, checked.motion) if f is not None)
     free = free_bytes(settings)
     if free - needed < settings.min_free_bytes:
         raise storage_full(free, settings)
@@ -216,7 +233,8 @@ def _create(settings: ApiSettings, owner: ApiKey, checked: CheckedUpload,
         job, created = jobs.submit_job(
             upload=checked.upload.path, kind=checked.kind, prompt=checked.prompt,
             options=checked.options, owner_id=owner.id, limits=checked.limits,
-            mask=checked.mask.path if checked.mask else None, idempotency_key=idempotency_key,
+            mask=checked.mask.path if checked.mask else None,
+            motion=checked.motion.path if checked.motion else None, idempotency_key=idempotency_key,
             request_checksum=fingerprint, settings=settings, enqueue=False)
     except repository.IdempotencyConflict:
         raise _conflict(idempotency_key or "") from None

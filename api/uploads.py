@@ -24,7 +24,7 @@ from pipeline.io.limits import InputLimits
 if TYPE_CHECKING:
     from python_multipart.multipart import MultipartCallbacks
 
-FILE_FIELDS = ("sketch", "mesh", "mask")
+FILE_FIELDS = ("sketch", "mesh", "mask", "motion")
 TEXT_FIELDS = ("prompt", "options")
 
 

@@ -29,11 +29,13 @@ class StorageFull(Exception):
 def submit_job(*, upload: Path, kind: str, prompt: str, options: AnimateOptions,
                owner_id: uuid.UUID | None, mask: Path | None = None, idempotency_key: str | None = None,
                request_checksum: str | None = None, settings: Settings | None = None,
-               enqueue: bool = True, limits: InputLimits | None = None) -> tuple[Job, bool]:
+               enqueue: bool = True, limits: InputLimits | None = None,
+               motion: Path | None = None) -> tuple[Job, bool]:
     """Create (or find, for a repeated idempotency key) a job; returns (job, created).
 
     ``limits`` (the settings' when None) go into the job's job.json: the stages read the upload
-    under the limits it was accepted under.
+    under the limits it was accepted under. ``motion``: a BVH clip animating the job instead of
+    its prompt.
 
     Raises `repository.IdempotencyConflict` when the key was used for a different request.
     """
@@ -53,7 +55,8 @@ def submit_job(*, upload: Path, kind: str, prompt: str, options: AnimateOptions,
     try:
         with store.workdir(job_id) as workdir:
             prepare_job_dir(workdir, Path(upload), kind, prompt, options, mask=Path(mask) if mask else None,
-                            limits=limits or settings.input_limits())
+                            limits=limits or settings.input_limits(),
+                            motion=Path(motion) if motion else None)
             job_file = _upload_in(workdir)
     except BaseException as exc:
         store.delete(job_id)  # no half-written directory without a row

@@ -79,7 +79,7 @@ def _read_span(path, start: int, end: int):
 def download_artifact(
     job: OwnedJob, request: Request,
     name: Annotated[str, Path(pattern=ARTIFACT_NAME.pattern, max_length=57,
-                              description="e.g. animation.glb, preview.mp4, thumbnail.png, "
+                              description="e.g. animation.glb, animation.bvh, preview.mp4, thumbnail.png, "
                                           "contact_sheet.png, report.json",
                               openapi_examples={"glb": {"value": "animation.glb"},
                                                 "video": {"value": "preview.mp4"}})],
