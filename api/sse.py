@@ -12,9 +12,10 @@ reached a terminal status or when the client goes away.
 from __future__ import annotations
 
 import asyncio
-import json
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable
+
+from pipeline.io.jsonio import dumps
 
 TERMINAL = ("succeeded", "failed", "canceled")
 _WATCHED = ("status", "stage", "progress", "message")
@@ -26,7 +27,7 @@ def format_event(event: str, data: dict, event_id: int | None = None) -> str:
     lines = [f"event: {event}"]
     if event_id is not None:
         lines.append(f"id: {event_id}")
-    lines.append("data: " + json.dumps(data, separators=(",", ":"), default=str))
+    lines.append("data: " + dumps(data, compact=True))
     return "\n".join(lines) + "\n\n"
 
 

@@ -11,7 +11,6 @@ frames — and writes ``DIR/index.html`` (videos, contact sheets, the checks) an
 from __future__ import annotations
 
 import html
-import json
 import math
 import os
 import sys
@@ -23,6 +22,7 @@ import click
 
 from pipeline.cli.animate import build_options
 from pipeline.errors import InputError
+from pipeline.io.jsonio import dumps
 from tools.evaluate import Case, read_cases, run_case
 
 PENETRATION_LIMIT = 0.01   # fraction of character height
@@ -218,7 +218,7 @@ def command(examples_dir: Path, out_dir: Path, only: tuple[str, ...], limit: int
     entries = build_gallery(cases, out_dir, options)
     records = [{k: None if isinstance(v, float) and math.isnan(v) else v
                 for k, v in asdict(e).items()} for e in entries]
-    (out_dir / "gallery.json").write_text(json.dumps(records, indent=2), encoding="utf-8")
+    (out_dir / "gallery.json").write_text(dumps(records, indent=2), encoding="utf-8")
     index = write_index(entries, out_dir, drawings)
     passed = sum(e.passed() for e in entries)
     click.echo(f"{passed}/{len(entries)} results pass every check\n  {index}")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
@@ -12,6 +11,7 @@ import numpy as np
 from pipeline.errors import InputError
 from pipeline.io.gltf_import import LoadedAsset
 from pipeline.io.inputs import load_asset
+from pipeline.io.jsonio import dumps
 
 
 def summarise(asset: LoadedAsset) -> dict:
@@ -85,7 +85,7 @@ def command(file: Path, as_json: bool) -> None:
         click.echo(f"error [{exc.code}]: {exc.message}", err=True)
         sys.exit(2)
     if as_json:
-        click.echo(json.dumps(info, indent=2))
+        click.echo(dumps(info, indent=2))
         return
     click.echo(f"{file.name}: {info['format'].upper()}, {info['vertices']} vertices, "
                f"{info['faces']} faces, height {info['height']:.3f} m"

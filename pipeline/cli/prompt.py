@@ -3,12 +3,12 @@ prompt (segments, layers, parts, sides, counts, paths) and its single-action cla
 
 from __future__ import annotations
 
-import json
 import sys
 
 import click
 
 from pipeline.errors import InputError
+from pipeline.io.jsonio import dumps
 
 
 def _record(text: str, program) -> dict:
@@ -44,18 +44,18 @@ def command(text: str, as_json: bool, no_model: bool) -> None:
         for i, line in enumerate(lines):
             out = ({"prompt": line, "error": errors[i].to_dict()} if i in errors
                    else _record(line.strip(), specs[i]))
-            click.echo(json.dumps(out))
+            click.echo(dumps(out))
         return
     try:
         program = parse_programs([text], use_model=not no_model)[0]
     except InputError as exc:
         if as_json:
-            click.echo(json.dumps({"prompt": text, "error": exc.to_dict()}))
+            click.echo(dumps({"prompt": text, "error": exc.to_dict()}))
         else:
             click.echo(f"error [{exc.code}]: {exc.message}", err=True)
         sys.exit(2)
     if as_json:
-        click.echo(json.dumps(_record(text.strip(), program)))
+        click.echo(dumps(_record(text.strip(), program)))
         return
     spec = program.main
     click.echo(f"{spec.action} (confidence {spec.confidence:.2f}): speed ×{spec.speed:.2f}, "

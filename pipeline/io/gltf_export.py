@@ -248,7 +248,7 @@ def build_glb(obj: Animation | Rig, morph_targets: int = 8) -> tuple[bytes, Morp
     while len(b.blob) % 4:
         b.blob.append(0)
     doc["buffers"] = [{"byteLength": len(b.blob)}]
-    js = json.dumps(doc, separators=(",", ":"), sort_keys=True).encode()
+    js = json.dumps(doc, separators=(",", ":"), sort_keys=True, allow_nan=False).encode()  # strict JSON
     js += b" " * (-len(js) % 4)
     total = 12 + 8 + len(js) + 8 + len(b.blob)
     out = struct.pack("<4sII", b"glTF", 2, total)

@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from pipeline.errors import ShapeError
+from pipeline.io.jsonio import dumps
 from pipeline.motion.nurbs import evaluate_nurbs, sample_times
 from pipeline.motion.spec import DIRECTIONS, ActionSpec  # noqa: F401 (re-exported)
 from pipeline.types import MotionParams
@@ -149,7 +150,7 @@ class MotionInit:
             payload: dict[str, Any] = {
                 **arrays, "planted": self.contacts.planted,
                 "foot_joints": np.asarray(self.contacts.foot_joints, dtype=np.int64),
-                "meta": np.array(json.dumps(self.summary()))}
+                "meta": np.array(dumps(self.summary()))}
             np.savez(fh, **payload)
 
     @classmethod
