@@ -37,7 +37,9 @@ ERROR_EXAMPLES: dict[int, dict[str, dict]] = {
     404: {"not_found": _error("not_found", "job not found")},
     409: {"idempotency_conflict": _error(
         "idempotency_conflict", "Idempotency-Key 'k1' was used with a different request body",
-        "Idempotency-Key")},
+        "Idempotency-Key"),
+          "conflict": _error("conflict", f"job {_JOB_ID} is running; only a succeeded job can be "
+                             "remixed or corrected", "from_job")},
     413: {"upload_too_large": _error("upload_too_large",
                                      "the request body is larger than 26214400 bytes")},
     415: {"unsupported_media_type": _error(
@@ -78,7 +80,8 @@ ERROR_EXAMPLES: dict[int, dict[str, dict]] = {
 
 _ERROR_DESCRIPTIONS = {
     400: "Malformed request body", 401: "Missing, unknown or revoked API key",
-    404: "No such job for this key", 409: "Idempotency-Key reused with a different body",
+    404: "No such job for this key", 409: "Idempotency-Key reused with a different body, or "
+    "`from_job` names a job that has not succeeded",
     413: "Upload larger than the limit", 415: "File content is not an accepted format",
     416: "Range outside the file", 422: "Invalid input",
     429: "Rate limit or active-job limit reached (see Retry-After)",
@@ -173,6 +176,11 @@ class JobOut(BaseModel):
     queue_position: int | None = Field(None, description="1 = next to start; null unless queued")
     prompt: str
     input_kind: Literal["sketch", "mesh"]
+    mode: Literal["new", "remix", "correction"] = Field(
+        "new", description="new: an upload; remix: another job's rig with a new motion (no "
+                           "rigging); correction: another job's drawing rigged from a corrected "
+                           "mask or joints")
+    from_job: uuid.UUID | None = Field(None, description="the job a remix or correction was made from")
     options: AnimateOptions = Field(description="the effective options (defaults filled in)")
     attempts: int
     created_at: dt.datetime
@@ -235,15 +243,25 @@ CREATE_JOB_BODY = {
                 "prompt": {"type": "string", "minLength": 1, "maxLength": 500,
                            "description": "the motion, e.g. 'a dog running happily'"},
                 "options": {"type": "string", "description": "JSON object of AnimateOptions, "
-                            "e.g. {\"frames\": 48, \"fps\": 24}"},
+                            "e.g. {\"frames\": 48, \"fps\": 24} (with `from_job`: left out, "
+                            "the source job's)"},
+                "from_job": {"type": "string", "format": "uuid",
+                             "description": "remix or correct one of this key's succeeded jobs "
+                                            "(send no `sketch`/`mesh`)"},
+                "joints": {"type": "string", "format": "binary",
+                           "description": "with `from_job`: its joints.json with moved `pixel`s "
+                                          "(and changed labels, sides or parents)"},
             },
             "required": ["prompt"],
         },
         "encoding": {"sketch": {"contentType": "image/png, image/jpeg, image/webp"},
                      "mask": {"contentType": "image/png, image/jpeg, image/webp"},
+                     "joints": {"contentType": "application/json"},
                      "mesh": {"contentType": "model/gltf-binary, model/gltf+json, model/obj, "
                               "application/ply, application/octet-stream"}},
-        "examples": {"drawing": {"summary": "a drawing and a prompt", "value": {
+        "examples": {"remix": {"summary": "another motion for a finished job's rig", "value": {
+            "from_job": _JOB_ID, "prompt": "a dog jumping"}},
+            "drawing": {"summary": "a drawing and a prompt", "value": {
             "sketch": "(binary PNG)", "prompt": "a dog running happily",
             "options": "{\"frames\": 48, \"fps\": 24, \"render\": {\"size\": 256}}"}},
             "mesh": {"summary": "a rigged GLB", "value": {

@@ -108,6 +108,10 @@ class Job(Base):
     input_name: Mapped[str] = mapped_column(String(64), nullable=False)      # artifact name of the upload
     mask_name: Mapped[str | None] = mapped_column(String(64))
     input_checksum: Mapped[str] = mapped_column(String(64), nullable=False)  # sha256 of the upload
+    # A job made from another: "remix" (its rig, a new motion) or "correction" (its drawing,
+    # rigged again from a corrected mask or joints); "new" for an upload.
+    source_job_id: Mapped[uuid.UUID | None] = mapped_column(Uuid)
+    mode: Mapped[str] = mapped_column(String(16), nullable=False, default="new", server_default="new")
 
     error_code: Mapped[str | None] = mapped_column(String(64))
     error_message: Mapped[str | None] = mapped_column(Text)

@@ -7,7 +7,7 @@ caller's `session_scope` decides). State changes that can race (lease, progress,
 are single conditional UPDATEs, so two processes can never both win.
 """
 
-from store.repository._common import ANY_OWNER
+from store.repository._common import ANY_OWNER, is_waiting
 from store.repository.attempts import (
     acquire_lease,
     close_unfinished_attempts,
@@ -94,5 +94,5 @@ __all__ = [
     "overdue_running_jobs", "ping", "finished_stage_seconds", "ArtifactRecord", "StageRunRecord",
     "JobRecord", "read_owned_job", "get_job_details", "set_attempt_lease", "renew_attempt_lease",
     "fence_attempt", "finish_running_stage", "LostAttempt", "lapsed_attempts", "mark_attempt_lost",
-    "running_jobs_needing", "running_jobs_started_before", "release_idempotency_key",
+    "running_jobs_needing", "running_jobs_started_before", "release_idempotency_key", "is_waiting",
 ]

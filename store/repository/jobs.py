@@ -14,7 +14,8 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from store.models import Artifact, Job, JobStatus, StageRun, utcnow
-from store.repository._common import ACTIVE_VALUES, ANY_OWNER, TERMINAL_VALUES, as_uuid, rowcount
+from store.repository._common import (ACTIVE_VALUES, ANY_OWNER, TERMINAL_VALUES, as_uuid, is_waiting,
+                                      rowcount, waiting_ahead, waiting_clause)
 
 
 class IdempotencyConflict(Exception):
@@ -28,7 +29,8 @@ class IdempotencyConflict(Exception):
 def create_job(session: Session, *, owner_id: uuid.UUID | None, prompt: str, options: dict,
                input_kind: str, input_name: str, input_checksum: str, mask_name: str | None = None,
                idempotency_key: str | None = None, request_checksum: str | None = None,
-               job_id: uuid.UUID | None = None) -> tuple[Job, bool]:
+               job_id: uuid.UUID | None = None, source_job_id: uuid.UUID | None = None,
+               mode: str = "new") -> tuple[Job, bool]:
     """Insert a queued job; returns (job, created).
 
     With an idempotency key already used by this owner, returns the original job and False when
@@ -42,6 +44,7 @@ def create_job(session: Session, *, owner_id: uuid.UUID | None, prompt: str, opt
     job = Job(id=job_id or uuid.uuid4(), owner_id=owner_id, prompt=prompt, options=options,
               input_kind=input_kind, input_name=input_name, input_checksum=input_checksum,
               mask_name=mask_name, idempotency_key=idempotency_key, request_checksum=request_checksum,
+              source_job_id=source_job_id, mode=mode,
               status=JobStatus.queued.value, progress=0.0, message="queued", attempts=0, task_ids=[],
               created_at=now, updated_at=now)
     try:
@@ -115,7 +118,7 @@ def list_jobs(session: Session, *, owner_id: uuid.UUID | None, status: str | Seq
     query = select(Job).where(owner)
     if status is not None:
         statuses = [status] if isinstance(status, str) else list(status)
-        query = query.where(Job.status.in_([JobStatus(s).value for s in statuses]))
+        query = query.where(or_(*(_shown_status_is(JobStatus(s)) for s in statuses)))
     if cursor:
         created_at, last_id = decode_cursor(cursor)
         query = query.where(or_(Job.created_at < created_at,
@@ -124,6 +127,16 @@ def list_jobs(session: Session, *, owner_id: uuid.UUID | None, status: str | Seq
     more = len(rows) > limit
     rows = rows[:limit]
     return JobPage(jobs=rows, next_cursor=_encode_cursor(rows[-1]) if more and rows else None)
+
+
+def _shown_status_is(status: JobStatus):
+    """SQL: the job's status as the API shows it is ``status`` (waiting jobs show queued)."""
+    waiting = waiting_clause(Job.__table__, utcnow())
+    if status is JobStatus.queued:
+        return waiting
+    if status is JobStatus.running:
+        return and_(Job.status == status.value, ~waiting)
+    return Job.status == status.value
 
 
 def count_active_jobs(session: Session, *, owner_id: uuid.UUID) -> int:
@@ -139,12 +152,14 @@ def count_jobs_by_status(session: Session) -> dict[str, int]:
 
 
 def queue_position(session: Session, *, job: Job) -> int | None:
-    """1 + the number of queued jobs created before this one; None unless it is queued."""
-    if job.status != JobStatus.queued.value:
+    """1 + the number of jobs waiting for a worker that began waiting before this one; None
+    unless it waits (`_common.is_waiting`: queued, or running between stages)."""
+    now = utcnow()
+    if not is_waiting(job.status, job.lease_token, job.lease_expires_at, now):
         return None
-    ahead = session.scalar(select(func.count()).select_from(Job).where(
-        Job.status == JobStatus.queued.value,
-        or_(Job.created_at < job.created_at, and_(Job.created_at == job.created_at, Job.id < job.id))))
+    jobs = Job.__table__
+    mine = select(jobs).where(jobs.c.id == job.id).subquery("mine")
+    ahead = session.scalar(select(waiting_ahead(mine, jobs.alias("ahead"), now)).select_from(mine))
     return int(ahead or 0) + 1
 
 

@@ -7,12 +7,12 @@ import dataclasses
 import datetime as dt
 import uuid
 
-from sqlalchemy import (Connection, and_, bindparam, case, func, literal_column, null, or_, select,
+from sqlalchemy import (Connection, and_, bindparam, case, literal_column, null, select,
                         type_coerce, union_all)
 from sqlalchemy.orm import Session
 
-from store.models import ApiKey, Artifact, Job, JobStatus, StageOutcome, StageRun, UTCDateTime
-from store.repository._common import ANY_OWNER, as_uuid
+from store.models import ApiKey, Artifact, Job, JobStatus, StageOutcome, StageRun, UTCDateTime, utcnow
+from store.repository._common import ANY_OWNER, as_uuid, is_waiting, waiting_ahead, waiting_clause
 
 
 def ping(session: Session) -> None:
@@ -75,9 +75,17 @@ class JobRecord:
     created_at: dt.datetime
     started_at: dt.datetime | None
     finished_at: dt.datetime | None
-    queue_position: int | None  # 1-based while queued, else None
+    source_job_id: uuid.UUID | None  # the job a remix or correction was made from
+    mode: str  # new | remix | correction
+    queue_position: int | None  # 1-based while waiting for a worker, else None
     artifacts: tuple[ArtifactRecord, ...]
     stage_runs: tuple[StageRunRecord, ...]  # oldest first
+    waiting: bool = False  # no worker is on it (queued, or between stages): `_common.is_waiting`
+
+    @property
+    def shown_status(self) -> str:
+        """The status a client sees: ``queued`` while the job waits for a worker."""
+        return JobStatus.queued.value if self.waiting else self.status
 
     @property
     def is_terminal(self) -> bool:
@@ -87,7 +95,9 @@ class JobRecord:
     def from_job(cls, job: Job, queue_position: int | None, *, with_history: bool = True) -> "JobRecord":
         """From an ORM row (paths that already hold one: listing, submit, cancel)."""
         runs = sorted(job.stage_runs, key=lambda r: r.id) if with_history else []
+        waiting = is_waiting(job.status, job.lease_token, job.lease_expires_at, utcnow())
         return cls(**{f: getattr(job, f) for f in _JOB_FIELDS}, queue_position=queue_position,
+                   waiting=waiting,
                    artifacts=tuple(ArtifactRecord(a.name, a.size, a.media_type, a.checksum)
                                    for a in job.artifacts),
                    stage_runs=tuple(StageRunRecord(r.id, r.stage, r.attempt, r.outcome,
@@ -96,7 +106,7 @@ class JobRecord:
 
 _JOB_FIELDS = ("id", "owner_id", "status", "stage", "progress", "message", "prompt", "input_kind",
                "options", "attempts", "error_code", "error_message", "created_at", "started_at",
-               "finished_at")
+               "finished_at", "source_job_id", "mode")
 
 
 def _owned_job_statements():
@@ -104,15 +114,12 @@ def _owned_job_statements():
     statement's cost; execution then reuses the compiled form)."""
     jobs, keys = Job.__table__, ApiKey.__table__
     artifacts, runs = Artifact.__table__, StageRun.__table__
-    ahead = jobs.alias("ahead")
-    queued_before = (select(func.count()).select_from(ahead).where(
-        ahead.c.status == JobStatus.queued.value,
-        or_(ahead.c.created_at < jobs.c.created_at,
-            and_(ahead.c.created_at == jobs.c.created_at, ahead.c.id < jobs.c.id)))
-        .correlate(jobs).scalar_subquery())
-    position = case((jobs.c.status == JobStatus.queued.value, queued_before + 1), else_=None)
+    now = bindparam("now", type_=UTCDateTime)
+    waiting = waiting_clause(jobs, now)
+    position = case((waiting, waiting_ahead(jobs, jobs.alias("ahead"), now) + 1), else_=None)
     active_key = and_(keys.c.key_hash == bindparam("key_hash"), keys.c.revoked_at.is_(None))
-    job = (select(*(jobs.c[f] for f in _JOB_FIELDS), position.label("queue_position"))
+    job = (select(*(jobs.c[f] for f in _JOB_FIELDS), position.label("queue_position"),
+                  waiting.label("waiting"))
            .join_from(jobs, keys, keys.c.id == jobs.c.owner_id)
            .where(jobs.c.id == bindparam("job_id"), active_key))
     key = select(keys.c.id).where(active_key)
@@ -142,7 +149,8 @@ def read_owned_job(connection: Connection, *, job_id: uuid.UUID,
     artifacts and stage runs in a second. Core statements on a plain connection: this is the
     read every polling client repeats, and the ORM's per-row work was most of its cost.
     """
-    row = connection.execute(_OWNED_JOB, {"job_id": job_id, "key_hash": key_hash}).first()
+    row = connection.execute(_OWNED_JOB, {"job_id": job_id, "key_hash": key_hash,
+                                          "now": utcnow()}).first()
     if row is None:
         return connection.scalar(_ACTIVE_KEY_ID, {"key_hash": key_hash}), None
     artifacts, runs = [], []
@@ -152,7 +160,8 @@ def read_owned_job(connection: Connection, *, job_id: uuid.UUID,
             artifacts.append(ArtifactRecord(name, number, label, checksum))
         else:
             runs.append(StageRunRecord(run_id, name, number, label, started, finished))
-    record = JobRecord(**row._mapping, artifacts=tuple(sorted(artifacts, key=lambda a: a.name)),
+    record = JobRecord(**{**row._mapping, "waiting": bool(row.waiting)},
+                       artifacts=tuple(sorted(artifacts, key=lambda a: a.name)),
                        stage_runs=tuple(sorted(runs, key=lambda r: r.id)))
     return record.owner_id, record
 

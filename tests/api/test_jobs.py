@@ -12,8 +12,12 @@ from fastapi.testclient import TestClient
 from PIL import Image
 
 from pipeline.errors import InputError
+from sqlalchemy import func, select
+
 from store import repository
 from store.db import session_scope
+from store.models import Job, utcnow
+from store.repository._common import waiting_clause
 from tests.api.conftest import SMALL_OPTIONS, drawing_png, job_files, make_app, rigged_glb
 
 
@@ -36,9 +40,9 @@ def test_submit_answers_202_with_location_and_a_queued_job(client, app, key, set
     assert response.status_code == 202, response.text
     body = response.json()
     assert response.headers["location"] == f"/v1/jobs/{body['id']}"
-    with session_scope(settings.database_url) as session:
-        queued = repository.count_jobs_by_status(session)["queued"]  # other tests' jobs too
-    assert (body["status"], body["progress"], body["queue_position"]) == ("queued", 0.0, queued)
+    with session_scope(settings.database_url) as session:  # other tests' waiting jobs too
+        waiting = session.scalar(select(func.count()).where(waiting_clause(Job.__table__, utcnow())))
+    assert (body["status"], body["progress"], body["queue_position"]) == ("queued", 0.0, waiting)
     assert body["options"]["frames"] == 8 and body["options"]["render"]["size"] == 64
     assert body["input_kind"] == "sketch" and body["prompt"] == "a dog running happily"
     assert app.state.enqueue.job_ids == [uuid.UUID(body["id"])]

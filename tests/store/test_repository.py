@@ -118,12 +118,28 @@ def test_owner_scoping_listing_pagination_and_status_filter(migrated_url):
 
 def test_queue_position_counts_queued_jobs_ahead(migrated_url):
     with session_scope(migrated_url) as s:
-        t0 = utcnow()
+        t0 = utcnow() - dt.timedelta(minutes=1)
         jobs = [_job(s, None, created_at=t0 + dt.timedelta(seconds=i)) for i in range(4)]
-        jobs[0].status = JobStatus.running.value
+        jobs[0].status = JobStatus.running.value  # a worker holds it: a live lease
+        jobs[0].lease_token, jobs[0].lease_expires_at = "t", utcnow() + dt.timedelta(seconds=30)
     with session_scope(migrated_url) as s:
         positions = [repo.queue_position(s, job=repo.get_job(s, job_id=j.id)) for j in jobs]
     assert positions == [None, 1, 2, 3]
+
+
+def test_a_job_between_stages_waits_in_line_by_when_it_began_waiting(migrated_url):
+    with session_scope(migrated_url) as s:
+        t0 = utcnow() - dt.timedelta(minutes=1)
+        jobs = [_job(s, None, created_at=t0 + dt.timedelta(seconds=i)) for i in range(3)]
+        # The oldest job's first stage finished after the others were queued: no worker holds
+        # it, and it waits behind them (its next stage was sent to the broker last).
+        jobs[0].status, jobs[0].updated_at = JobStatus.running.value, t0 + dt.timedelta(seconds=10)
+    with session_scope(migrated_url) as s:
+        positions = [repo.queue_position(s, job=repo.get_job(s, job_id=j.id)) for j in jobs]
+        shown = {j.id for j in repo.list_jobs(s, owner_id=None, status="queued").jobs}
+        running = repo.list_jobs(s, owner_id=None, status="running").jobs
+    assert positions == [3, 1, 2]
+    assert shown == {j.id for j in jobs} and running == []
 
 
 def test_cancel_only_changes_active_jobs(migrated_url):
