@@ -28,6 +28,7 @@ import shutil
 import time
 import uuid
 from dataclasses import dataclass
+from typing import Protocol
 
 from fastapi.concurrency import run_in_threadpool
 from redis.exceptions import RedisError
@@ -74,6 +75,35 @@ class CheckedUpload:
             digest.update(part.encode() + b"\0")
         return digest.hexdigest()
 
+    @property
+    def needed_bytes(self) -> int:
+        """What the new job's directory needs on the artifact disk, about."""
+        return self.upload.size + (self.mask.size if self.mask else 0)
+
+    def create(self, settings: ApiSettings, owner: ApiKey, idempotency_key: str | None,
+               fingerprint: str) -> tuple:
+        """Write the job's directory and row (`worker.jobs`); returns (job, created)."""
+        return jobs.submit_job(
+            upload=self.upload.path, kind=self.kind, prompt=self.prompt, options=self.options,
+            owner_id=owner.id, limits=self.limits, mask=self.mask.path if self.mask else None,
+            idempotency_key=idempotency_key, request_checksum=fingerprint, settings=settings,
+            enqueue=False)
+
+
+class JobRequest(Protocol):
+    """A checked request for a new job: an upload (`CheckedUpload`) or a job made from another
+    (`api.derived.CheckedDerived`)."""
+
+    options: AnimateOptions
+
+    def fingerprint(self) -> str: ...
+
+    @property
+    def needed_bytes(self) -> int: ...
+
+    def create(self, settings: ApiSettings, owner: ApiKey, idempotency_key: str | None,
+               fingerprint: str) -> tuple: ...
+
 
 @dataclass
 class Submitted:
@@ -94,7 +124,10 @@ def _require_format(upload: UploadedFile) -> str:
 
 def check_form(form: JobForm, limits: InputLimits) -> CheckedUpload:
     """Cheap checks of the form's shape, in the order a client would fix them."""
-    sketch, mesh, mask = (form.files.get(name) for name in FILE_FIELDS)
+    sketch, mesh, mask, joints = (form.files.get(name) for name in FILE_FIELDS)
+    if joints is not None:
+        raise ApiError(422, "invalid_request", "`joints` corrects a finished job's rig: send it "
+                       "with `from_job`", field="joints")
     if sketch is not None and mesh is not None:
         raise ApiError(422, "invalid_request", "send either `sketch` or `mesh`, not both",
                        field="mesh")
@@ -140,7 +173,7 @@ def _conflict(key: str) -> ApiError:
                     "used with a different request body", field="Idempotency-Key")
 
 
-def check_cost(checked: CheckedUpload, settings: ApiSettings) -> None:
+def check_cost(checked: JobRequest, settings: ApiSettings) -> None:
     """422 ``job_too_costly`` for options estimated above ``max_job_cost_s`` of worker time."""
     limit = settings.max_job_cost_s
     if limit <= 0:
@@ -164,15 +197,15 @@ def free_bytes(settings: ApiSettings) -> int:
     return shutil.disk_usage(settings.artifact_root).free
 
 
-def check_storage(checked: CheckedUpload, settings: ApiSettings) -> None:
+def check_storage(checked: JobRequest, settings: ApiSettings) -> None:
     """507 ``storage_full`` unless the upload fits with ``min_free_bytes`` to spare."""
-    needed = checked.upload.size + (checked.mask.size if checked.mask else 0)
+    needed = checked.needed_bytes
     free = free_bytes(settings)
     if free - needed < settings.min_free_bytes:
         raise storage_full(free, settings)
 
 
-async def check_routing(checked: CheckedUpload, settings: ApiSettings, redis) -> None:
+async def check_routing(checked: JobRequest, settings: ApiSettings, redis) -> None:
     """503 ``guidance_unavailable`` for a MoSDS job while no GPU worker is registered."""
     options = checked.options.model_dump(mode="json")
     if not wants_gpu(options):
@@ -210,14 +243,10 @@ def _active_jobs(session: Session, owner: ApiKey) -> int:
     return repository.count_active_jobs(session, owner_id=owner.id)
 
 
-def _create(settings: ApiSettings, owner: ApiKey, checked: CheckedUpload,
+def _create(settings: ApiSettings, owner: ApiKey, checked: JobRequest,
             idempotency_key: str | None, fingerprint: str) -> Submitted:
     try:
-        job, created = jobs.submit_job(
-            upload=checked.upload.path, kind=checked.kind, prompt=checked.prompt,
-            options=checked.options, owner_id=owner.id, limits=checked.limits,
-            mask=checked.mask.path if checked.mask else None, idempotency_key=idempotency_key,
-            request_checksum=fingerprint, settings=settings, enqueue=False)
+        job, created = checked.create(settings, owner, idempotency_key, fingerprint)
     except repository.IdempotencyConflict:
         raise _conflict(idempotency_key or "") from None
     except jobs.StorageFull:
@@ -226,7 +255,7 @@ def _create(settings: ApiSettings, owner: ApiKey, checked: CheckedUpload,
 
 
 async def submit(db: Database, settings: ApiSettings, lock: SubmitLock, enqueue, owner: ApiKey,
-                 checked: CheckedUpload, idempotency_key: str | None, redis=None) -> Submitted:
+                 checked: JobRequest, idempotency_key: str | None, redis=None) -> Submitted:
     fingerprint = checked.fingerprint()
     if idempotency_key is not None:
         replay = await db.session(find_replay, settings, owner, idempotency_key, fingerprint)

@@ -24,8 +24,8 @@ from pipeline.io.limits import InputLimits
 if TYPE_CHECKING:
     from python_multipart.multipart import MultipartCallbacks
 
-FILE_FIELDS = ("sketch", "mesh", "mask")
-TEXT_FIELDS = ("prompt", "options")
+FILE_FIELDS = ("sketch", "mesh", "mask", "joints")
+TEXT_FIELDS = ("prompt", "options", "from_job")
 
 
 @dataclass

@@ -24,6 +24,8 @@ class ErrorCode(enum.StrEnum):
     mesh_too_large = "mesh_too_large"
     invalid_mesh = "invalid_mesh"
     invalid_rig = "invalid_rig"
+    invalid_joints = "invalid_joints"
+    invalid_mask = "invalid_mask"
     prompt_empty = "prompt_empty"
     prompt_too_long = "prompt_too_long"
     prompt_invalid = "prompt_invalid"
@@ -85,6 +87,9 @@ _DESCRIPTIONS: dict[ErrorCode, str] = {
     ErrorCode.mesh_too_large: "a mesh has more vertices or faces than the budget",
     ErrorCode.invalid_mesh: "a mesh cannot be parsed or has unusable geometry",
     ErrorCode.invalid_rig: "a mesh's skeleton or skin cannot be used",
+    ErrorCode.invalid_joints: "corrected joints do not fit the job's rig or drawing (the message "
+                              "names the joint)",
+    ErrorCode.invalid_mask: "a corrected mask is not the drawing's size",
     ErrorCode.prompt_empty: "the prompt is empty",
     ErrorCode.prompt_too_long: "the prompt is longer than the limit",
     ErrorCode.prompt_invalid: "the prompt contains control characters",
@@ -126,7 +131,8 @@ _KINDS: dict[ErrorCode, str] = {
     **{c: _INPUT for c in (ErrorCode.no_shape_found, ErrorCode.invalid_image, ErrorCode.invalid_crop,
                            ErrorCode.image_too_large,
                            ErrorCode.unsupported_format, ErrorCode.mesh_too_large, ErrorCode.invalid_mesh,
-                           ErrorCode.invalid_rig, ErrorCode.prompt_empty, ErrorCode.prompt_too_long,
+                           ErrorCode.invalid_rig, ErrorCode.invalid_joints, ErrorCode.invalid_mask,
+                           ErrorCode.prompt_empty, ErrorCode.prompt_too_long,
                            ErrorCode.prompt_invalid, ErrorCode.invalid_options, ErrorCode.job_too_costly,
                            ErrorCode.guidance_unavailable, ErrorCode.model_unavailable)},
     **{c: _SERVICE for c in (ErrorCode.internal_error, ErrorCode.service_unavailable,

@@ -20,7 +20,7 @@ import hashlib
 import json
 import shutil
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
@@ -29,6 +29,7 @@ import numpy as np
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
 from pipeline.io.gltf_export import export_glb, write_atomic
+from pipeline.io.jsonio import dumps_document
 from pipeline.io.limits import InputLimits
 from pipeline.progress import Progress, null_progress, sub_progress
 
@@ -86,7 +87,7 @@ def stage_fraction(stage: str, job_progress: float) -> float:
 
 
 STAGE_OUTPUTS: dict[str, tuple[str, ...]] = {
-    "init": ("rig.glb", "init.npz", "init.json", "overlay.png", "mask.png"),
+    "init": ("rig.glb", "init.npz", "init.json", "overlay.png", "mask.png", "joints.json", "input.png"),
     "optimize": ("motion.npz", "optimize.json"),
     "secondary": ("secondary.npz",),
     "render": ("animation.glb", "preview.mp4", "thumbnail.png", "contact_sheet.png", "report.json",
@@ -117,17 +118,9 @@ def _sha256(path: Path) -> str:
 
 
 def _write_json(path: Path, data: dict) -> None:
-    write_atomic(path, json.dumps(data, indent=2, sort_keys=True, default=_json_default).encode())
-
-
-def _json_default(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+    """Every JSON artifact of a job: strict JSON, non-finite numbers null and listed
+    (`pipeline.io.jsonio`)."""
+    write_atomic(path, dumps_document(data).encode())
 
 
 def _upload_suffix(path: Path, kind: str) -> str:
@@ -257,43 +250,211 @@ def _save_png(path: Path, image: np.ndarray) -> None:
     write_atomic(path, buf.getvalue())
 
 
+INPUT_PREVIEW_SIDE = 1024  # input.png's long side at most (the review canvas, thumbnails)
+
+
+def _preview_image(image: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 upright drawing → at most `INPUT_PREVIEW_SIDE` px on its long side."""
+    from pipeline.shape.image_io import resize_long_side  # noqa: PLC0415
+
+    if max(image.shape[:2]) <= INPUT_PREVIEW_SIDE:
+        return image
+    return resize_long_side(image, INPUT_PREVIEW_SIDE)[0]
+
+
 def _run_init(workdir: Path, progress: Progress) -> list[str]:
+    """Rig the upload (or take the rig a remix reuses), then read the prompt into a motion init."""
     from pipeline.motion import init_motion  # noqa: PLC0415
-    from pipeline.rigging import rig_from_upload, skeleton_overlay  # noqa: PLC0415
 
     job, options = load_job(workdir)
-    upload = workdir / "input" / job["upload"]
-    mask = workdir / "input" / job["mask"] if job.get("mask") else None
-    result = rig_from_upload(upload, options, mask_path=mask, progress=sub_progress(progress, 0, 0.8),
-                             limits=job_limits(job))
+    if job.get("rig_from"):
+        rig, facts = _reuse_rig(workdir, job)
+    else:
+        rig, facts = _rig_upload(workdir, job, options, sub_progress(progress, 0, 0.8))
     progress(0.8, "reading the prompt")
-    result.rig, note = _morphology_from_prompt(result.rig, job["prompt"], options)
-    init = init_motion(result.rig, job["prompt"], options)
+    rig, note = _morphology_from_prompt(rig, job["prompt"], options)
+    init = init_motion(rig, job["prompt"], options)
     if note:
         init.notes.insert(0, note)
     progress(0.95, "writing the rig")
-    export_glb(result.rig, workdir / "rig.glb")
+    export_glb(rig, workdir / "rig.glb")
     tmp = workdir / ".init.tmp.npz"
     init.save(tmp)
     tmp.replace(workdir / "init.npz")
-    _save_png(workdir / "overlay.png", skeleton_overlay(result))
-    if result.mask is not None:  # the silhouette used, resubmittable as `mask`
-        _save_png(workdir / "mask.png", result.mask.astype(np.uint8) * 255)
+    _write_review_files(workdir, rig, facts.pop("review"))
     a = init.action
     _write_json(workdir / "init.json", {
-        "morphology": result.rig.morphology,
-        "morphology_confidence": float(result.rig.morphology_confidence),
+        "morphology": rig.morphology, "morphology_confidence": float(rig.morphology_confidence),
         "action": a.action, "speed": a.speed, "intensity": a.intensity, "direction": a.direction,
         "confidence": float(a.confidence), "evidence": a.evidence, "cyclic": bool(init.cyclic),
-        "notes": list(init.notes), "joints": result.rig.skeleton.num_joints,
+        "notes": list(init.notes), "joints": rig.skeleton.num_joints,
         "interpretation": init.interpretation, "program": init.program, "spans": init.spans,
-        "vertices": int(len(result.rig.mesh.vertices)), "faces": int(len(result.rig.mesh.faces)),
-        "rig_timings": result.timings,
-        "photo": None if result.frame is None else {
-            **result.frame.record(), "left_out": [list(b) for b in result.left_out]},
-    })
-    # mask.png exists for drawings only (a mesh has no silhouette).
+        "vertices": int(len(rig.mesh.vertices)), "faces": int(len(rig.mesh.faces)), **facts})
+    # mask.png, joints.json and input.png exist for drawings only (a mesh has no drawing).
     return [n for n in STAGE_OUTPUTS["init"] if (workdir / n).exists()]
+
+
+@dataclass
+class _Review:
+    """What the review step shows of a drawing's rig, in the drawing's displayed pixels.
+
+    overlay: (H, W, 3) uint8 picture; mask: (H, W) bool silhouette; image: (H, W, 3) uint8
+    drawing; joint_pixels: (J, 2) (x, y) of each joint; image_size: (W, H); photo: the sheet and
+    crop found; copies: review files taken over as they are (a remix's, from its source job).
+    A mesh has no drawing: only its overlay (a render of the mesh)."""
+
+    overlay: np.ndarray | None = None
+    mask: np.ndarray | None = None
+    image: np.ndarray | None = None
+    joint_pixels: np.ndarray | None = None
+    image_size: tuple[int, int] | None = None
+    photo: dict | None = None
+    copies: dict[str, Path] = field(default_factory=dict)
+
+
+def _rig_upload(workdir: Path, job: dict, options: AnimateOptions, progress: Progress):
+    """Rig the job's upload; returns (rig, init.json's rig facts with the review data)."""
+    from pipeline.rigging import rig_from_upload, skeleton_overlay  # noqa: PLC0415
+
+    upload = workdir / "input" / job["upload"]
+    mask = workdir / "input" / job["mask"] if job.get("mask") else None
+    result = rig_from_upload(upload, options, mask_path=mask, progress=progress, limits=job_limits(job),
+                             joints=_corrected_joints(workdir, job, options, mask))
+    photo = None if result.frame is None else {
+        **result.frame.record(), "left_out": [list(b) for b in result.left_out]}
+    size = None if result.image is None else (result.image.shape[1], result.image.shape[0])
+    review = _Review(skeleton_overlay(result), result.mask, result.image, result.joint_pixels, size, photo)
+    return result.rig, {"rig_timings": result.timings, "photo": photo, "review": review}
+
+
+def _corrected_joints(workdir: Path, job: dict, options: AnimateOptions, mask: Path | None):
+    """A correction's joints (`pipeline.rigging.corrections.JointLayout`), checked again against
+    the rig it corrects and the silhouette; None for a job without corrected joints."""
+    from pipeline.rigging.corrections import (check_on_silhouette, parse_joints_file,  # noqa: PLC0415
+                                              read_joint_layout)
+    from pipeline.shape.image_io import load_mask  # noqa: PLC0415
+
+    corrected = (job.get("corrections") or {}).get("joints")
+    if not corrected or mask is None:
+        return None
+    source = json.loads((workdir / SOURCE_JOINTS).read_text())
+    layout = read_joint_layout(parse_joints_file(workdir / corrected), source)
+    width, height = source["image"]["width"], source["image"]["height"]
+    silhouette = load_mask(mask, (height, width), job_limits(job).max_image_pixels)
+    check_on_silhouette(layout, silhouette, [j["name"] for j in source["joints"]], options.crop)
+    return layout
+
+
+def _write_review_files(workdir: Path, rig, review: _Review) -> None:
+    """overlay.png; for a drawing also mask.png (the silhouette used, resubmittable as `mask`),
+    joints.json (the joints in the drawing's pixels, resubmittable as `joints`) and input.png."""
+    from pipeline.rigging.joint_file import joints_document  # noqa: PLC0415
+
+    for name, source in review.copies.items():
+        write_atomic(workdir / name, source.read_bytes())
+    if review.overlay is not None:
+        _save_png(workdir / "overlay.png", review.overlay)
+    if review.mask is not None:
+        _save_png(workdir / "mask.png", review.mask.astype(np.uint8) * 255)
+    if review.image is not None:
+        _save_png(workdir / "input.png", _preview_image(review.image))
+    if review.joint_pixels is not None and review.image_size is not None:
+        _write_json(workdir / "joints.json",
+                    joints_document(rig, review.joint_pixels, review.image_size, review.photo))
+
+
+# ----------------------------------------------------------------------------- remix
+
+
+REUSED_DIR = "input/rig"  # a remix's copy of its source's rig, rig facts and review files
+REUSED_FILES = ("rig.glb", "init.json", "joints.json", "overlay.png", "mask.png", "input.png")
+
+
+def prepare_remix_dir(workdir: Path, rig: Path, prompt: str, options: AnimateOptions, *,
+                      source_dir: Path | None = None, source_job: str | None = None,
+                      limits: InputLimits | None = None) -> str:
+    """A job that animates an existing rig again: its init stage takes the rig as it is (no
+    silhouette, skeleton, inflation or skinning) and only reads the new prompt.
+
+    ``rig``: the rigged GLB (a job's rig.glb); ``source_dir``: the job folder it comes from, if
+    any, whose upload, rig facts (init.json) and review files (overlay, mask, joints, input
+    picture) are carried over. Returns the job's input kind (the source's; "mesh" for a bare GLB).
+    """
+    workdir, rig = Path(workdir), Path(rig)
+    reused = workdir / REUSED_DIR
+    reused.mkdir(parents=True, exist_ok=True)
+    if source_dir is not None and (Path(source_dir) / "job.json").exists():
+        source, _ = load_job(source_dir)
+        kind, upload = source["kind"], Path(source_dir) / "input" / source["upload"]
+        for name in REUSED_FILES[1:]:
+            if (Path(source_dir) / name).exists():
+                write_atomic(reused / name, (Path(source_dir) / name).read_bytes())
+    else:
+        kind, upload = "mesh", rig
+    write_atomic(reused / "rig.glb", rig.read_bytes())
+    target = workdir / "input" / f"upload{_upload_suffix(upload, kind)}"
+    write_atomic(target, upload.read_bytes())
+    job = {"prompt": prompt, "kind": kind, "options": options.model_dump(mode="json"),
+           "limits": (limits or InputLimits()).model_dump(mode="json"),
+           "upload": target.name, "upload_sha256": _sha256(target), "mask": None,
+           "rig_from": {"job": source_job, "rig_sha256": _sha256(reused / "rig.glb")}}
+    _write_json(workdir / "job.json", job)
+    return kind
+
+
+CORRECTED_JOINTS = "input/joints.json"
+SOURCE_JOINTS = "input/source_joints.json"  # the rig corrected: what the joints are checked against
+
+
+def prepare_correction_dir(workdir: Path, source_dir: Path, prompt: str, options: AnimateOptions, *,
+                           mask: Path | None = None, joints: Path | None = None,
+                           source_job: str | None = None, limits: InputLimits | None = None) -> str:
+    """A job that rigs a finished job's drawing again, from a corrected silhouette (``mask``)
+    and/or corrected joints (``joints``: its joints.json with moved pixels, labels, sides or
+    parents; `pipeline.rigging.corrections`). Corrected joints without a new mask keep the
+    silhouette the source used (its mask.png). Returns the input kind ("sketch")."""
+    source_dir = Path(source_dir)
+    source, _ = load_job(source_dir)
+    if mask is None and joints is not None and (source_dir / "mask.png").exists():
+        mask = source_dir / "mask.png"
+    prepare_job_dir(workdir, source_dir / "input" / source["upload"], source["kind"], prompt, options,
+                    mask=mask, limits=limits)
+    job, _ = load_job(workdir)
+    job["corrections"] = {"from_job": source_job, "joints": None}
+    if joints is not None:
+        target = Path(workdir) / CORRECTED_JOINTS
+        write_atomic(target, Path(joints).read_bytes())
+        write_atomic(Path(workdir) / SOURCE_JOINTS, (source_dir / "joints.json").read_bytes())
+        job["corrections"].update(joints=CORRECTED_JOINTS, joints_sha256=_sha256(target))
+    _write_json(Path(workdir) / "job.json", job)
+    return source["kind"]
+
+
+def _reuse_rig(workdir: Path, job: dict):
+    """A remix's rig, as its source left it; returns (rig, init.json's rig facts with the
+    review data: the source's files, joints.json rebuilt for the labels the prompt may change)."""
+    from pipeline.io.inputs import load_asset  # noqa: PLC0415
+    from pipeline.rigging import skeleton_overlay  # noqa: PLC0415
+    from pipeline.rigging.upload import RigResult  # noqa: PLC0415
+
+    reused = Path(workdir) / REUSED_DIR
+    rig = load_asset(reused / "rig.glb", job_limits(job)).rig
+    if rig is None:
+        raise InputError("invalid_rig", "the remix's rig.glb has no skin", field="from_job")
+    facts = json.loads((reused / "init.json").read_text()) if (reused / "init.json").exists() else {}
+    review = _Review(copies={n: reused / n for n in ("overlay.png", "mask.png", "input.png")
+                             if (reused / n).exists()})
+    if "overlay.png" not in review.copies:
+        review.overlay = skeleton_overlay(RigResult(rig))
+    if (reused / "joints.json").exists():
+        doc = json.loads((reused / "joints.json").read_text())
+        pixels = [j.get("pixel") for j in doc.get("joints", [])]
+        if doc.get("image") and len(pixels) == rig.skeleton.num_joints and None not in pixels:
+            review.joint_pixels = np.asarray(pixels, float)
+            review.image_size = (int(doc["image"]["width"]), int(doc["image"]["height"]))
+            review.photo = doc.get("photo")
+    return rig, {"rig_timings": {}, "photo": facts.get("photo"), "rig_from": job["rig_from"],
+                 "review": review}
 
 
 def _morphology_from_prompt(rig, prompt: str, options: AnimateOptions):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 
 from pipeline.config import AnimateOptions
@@ -40,7 +41,49 @@ def submit_job(*, upload: Path, kind: str, prompt: str, options: AnimateOptions,
     from pipeline.stages import prepare_job_dir
 
     settings = settings or get_settings()
-    store = store_from_settings(settings)
+
+    def prepare(workdir: Path) -> str:
+        prepare_job_dir(workdir, Path(upload), kind, prompt, options, mask=Path(mask) if mask else None,
+                        limits=limits or settings.input_limits())
+        return kind
+
+    return _create(prepare, settings=settings, owner_id=owner_id, prompt=prompt, options=options,
+                   idempotency_key=idempotency_key, request_checksum=request_checksum,
+                   enqueue=enqueue)
+
+
+def submit_derived_job(*, source_id: uuid.UUID, mode: str, prompt: str, options: AnimateOptions,
+                       owner_id: uuid.UUID | None, mask: Path | None = None, joints: Path | None = None,
+                       idempotency_key: str | None = None, request_checksum: str | None = None,
+                       settings: Settings | None = None, enqueue: bool = True,
+                       limits: InputLimits | None = None) -> tuple[Job, bool]:
+    """Create a job from a succeeded job's folder (the caller checked that it is the owner's):
+    ``mode`` "remix" animates its rig again, "correction" rigs its drawing again from the
+    corrected ``mask`` and/or ``joints``. Returns (job, created) like `submit_job`."""
+    from pipeline.stages import prepare_correction_dir, prepare_remix_dir
+
+    settings = settings or get_settings()
+    source_dir = store_from_settings(settings).job_dir(source_id)
+    job_limits = limits or settings.input_limits()
+
+    def prepare(workdir: Path) -> str:
+        if mode == "remix":
+            return prepare_remix_dir(workdir, source_dir / "rig.glb", prompt, options, source_dir=source_dir,
+                                     source_job=str(source_id), limits=job_limits)
+        return prepare_correction_dir(workdir, source_dir, prompt, options, mask=mask, joints=joints,
+                                      source_job=str(source_id), limits=job_limits)
+
+    return _create(prepare, settings=settings, owner_id=owner_id, prompt=prompt, options=options,
+                   idempotency_key=idempotency_key, request_checksum=request_checksum,
+                   enqueue=enqueue, source_job_id=source_id, mode=mode)
+
+
+def _create(prepare: Callable[[Path], str], *, settings: Settings, owner_id: uuid.UUID | None,
+            prompt: str, options: AnimateOptions, idempotency_key: str | None,
+            request_checksum: str | None, enqueue: bool, source_job_id: uuid.UUID | None = None,
+            mode: str = "new") -> tuple[Job, bool]:
+    """Write a new job's directory (``prepare(workdir)`` → its input kind), then its row; no
+    directory is left without a row. Enqueues when asked."""
     if idempotency_key is not None:
         with session_scope(settings.database_url) as session:
             existing = repo.find_job_by_idempotency_key(session, owner_id=owner_id,
@@ -49,12 +92,13 @@ def submit_job(*, upload: Path, kind: str, prompt: str, options: AnimateOptions,
                 if existing.request_checksum != request_checksum:
                     raise repo.IdempotencyConflict(existing)
                 return existing, False
+    store = store_from_settings(settings)
     job_id = uuid.uuid4()
     try:
         with store.workdir(job_id) as workdir:
-            prepare_job_dir(workdir, Path(upload), kind, prompt, options, mask=Path(mask) if mask else None,
-                            limits=limits or settings.input_limits())
+            kind = prepare(workdir)
             job_file = _upload_in(workdir)
+            has_mask = (workdir / "input" / "mask.img").exists()
     except BaseException as exc:
         store.delete(job_id)  # no half-written directory without a row
         if is_disk_full(exc):
@@ -66,8 +110,8 @@ def submit_job(*, upload: Path, kind: str, prompt: str, options: AnimateOptions,
                 session, job_id=job_id, owner_id=owner_id, prompt=prompt,
                 options=options.model_dump(mode="json"), input_kind=kind,
                 input_name=f"input/{job_file.name}", input_checksum=sha256_file(job_file),
-                mask_name="input/mask.img" if mask else None, idempotency_key=idempotency_key,
-                request_checksum=request_checksum)
+                mask_name="input/mask.img" if has_mask else None, idempotency_key=idempotency_key,
+                request_checksum=request_checksum, source_job_id=source_job_id, mode=mode)
     except BaseException:
         store.delete(job_id)
         raise

@@ -18,7 +18,8 @@ from api.errors import ApiError, not_found
 from api.schemas import AUTH_ERRORS, CREATE_JOB_BODY, JobList, JobOut, JobStatusName, error_responses
 from api.serialize import job_out, job_snapshot, job_url
 from api.sse import job_events
-from api.submit import check_contents, check_form, submit
+from api.derived import check_corrections, check_derived_form, check_source, is_derived
+from api.submit import JobRequest, check_contents, check_form, submit
 from api.uploads import read_job_form
 from store import repository
 from store.repository import JobRecord
@@ -41,7 +42,7 @@ _IDEMPOTENCY_PATTERN = r"^[\x21-\x7e]{1,200}$"
     responses={202: {"description": "Accepted; poll the Location header",
                      "headers": {"Location": {"description": "the job's URL",
                                               "schema": {"type": "string"}}}},
-               **error_responses(400, 409, 413, 415, 422, 507, *AUTH_ERRORS)})
+               **error_responses(400, 404, 409, 413, 415, 422, 507, *AUTH_ERRORS)})
 async def create_job(
     request: Request, response: Response, key: CurrentKey, settings: SettingsDep, db: DatabaseDep,
     idempotency_key: Annotated[str | None, Header(
@@ -51,13 +52,24 @@ async def create_job(
 ) -> JobOut:
     """Multipart form with `sketch` (PNG/JPEG/WebP) **or** `mesh` (GLB/glTF/OBJ/PLY), optional
     `mask`, a `prompt` and optional JSON `options`. Everything is checked before anything is
-    stored; the job then runs init → optimize → secondary → render on the workers."""
+    stored; the job then runs init → optimize → secondary → render on the workers.
+
+    With `from_job` (one of this key's succeeded jobs) instead of an upload: a **remix** (a new
+    `prompt`, the same rig, no rigging) or, with a corrected `mask` and/or `joints` (the job's
+    joints.json edited), a **correction** (its drawing rigged again). `options` left out are
+    the source job's."""
     limits = settings.input_limits()
     tmpdir = Path(tempfile.mkdtemp(prefix="s2m-upload-"))
     try:
         form = await read_job_form(request, tmpdir, limits)
-        checked = check_form(form, limits)
-        await run_in_threadpool(check_contents, checked)
+        checked: JobRequest
+        if is_derived(form):
+            checked = derived = check_derived_form(form, limits)
+            await db.session(check_source, key, derived)
+            await run_in_threadpool(check_corrections, derived, settings)
+        else:
+            checked = upload = check_form(form, limits)
+            await run_in_threadpool(check_contents, upload)
         state = request.app.state
         result = await submit(db, settings, state.submit_lock, state.enqueue, key, checked,
                               idempotency_key, state.redis)

@@ -1,4 +1,8 @@
-"""`sketch2motion animate INPUT --prompt TEXT --out DIR`: the whole pipeline in-process."""
+"""`sketch2motion animate INPUT --prompt TEXT --out DIR`: the whole pipeline in-process.
+
+`sketch2motion animate --rig DIR/rig.glb --prompt TEXT --out NEW`: a remix, the motion stages
+only, on a rig made before (no rigging again); when the GLB lies in a job folder (an earlier
+``--out``), its drawing's overlay, mask and joints are carried over."""
 
 from __future__ import annotations
 
@@ -13,7 +17,7 @@ from tqdm import tqdm
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
 from pipeline.io.inputs import check_prompt, upload_kind
-from pipeline.stages import STAGES, prepare_job_dir, run_stage
+from pipeline.stages import STAGES, prepare_job_dir, prepare_remix_dir, run_stage
 
 
 def build_options(options_file: Path | None, **overrides) -> AnimateOptions:
@@ -51,8 +55,11 @@ class _Bar:
 
 
 @click.command("animate")
-@click.argument("input_path", metavar="INPUT", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("input_path", metavar="[INPUT]", required=False,
+                type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--prompt", required=True, help='what the character does, e.g. "a dog running happily"')
+@click.option("--rig", "rig_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="animate this rigged GLB (an earlier job's rig.glb) without rigging again")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="folder for the results")
 @click.option("--mask", type=click.Path(exists=True, dir_okay=False, path_type=Path),
@@ -70,13 +77,25 @@ class _Bar:
 @click.option("--no-physics", is_flag=True, help="ablation: no physics regularisation")
 @click.option("--no-secondary", is_flag=True, help="ablation: no secondary motion")
 @click.option("--quiet", is_flag=True, help="no progress bars")
-def command(input_path: Path, prompt: str, out_dir: Path, mask: Path | None, options_file: Path | None,
-            quiet: bool, **flags) -> None:
-    """Turn a drawing or a mesh (INPUT) and a prompt into animation.glb, preview.mp4 and a report."""
+def command(input_path: Path | None, prompt: str, out_dir: Path, mask: Path | None,
+            options_file: Path | None, rig_path: Path | None, quiet: bool, **flags) -> None:
+    """Turn a drawing or a mesh (INPUT) and a prompt into animation.glb, preview.mp4 and a report;
+    with --rig instead of INPUT, animate an earlier rig with a new prompt."""
+    if (input_path is None) == (rig_path is None):
+        raise click.UsageError("give a drawing or mesh (INPUT) or --rig RIG.glb, not both")
+    if rig_path is not None and mask is not None:
+        raise click.UsageError("--mask changes the rig; it cannot go with --rig")
     try:
         options = build_options(options_file, **flags)
-        kind = upload_kind(input_path)
-        prepare_job_dir(out_dir, input_path, kind, check_prompt(prompt), options, mask=mask)
+        if rig_path is not None:
+            source = rig_path.parent if (rig_path.parent / "job.json").exists() else None
+            if source is not None and source.resolve() == out_dir.resolve():
+                raise click.UsageError("--out must be a new folder, not the rig's own")
+            prepare_remix_dir(out_dir, rig_path, check_prompt(prompt), options, source_dir=source)
+        else:
+            assert input_path is not None
+            prepare_job_dir(out_dir, input_path, upload_kind(input_path), check_prompt(prompt),
+                            options, mask=mask)
         t0 = time.perf_counter()
         for i, stage in enumerate(STAGES, start=1):
             bar = None if quiet else _Bar(stage, i)

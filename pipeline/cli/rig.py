@@ -9,39 +9,13 @@ used. Every pixel coordinate is in the input's displayed frame (after EXIF orien
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 import click
 
 from pipeline.errors import InputError
-
-
-def joints_record(result) -> dict:
-    """The ``--joints-json`` document for a `pipeline.rigging.RigResult`."""
-    rig = result.rig
-    sk = rig.skeleton
-    joints = []
-    for j in range(sk.num_joints):
-        p = int(sk.parents[j])
-        entry = {
-            "index": j,
-            "name": sk.names[j],
-            "parent": sk.names[p] if p >= 0 else None,
-            "parent_index": p,
-            "label": sk.labels[j],
-            "side": sk.sides[j],
-            "position": [round(float(x), 6) for x in sk.rest_positions[j]],
-        }
-        if result.joint_pixels is not None:
-            entry["pixel"] = [round(float(x), 2) for x in result.joint_pixels[j]]
-        joints.append(entry)
-    record = {"morphology": rig.morphology, "morphology_confidence": round(rig.morphology_confidence, 4),
-              "joints": joints}
-    if result.frame is not None:
-        record["photo"] = {**result.frame.record(), "left_out": [list(b) for b in result.left_out]}
-    return record
+from pipeline.io.jsonio import dumps
 
 
 def parse_crop(text: str | None) -> tuple[int, int, int, int] | None:
@@ -82,6 +56,7 @@ def command(input_path: Path, output: Path, mask: Path | None, joints_json: Path
     from pipeline.config import AnimateOptions  # noqa: PLC0415
     from pipeline.io.gltf_export import export_glb  # noqa: PLC0415
     from pipeline.rigging import rig_from_upload, skeleton_overlay  # noqa: PLC0415
+    from pipeline.rigging.joint_file import result_joints_document  # noqa: PLC0415
 
     from pipeline.shape.image_io import save_mask  # noqa: PLC0415
 
@@ -96,7 +71,7 @@ def command(input_path: Path, output: Path, mask: Path | None, joints_json: Path
     export_glb(result.rig, output)
     if joints_json is not None:
         joints_json.parent.mkdir(parents=True, exist_ok=True)
-        joints_json.write_text(json.dumps(joints_record(result), indent=1))
+        joints_json.write_text(dumps(result_joints_document(result), indent=1))
     if overlay is not None:
         overlay.parent.mkdir(parents=True, exist_ok=True)
         Image.fromarray(skeleton_overlay(result)).save(overlay)

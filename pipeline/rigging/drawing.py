@@ -19,6 +19,7 @@ import numpy as np
 from pipeline.config import AnimateOptions
 from pipeline.progress import Progress, null_progress
 from pipeline.rigging.assemble import joint_names, labelled_skeleton, skin_rig
+from pipeline.rigging.corrections import JointLayout
 from pipeline.rigging.facing import face_forward, profile_heading, profile_sides
 from pipeline.rigging.grounding import root_at_ground_contact, root_at_hips
 from pipeline.rigging.skeleton2d import silhouette_joint_tree
@@ -103,9 +104,30 @@ def pull_inside(positions: np.ndarray, parents: np.ndarray, mask: np.ndarray, ma
     return out
 
 
+def _joints_from_silhouette(mask_w: np.ndarray, max_joints: int):
+    """The automatic joint tree: (J, 2) working pixels, (J,) parents, (J,) radius (px)."""
+    tree = silhouette_joint_tree(mask_w, max_joints=max_joints)
+    positions = pull_inside(tree.positions, tree.parents, mask_w, margin=0.01 * max(mask_w.shape))
+    return positions, tree.parents, tree.radius
+
+
+def _joints_as_placed(mask_w: np.ndarray, photo: PhotoFrame, joints: JointLayout):
+    """A person's joints, taken where they were put: (J, 2) working pixels, (J,) parents and
+    (J,) radius (the silhouette's half-width there, px)."""
+    positions = photo.displayed_to_working(joints.pixels)
+    inside = cv2.distanceTransform(np.pad(mask_w, 1).astype(np.uint8), cv2.DIST_L2, 5)[1:-1, 1:-1]
+    h, w = mask_w.shape
+    u = np.clip(np.round(positions[:, 0]).astype(int), 0, w - 1)
+    v = np.clip(np.round(positions[:, 1]).astype(int), 0, h - 1)
+    return positions, joints.parents.copy(), np.maximum(inside[v, u], 1.0)
+
+
 def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | None = None,
-                progress: Progress = null_progress) -> DrawingRig:
-    """(H, W, 4) uint8 drawing (+ optional (H, W) bool mask) → `DrawingRig`."""
+                progress: Progress = null_progress, joints: JointLayout | None = None) -> DrawingRig:
+    """(H, W, 4) uint8 drawing (+ optional (H, W) bool mask) → `DrawingRig`.
+
+    ``joints`` (a person's correction, `pipeline.rigging.corrections`) replaces the automatic
+    skeleton: its positions, parents, labels and sides are kept as given (no re-rooting)."""
     ro = options.rig
     timings: dict[str, float] = {}
     t = time.perf_counter()
@@ -128,8 +150,10 @@ def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | N
         mask_w, left_out = found.mask, found.left_out
     lap("silhouette")
     progress(0.2, "silhouette")
-    tree = silhouette_joint_tree(mask_w, max_joints=ro.max_joints)
-    tree.positions = pull_inside(tree.positions, tree.parents, mask_w, margin=0.01 * max(mask_w.shape))
+    if joints is None:
+        joint_px, parents, radius = _joints_from_silhouette(mask_w, ro.max_joints)
+    else:
+        joint_px, parents, radius = _joints_as_placed(mask_w, photo, joints)
     lap("skeleton")
     progress(0.35, "skeleton")
     inflated = inflate(mask_w, face_budget=ro.face_budget, thickness=ro.thickness)
@@ -144,13 +168,17 @@ def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | N
     vertices = np.column_stack([xy, inflated.vertices[:, 2] * scale])
     # The rim samples the outline stroke; its texture holds the interior colour there instead.
     mesh = Mesh(vertices, inflated.faces, uv=inflated.uv, texture=rim_clean_texture(work[..., :3], mask_w))
-    joints_xy = frame.to_world(tree.positions)
+    joints_xy = frame.to_world(joint_px)
     positions = np.column_stack([joints_xy, np.zeros(len(joints_xy))])
-    skeleton, morph, conf = labelled_skeleton(positions, tree.parents, tree.radius * scale,
+    skeleton, morph, conf = labelled_skeleton(positions, parents, radius * scale,
                                               options.morphology, silhouette=mask_w)
-    joint_pixels = tree.positions
-    if morph == "non-living":  # a tree or a lamp bends about its base
-        grounded = root_at_ground_contact(positions, tree.parents)
+    joint_pixels = joint_px
+    if joints is not None:  # the person's tree, labels and sides as they are
+        skeleton = Skeleton(joint_names(joints.labels, joints.sides), parents, positions,
+                            list(joints.labels), list(joints.sides))
+        grounded = None
+    elif morph == "non-living":  # a tree or a lamp bends about its base
+        grounded = root_at_ground_contact(positions, parents)
     elif morph == "biped":  # a person bends about the hips
         grounded = root_at_hips(skeleton.labels, skeleton.parents, positions)
     else:
@@ -158,11 +186,11 @@ def rig_drawing(image: np.ndarray, options: AnimateOptions, mask: np.ndarray | N
     if grounded is not None:
         keep, parents = grounded
         positions, joint_pixels = positions[keep], joint_pixels[keep]
-        skeleton, _, _ = labelled_skeleton(positions, parents, tree.radius[keep] * scale, morph,
+        skeleton, _, _ = labelled_skeleton(positions, parents, radius[keep] * scale, morph,
                                            silhouette=mask_w)
     top_view = is_top_view(skeleton)
     heading = 0 if top_view else profile_heading(skeleton, morph)
-    if heading:
+    if heading and joints is None:  # a person's sides stand
         sides = profile_sides(skeleton, heading)
         skeleton = Skeleton(joint_names(skeleton.labels, sides), skeleton.parents, skeleton.rest_positions,
                             skeleton.labels, sides)

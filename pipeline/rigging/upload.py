@@ -13,6 +13,7 @@ from pipeline.io.inputs import load_asset, upload_kind
 from pipeline.io.limits import InputLimits
 from pipeline.progress import Progress, null_progress, sub_progress
 from pipeline.rigging.assemble import joint_names
+from pipeline.rigging.corrections import JointLayout
 from pipeline.rigging.drawing import rig_drawing
 from pipeline.rigging.labels import label_by_geometry, label_skeleton
 from pipeline.rigging.mesh_rig import rig_mesh
@@ -44,7 +45,8 @@ class RigResult:
 
 
 def rig_from_upload(path: Path, options: AnimateOptions, mask_path: Path | None = None,
-                    progress: Progress = null_progress, limits: InputLimits | None = None) -> RigResult:
+                    progress: Progress = null_progress, limits: InputLimits | None = None,
+                    joints: JointLayout | None = None) -> RigResult:
     """Rig an uploaded drawing or mesh.
 
     Drawings: silhouette (or ``mask_path``), inflation, skeleton, labels, bone heat. Meshes without
@@ -52,21 +54,21 @@ def rig_from_upload(path: Path, options: AnimateOptions, mask_path: Path | None 
     names (geometry where names say nothing) and a classified morphology. The kind of file is
     read from its bytes; it is held to ``limits`` (the defaults when None).
     Raises `InputError` no_shape_found / image_too_large / unsupported_format / mesh_too_large /
-    invalid_mesh.
+    invalid_mesh. ``joints``: a drawing's joints as a person placed them (corrections).
     """
     path, limits = Path(path), limits or InputLimits()
     if upload_kind(path) == "sketch":
-        return _rig_image(path, options, mask_path, progress, limits)
+        return _rig_image(path, options, mask_path, progress, limits, joints)
     return _rig_mesh_file(path, options, progress, limits)
 
 
 def _rig_image(path: Path, options: AnimateOptions, mask_path: Path | None, progress: Progress,
-               limits: InputLimits) -> RigResult:
+               limits: InputLimits, joints: JointLayout | None = None) -> RigResult:
     t = time.perf_counter()
     image = load_image(path, limits.max_image_pixels)
     mask = load_mask(mask_path, image.shape[:2], limits.max_image_pixels) if mask_path else None
     load_s = time.perf_counter() - t
-    dr = rig_drawing(image, options, mask, sub_progress(progress, 0.0, 1.0))
+    dr = rig_drawing(image, options, mask, sub_progress(progress, 0.0, 1.0), joints=joints)
     full_mask = mask if mask is not None else dr.frame.mask_to_displayed(dr.mask)
     left_out = [_box_to_displayed(dr.frame, box) for box in dr.left_out]
     return RigResult(dr.rig, image[..., :3].copy(), full_mask, dr.input_joint_pixels(),
