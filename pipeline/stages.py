@@ -272,12 +272,16 @@ def _run_init(workdir: Path, progress: Progress) -> list[str]:
     else:
         rig, facts = _rig_upload(workdir, job, options, sub_progress(progress, 0, 0.8))
     progress(0.8, "reading the prompt")
+    rigged = rig
     rig, note = _morphology_from_prompt(rig, job["prompt"], options)
     init = init_motion(rig, job["prompt"], options)
     if note:
         init.notes.insert(0, note)
     progress(0.95, "writing the rig")
-    export_glb(rig, workdir / "rig.glb")
+    if job.get("rig_from") and rig is rigged:  # a remix's rig, unchanged: the same file
+        write_atomic(workdir / "rig.glb", _reused(workdir, "rig.glb").read_bytes())
+    else:
+        export_glb(rig, workdir / "rig.glb")
     tmp = workdir / ".init.tmp.npz"
     init.save(tmp)
     tmp.replace(workdir / "init.npz")
@@ -366,8 +370,13 @@ def _write_review_files(workdir: Path, rig, review: _Review) -> None:
 # ----------------------------------------------------------------------------- remix
 
 
-REUSED_DIR = "input/rig"  # a remix's copy of its source's rig, rig facts and review files
+# A remix's copies of its source's rig, rig facts and review files: input/source_<name> (flat:
+# a stage attempt's directory links the job folder's files one level deep).
 REUSED_FILES = ("rig.glb", "init.json", "joints.json", "overlay.png", "mask.png", "input.png")
+
+
+def _reused(workdir: Path, name: str) -> Path:
+    return Path(workdir) / "input" / f"source_{name}"
 
 
 def prepare_remix_dir(workdir: Path, rig: Path, prompt: str, options: AnimateOptions, *,
@@ -381,23 +390,22 @@ def prepare_remix_dir(workdir: Path, rig: Path, prompt: str, options: AnimateOpt
     picture) are carried over. Returns the job's input kind (the source's; "mesh" for a bare GLB).
     """
     workdir, rig = Path(workdir), Path(rig)
-    reused = workdir / REUSED_DIR
-    reused.mkdir(parents=True, exist_ok=True)
+    (workdir / "input").mkdir(parents=True, exist_ok=True)
     if source_dir is not None and (Path(source_dir) / "job.json").exists():
         source, _ = load_job(source_dir)
         kind, upload = source["kind"], Path(source_dir) / "input" / source["upload"]
         for name in REUSED_FILES[1:]:
             if (Path(source_dir) / name).exists():
-                write_atomic(reused / name, (Path(source_dir) / name).read_bytes())
+                write_atomic(_reused(workdir, name), (Path(source_dir) / name).read_bytes())
     else:
         kind, upload = "mesh", rig
-    write_atomic(reused / "rig.glb", rig.read_bytes())
+    write_atomic(_reused(workdir, "rig.glb"), rig.read_bytes())
     target = workdir / "input" / f"upload{_upload_suffix(upload, kind)}"
     write_atomic(target, upload.read_bytes())
     job = {"prompt": prompt, "kind": kind, "options": options.model_dump(mode="json"),
            "limits": (limits or InputLimits()).model_dump(mode="json"),
            "upload": target.name, "upload_sha256": _sha256(target), "mask": None,
-           "rig_from": {"job": source_job, "rig_sha256": _sha256(reused / "rig.glb")}}
+           "rig_from": {"job": source_job, "rig_sha256": _sha256(_reused(workdir, "rig.glb"))}}
     _write_json(workdir / "job.json", job)
     return kind
 
@@ -437,17 +445,17 @@ def _reuse_rig(workdir: Path, job: dict):
     from pipeline.rigging import skeleton_overlay  # noqa: PLC0415
     from pipeline.rigging.upload import RigResult  # noqa: PLC0415
 
-    reused = Path(workdir) / REUSED_DIR
-    rig = load_asset(reused / "rig.glb", job_limits(job)).rig
+    rig = load_asset(_reused(workdir, "rig.glb"), job_limits(job)).rig
     if rig is None:
         raise InputError("invalid_rig", "the remix's rig.glb has no skin", field="from_job")
-    facts = json.loads((reused / "init.json").read_text()) if (reused / "init.json").exists() else {}
-    review = _Review(copies={n: reused / n for n in ("overlay.png", "mask.png", "input.png")
-                             if (reused / n).exists()})
+    facts_file = _reused(workdir, "init.json")
+    facts = json.loads(facts_file.read_text()) if facts_file.exists() else {}
+    review = _Review(copies={n: _reused(workdir, n) for n in ("overlay.png", "mask.png", "input.png")
+                             if _reused(workdir, n).exists()})
     if "overlay.png" not in review.copies:
         review.overlay = skeleton_overlay(RigResult(rig))
-    if (reused / "joints.json").exists():
-        doc = json.loads((reused / "joints.json").read_text())
+    if _reused(workdir, "joints.json").exists():
+        doc = json.loads(_reused(workdir, "joints.json").read_text())
         pixels = [j.get("pixel") for j in doc.get("joints", [])]
         if doc.get("image") and len(pixels) == rig.skeleton.num_joints and None not in pixels:
             review.joint_pixels = np.asarray(pixels, float)
