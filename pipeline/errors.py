@@ -26,6 +26,9 @@ class ErrorCode(enum.StrEnum):
     invalid_rig = "invalid_rig"
     invalid_joints = "invalid_joints"
     invalid_mask = "invalid_mask"
+    invalid_motion = "invalid_motion"
+    motion_too_large = "motion_too_large"
+    motion_unmappable = "motion_unmappable"
     prompt_empty = "prompt_empty"
     prompt_too_long = "prompt_too_long"
     prompt_invalid = "prompt_invalid"
@@ -90,6 +93,9 @@ _DESCRIPTIONS: dict[ErrorCode, str] = {
     ErrorCode.invalid_joints: "corrected joints do not fit the job's rig or drawing (the message "
                               "names the joint)",
     ErrorCode.invalid_mask: "a corrected mask is not the drawing's size",
+    ErrorCode.invalid_motion: "a motion capture (BVH) file is malformed: truncated, NaN, unknown channels, no frames",
+    ErrorCode.motion_too_large: "a motion capture file has more bytes, joints or frames than the limit",
+    ErrorCode.motion_unmappable: "a motion capture skeleton has no legs, arms or spine to map onto the rig",
     ErrorCode.prompt_empty: "the prompt is empty",
     ErrorCode.prompt_too_long: "the prompt is longer than the limit",
     ErrorCode.prompt_invalid: "the prompt contains control characters",
@@ -132,7 +138,8 @@ _KINDS: dict[ErrorCode, str] = {
                            ErrorCode.image_too_large,
                            ErrorCode.unsupported_format, ErrorCode.mesh_too_large, ErrorCode.invalid_mesh,
                            ErrorCode.invalid_rig, ErrorCode.invalid_joints, ErrorCode.invalid_mask,
-                           ErrorCode.prompt_empty, ErrorCode.prompt_too_long,
+                           ErrorCode.invalid_motion, ErrorCode.motion_too_large,
+                           ErrorCode.motion_unmappable, ErrorCode.prompt_empty, ErrorCode.prompt_too_long,
                            ErrorCode.prompt_invalid, ErrorCode.invalid_options, ErrorCode.job_too_costly,
                            ErrorCode.guidance_unavailable, ErrorCode.model_unavailable)},
     **{c: _SERVICE for c in (ErrorCode.internal_error, ErrorCode.service_unavailable,

@@ -4,7 +4,7 @@ per stage).
 
 Job directory layout:
   job.json            prompt, options, input limits, input kind and checksums (`prepare_job_dir`)
-  input/upload.<ext>  the user's drawing or mesh; input/mask.png when given
+  input/upload.<ext>  the user's drawing or mesh; input/mask.img and input/motion.bvh when given
   <artifacts>         see `STAGE_OUTPUTS`
   .stages/<s>.json    completion marker: input fingerprint, seconds, artifact names
 
@@ -135,11 +135,13 @@ def _upload_suffix(path: Path, kind: str) -> str:
 
 
 def prepare_job_dir(workdir: Path, upload: Path, kind: str, prompt: str, options: AnimateOptions,
-                    mask: Path | None = None, limits: InputLimits | None = None) -> None:
+                    mask: Path | None = None, limits: InputLimits | None = None,
+                    motion: Path | None = None) -> None:
     """Copy the inputs into ``workdir`` and write job.json (idempotent for the same inputs).
 
     ``limits`` (the defaults when None) are the budgets the inputs were accepted under; the
-    stages read the inputs under the same ones (`job_limits`).
+    stages read the inputs under the same ones (`job_limits`). ``motion``: a BVH clip the init
+    stage retargets instead of generating motion from the prompt.
     """
     workdir = Path(workdir)
     (workdir / "input").mkdir(parents=True, exist_ok=True)
@@ -154,6 +156,12 @@ def prepare_job_dir(workdir: Path, upload: Path, kind: str, prompt: str, options
         if Path(mask).resolve() != mtarget.resolve():
             write_atomic(mtarget, Path(mask).read_bytes())
         job["mask"], job["mask_sha256"] = mtarget.name, _sha256(mtarget)
+    job["motion"] = None
+    if motion is not None:
+        btarget = workdir / "input" / "motion.bvh"
+        if Path(motion).resolve() != btarget.resolve():
+            write_atomic(btarget, Path(motion).read_bytes())
+        job["motion"], job["motion_sha256"] = btarget.name, _sha256(btarget)
     _write_json(workdir / "job.json", job)
 
 
@@ -274,7 +282,10 @@ def _run_init(workdir: Path, progress: Progress) -> list[str]:
     progress(0.8, "reading the prompt")
     rigged = rig
     rig, note = _morphology_from_prompt(rig, job["prompt"], options)
-    init = init_motion(rig, job["prompt"], options)
+    if job.get("motion"):
+        init = _retarget_motion(workdir, job, rig, options)
+    else:
+        init = init_motion(rig, job["prompt"], options)
     if note:
         init.notes.insert(0, note)
     progress(0.95, "writing the rig")
@@ -381,13 +392,14 @@ def _reused(workdir: Path, name: str) -> Path:
 
 def prepare_remix_dir(workdir: Path, rig: Path, prompt: str, options: AnimateOptions, *,
                       source_dir: Path | None = None, source_job: str | None = None,
-                      limits: InputLimits | None = None) -> str:
+                      limits: InputLimits | None = None, motion: Path | None = None) -> str:
     """A job that animates an existing rig again: its init stage takes the rig as it is (no
     silhouette, skeleton, inflation or skinning) and only reads the new prompt.
 
     ``rig``: the rigged GLB (a job's rig.glb); ``source_dir``: the job folder it comes from, if
     any, whose upload, rig facts (init.json) and review files (overlay, mask, joints, input
-    picture) are carried over. Returns the job's input kind (the source's; "mesh" for a bare GLB).
+    picture) are carried over. ``motion``: a BVH clip to retarget instead of the prompt's
+    motion. Returns the job's input kind (the source's; "mesh" for a bare GLB).
     """
     workdir, rig = Path(workdir), Path(rig)
     (workdir / "input").mkdir(parents=True, exist_ok=True)
@@ -400,12 +412,9 @@ def prepare_remix_dir(workdir: Path, rig: Path, prompt: str, options: AnimateOpt
     else:
         kind, upload = "mesh", rig
     write_atomic(_reused(workdir, "rig.glb"), rig.read_bytes())
-    target = workdir / "input" / f"upload{_upload_suffix(upload, kind)}"
-    write_atomic(target, upload.read_bytes())
-    job = {"prompt": prompt, "kind": kind, "options": options.model_dump(mode="json"),
-           "limits": (limits or InputLimits()).model_dump(mode="json"),
-           "upload": target.name, "upload_sha256": _sha256(target), "mask": None,
-           "rig_from": {"job": source_job, "rig_sha256": _sha256(_reused(workdir, "rig.glb"))}}
+    prepare_job_dir(workdir, upload, kind, prompt, options, limits=limits, motion=motion)
+    job, _ = load_job(workdir)
+    job["rig_from"] = {"job": source_job, "rig_sha256": _sha256(_reused(workdir, "rig.glb"))}
     _write_json(workdir / "job.json", job)
     return kind
 
@@ -463,6 +472,15 @@ def _reuse_rig(workdir: Path, job: dict):
             review.photo = doc.get("photo")
     return rig, {"rig_timings": {}, "photo": facts.get("photo"), "rig_from": job["rig_from"],
                  "review": review}
+
+
+def _retarget_motion(workdir: Path, job: dict, rig, options: AnimateOptions):
+    """The job's BVH clip on ``rig`` (`pipeline.motion.mocap`), read under the job's limits."""
+    from pipeline.io.inputs import load_motion  # noqa: PLC0415
+    from pipeline.motion.mocap import retarget  # noqa: PLC0415
+
+    clip = load_motion(workdir / "input" / job["motion"], job_limits(job))
+    return retarget(clip, rig, options, source_name=job["motion"])
 
 
 def _morphology_from_prompt(rig, prompt: str, options: AnimateOptions):
