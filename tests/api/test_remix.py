@@ -81,7 +81,7 @@ def joints_of(client, key, job_id: str) -> dict:
     return loads_strict(artifact(client, key, job_id, "joints.json"))
 
 
-def test_a_remix_runs_only_the_motion_stages(client, owner, settings, source, monkeypatch):
+def test_a_remix_runs_only_the_motion_stages(client, owner, settings, source, monkeypatch, gltf_validator):
     response = derive(client, owner, source["id"])
     assert response.status_code == 202, response.text
     remix = response.json()
@@ -102,7 +102,8 @@ def test_a_remix_runs_only_the_motion_stages(client, owner, settings, source, mo
              {k: round(v, 2) for k, v in seconds.items()})
     body = client.get(f"/v1/jobs/{remix['id']}", headers=owner.headers).json()
     assert body["status"] == "succeeded", body["error"]
-    assert seconds["init"] < source["seconds"]["init"] / 2
+    # Timings are logged, not asserted (a loaded machine); that no rigging ran is asserted above.
+    assert [s["stage"] for s in body["stages"]] == list(STAGES)
     init = loads_strict(artifact(client, owner, remix["id"], "init.json"))
     assert init["rig_timings"] == {} and init["rig_from"]["job"] == source["id"]
     assert init["action"] == "jump"
@@ -110,6 +111,7 @@ def test_a_remix_runs_only_the_motion_stages(client, owner, settings, source, mo
     for name in ("rig.glb", "mask.png", "joints.json", "input.png", "overlay.png"):
         assert artifact(client, owner, remix["id"], name) == artifact(client, owner, source["id"], name), name
     assert artifact(client, owner, remix["id"], "motion.npz") != artifact(client, owner, source["id"], "motion.npz")
+    gltf_validator(store_from_settings(settings).path(remix["id"], "animation.glb"))
 
 
 def test_every_json_of_a_remix_and_its_source_is_strict(client, owner, source):
@@ -182,7 +184,7 @@ def _pixel_to_world_fit(pixels: np.ndarray, world: np.ndarray) -> np.ndarray:
     return np.linalg.lstsq(A, world, rcond=None)[0]
 
 
-def test_corrected_joints_are_where_they_were_put(client, owner, settings, source):
+def test_corrected_joints_are_where_they_were_put(client, owner, settings, source, gltf_validator):
     doc = joints_of(client, owner, source["id"])
     leaf, parent = _leaf_and_parent(doc)
     moved = np.array(leaf["pixel"]) + 0.4 * (np.array(parent["pixel"]) - np.array(leaf["pixel"]))
@@ -199,6 +201,7 @@ def test_corrected_joints_are_where_they_were_put(client, owner, settings, sourc
     # The rig itself (rig.glb's joints, read back), projected into the drawing's pixels by the
     # map the other joints define: the moved joint lands where it was put, within 0.5 px.
     path = store_from_settings(settings).path(job["id"], "rig.glb")
+    gltf_validator(path, store_from_settings(settings).path(job["id"], "animation.glb"))
     skeleton = load_asset(path).rig.skeleton
     given = np.array([j["pixel"] for j in doc["joints"]])
     world = skeleton.rest_positions.astype(float)

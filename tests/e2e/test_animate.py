@@ -91,3 +91,49 @@ def test_animate_reports_input_errors(tmp_path):
     res = CliRunner().invoke(command, [str(blank), "--prompt", "x", "--frames", "3", "--out",
                                        str(tmp_path / "o2"), "--quiet"])
     assert res.exit_code == 2 and "invalid_options" in res.output
+
+
+@pytest.mark.slow
+def test_animate_rig_remixes_without_rigging(tmp_path, gltf_validator, monkeypatch):
+    source = _run(tmp_path, _stick_figure(tmp_path / "kid.png"), "a child walking happily", "kid")
+    import pipeline.rigging as rigging
+
+    def no_rigging(*args, **kwargs):
+        raise AssertionError("a remix must not rig")
+
+    monkeypatch.setattr(rigging, "rig_from_upload", no_rigging)
+    opts = tmp_path / "opts.json"
+    res = CliRunner().invoke(command, ["--rig", str(source / "rig.glb"), "--prompt", "a child jumping",
+                                       "--out", str(tmp_path / "jump"), "--options", str(opts), "--quiet"])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    out = tmp_path / "jump"
+    report = _check_outputs(out, gltf_validator)
+    assert report["action"] == "jump" and report["input_kind"] == "sketch"
+    init = json.loads((out / "init.json").read_text())
+    assert init["rig_timings"] == {} and init["rig_from"]["job"] is None
+    # The rig and the drawing's review files are the source's, byte for byte.
+    for name in ("rig.glb", "joints.json", "mask.png", "overlay.png", "input.png"):
+        assert (out / name).read_bytes() == (source / name).read_bytes(), name
+    # A bare GLB (no job folder beside it) is a mesh remix: no drawing to carry over.
+    bare = tmp_path / "bare" / "dog.glb"
+    bare.parent.mkdir()
+    bare.write_bytes((source / "rig.glb").read_bytes())
+    res = CliRunner().invoke(command, ["--rig", str(bare), "--prompt", "waving", "--out",
+                                       str(tmp_path / "wave"), "--options", str(opts), "--quiet"])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    assert json.loads((tmp_path / "wave" / "report.json").read_text())["input_kind"] == "mesh"
+    assert not (tmp_path / "wave" / "joints.json").exists()
+
+
+def test_animate_rig_refuses_an_input_or_a_mask_beside_it(tmp_path):
+    glb = tmp_path / "dog.glb"
+    export_glb(make_rig("quadruped"), glb)
+    both = CliRunner().invoke(command, [str(glb), "--rig", str(glb), "--prompt", "a dog", "--out",
+                                        str(tmp_path / "o")])
+    neither = CliRunner().invoke(command, ["--prompt", "a dog", "--out", str(tmp_path / "o")])
+    for res in (both, neither):
+        assert res.exit_code == 2 and "INPUT" in res.output and "--rig" in res.output
+    masked = CliRunner().invoke(command, ["--rig", str(glb), "--mask", str(glb), "--prompt", "a dog",
+                                          "--out", str(tmp_path / "o")])
+    assert masked.exit_code == 2 and "--mask" in masked.output
+    assert not (tmp_path / "o").exists()
