@@ -204,7 +204,7 @@ def _build_problem(rig: Rig, init: MotionInit, options: AnimateOptions) -> _Prob
     return _Problem(
         rt_ground=rt_ground, rt_full=rt_full, rot_basis=rot_b, root_basis=root_b,
         rot_ctrl0=rot_c0, root_ctrl0=root_c0, phi_init=L.motion_features(rot0, root0).detach(),
-        limits=torch.from_numpy(skel.rom_limits()), pairs=skel.symmetric_pairs(), feet=feet,
+        limits=torch.from_numpy(init.rom_limits(skel)), pairs=skel.symmetric_pairs(), feet=feet,
         contact_h=contact_h, foot_rest_y=torch.from_numpy(skel.rest_positions[feet, 1]) if feet else torch.zeros(0),
         grounded=grounded, cyclic=bool(init.cyclic) and not options.no_motion_init, height=height)
 

@@ -21,16 +21,18 @@ _FAMILIES = {
     "wing": ("wing",),
     "fin": ("fin",),
     "tail": ("tail", "fin"),
+    "ear": ("ear",),
 }
 _FAMILY_OF_START = {"leg_upper": "leg", "leg_lower": "leg", "foot": "leg", "arm_upper": "arm",
-                    "arm_lower": "arm", "hand": "arm", "wing": "wing", "fin": "fin", "tail": "tail"}
+                    "arm_lower": "arm", "hand": "arm", "wing": "wing", "fin": "fin", "tail": "tail",
+                    "ear": "ear"}
 
 
 @dataclass
 class Limb:
     """One chain of joints from the body outwards.
 
-    kind: leg | arm | wing | fin | tail; side: left | right | center; sign: +1 left (+X),
+    kind: leg | arm | wing | fin | tail | ear; side: left | right | center; sign: +1 left (+X),
     −1 right, 0 centre; joints: chain from the body outwards; front: legs nearer the head
     (quadrupeds); length: rest length of the chain (metres); order: index among limbs of the
     same kind and side, ordered head to tail (extra arm pairs get 1, 2, ...).

@@ -19,7 +19,9 @@ from pipeline.motion.body import Body
 from pipeline.motion.feasibility import feasible_action
 from pipeline.motion.library import REGISTRY, Design, generate
 from pipeline.motion.library.base import PART_KINDS, limbs_for_part
+from pipeline.motion.library.base import keyed
 from pipeline.motion.library.contacts import replan_contacts
+from pipeline.motion.library.poses import kneel_pose, lies_flat, sit_pose
 from pipeline.motion.program import HELD, LOCOMOTION, MotionProgram
 from pipeline.motion.spec import ActionSpec
 
@@ -57,16 +59,10 @@ def frame_bounds(weights: list[float], frames: int) -> list[tuple[int, int]]:
     return [(edges[k], edges[k + 1]) for k in range(n)]
 
 
-UNSUPPORTED_PATHS = {"sideways": "sideways travel is not performed: the body moves along its facing",
-                     "zigzag": "a zigzag path is not performed: the body moves along its facing"}
-
-
 def _performed(body: Body, spec: ActionSpec, notes: list[str]) -> ActionSpec:
     action, note = feasible_action(body, spec.action)
     if note:
         notes.append(note)
-    if spec.path in UNSUPPORTED_PATHS:
-        notes.append(UNSUPPORTED_PATHS[spec.path])
     if spec.path == "in_place" and action not in LOCOMOTION:
         spec = replace(spec, path=None)
     if spec.part in PART_KINDS:
@@ -121,8 +117,11 @@ def compose(body: Body, program: MotionProgram, frames: int, fps: int) -> tuple[
         else [(0, frames - 1)]
     designs: list[Design] = []
     spans: list[Span] = []
-    for seg, (s, e) in zip(program.segments, bounds):
+    for k, (seg, (s, e)) in enumerate(zip(program.segments, bounds)):
         spec = _performed(body, seg.spec, notes)
+        if spec.action == "roll" and k + 1 < len(program.segments):
+            spec = replace(spec, style="and_back")
+            notes.append("roll: onto the back and back again, so the next step starts the right way up")
         layers = [_performed(body, l, notes) for l in seg.layers]
         prev = spans[-1].spec.action if spans else None
         n = e - s + 1
@@ -134,7 +133,7 @@ def compose(body: Body, program: MotionProgram, frames: int, fps: int) -> tuple[
                 _layer(body, design, layer, n, fps, notes)
             spec = spans[-1].spec
         elif spec.action == "stand_up" and designs:
-            design = _return_to_rest(designs[-1], n)
+            design = _return_to_rest(body, designs[-1], n)
         else:
             design = _segment(body, spec, layers, n, fps, notes)
         notes += design.notes
@@ -152,15 +151,21 @@ def _hold_last(d: Design, n: int) -> Design:
     """A design of ``n`` frames holding the last pose (and contacts) of ``d``."""
     J = d.rot.shape[1]
     return Design(np.repeat(d.rot[-1:], n, 0).reshape(n, J, 3), np.repeat(d.planted[-1:], n, 0), False, 1,
-                  np.zeros((n - 1, 3)), np.full(n, d.air[-1]), np.full(n, d.heading[-1]))
+                  np.zeros((n - 1, 3)), np.full(n, d.air[-1]), np.full(n, d.heading[-1]), root_limit=d.root_limit)
 
 
-def _return_to_rest(d: Design, n: int) -> Design:
-    """From the last pose of ``d`` back to rest (smoothstep over the first two thirds)."""
-    s = np.clip(np.arange(n) / max(n - 1, 1) / 0.66, 0.0, 1.0)
-    ease = 1.0 - (3 * s ** 2 - 2 * s ** 3)
+def _return_to_rest(body: Body, d: Design, n: int) -> Design:
+    """From the last pose of ``d`` back to rest (smoothstep over the first two thirds). A person
+    lying flat sits up first: straight back up would swing the body up like a plank."""
     held = _hold_last(d, n)
-    held.rot = held.rot * ease[:, None, None]
+    s = np.arange(n) / max(n - 1, 1)
+    last = d.rot[-1]
+    if lies_flat(body) and abs(last[0, 0]) > 1.0:
+        via = sit_pose(body, 0.8) if last[0, 0] < 0 else kneel_pose(body, ActionSpec("kneel", side="both"))
+        held.rot = keyed([0.0, 0.35, 0.66, 1.0], [last, via, np.zeros_like(last), np.zeros_like(last)], s, False)
+    else:
+        x = np.clip(s / 0.66, 0.0, 1.0)
+        held.rot = held.rot * (1.0 - (3 * x ** 2 - 2 * x ** 3))[:, None, None]
     held.planted[:] = True
     return held
 
@@ -208,6 +213,7 @@ def join(designs: list[Design], bounds: list[tuple[int, int]], frames: int, blen
     notes = [n for d in designs for n in d.notes]
     out = Design(rot, planted.astype(bool), False, cycles, flight, air, heading, notes)
     out.num_ctrl = _ctrl_budget(designs, bounds, frames)
+    out.root_limit = max((d.root_limit for d in designs if d.root_limit is not None), default=None)
     assert out.rot.shape == (frames, J, 3) and out.planted.shape == (frames, C)
     return out
 

@@ -64,6 +64,7 @@ def _can(body: Body, action: str) -> bool:
         "clap": len(arms) >= 2 or front or len(wings) >= 2, "throw": bool(arms or front or wings),
         "swing": bool(arms or front or wings), "scratch": bool((arms and body.head) or legs),
         "flap": bool(wings or arms or front), "shake_head": head, "look_around": head, "peck": head or bool(legs),
+        "ear_flop": bool(body.limbs_of("ear")), "ear_twitch": bool(body.limbs_of("ear")),
         "kneel": bool(legs) or not tails, "sit": bool(legs or body.spine), "lie": bool(legs or body.spine),
     }
     return needs.get(action, True)
@@ -75,6 +76,7 @@ _FALLBACKS = {"walk": ("hop", "swim", "sway"), "run": ("hop", "swim", "sway"), "
               "hop": ("jump", "sway"), "jump": ("hop", "sway"), "clap": ("wave", "nod", "sway"),
               "throw": ("punch", "nod", "sway"), "swing": ("wave", "sway"), "scratch": ("shiver", "sway"),
               "flap": ("wave", "sway"), "shake_head": ("sway",), "look_around": ("sway",), "peck": ("nod", "sway"),
+              "ear_flop": ("nod", "sway"), "ear_twitch": ("shake_head", "sway"),
               "sit": ("crouch", "sway"), "lie": ("crouch", "sway"), "kneel": ("crouch", "sway")}
 
 

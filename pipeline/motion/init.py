@@ -69,7 +69,8 @@ def init_motion(rig: Rig, prompt: str, options: AnimateOptions) -> MotionInit:
                                       program.negated)
     return MotionInit(performed, nurbs, ContactSchedule(body.contact_joints, design.planted),
                       design.cyclic, notes, T, fps, morphology, spec.action, program=program.to_dict(),
-                      spans=[sp.to_dict() for sp in spans], interpretation=performed_program.describe(seconds))
+                      spans=[sp.to_dict() for sp in spans], interpretation=performed_program.describe(seconds),
+                      root_limit=design.root_limit)
 
 
 def resolve_program(prompt: str, options: AnimateOptions) -> MotionProgram:
@@ -178,6 +179,15 @@ def _limit_rom(ctrl: np.ndarray, W: np.ndarray, knots: np.ndarray, T: int, limit
     return ctrl
 
 
+def rom_limits(rig: Rig, root_limit: float | None) -> np.ndarray:
+    """(J,) joint limits of the rig, the root's widened to ``root_limit`` when the motion
+    program asks for it (lying flat, rolling over)."""
+    limits = rig.skeleton.rom_limits().astype(np.float64)
+    if root_limit is not None:
+        limits[0] = max(limits[0], root_limit)
+    return limits
+
+
 def project(rig: Rig, body: Body, design: Design) -> NurbsMotion:
     """Fit the dense design onto NURBS, then derive and fit the root translation from the fitted
     rotations, so the root matches exactly the motion the optimiser starts from."""
@@ -188,7 +198,7 @@ def project(rig: Rig, body: Body, design: Design) -> NurbsMotion:
                                               turning=bool(np.ptp(design.heading) > 0))
     knots = clamped_uniform_knots(N)
     W = control_weights(body, design, knots)
-    limits = rig.skeleton.rom_limits().astype(np.float64)
+    limits = rom_limits(rig, design.root_limit)
     ctrl = _fit_rotations(rot, W, knots, design.cyclic, stance_sample_weights(body, design))
     ctrl = _limit_rom(ctrl, W, knots, T, limits)
     rot_fit = _evaluate(ctrl, W, knots, T).transpose(1, 0, 2)          # (T, J, 3)

@@ -20,6 +20,7 @@ import re
 from dataclasses import dataclass, field, replace
 
 from pipeline.motion import prompt as P
+from pipeline.motion import styles
 from pipeline.motion.library import REGISTRY
 from pipeline.motion.spec import ActionSpec
 
@@ -106,7 +107,8 @@ class MotionProgram:
 
 def _part_phrase(spec: ActionSpec) -> str:
     part = spec.part or {"wag": "tail", "shake_head": "head", "look_around": "head", "nod": "head",
-                         "peck": "head", "flap": "wings", "clap": "hands"}.get(spec.action, "arm")
+                         "peck": "head", "flap": "wings", "clap": "hands", "ear_flop": "ears",
+                         "ear_twitch": "ears"}.get(spec.action, "arm")
     if spec.side == "both":
         return f"both {part}s" if not part.endswith("s") else f"both {part}"
     side = f"{spec.side} " if spec.side in ("left", "right") else ""
@@ -117,12 +119,18 @@ def describe_spec(spec: ActionSpec, with_part: bool = True) -> str:
     words = [spec.action.replace("_", " ")]
     if with_part and (spec.part or spec.side):
         words.append(f"({_part_phrase(spec)})")
-    if spec.action == "turn":
+    if spec.style:
+        words.append({"front": "on its front", "and_back": "onto its back and back"}.get(spec.style, f"({spec.style})"))
+    if spec.path == "sideways":
+        words.append(f"sideways to the {'right' if spec.direction == 'right' else 'left'}")
+    elif spec.action == "turn":
         words.append("around" if spec.path == "around" else spec.direction)
+    elif spec.action == "roll":
+        words.append("to the left" if spec.direction == "left" else "to the right")
     elif spec.action in LOCOMOTION or spec.direction != "forward":
         words.append({"forward": "forward", "backward": "backward", "left": "turning left",
                       "right": "turning right", "circle": "in a circle"}[spec.direction])
-    if spec.path and spec.action != "turn":
+    if spec.path and spec.action != "turn" and spec.path != "sideways":
         words.append(spec.path.replace("_", " "))
     if spec.count > 1:
         words.append(f"×{spec.count}")
@@ -241,11 +249,14 @@ def _find_count(tokens: list[str], used: set[int]) -> int:
 def _find_path(tokens: list[str], used: set[int]) -> str | None:
     text = " ".join(tokens)
     for pattern, path in ((r"\bin place\b|\bon the spot\b|\bon the same spot\b", "in_place"),
-                          (r"\bsideways\b|\bsidestep", "sideways"), (r"\bzig ?zag", "zigzag")):
-        m = re.search(pattern, text)
-        if m:
+                          (r"\bsideways\b|\bsidestep\w*|\bside ?ways\b|\bsideward\w*|\bside step\w*"
+                           r"|\bcrab ?walk\w*|\bto (the|its|his|her|their) (left|right) side\b", "sideways"),
+                          (r"\bzig ?zag\w*|\bzig-zag\w*|\bweav(e|es|ing)\b", "zigzag")):
+        found = list(re.finditer(pattern, text))
+        for m in found:
             start = len(text[:m.start()].split())
             used |= set(range(start, start + len(m.group(0).split())))
+        if found:
             return path
     return None
 
@@ -320,13 +331,22 @@ def _parse_clause(clause: _Clause, subject: str | None, flight: bool, negated: l
     stop = next((i for i, t in enumerate(toks) if t in STOP_WORDS), None)
     mentions = [m for m in mentions if m[1] != stop]     # "stops" is a halt, never a typo of "steps"
     if not mentions:
-        if stop is None:
+        verb, style = styles.refine(None, toks, part)
+        if verb is not None:            # "rolls in the grass", "doing the twist": words the rules lack
+            first = min(styles.matched_tokens(toks) or {0})
+            mentions = [(P.IDLE, first, verb, None, None, 0.8)]
+        elif stop is None:
             clause.used = {clause.start + k for k in used}
             return
-        mentions = [(P.IDLE, stop, "idle", None, None, 0.8)]
-        used.add(stop)
+        else:
+            mentions = [(P.IDLE, stop, "idle", None, None, 0.8)]
+            used.add(stop)
     mention = mentions[0]
     verb, span = _verb_for(mention, toks, lemmas, part, subject, flight)
+    refined, style = styles.refine(verb, toks, part)
+    verb = refined or verb
+    if style is not None or verb in styles.STYLED_VERBS:
+        span |= styles.matched_tokens(toks)
     used |= span
     _, pos, label, sp, it, conf = mention
     if sp is not None and verb == label:
@@ -337,10 +357,18 @@ def _parse_clause(clause: _Clause, subject: str | None, flight: bool, negated: l
         direction = "left"
     if verb == "turn" and ("around" in toks or "round" in toks):
         path = "around"
+    if verb in LOCOMOTION and direction == "forward" and path is None and ("around" in toks or "round" in toks):
+        direction = "circle"            # "runs around", "flies round and round": a circle
+        used |= {i for i, t in enumerate(toks) if t in ("around", "round")}
+    if verb == "roll" and side in ("left", "right"):     # "rolls to the left": the way it rolls
+        direction, side, part = side, None, None
+    if path == "sideways":              # "to the left / right" is the side travelled to, not a turn
+        direction = direction if direction in ("left", "right") else side if side in ("left", "right") else "left"
+        side = None
     stroke = "vertical" if P.VERTICAL_SWIMMERS.intersection(toks) else "lateral"
     clause.spec = ActionSpec(verb, P._clip(speed, 0.4, 2.0), P._clip(intensity, 0.5, 1.6), direction, conf,
                              [f"'{' '.join(toks[k] for k in sorted(span))}' → {verb}"], stroke,
-                             side=side, part=part, count=count, path=path)
+                             side=side, part=part, count=count, path=path, style=style)
     clause.position = clause.start + pos
     clause.used = {clause.start + k for k in used}
 

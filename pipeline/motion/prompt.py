@@ -36,7 +36,7 @@ def _words(action: str, words: str, speed: float | None = None, intensity: float
 
 LEXICON: _W = {
     **_words("walk", "walk step march wander pace saunter hike strut waddle limp patrol roam stomp "
-             "promenade wade trek toddle lumber stride"),
+             "promenade wade trek toddle lumber stride scuttle"),
     **_words("walk", "stroll amble plod trudge shuffle mosey", speed=0.75),
     **_words("walk", "tiptoe", speed=0.6, intensity=0.7),
     **_words("run", "run race rush flee charge scamper scurry bolt zoom chase hurry stampede"),
@@ -108,6 +108,7 @@ PHRASES: list[tuple[tuple[str, ...], str, float | None, float | None]] = [
     (("sit", "down"), "idle", None, None), (("lie", "down"), "idle", None, None),
     (("lay", "down"), "idle", None, None), (("stand", "up"), "idle", None, None),
     (("get", "up"), "idle", None, None), (("roll", "over"), "spin", None, None),
+    (("get", "back", "up"), "idle", None, None), (("stand", "back", "up"), "idle", None, None),
     (("reach", "up"), "wave", None, None), (("hand", "up"), "wave", None, None),
     (("look", "left"), "idle", None, None), (("look", "right"), "idle", None, None),
     *[((verb, det, "head"), label, None, None) for verb, label in (("shake", "nod"), ("turn", "idle"),
@@ -116,7 +117,8 @@ PHRASES: list[tuple[tuple[str, ...], str, float | None, float | None]] = [
 ]
 # Phrases naming a finer verb than their single-action class (the rest perform their class).
 VERB_OF_PHRASE = {("sit", "down"): "sit", ("lie", "down"): "lie", ("lay", "down"): "lie",
-                  ("stand", "up"): "stand_up", ("get", "up"): "stand_up", ("reach", "up"): "reach",
+                  ("stand", "up"): "stand_up", ("get", "up"): "stand_up", ("get", "back", "up"): "stand_up",
+                  ("stand", "back", "up"): "stand_up", ("reach", "up"): "reach",
                   ("hand", "up"): "reach", ("raise", "hand"): "reach", ("look", "around"): "look_around",
                   ("look", "left"): "look_around", ("look", "right"): "look_around",
                   ("turn", "around"): "turn", ("bow", "down"): "bow", ("shake", "off"): "shiver",

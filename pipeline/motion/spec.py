@@ -19,7 +19,10 @@ class ActionSpec:
     (whales, dolphins: flukes up and down); side: "left", "right" or "both" (the character's
     own) for a verb done with one side, None for the verb's default; part: the body part named
     in the prompt ("hand", "tail", ...) or None; count: repetitions asked for ("three times");
-    path: "in_place", "sideways", "zigzag" or "around" (a half turn), None for plain travel.
+    path: "in_place", "sideways", "zigzag" or "around" (a half turn), None for plain travel; with
+    "sideways" the direction "left"/"right" is the side travelled to, not a turn; style: the
+    variant of a verb family the words chose ("salsa" for a dance, "flop" for ears, "swish"
+    for a tail), None for the verb's default.
     """
 
     action: str
@@ -33,6 +36,7 @@ class ActionSpec:
     part: str | None = None
     count: int = 1
     path: str | None = None
+    style: str | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -40,5 +44,5 @@ class ActionSpec:
     @classmethod
     def from_dict(cls, d: dict) -> "ActionSpec":
         return cls(**{k: d[k] for k in ("action", "speed", "intensity", "direction", "confidence",
-                                        "evidence", "stroke", "side", "part", "count", "path")
+                                        "evidence", "stroke", "side", "part", "count", "path", "style")
                        if k in d})

@@ -14,7 +14,7 @@ import torch
 from pipeline.errors import ShapeError
 from pipeline.motion.nurbs import evaluate_nurbs, sample_times
 from pipeline.motion.spec import DIRECTIONS, ActionSpec  # noqa: F401 (re-exported)
-from pipeline.types import MotionParams
+from pipeline.types import MotionParams, Skeleton
 
 
 @dataclass
@@ -113,7 +113,9 @@ class MotionInit:
     frames/fps: the sampling the motion was designed for (T, fps); morphology: the body class the
     action was generated for; cyclic: whether joint rotations loop (frame 0 == frame T−1);
     program: the prompt's motion program (`MotionProgram.to_dict`); spans: frames [start, end]
-    and verbs of each performed segment; interpretation: what was performed, in words.
+    and verbs of each performed segment; interpretation: what was performed, in words;
+    root_limit: the root's orientation range (radians) the program needs beyond the rig's ROM
+    (lying flat, rolling over), None when the rig's limit holds.
     """
 
     action: ActionSpec
@@ -128,6 +130,15 @@ class MotionInit:
     program: dict | None = None
     spans: list[dict] = field(default_factory=list)
     interpretation: str = ""
+    root_limit: float | None = None
+
+    def rom_limits(self, skeleton: Skeleton) -> np.ndarray:
+        """(J,) float32 ROM limits the optimiser holds this motion to: the skeleton's, the root's
+        widened to ``root_limit``."""
+        limits = skeleton.rom_limits().copy()
+        if self.root_limit is not None:
+            limits[0] = max(float(limits[0]), self.root_limit)
+        return limits
 
     def motion_params(self) -> MotionParams:
         return self.nurbs.to_motion_params(self.frames)
@@ -140,6 +151,7 @@ class MotionInit:
             "frames": self.frames, "fps": self.fps, "foot_joints": self.contacts.foot_joints,
             "num_ctrl": self.nurbs.num_ctrl, "degree": self.nurbs.degree,
             "program": self.program, "spans": self.spans, "interpretation": self.interpretation,
+            "root_limit": self.root_limit,
         }
 
     def save(self, path: str | Path) -> None:
@@ -162,4 +174,4 @@ class MotionInit:
         return cls(ActionSpec.from_dict(meta["action"]), nurbs, contacts, bool(meta["cyclic"]),
                    list(meta["notes"]), int(meta["frames"]), int(meta["fps"]), meta["morphology"],
                    meta.get("requested_action", ""), meta.get("program"), list(meta.get("spans", [])),
-                   meta.get("interpretation", ""))
+                   meta.get("interpretation", ""), meta.get("root_limit"))

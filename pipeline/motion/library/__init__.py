@@ -4,8 +4,10 @@ One module per family of actions; each generator registers itself in `REGISTRY` 
 `base.register`), which is the one list of what the library can do:
 
 - `gaits`: walk, run, crawl;           - `leaps`: jump, hop;
-- `movers`: swim, fly;                  - `in_place`: idle, wave, dance, wag, spin, nod, sway;
+- `movers`: swim, fly;                  - `in_place`: idle, wave, wag, spin, nod, sway, ears;
+- `dances`: the dance family (default, twist, salsa, disco, breakdance);
 - `strikes`: kick, punch;               - `poses`: key poses and held states (sit, lie, ...);
+- `rolls`: roll over;
 - `gestures`: clap, throw, swing, scratch, flap, shiver, shake_head, look_around, peck, turn;
 - `reach`: two-bone aiming used by the gestures.
 
@@ -14,12 +16,14 @@ Conventions (rotation axes, key poses, root travel) are in `base`.
 
 from pipeline.motion.body import Body
 from pipeline.motion.library import (  # noqa: F401 (registration)
+    dances,
     gaits,
     gestures,
     in_place,
     leaps,
     movers,
     poses,
+    rolls,
     strikes,
 )
 from pipeline.motion.library.base import (

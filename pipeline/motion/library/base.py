@@ -40,7 +40,10 @@ class Design:
     flight_step: (T−1, 3) extra root displacement per frame in the character's frame (+Z
     forward), applied only on steps with no planted foot; air: (T,) height added above the
     grounded root; heading: (T,) yaw of the whole body (radians, +left); num_ctrl: NURBS
-    control points to fit it with (None: from cycles, see `init.num_control_points`).
+    control points to fit it with (None: from cycles, see `init.num_control_points`);
+    root_limit: the range (radians) the root's orientation needs beyond the rig's ROM — a
+    body lying flat or rolling over turns its root further than standing motions may (None:
+    the rig's own limit holds).
     """
 
     rot: np.ndarray
@@ -52,6 +55,7 @@ class Design:
     heading: np.ndarray
     notes: list[str] = field(default_factory=list)
     num_ctrl: int | None = None
+    root_limit: float | None = None
 
 
 class Builder:
@@ -67,6 +71,7 @@ class Builder:
         self.heading = np.zeros(frames)
         self.cycles = 1
         self.notes: list[str] = []
+        self.root_limit: float | None = None
 
     @property
     def duration(self) -> float:
@@ -92,16 +97,20 @@ class Builder:
             self.planted[:, col] &= ~(np.ones(self.T, bool) if mask is None else mask)
 
     def travel(self, metres_per_second: float) -> None:
-        """Forward (or backward) root speed on frames with no planted foot."""
-        sign = -1.0 if self.spec.direction == "backward" else 1.0
-        self.flight_step[:, Z] = sign * metres_per_second * self.spec.speed / self.fps
+        """Forward (backward; sideways for a sideways path) root speed on frames with no
+        planted foot."""
+        step = metres_per_second * self.spec.speed / self.fps
+        if self.spec.path == "sideways":
+            self.flight_step[:, X] = lateral_sign(self.spec) * step
+        else:
+            self.flight_step[:, Z] = (-1.0 if self.spec.direction == "backward" else 1.0) * step
 
     def turn(self, total_yaw: float) -> None:
         self.heading = total_yaw * self.s
 
     def design(self, cyclic: bool) -> Design:
         return Design(self.rot, self.planted, cyclic, self.cycles, self.flight_step, self.air,
-                      self.heading, self.notes)
+                      self.heading, self.notes, root_limit=self.root_limit)
 
 
 # ----------------------------------------------------------------------------- waveforms
@@ -143,17 +152,53 @@ def keyed(times, poses, s: np.ndarray, periodic: bool) -> np.ndarray:
     return PchipInterpolator(times, poses, axis=0)(np.clip(s, 0.0, 1.0))
 
 
-def apply_direction(b: Builder, spec: ActionSpec) -> None:
-    """Turn the heading for left / right / circle. The body turns while at most one foot is
-    planted (a single foot can pivot; two planted feet would be dragged round)."""
-    total = {"left": np.pi / 2, "right": -np.pi / 2, "circle": 2 * np.pi}.get(spec.direction, 0.0)
-    if not total:
-        return
+def lateral_sign(spec: ActionSpec) -> float:
+    """+1 when a sideways path goes to the character's left (+X), −1 to its right."""
+    return -1.0 if spec.direction == "right" else 1.0
+
+
+def loops(spec: ActionSpec) -> bool:
+    """Does a travelling motion loop (its heading ends where it began)? Not when it turns or
+    zigzags; a sideways path keeps the facing, its left / right being the side travelled to."""
+    if spec.path == "zigzag":
+        return False
+    return spec.path == "sideways" or spec.direction not in ("left", "right", "circle")
+
+
+def pivot_time(b: Builder) -> np.ndarray:
+    """(T,) time 0 → 1 that runs only while at most one foot is planted (a single foot can
+    pivot; two planted feet would be dragged round), evenly on all fours or without feet."""
     step_planted = (b.planted[1:] & b.planted[:-1]).sum(1) if b.planted.shape[1] else np.zeros(b.T - 1)
     rate = np.where(step_planted <= 1, 1.0, 0.02)
     if b.planted.shape[1] > 2 or not (step_planted <= 1).any():
         rate = np.ones(b.T - 1)     # on all fours some feet always pivot; turn evenly
-    b.heading = total * np.concatenate([[0.0], np.cumsum(rate)]) / rate.sum()
+    return np.concatenate([[0.0], np.cumsum(rate)]) / rate.sum()
+
+
+ZIGZAG_HEADING = 0.6     # radians either side of the starting facing on each leg of a zigzag
+ZIGZAG_LEGS_PER_S = 1.5
+
+
+def zigzag_heading(tau: np.ndarray, legs: int, amplitude: float = ZIGZAG_HEADING) -> np.ndarray:
+    """(T,) heading of a zigzag of ``legs`` legs over tau ∈ [0, 1]: +amplitude (left) on the
+    first leg, −amplitude on the next, ...; it swings across between legs and ends at 0."""
+    return amplitude * np.clip(1.8 * np.sin(np.pi * legs * tau), -1.0, 1.0)
+
+
+def apply_direction(b: Builder, spec: ActionSpec) -> None:
+    """Turn the heading for left / right / circle, or zigzag it; the turns happen while at most
+    one foot is planted (`pivot_time`). A sideways path keeps the facing."""
+    if spec.path == "sideways":
+        return
+    if spec.path == "zigzag":
+        legs = max(2, int(round(b.duration * ZIGZAG_LEGS_PER_S)))
+        b.heading = zigzag_heading(pivot_time(b), legs)
+        b.notes.append(f"zigzag: {legs} legs, heading ±{np.degrees(ZIGZAG_HEADING):.0f}° either side")
+        return
+    total = {"left": np.pi / 2, "right": -np.pi / 2, "circle": 2 * np.pi}.get(spec.direction, 0.0)
+    if not total:
+        return
+    b.heading = total * pivot_time(b)
     b.notes.append(f"turning {spec.direction}: heading changes by {np.degrees(total):.0f}°; "
                    "the clip does not loop in place")
 

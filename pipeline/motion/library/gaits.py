@@ -15,7 +15,9 @@ from pipeline.motion.library.base import (
     Y,
     Z,
     apply_direction,
+    loops,
     gait_wave,
+    lateral_sign,
     raised,
     register,
     swing_bump,
@@ -67,6 +69,7 @@ def leg_phase(leg: Limb, body: Body, pattern: str) -> float:
 WADDLE_ROLL = 0.12     # side-to-side roll (rad) of a walking bird's body
 MIN_STRIDE = 0.08      # hip swing at least this fraction of the body height at the foot (short legs)
 MAX_HIP_SWING = 0.6
+SIDESTEP_SWING = 0.6      # share of the forward hip swing a leg can swing out to the side
 IN_PLACE_SWING = 0.0      # share of the stance sweep kept in place: none, or the feet push the body along
 SPLAYED_KNEE_LIFT = 0.2   # rad the knee of a splayed leg adds to the hip's lift in the swing
 
@@ -100,6 +103,9 @@ def gait(body: Body, spec: ActionSpec, frames: int, fps: int, name: str) -> Desi
     """walk / run / crawl on any number of legs."""
     g = GAITS[name]
     b = Builder(body, spec, frames, fps)
+    sideways = spec.path == "sideways"
+    if sideways and not all(leg_hangs(body, l) for l in body.legs):
+        b.notes.append("legs splayed out to the sides cannot step sideways: they keep stepping forward")
     b.set_cycles(g.freq)
     a = spec.intensity
     leg_u: dict[str, np.ndarray] = {}
@@ -110,6 +116,11 @@ def gait(body: Body, spec: ActionSpec, frames: int, fps: int, name: str) -> Desi
         hip = max(g.hip, min(MIN_STRIDE * body.height / leg.length, MAX_HIP_SWING)) * a
         if spec.path == "in_place":      # marching on the spot: the knees lift, the feet stay under
             hip *= IN_PLACE_SWING
+        if sideways and leg_hangs(body, leg):
+            # stepping sideways: the leg swings out and in about the forward axis, the same way
+            # on both sides, so the planted feet push the body across with the facing kept
+            swing = np.array([0.0, 0.0, lateral_sign(spec)])
+            hip *= SIDESTEP_SWING
         b.rot[:, top] += np.outer(hip * gait_wave(u, g.duty), swing)
         b.rot[:, top] += np.outer(g.leg_lift * a * swing_bump(u, g.duty), lift)
         if leg_hangs(body, leg):
@@ -130,12 +141,12 @@ def gait(body: Body, spec: ActionSpec, frames: int, fps: int, name: str) -> Desi
     right_u = leg_u.get("right", left_u + 0.5)
     for arm in body.arms:   # arms swing against the leg of their side; extra pairs alternate
         u = (left_u if arm.sign >= 0 else right_u) + 0.5 * (arm.order % 2)
-        b.add(arm.joints[0], X, g.arm * a * np.cos(2 * np.pi * u))
+        b.add(arm.joints[0], X, g.arm * a * np.cos(2 * np.pi * u) * (0.3 if sideways else 1.0))
         if len(arm.joints) > 1:
             b.add(arm.joints[1], X, -(g.elbow + 0.2 * raised(u + 0.5)))
     for wing in body.limbs_of("wing"):   # a walking bird keeps its wings folded
         b.add(wing.joints[0], Z, -wing.sign * 0.25)
-    yaw = g.pelvis_yaw * a * np.cos(2 * np.pi * left_u)
+    yaw = g.pelvis_yaw * a * np.cos(2 * np.pi * left_u) * (0.0 if sideways else 1.0)
     if body.spine and body.arms:
         b.add(0, Y, -yaw)                                  # pelvis turns with the forward leg
         b.add(body.spine, Y, 2 * yaw / len(body.spine))   # shoulders counter-rotate
@@ -153,7 +164,7 @@ def gait(body: Body, spec: ActionSpec, frames: int, fps: int, name: str) -> Desi
         for k, j in enumerate(tail.joints):
             b.add(j, Y, 0.12 * a * np.sin(2 * np.pi * (left_u - 0.1 * (k + 1))))
     apply_direction(b, spec)
-    return b.design(cyclic=spec.direction not in ("left", "right", "circle"))
+    return b.design(cyclic=loops(spec))
 
 
 

@@ -1,4 +1,4 @@
-"""Actions on the spot: idle, wave, dance, wag, spin, nod and sway."""
+"""Actions on the spot: idle, wave, dance, wag, spin, nod, sway and the ears' flop and twitch."""
 
 from __future__ import annotations
 
@@ -15,7 +15,6 @@ from pipeline.motion.library.base import (
     pick_side,
     raised,
     register,
-    upright,
 )
 from pipeline.motion.library.movers import backbone
 from pipeline.motion.spec import ActionSpec
@@ -83,59 +82,26 @@ def wave(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
     return b.design(cyclic=True)
 
 
-@register("dance")
-def dance(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
-    """Bouncing on the beat (twice a cycle), alternating raised arms or wings, swaying, tail wag."""
-    b = Builder(body, spec, frames, fps)
-    b.set_cycles(0.75)
-    a = spec.intensity
-    u = b.phase()
-    bounce = raised(2 * u)
-    for leg in body.legs:
-        b.add(leg.joints[0], X, -0.3 * a * bounce)
-        if len(leg.joints) > 1:
-            b.add(leg.joints[1], X, 0.6 * a * bounce)
-    for arm in body.arms:
-        ph = 0.5 if arm.sign < 0 else 0.0
-        b.add(arm.joints[0], Z, arm.sign * (1.2 + 0.6 * a * np.sin(2 * np.pi * (u + ph + 0.25 * arm.order))))
-        if len(arm.joints) > 1:
-            b.add(arm.joints[1], Z, arm.sign * 0.6)
-    for wing in body.limbs_of("wing"):
-        b.add(wing.joints[0], Z, wing.sign * 0.6 * a * raised(u + (0.5 if wing.sign < 0 else 0)))
-    if body.legs and not upright(body):
-        b.add(0, Z, 0.06 * a * np.sin(2 * np.pi * u))      # on all fours the whole body rolls
-    else:
-        for k, j in enumerate(body.spine):
-            b.add(j, Z, 0.18 * a * np.sin(2 * np.pi * (u - (0.15 * k if not body.legs else 0))))
-    if not body.legs and body.spine:    # a lamp bounces by folding its chain
-        for k, j in enumerate(body.spine):
-            b.add(j, X, (0.2 if k % 2 == 0 else -0.2) * a * bounce)
-    for j in body.neck + body.head:
-        b.add(j, X, 0.12 * a * np.sin(4 * np.pi * u))
-    for tail in body.limbs_of("tail"):
-        for k, j in enumerate(tail.joints):
-            b.add(j, Y, 0.4 * a * np.sin(4 * np.pi * (u - 0.1 * k)))
-    for fin in body.limbs_of("fin"):
-        if fin.sign:
-            b.add(fin.joints[0], Z, fin.sign * 0.4 * a * np.sin(4 * np.pi * u))
-    if not body.legs and not body.spine:
-        b.add(0, Z, 0.12 * a * np.sin(2 * np.pi * u))
-    return b.design(cyclic=True)
+# tail styles: (beats per second, amplitude scale, lag per joint (cycles), share at the base)
+TAIL_STYLES = {None: (2.5, 1.0, 0.1, 1.0), "swish": (0.8, 1.35, 0.18, 1.0), "twitch": (4.5, 0.55, 0.05, 0.3)}
 
 
 @register("wag", parts=("tail",))
 def wag(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
-    """Tail wag (a wave down the tail chain); the hips follow a little."""
+    """Tail wag (a wave down the tail chain); the hips follow a little. A swish is slow, wide and
+    whip-like (more lag down the tail); a twitch quick and small, mostly at the tip."""
     b = Builder(body, spec, frames, fps)
-    b.set_cycles(2.5)
-    a = spec.intensity
+    freq, scale, lag, base = TAIL_STYLES.get(spec.style, TAIL_STYLES[None])
+    b.set_cycles(freq)
+    a = spec.intensity * scale
     u = b.phase()
     chain = [j for t in body.limbs_of("tail") for j in t.joints]
     if not body.legs:            # a fish wags from the middle of its back: all of it behind the root
         chain = list(dict.fromkeys(backbone(body) + chain))
     for k, j in enumerate(chain):
-        b.add(j, Y, min(0.45 + 0.1 * k, 0.75) * a / max(len(chain) / 3, 1.0) ** 0.5
-              * np.sin(2 * np.pi * (u - 0.1 * k)))
+        share = base + (1.0 - base) * k / max(len(chain) - 1, 1)      # base → 1 at the tip
+        b.add(j, Y, share * min(0.45 + 0.1 * k, 0.75) * a / max(len(chain) / 3, 1.0) ** 0.5
+              * np.sin(2 * np.pi * (u - lag * k)))
     for j in body.head:
         b.add(j, Z, 0.05 * a * np.sin(2 * np.pi * u))
     return b.design(cyclic=True)
@@ -243,3 +209,46 @@ def _sway_unlabelled(b: Builder, body: Body, u: np.ndarray, amp: float) -> None:
         if body.labels[j] == "other":
             b.add(j, Z, 0.5 * amp * np.sin(2 * np.pi * (u - 0.08 * depth[j])))
 
+
+
+# ----------------------------------------------------------------------------- ears
+
+EAR_FLOP_HZ, EAR_FLOP = 1.2, 0.9        # heavy drops forward and down (rad at intensity 1)
+EAR_TWITCH_HZ, EAR_TWITCH = 4.0, 0.35   # quick small flicks (rad)
+
+
+def _ear_chains(body: Body) -> list:
+    return sorted(body.limbs_of("ear"), key=lambda l: -l.sign)
+
+
+@register("ear_flop", "wag", parts=("ear",))
+def ear_flop(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Ears flop: each drops forward and out from the head and swings back up, the tip lagging
+    the base (a floppy ear bends along its length); the two ears a little out of step."""
+    b = Builder(body, spec, frames, fps)
+    b.set_cycles(EAR_FLOP_HZ)
+    a = min(spec.intensity, 1.2)
+    for e, ear in enumerate(_ear_chains(body)):
+        for k, j in enumerate(ear.joints):
+            drop = raised(b.phase(-0.12 * k - 0.15 * e))
+            share = 1.0 if k == 0 else 0.5
+            b.add(j, X, share * EAR_FLOP * a * drop)
+            b.add(j, Z, -(ear.sign or 1.0) * share * 0.4 * EAR_FLOP * a * drop)
+    return b.design(cyclic=True)
+
+
+@register("ear_twitch", "wag", parts=("ear",))
+def ear_twitch(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Ears twitch: quick small swivels and flicks, one ear and then the other, in bursts."""
+    b = Builder(body, spec, frames, fps)
+    b.set_cycles(EAR_TWITCH_HZ)
+    a = min(spec.intensity, 1.4)
+    u = b.phase()
+    bursts = max(1, int(round(b.cycles / 4)))                   # an ear's turn every 4 flicks
+    for e, ear in enumerate(_ear_chains(body)):
+        turn = raised(bursts * b.s + 0.5 * e) ** 0.5              # (T,) 0…1: this ear's turn
+        flick = np.sin(2 * np.pi * u) * turn
+        # about the ear's own length (Y) a flick would only twist it: out-and-in about Z, forward about X
+        b.add(ear.joints[0], Z, -(ear.sign or 1.0) * EAR_TWITCH * a * flick)
+        b.add(ear.joints[0], X, 0.5 * EAR_TWITCH * a * np.abs(flick))
+    return b.design(cyclic=True)

@@ -9,6 +9,7 @@ from pipeline.motion.library.base import (
     Builder,
     Design,
     apply_direction,
+    loops,
     keyed,
     pose,
     register,
@@ -45,7 +46,7 @@ def hop(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
         b.unplant(j, flying)
     b.travel(0.35 * body.height * 2.5)   # about a third of the body height per hop
     apply_direction(b, spec)
-    return b.design(cyclic=spec.direction not in ("left", "right", "circle"))
+    return b.design(cyclic=loops(spec))
 
 
 @register("jump")

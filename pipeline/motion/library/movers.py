@@ -12,6 +12,7 @@ from pipeline.motion.library.base import (
     Y,
     Z,
     apply_direction,
+    loops,
     raised,
     register,
 )
@@ -67,7 +68,7 @@ def swim(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
     b.planted[:] = False
     b.travel(0.5)
     apply_direction(b, spec)
-    return b.design(cyclic=spec.direction not in ("left", "right", "circle"))
+    return b.design(cyclic=loops(spec))
 
 
 FLAP_SHARE = (0.7, 0.2, 0.1)   # flap per wing joint, shoulder to tip: the wing stays nearly straight
@@ -113,5 +114,5 @@ def fly(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
     b.planted[:] = False
     b.travel(1.2)          # backwards (a hummingbird) keeps its forward wing beat
     apply_direction(b, spec)
-    return b.design(cyclic=spec.direction not in ("left", "right", "circle"))
+    return b.design(cyclic=loops(spec))
 

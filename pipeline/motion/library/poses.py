@@ -294,7 +294,56 @@ def _held(name: str, label: str, make, returns: bool):
 
 
 sit = _held("sit", "idle", lambda body, spec: sit_pose(body, min(spec.intensity, 1.05)), returns=False)
-lie = _held("lie", "idle", lambda body, spec: lie_pose(body), returns=False)
+
+
+# A person lying flat turns the root a quarter turn, past the rig's standing ROM: the lie-down
+# program allows this range (and no other verb does).
+LIE_FLAT_PITCH = np.pi / 2
+LIE_ROOT_LIMIT = LIE_FLAT_PITCH + 0.2
+FRONT_WORDS = ("front", "belly", "stomach", "tummy", "face")
+
+
+def lies_flat(body: Body) -> bool:
+    """A body with arms and legs under a vertical spine (a person) lies down flat."""
+    return upright(body) and bool(body.arms)
+
+
+def lie_flat_pose(body: Body, face_down: bool) -> np.ndarray:
+    """Lying flat: the root pitched a quarter turn back (on the back, face up) or forward (on
+    the front), legs straight on in line with the body, arms by the sides, the head raised a
+    little off the floor."""
+    p = pose(body)
+    p[0, X] = LIE_FLAT_PITCH if face_down else -LIE_FLAT_PITCH
+    for leg in body.legs:
+        if len(leg.joints) > 1:
+            p[leg.joints[1], X] += 0.1
+    for arm in body.arms:
+        p[arm.joints[0], Z] += arm.sign * 0.25
+    for j in body.neck + body.head:
+        p[j, X] += (-0.15 if face_down else 0.15) / max(len(body.neck + body.head), 1)
+    return p
+
+
+def lie_flat_keys(body: Body, face_down: bool) -> tuple[list[float], list[np.ndarray]]:
+    """Key times and poses of lying down flat: onto the seat first (or the knees, face down),
+    then back (forward) until flat, then held."""
+    via = sit_pose(body, 0.8) if not face_down else kneel_pose(body, ActionSpec("kneel", side="both"))
+    return [0.0, 0.18, ARRIVE, 1.0], [pose(body), via, lie_flat_pose(body, face_down), lie_flat_pose(body, face_down)]
+
+
+@register("lie", "idle")
+def lie(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
+    """Lie down. A person lies flat on the back ("on its front": face down), through sitting
+    (kneeling): the body ends horizontal with the hips on the floor. Other bodies fold their
+    legs under them (`lie_pose`)."""
+    b = Builder(body, spec, frames, fps)
+    if not lies_flat(body):
+        hold(b, lie_pose(body), returns=False)
+        return b.design(cyclic=False)
+    times, poses = lie_flat_keys(body, spec.style == "front")
+    b.rot += keyed(times, poses, b.s, False)
+    b.root_limit = LIE_ROOT_LIMIT
+    return b.design(cyclic=False)
 crouch_down = _held("crouch", "idle", lambda body, spec: (crouch(body, min(1.3 * spec.intensity, 1.3)) if body.legs
                                                          else curl_down(body, 0.8)), returns=False)
 kneel = _held("kneel", "nod", kneel_pose, returns=False)
