@@ -114,10 +114,18 @@ def _many_limbed() -> list[_Joint]:
     return J
 
 
+def _bunny() -> list[_Joint]:
+    """A quadruped with two long ears standing up from the head (a rabbit, a donkey)."""
+    return _quadruped() + _both_sides(("head", [("ear_1", (0.05, 1.02, 0.56), "ear", 0.025),
+                                                ("ear_2", (0.07, 1.16, 0.54), "ear", 0.02)]))
+
+
 LAYOUTS = {
     "biped": _biped, "quadruped": _quadruped, "flying": _flying, "aquatic": _aquatic,
-    "non-living": _non_living, "many-limbed": _many_limbed,
+    "non-living": _non_living, "many-limbed": _many_limbed, "bunny": _bunny,
 }
+# layouts that are a variant of a body class
+MORPHOLOGY_OF = {"bunny": "quadruped", "many-limbed": "biped"}
 
 
 def _tube(a: np.ndarray, b: np.ndarray, r: float, rings: int, segs: int
@@ -182,7 +190,8 @@ def make_rig(kind: str = "biped", height: float = 1.0, rings: int = 6, segs: int
     pos[:, 1] += lift
     mesh = Mesh(V, np.concatenate(faces), colors=np.concatenate(colors))
     skel = Skeleton(names, parents, pos, labels=[j[3] for j in layout], sides=[j[4] for j in layout])
-    morph = kind if kind in ("biped", "quadruped", "flying", "aquatic", "non-living") else "biped"
+    classes = ("biped", "quadruped", "flying", "aquatic", "non-living")
+    morph = MORPHOLOGY_OF.get(kind, kind if kind in classes else "biped")
     return Rig(mesh, skel, np.concatenate(idx), np.concatenate(wts), morphology=morph,
                morphology_confidence=1.0)
 
