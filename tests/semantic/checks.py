@@ -459,3 +459,206 @@ def negate(check: Check) -> Check:
         ok, detail = check.fn(m)
         return not ok, detail
     return Check(f"not ({check.name})", fn, check.window)
+
+
+# ----------------------------------------------------------------------------- paths
+
+def _facing_axes(m: GlbMotion) -> tuple[np.ndarray, np.ndarray]:
+    """((2,) forward, (2,) left) in the ground plane (x, z) of the starting facing."""
+    th = yaw(m)[0]
+    return np.array([np.sin(th), np.cos(th)]), np.array([np.cos(th), -np.sin(th)])
+
+
+def travels_sideways(distance: float = 0.1, side: str = "any", max_turn: float = 25) -> Check:
+    """The root moves ≥ ``distance`` h across its starting facing (to its ``side``), more than
+    twice as far as along it, while the facing stays within ``max_turn`` degrees."""
+    def fn(m):
+        fwd, left = _facing_axes(m)
+        d = m.positions[-1, 0, [0, 2]] - m.positions[0, 0, [0, 2]]
+        lateral, along = float(d @ left / m.height), float(d @ fwd / m.height)
+        turn = float(np.degrees(np.abs(yaw(m) - yaw(m)[0]).max()))
+        wanted = {"left": lateral, "right": -lateral, "any": abs(lateral)}[side]
+        ok = wanted >= distance and abs(along) < 0.5 * abs(lateral) and turn < max_turn
+        return ok, f"{lateral:+.2f} h to its left, {along:+.2f} h forward, facing turns ≤{turn:.0f}°"
+    return Check(f"moves sideways ({side}) ≥{distance} h", fn)
+
+
+def zigzags(degrees: float = 15, switches: int = 2, distance: float = 0.1) -> Check:
+    """The facing swings ≥ ``degrees`` to one side of the start and then the other, changing
+    sides ≥ ``switches`` times, while the root gets ≥ ``distance`` h ahead along the start."""
+    def fn(m):
+        rel = np.degrees(yaw(m) - yaw(m)[0])
+        side = np.where(rel > degrees, 1, np.where(rel < -degrees, -1, 0))
+        seq = [s for s in side if s]
+        changes = sum(1 for a, b in zip(seq, seq[1:]) if a != b)
+        fwd, _ = _facing_axes(m)
+        ahead = float((m.positions[-1, 0, [0, 2]] - m.positions[0, 0, [0, 2]]) @ fwd / m.height)
+        ok = changes >= switches and ahead >= distance
+        return ok, f"facing {rel.max():.0f}° / {rel.min():.0f}°, {changes} side changes, {ahead:+.2f} h ahead"
+    return Check(f"zigzags ±{degrees:.0f}° ×{switches}", fn)
+
+
+def circles(degrees: float = 300, away: float = 0.15) -> Check:
+    """The facing turns ≥ ``degrees`` one way in all, the root goes ≥ ``away`` h from its start
+    and ends nearer the start than its furthest point (a loop, not a line)."""
+    def fn(m):
+        total = float(np.degrees(yaw(m)[-1] - yaw(m)[0]))
+        dist = np.linalg.norm(m.positions[:, 0, [0, 2]] - m.positions[0, 0, [0, 2]], axis=-1) / m.height
+        ok = abs(total) >= degrees and dist.max() >= away and dist[-1] < 0.7 * dist.max()
+        return ok, f"facing turns {total:.0f}°, furthest {dist.max():.2f} h, ends {dist[-1]:.2f} h from the start"
+    return Check(f"goes round ≥{degrees:.0f}°", fn)
+
+
+# ----------------------------------------------------------------------------- whole-body moves
+
+def roll_angle(m: GlbMotion) -> np.ndarray:
+    """(T,) unwrapped degrees the root has turned about the starting forward axis (its left
+    axis measured against the starting left and up)."""
+    fwd, left = _facing_axes(m)
+    left3 = np.array([left[0], 0.0, left[1]])
+    x_axis = m.world[:, 0, :3, 0]
+    ang = np.unwrap(np.arctan2(x_axis[:, 1], x_axis @ left3))
+    return np.degrees(ang - ang[0])
+
+
+def rolls_over(degrees: float = 180, rise: float = 0.15) -> Check:
+    """The root turns ≥ ``degrees`` about the forward axis, while no joint sinks ≥ 0.05 h under
+    the floor and the root never rises ≥ ``rise`` h above its rest height (it rolls on the floor)."""
+    def fn(m):
+        r = roll_angle(m)
+        sink = float((m.min_y - m.positions[..., 1].min()) / m.height)
+        up = float((m.positions[:, 0, 1] - m.positions[0, 0, 1]).max() / m.height)
+        ok = np.abs(r).max() >= degrees and sink < 0.05 and up < rise
+        return ok, f"rolls {np.abs(r).max():.0f}°, lowest joint {-sink:+.2f} h, root rises ≤{up:.2f} h"
+    return Check(f"rolls over ≥{degrees:.0f}°", fn)
+
+
+def lies_flat(tilt: float = 20, hips: float = 0.2) -> Check:
+    """At the end the torso (root to head) is within ``tilt`` degrees of the ground plane and the
+    hips (root) are under ``hips`` h above the floor."""
+    def fn(m):
+        v = m.positions[-1, head(m)] - m.positions[-1, 0]
+        angle = float(np.degrees(np.arcsin(abs(v[1]) / max(np.linalg.norm(v), 1e-9))))
+        height = float((m.positions[-1, 0, 1] - m.min_y) / m.height)
+        return angle <= tilt and height <= hips, f"torso {angle:.0f}° off the ground, hips {height:.2f} h up"
+    return Check(f"lies flat (≤{tilt:.0f}°)", fn)
+
+
+def hips_drop(by: float = 0.2) -> Check:
+    """The root comes down ≥ ``by`` h below its rest height at some point."""
+    def fn(m):
+        d = float((m.positions[0, 0, 1] - m.positions[:, 0, 1]).max() / m.height)
+        return d >= by, f"hips drop {d:.2f} h"
+    return Check(f"hips drop ≥{by} h", fn)
+
+
+def bounces(amplitude: float = 0.02, times: int = 2) -> Check:
+    """The root bobs up and down by ≥ ``amplitude`` h, ≥ ``times`` times."""
+    def fn(m):
+        a, c = _oscillation(m.positions[:, 0, 1] / m.height)
+        return a >= amplitude and c >= 2 * times - 1, f"root bobs {a:.3f} h, {c} crossings"
+    return Check(f"bounces ≥{amplitude} h", fn)
+
+
+def hips_swivel(degrees: float = 15, swings: int = 2) -> Check:
+    """The hips (root) swivel ≥ ``degrees`` either way about the vertical, ≥ ``swings`` times
+    each way, and the shoulders (the highest spine joint) turn the other way relative to them."""
+    def fn(m):
+        th = np.degrees(yaw(m) - yaw(m)[0])
+        th -= th.mean()
+        spine = m.joints("spine")
+        chest = max(spine, key=lambda j: m.positions[0, j, 1]) if spine else head(m)
+        rel = np.degrees(yaw(m, chest) - yaw(m))
+        rel -= rel.mean()
+        counter = float(np.corrcoef(th, rel)[0, 1]) if np.ptp(rel) > 1e-6 and np.ptp(th) > 1e-6 else 0.0
+        left, right = runs(th > degrees), runs(th < -degrees)
+        ok = min(left, right) >= swings and counter < -0.5
+        return ok, (f"hips swivel {th.max():.0f}° / {th.min():.0f}° ({left}×, {right}×), "
+                    f"shoulders against {counter:+.2f}")
+    return Check(f"hips swivel ±{degrees:.0f}°", fn)
+
+
+def hand_pumps(side: str, times: int = 2) -> Check:
+    """The named hand goes up above its shoulder ≥ ``times`` separate times; the other stays down."""
+    def fn(m):
+        r = raised(m, side)
+        if r is None:
+            return False, f"no {side} arm"
+        other = raised(m, _other(side))
+        o = float(np.mean(other)) if other is not None else 0.0
+        n = runs(r)
+        return n >= times and o < 0.1, f"{side} hand up {n}× ({np.mean(r):.0%}), other up {o:.0%}"
+    return Check(f"{side} hand pumps ≥{times}×", fn)
+
+
+# ----------------------------------------------------------------------------- ears and tails
+
+def _ear_tips_in_head(m: GlbMotion) -> list[tuple[np.ndarray, float]]:
+    """Per ear: ((T, 3) tip position in the head joint's own frame, the ear's rest length from
+    its first joint to the tip)."""
+    hd = head(m)
+    inv = np.linalg.inv(m.world[:, hd])
+    out = []
+    for tip in _tips(m, "ear"):
+        base = tip
+        while m.parents[base] >= 0 and m.labels[m.parents[base]] == "ear":
+            base = m.parents[base]
+        length = float(np.linalg.norm(m.positions[0, tip] - m.positions[0, base]))
+        if length < 1e-9:           # a one-joint ear: measure from the head joint
+            length = float(np.linalg.norm(m.positions[0, tip] - m.positions[0, hd]))
+        p = np.concatenate([m.positions[:, tip], np.ones((len(m.times), 1))], 1)
+        out.append((np.einsum("tij,tj->ti", inv, p)[:, :3], max(length, 1e-9)))
+    return out
+
+
+def ears_flop(times: int = 2, drop: float = 0.3) -> Check:
+    """Each ear tip comes down, relative to the head, by ≥ ``drop`` × the ear's length, ≥
+    ``times`` separate times."""
+    def fn(m):
+        tips = _ear_tips_in_head(m)
+        if not tips:
+            return False, "no ears"
+        res = []
+        for p, length in tips:
+            fall = (p[0, 1] - p[:, 1]) / length
+            res.append((runs(fall > drop), float(fall.max())))
+        ok = all(n >= times for n, _ in res)
+        return ok, ", ".join(f"ear drops {f:.0%} {n}×" for n, f in res)
+    return Check(f"ears flop ≥{times}×", fn)
+
+
+def ears_twitch(rate: float = 4, amplitude: float = 0.1) -> Check:
+    """Some ear tip flicks, relative to the head, by ≥ ``amplitude`` × the ear's length, crossing
+    its mean ≥ ``rate`` times a second."""
+    def fn(m):
+        tips = _ear_tips_in_head(m)
+        if not tips:
+            return False, "no ears"
+        dur = max(m.times[-1] - m.times[0], 1e-6)
+        best = (0.0, 0.0)
+        for p, length in tips:
+            for k in range(3):
+                a, c = _oscillation(p[:, k] / length)
+                best = max(best, (a, c / dur)) if a >= amplitude else best
+        detail = f"ear tip flicks {best[0]:.2f} of its length, {best[1]:.1f} / s"
+        return best[0] >= amplitude and best[1] >= rate, detail
+    return Check(f"ears twitch ≥{rate}/s", fn)
+
+
+def tail_rate(low: float = 0.0, high: float = np.inf) -> Check:
+    """The tail's fastest-swinging joint crosses its mean between ``low`` and ``high`` times a
+    second (a swish is slow, a twitch quick)."""
+    def fn(m):
+        js = m.joints("tail")
+        if not js:
+            return False, "no tail"
+        root = m.world[:, 0, :3, :3]
+        dur = max(m.times[-1] - m.times[0], 1e-6)
+        best = (0.0, 0.0)
+        for j in js:
+            fwd = (np.swapaxes(root, -1, -2) @ m.world[:, j, :3, :3])[:, :, 2]
+            ang = np.degrees(np.unwrap(np.arctan2(fwd[:, 0], fwd[:, 2])))
+            a, c = _oscillation(ang)
+            best = max(best, (a, c / dur))
+        return low <= best[1] <= high, f"tail swings {best[0] / 2:.0f}° at {best[1]:.1f} crossings / s"
+    return Check(f"tail rate {low:g}–{high:g}/s", fn)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 import pytest
 
 from pipeline.io.gltf_export import export_glb
@@ -102,3 +103,41 @@ def test_prompts_do_what_they_say(gltf_validator, tmp_path):
     assert passed / len(outcomes) >= 0.9, report
     gltf_validator(*[o.glb for o in outcomes])
     print(f"\nsemantic suite: {passed}/{len(outcomes)} in {seconds:.0f} s")
+
+
+def _posed(positions: np.ndarray, rotations: np.ndarray, labels, sides, parents) -> GlbMotion:
+    """A hand-made GlbMotion: positions (T, J, 3) and the root's rotation matrices (T, 3, 3)."""
+    m = _motion(positions, labels, sides, parents)
+    m.world[:, 0, :3, :3] = rotations
+    return m
+
+
+def test_path_and_whole_body_checks_on_made_up_motions():
+    T = 13
+    labels = ["root", "spine", "head"]
+    sides = ["center"] * 3
+    parents = [-1, 0, 1]
+    rest = np.array([[0, 0.5, 0], [0, 0.7, 0], [0, 0.9, 0]], float)
+    still = np.tile(np.eye(3), (T, 1, 1))
+    side = np.tile(rest, (T, 1, 1))
+    side[:, :, 0] += np.linspace(0, 0.3, T)[:, None]        # 0.3 h to the left (+X), facing +Z
+    m = _posed(side, still, labels, sides, parents)
+    assert C.travels_sideways(0.2, "left")(m)[0] and not C.travels_sideways(0.2, "right")(m)[0]
+    assert not C.travels(0.1)(m)[0]
+    fwd = np.tile(rest, (T, 1, 1))
+    fwd[:, :, 2] += np.linspace(0, 0.3, T)[:, None]
+    assert not C.travels_sideways(0.1)(_posed(fwd, still, labels, sides, parents))[0]
+    zig = np.radians(30) * np.sin(np.linspace(0, 3 * np.pi, T))  # left, right, left
+    zz = _motion(fwd, labels, sides, parents, yaw=zig)
+    ok, detail = C.zigzags(15, 2, 0.2)(zz)
+    assert ok and "2 side changes" in detail
+    assert not C.zigzags(15, 2, 0.2)(_posed(fwd, still, labels, sides, parents))[0]
+    rolled = Rotation.from_rotvec(np.linspace(0, 1.2 * np.pi, T)[:, None] * [0, 0, 1.0]).as_matrix()
+    assert C.rolls_over(180)(_posed(np.tile(rest, (T, 1, 1)), rolled, labels, sides, parents))[0]
+    half = Rotation.from_rotvec(np.linspace(0, 0.5 * np.pi, T)[:, None] * [0, 0, 1.0]).as_matrix()
+    assert not C.rolls_over(180)(_posed(np.tile(rest, (T, 1, 1)), half, labels, sides, parents))[0]
+    lying = np.tile(rest, (T, 1, 1))
+    lying[-1] = [[0, 0.1, 0], [0, 0.12, -0.2], [0, 0.14, -0.4]]   # torso along −Z, 6° up
+    ok, detail = C.lies_flat(20, 0.2)(_motion(lying, labels, sides, parents))
+    assert ok and "torso 6°" in detail
+    assert not C.lies_flat(20, 0.2)(_motion(np.tile(rest, (T, 1, 1)), labels, sides, parents))[0]

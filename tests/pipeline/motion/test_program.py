@@ -131,8 +131,8 @@ def test_missing_part_is_said_in_words():
     assert any("no hand" in n and "fin" in n for n in init.notes)
     lamp = init_motion(make_rig("non-living"), "a lamp waves", AnimateOptions(frames=24))
     assert any("sway" in n for n in lamp.notes)
-    zigzag = init_motion(make_rig("biped"), "a man walking in a zigzag", AnimateOptions(frames=24))
-    assert any("zigzag" in n and "not performed" in n for n in zigzag.notes)
+    twist = init_motion(make_rig("quadruped"), "a dog doing the twist", AnimateOptions(frames=24))
+    assert any("twist" in n and "its own way" in n for n in twist.notes)
 
 
 def test_parse_prompt_json_prints_the_program():
