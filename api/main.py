@@ -26,7 +26,7 @@ from api.database import Database
 from api.errors import install_error_handlers
 from api.metrics import Metrics, MetricsMiddleware, ServiceCollector
 from api.ratelimit import FailedAuthLimiter, RateLimiter, SubmitLock
-from api.routes import artifacts, health, jobs
+from api.routes import artifacts, health, jobs, page_support
 from api.security import SecurityHeadersMiddleware, content_security_policy
 from store import repository
 from store.artifacts import store_from_settings
@@ -121,7 +121,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.enqueue = _worker_enqueue(settings)
 
     install_error_handlers(app)
-    for router in (jobs.router, artifacts.router, health.router):
+    for router in (jobs.router, artifacts.router, page_support.router, page_support.public_router,
+                   health.router):
         app.include_router(router)
     _mount_web_page(app)
     if settings.cors_origins:

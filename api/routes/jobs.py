@@ -84,8 +84,9 @@ def _job_page(session: Session, owner_id, status, limit: int, cursor: str | None
     except ValueError:
         raise ApiError(422, "invalid_cursor", "the cursor is not one this API returned",
                        field="cursor") from None
-    return JobList(data=[job_out(JobRecord.from_job(job, repository.queue_position(session, job=job),
-                                                    with_history=False)) for job in page.jobs],
+    # With each job's stage runs: a reloaded page shows the stage times, not just "done".
+    return JobList(data=[job_out(JobRecord.from_job(job, repository.queue_position(session, job=job)))
+                         for job in page.jobs],
                    next_cursor=page.next_cursor)
 
 

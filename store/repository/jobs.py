@@ -11,7 +11,7 @@ from collections.abc import Iterable, Sequence
 
 from sqlalchemy import and_, delete, func, or_, select, update
 from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, selectinload
 
 from store.models import Artifact, Job, JobStatus, StageRun, utcnow
 from store.repository._common import ACTIVE_VALUES, ANY_OWNER, TERMINAL_VALUES, as_uuid, rowcount
@@ -112,7 +112,8 @@ def list_jobs(session: Session, *, owner_id: uuid.UUID | None, status: str | Seq
     """The owner's jobs, newest first, ``limit`` at a time; pass ``next_cursor`` back for more."""
     limit = max(1, min(int(limit), 200))
     owner = Job.owner_id.is_(None) if owner_id is None else Job.owner_id == as_uuid(owner_id)
-    query = select(Job).where(owner)
+    # Artifacts and stage runs in two more statements, not two per job.
+    query = select(Job).where(owner).options(selectinload(Job.artifacts), selectinload(Job.stage_runs))
     if status is not None:
         statuses = [status] if isinstance(status, str) else list(status)
         query = query.where(Job.status.in_([JobStatus(s).value for s in statuses]))
