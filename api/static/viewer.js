@@ -1,5 +1,5 @@
-// The 3D viewer: a three.js scene with orbit controls that shows a GLB (playing its first
-// animation clip through an AnimationMixer), an OBJ or a PLY mesh.
+// The 3D viewer: a three.js scene with orbit controls that shows a GLB (playing one of its
+// animation clips through an AnimationMixer, at a chosen speed), an OBJ or a PLY mesh.
 //
 // It renders only when something changed (a frame of a playing clip, an orbit move, a resize), so
 // an idle page costs no CPU, which matters on machines that rasterize WebGL in software.
@@ -14,6 +14,9 @@ const BACKGROUND = 0xeef0f4;
 // Direction from the model's centre to the camera: a three-quarter view from slightly above,
 // in front (+Z is the character's front in glTF).
 const VIEW_DIRECTION = new THREE.Vector3(0.55, 0.35, 1).normalize();
+// The camera stays above the floor: at most this far from straight down the vertical axis.
+const MAX_POLAR_ANGLE = THREE.MathUtils.degToRad(86);
+const AUTO_ROTATE_SPEED = 1.5;   // OrbitControls units: one turn in 40 s
 
 /** Whether this browser can create a WebGL context (checked without logging errors). */
 export function webglAvailable() {
@@ -28,14 +31,18 @@ export function webglAvailable() {
 export class Viewer {
   /**
    * @param {HTMLElement} container  the element the canvas goes into (sized by CSS)
-   * @param {{onTime?: (time: number, duration: number) => void}} hooks
+   * @param {{onTime?: (time: number, duration: number) => void, interactive?: boolean,
+   *          maxFps?: number}} hooks  `interactive: false` for a picture that only plays (no
+   *          orbiting, no tab stop); `maxFps` caps the frame rate of playback
    */
   constructor(container, hooks = {}) {
     this.container = container;
     this.onTime = hooks.onTime || (() => {});
+    this.minFrameMs = hooks.maxFps ? 1000 / hooks.maxFps : 0;
     this.renderer = new THREE.WebGLRenderer({ antialias: true });
     this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
-    this.renderer.domElement.tabIndex = 0;
+    const interactive = hooks.interactive !== false;
+    this.renderer.domElement.tabIndex = interactive ? 0 : -1;
     this.renderer.domElement.setAttribute('aria-label', container.getAttribute('aria-label') || '3D view');
     container.append(this.renderer.domElement);
 
@@ -48,14 +55,23 @@ export class Viewer {
 
     this.camera = new THREE.PerspectiveCamera(35, 1, 0.01, 1000);
     this.controls = new OrbitControls(this.camera, this.renderer.domElement);
-    this.controls.listenToKeyEvents(this.renderer.domElement);
-    this.controls.addEventListener('change', () => this.requestRender());
+    this.controls.enabled = interactive;
+    if (interactive) this.controls.listenToKeyEvents(this.renderer.domElement);
+    this.controls.maxPolarAngle = MAX_POLAR_ANGLE;
+    this.controls.autoRotateSpeed = AUTO_ROTATE_SPEED;
+    this.controls.addEventListener('change', () => {
+      this.keepTargetAboveFloor();
+      this.requestRender();
+    });
 
     this.model = null;
     this.helpers = [];
     this.mixer = null;
     this.action = null;
+    this.clips = [];
     this.duration = 0;
+    this.speed = 1;
+    this.floorY = 0;
     this.playing = false;
     this.lastFrameTime = null;   // ms timestamp of the previous animation frame while playing
     this.pendingFrame = 0;
@@ -82,15 +98,60 @@ export class Viewer {
     });
     const clips = gltf.animations || [];
     this.setModel(root);
+    this.clips = clips;
     if (clips.length) {
       this.mixer = new THREE.AnimationMixer(root);
-      this.action = this.mixer.clipAction(clips[0]);
-      this.action.play();
-      this.duration = clips[0].duration;
+      this.mixer.timeScale = this.speed;
+      this.selectClip(0);
     }
-    this.frame(root, clips[0]);
+    this.frame(root, clips);
     if (autoplay) this.play();
-    return { jointCount: bones.size, duration: this.duration, clipCount: clips.length, vertexCount: vertices };
+    return { jointCount: bones.size, duration: this.duration, clipCount: clips.length, vertexCount: vertices,
+             clipNames: clips.map((clip, i) => clip.name || `clip ${i + 1}`) };
+  }
+
+  /** Play clip `index` of the loaded GLB from its start (the others stop). */
+  selectClip(index) {
+    const clip = this.clips[index];
+    if (!clip || !this.mixer) return;
+    this.mixer.stopAllAction();
+    this.action = this.mixer.clipAction(clip);
+    this.action.play();
+    this.duration = clip.duration;
+    this.mixer.setTime(0);
+    this.requestRender();
+  }
+
+  /** Playback speed: 1 is the clip's own tempo. */
+  setSpeed(speed) {
+    this.speed = speed;
+    if (this.mixer) this.mixer.timeScale = speed;
+  }
+
+  /** Turn the camera slowly round the character (continues while paused). */
+  setAutoRotate(on) {
+    this.controls.autoRotate = on;
+    this.lastFrameTime = null;
+    this.requestRender();
+  }
+
+  get autoRotate() {
+    return this.controls.autoRotate;
+  }
+
+  /** How far the camera is above the floor (metres); never negative, by the orbit limits. */
+  get cameraHeight() {
+    return this.camera.position.y - this.floorY;
+  }
+
+  /** Panning may not take the orbit's centre under the floor (the camera would follow it). */
+  keepTargetAboveFloor() {
+    const target = this.controls.target;
+    if (target.y < this.floorY) {
+      const drop = this.floorY - target.y;
+      target.y += drop;
+      this.camera.position.y += drop;
+    }
   }
 
   /** Show an OBJ mesh given its text. */
@@ -116,6 +177,7 @@ export class Viewer {
 
   showStatic(root) {
     this.setModel(root);
+    this.clips = [];
     this.frame(root, null);
     let vertices = 0;
     root.traverse((node) => { if (node.isMesh) vertices += node.geometry.attributes.position.count; });
@@ -154,18 +216,25 @@ export class Viewer {
     this.requestRender();
   }
 
-  /** Aim the camera at the whole clip: the union of the model's bounds at a few sampled times. */
-  frame(root, clip) {
+  /** Aim the camera at every clip: the union of the model's bounds at a few sampled times. */
+  frame(root, clips) {
     const box = new THREE.Box3();
-    const samples = clip && this.mixer ? 6 : 1;
-    for (let i = 0; i < samples; i++) {
-      if (this.mixer) this.mixer.setTime((clip.duration * i) / Math.max(samples - 1, 1));
-      root.updateMatrixWorld(true);
-      // Precise bounds skin each vertex with the bone matrices, which only a render updates.
-      root.traverse((node) => { if (node.isSkinnedMesh) node.skeleton.update(); });
-      box.union(new THREE.Box3().setFromObject(root, true));
+    const sampled = clips && clips.length && this.mixer ? clips : [null];
+    const samples = sampled[0] ? 6 : 1;
+    for (const clip of sampled) {
+      if (clip) {
+        this.mixer.stopAllAction();
+        this.mixer.clipAction(clip).play();
+      }
+      for (let i = 0; i < samples; i++) {
+        if (clip) this.mixer.setTime((clip.duration * i) / Math.max(samples - 1, 1));
+        root.updateMatrixWorld(true);
+        // Precise bounds skin each vertex with the bone matrices, which only a render updates.
+        root.traverse((node) => { if (node.isSkinnedMesh) node.skeleton.update(); });
+        box.union(new THREE.Box3().setFromObject(root, true));
+      }
     }
-    if (this.mixer) this.mixer.setTime(0);
+    if (sampled[0]) this.selectClip(0);
     if (box.isEmpty()) box.set(new THREE.Vector3(-0.5, 0, -0.5), new THREE.Vector3(0.5, 1, 0.5));
     const size = box.getSize(new THREE.Vector3());
     const radius = Math.max(size.length() / 2, 1e-3);
@@ -173,6 +242,7 @@ export class Viewer {
 
     const ground = new THREE.GridHelper(radius * 4, 16, 0xb5b9c4, 0xd3d6de);
     ground.position.y = Math.min(box.min.y, 0);
+    this.floorY = ground.position.y;
     this.scene.add(ground);
     this.helpers.push(ground);
     this.camera.near = radius / 100;
@@ -204,7 +274,7 @@ export class Viewer {
 
   pause() {
     this.playing = false;
-    this.lastFrameTime = null;
+    if (!this.controls.autoRotate) this.lastFrameTime = null;
   }
 
   /** Jump to `time` seconds into the clip (pauses playback). */
@@ -234,11 +304,18 @@ export class Viewer {
 
   renderFrame(now) {
     this.pendingFrame = 0;
-    if (this.playing && this.mixer) {
+    const animating = this.playing && this.mixer;
+    if ((animating || this.controls.autoRotate) && this.lastFrameTime !== null
+        && now - this.lastFrameTime < this.minFrameMs) {
+      this.requestRender();   // too soon for a capped frame rate: wait for a later frame
+      return;
+    }
+    if (animating || this.controls.autoRotate) {
       // A long gap (a background tab, a slow frame) must not make the clip jump ahead.
       const delta = this.lastFrameTime === null ? 0 : Math.min((now - this.lastFrameTime) / 1000, 0.1);
       this.lastFrameTime = now;
-      this.mixer.update(delta);
+      if (animating) this.mixer.update(delta);
+      if (this.controls.autoRotate) this.controls.update(delta);
       this.requestRender();
     }
     this.renderer.render(this.scene, this.camera);

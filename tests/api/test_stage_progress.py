@@ -53,7 +53,8 @@ def test_the_job_record_carries_every_stage(client, key):
 
 
 def test_the_web_page_names_no_stage_itself():
-    script = (REPO / "api" / "static" / "app.js").read_text(encoding="utf-8")
-    assert "stage_progress" in script
+    static = REPO / "api" / "static"
+    assert "stage_progress" in (static / "jobs.js").read_text(encoding="utf-8")
+    script = "\n".join(p.read_text(encoding="utf-8") for p in static.glob("*.js"))
     for word in [info.name for info in STAGE_INFO] + [info.label for info in STAGE_INFO]:
         assert not re.search(rf"['\"`]{word}['\"`:]", script), word  # as a string or a key

@@ -1,9 +1,12 @@
 """The web page in a real browser against the real API and a real worker.
 
 One browser session (tests/e2e/web_check.mjs, driven by playwright-core with Debian's Chromium)
-uploads an invalid file, then a drawing made here with PIL, follows the job to the end, plays the
-result, downloads it, reloads at phone width and reopens the result. The tests below each check
-one part of what it observed. Screenshots and the observations land in test-artifacts/web/.
+looks at the first visit (the example results), tries a wrong key, files the page refuses (PDF,
+text, too large) and the API refuses, then animates a drawing made here with PIL, follows the job
+to the end, plays the result with the viewer's controls, downloads it, animates a prompt nobody
+can read, reopens the job's URL after a reload at phone width, uploads the result's GLB (a jump),
+queues, cancels, retries and removes jobs. The tests below each check one part of what it
+observed. Screenshots and the observations land in test-artifacts/web/.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import struct
 import subprocess
 from pathlib import Path
 
+import httpx
 import numpy as np
 import pytest
 from PIL import Image, ImageChops, ImageDraw, ImageFilter
@@ -24,10 +28,12 @@ pytestmark = [pytest.mark.browser, pytest.mark.services, pytest.mark.slow]
 
 OPTIONS = {"frames": 12, "optimize": {"iterations": 5}, "render": {"size": 96, "supersample": 1}}
 PROMPT = "a person dancing happily"   # a clip whose poses differ clearly (see the viewer test)
+MISREAD_PROMPT = "zorbly quimp"        # no word any rule reads
+SLUG = "person-dancing-happily"        # the downloads' names
 BAD_FRAMES = 500   # AnimateOptions allows 8..240
-JOB_TIMEOUT_S = 120   # each of the two jobs; about 15 s on an idle 2-core machine
+JOB_TIMEOUT_S = 120   # each of the three jobs; about 15 s on an idle 2-core machine
 VIEWER_BACKGROUND = (0xEE, 0xF0, 0xF4)   # viewer.js BACKGROUND
-BROWSER_TIMEOUT_S = 2 * JOB_TIMEOUT_S + 90
+BROWSER_TIMEOUT_S = 3 * JOB_TIMEOUT_S + 150
 
 
 def make_drawing(path: Path) -> Path:
@@ -82,6 +88,7 @@ def session(live_service, web_toolchain, tmp_path_factory) -> dict:
                                    data={"prompt": PROMPT})
         out_of_range = client.post("/v1/jobs", files={"sketch": (drawing.name, drawing.read_bytes(), "image/png")},
                                    data={"prompt": PROMPT, "options": json.dumps({"frames": BAD_FRAMES})})
+    limits = httpx.get(live_service.base_url + "/limits").json()["limits"]
     assert 400 <= rejected.status_code < 500, rejected.text
     assert out_of_range.status_code == 422, out_of_range.text
     expected_error = rejected.json()
@@ -89,6 +96,7 @@ def session(live_service, web_toolchain, tmp_path_factory) -> dict:
     config = {
         "baseUrl": live_service.base_url + "/", "apiKey": live_service.api_key,
         "drawing": str(drawing), "invalidUpload": str(invalid), "prompt": PROMPT,
+        "misreadPrompt": MISREAD_PROMPT, "maxUploadBytes": limits["max_upload_bytes"],
         "options": {"frames": OPTIONS["frames"], "iterations": OPTIONS["optimize"]["iterations"],
                     "renderSize": OPTIONS["render"]["size"],
                     "supersample": OPTIONS["render"]["supersample"]},
@@ -118,11 +126,14 @@ def session(live_service, web_toolchain, tmp_path_factory) -> dict:
             if job["status"] == "succeeded":
                 artifacts = {name: client.get(f"/v1/jobs/{job['id']}/artifacts/{name}").content
                              for name in ("animation.glb", "preview.mp4", "report.json")}
-    mesh_job = None
-    if observed.get("meshJob"):
-        with live_service.client() as client:
+    mesh_job = misread_job = None
+    with live_service.client() as client:
+        if observed.get("meshJob"):
             mesh_job = client.get(f"/v1/jobs/{observed['meshJob']['id']}").json()
+        if observed.get("misreadJob"):
+            misread_job = client.get(f"/v1/jobs/{observed['misreadJob']['id']}").json()
     return {"observed": observed, "expected_error": expected_error, "mesh_job": mesh_job,
+            "misread_job": misread_job, "limits": limits, "drawing": drawing,
             "expected_option_error": out_of_range.json(),
             "rejected_status": rejected.status_code, "job": job, "artifacts": artifacts,
             "diagnostics": live_service.diagnostics, "client": live_service.client}
@@ -177,9 +188,34 @@ def test_cancel_from_the_job_card(session):
     canceled = session["observed"]["canceled"]
     assert canceled["status"] == "canceled" and canceled["badge"] == "canceled"
     assert canceled["cancelHidden"] is True and canceled["openHidden"] is True
-    assert canceled["announced"].endswith("canceled.")
+    assert canceled["retryHidden"] is False and canceled["removeHidden"] is False
+    assert canceled["announced"].endswith("canceled.")   # the API's view: the retry test
+
+
+def test_a_second_job_waits_queued_and_its_card_comes_into_view_on_a_phone(session):
+    _succeeded(session)
+    queued = session["observed"]["queued"]
+    assert queued["second"]["status"] == "queued" and queued["second"]["badge"] == "queued"
+    assert queued["second"]["message"].startswith("Waiting for a worker")
+    assert queued["inView"] is True
+
+
+def test_a_canceled_job_is_retried_with_its_input_and_removed(session):
+    _succeeded(session)
+    observed = session["observed"]
+    retried, removed = observed["retried"], observed["removed"]
     with session["client"]() as client:
-        assert client.get(f"/v1/jobs/{canceled['id']}").json()["status"] == "canceled"
+        again = client.get(f"/v1/jobs/{retried['id']}").json()
+        upload = client.get(f"/v1/jobs/{retried['id']}/input").content
+        # Removed jobs are gone from the service, not only from the page.
+        assert [client.get(f"/v1/jobs/{job_id}").status_code for job_id in removed] == [404, 404]
+    # The retry sent the same drawing, prompt and options again.
+    assert upload == session["drawing"].read_bytes()
+    assert again["prompt"] == PROMPT and again["input_kind"] == "sketch"
+    assert again["options"]["frames"] == OPTIONS["frames"]
+    assert again["options"]["optimize"]["iterations"] == OPTIONS["optimize"]["iterations"]
+    assert retried["from"] in removed
+    assert set(removed).isdisjoint(observed["afterRemove"]) and retried["id"] in observed["afterRemove"]
 
 
 def test_progress_arrives_over_server_sent_events(session):
@@ -229,14 +265,56 @@ def test_preview_video_plays(session):
     assert video["duration"] == pytest.approx(OPTIONS["frames"] / fps, abs=0.15)
 
 
-def test_downloads_are_the_artifacts(session):
-    _succeeded(session)
+def test_downloads_are_every_artifact_named_after_the_prompt(session):
+    job = _succeeded(session)
     downloads = session["observed"]["downloads"]
+    names = {a["name"] for a in job["artifacts"]}
+    offered = {d["artifact"] for d in downloads.values()}
+    # Every artifact a person may want that this job has, and only those.
+    wanted = {"animation.glb", "preview.mp4", "preview.gif", "preview.webm", "sprites.png", "sprites.json",
+              "animation.bvh", "rig.glb", "report.json"}
+    assert offered == wanted & names and {"animation.glb", "preview.mp4", "report.json"} <= offered
+    expected_names = {"animation.glb": f"{SLUG}.glb", "preview.mp4": f"{SLUG}.mp4",
+                      "report.json": f"{SLUG}-report.json", "rig.glb": f"{SLUG}-rig.glb",
+                      "preview.gif": f"{SLUG}.gif", "sprites.png": f"{SLUG}-sprites.png",
+                      "sprites.json": f"{SLUG}-sprites.json", "animation.bvh": f"{SLUG}.bvh",
+                      "preview.webm": f"{SLUG}.webm"}
+    sizes = {a["name"]: a["size"] for a in job["artifacts"]}
+    for link in downloads.values():
+        assert link["download"] == expected_names[link["artifact"]]
+        if link["fetched"] == "true":   # fetched already: the bytes are the artifact's
+            assert link["size"] == sizes[link["artifact"]] > 0
     for link, name in (("download-glb", "animation.glb"), ("download-mp4", "preview.mp4"),
                        ("download-report", "report.json")):
-        assert downloads[link]["download"] == name
-        assert downloads[link]["size"] == len(session["artifacts"][name]) > 0
-        assert downloads[link]["disabled"] is None
+        assert downloads[link]["fetched"] == "true"
+        assert downloads[link]["size"] == len(session["artifacts"][name])
+    lazy = session["observed"]["lazyDownload"]   # rig.glb at least is fetched on the first press
+    artifact = downloads[lazy["id"]]["artifact"]
+    assert lazy["suggested"] == expected_names[artifact] and lazy["size"] == sizes[artifact]
+
+
+def test_the_job_url_reopens_the_result_after_a_reload(session):
+    job = _succeeded(session)
+    observed = session["observed"]
+    assert observed["hash"] == f"#/jobs/{job['id']}" == observed["resultLink"]
+    reload = observed["afterReload"]
+    assert reload["hash"] == f"#/jobs/{job['id']}" and reload["openedJob"] == job["id"]
+    assert observed["phone"]["jointCount"] == observed["viewer"]["jointCount"]
+
+
+def test_job_cards_keep_thumbnails_and_stage_times_after_a_reload(session):
+    job = _succeeded(session)
+    reload = session["observed"]["afterReload"]
+    assert reload["thumb"]["hidden"] is False and reload["thumb"]["width"] == 384   # the drawing itself
+    assert reload["thumb"]["source"] == f"/v1/jobs/{job['id']}/input"
+    import re
+
+    times = dict(reload["stageTimes"])
+    assert set(times) == set(job["timings"])
+    for stage, text in times.items():
+        found = re.fullmatch(r"(\d+\.\d) s", text)
+        assert found, (stage, text)
+        assert float(found.group(1)) == pytest.approx(job["timings"][stage], abs=0.051)
 
 
 def test_key_is_kept_and_layout_fits_phone_and_desktop(session):
@@ -245,18 +323,113 @@ def test_key_is_kept_and_layout_fits_phone_and_desktop(session):
     assert observed["afterReload"]["keyKept"] is True
     assert observed["afterReload"]["jobCards"] >= 1
     assert observed["phone"]["scrollWidth"] <= observed["phone"]["clientWidth"]   # no sideways scroll
-    assert observed["phone"]["jointCount"] == observed["viewer"]["jointCount"]
-    for name, width in (("desktop.png", 1280), ("phone.png", 390)):
+    for name, width in (("desktop.png", 1280), ("phone.png", 390), ("first-visit-desktop.png", 1280),
+                        ("first-visit-phone.png", 390)):
         with Image.open(ARTIFACTS / name) as shot:
             assert shot.width == width
     assert (ARTIFACTS / "phone-result.png").stat().st_size > 0
+
+
+def test_first_visit_says_what_you_get_and_plays_three_examples(session):
+    from tools.make_web_examples import EXAMPLES
+
+    first = session["observed"]["firstVisit"]
+    assert first["welcomeVisible"] is True
+    assert "animated 3D model" in first["text"] and "about a minute" in first["text"]
+    assert [e["name"] for e in first["examples"]] == [name for name, _, _ in EXAMPLES]
+    assert [e["prompt"] for e in first["examples"]] == [f"“{prompt}”" for _, _, prompt in EXAMPLES]
+    assert all(e["state"] == "ready" and e["clipCount"] == "1" for e in first["examples"])
+    # They play: every clock moved on, and the running dog moved on screen (the characters are
+    # light on a light background, hence the low threshold).
+    assert all(b != a for a, b in zip(first["timesA"], first["timesB"])), (first["timesA"], first["timesB"])
+    with Image.open(ARTIFACTS / "example-a.png") as a, Image.open(ARTIFACTS / "example-b.png") as b:
+        moved = np.abs(np.asarray(a.convert("L"), np.int32) - np.asarray(b.convert("L"), np.int32)) > 12
+    assert moved.mean() > 0.0005
+    assert first["usedPrompt"] == EXAMPLES[1][2]
+    assert first["phoneScroll"][0] <= first["phoneScroll"][1]
+    # The defaults shown are the service's, not literals of the page.
+    assert first["iterationsPlaceholder"] == str(AnimateOptions().optimize.iterations)
+    assert first["uploadLimit"] == ", up to 25 MB"
+    assert "sketch2motion" not in first["keyHint"] and "key you were given" in first["keyHint"]
+
+
+def test_a_wrong_key_is_not_saved(session):
+    wrong, right = session["observed"]["wrongKey"], session["observed"]["rightKey"]
+    assert wrong["stored"] is None and not wrong["state"].startswith("Saved")
+    assert wrong["error"].startswith("This key was not accepted") and wrong["invalid"] == "true"
+    assert right["stored"] is not None and right["state"].startswith("Saved")
+
+
+def test_uploads_are_checked_before_sending(session):
+    checks = session["observed"]["uploadChecks"]
+    wrong_type = ("This file is not a drawing or a mesh: use a PNG, JPEG, WebP or HEIC photo of the "
+                  "drawing, or a GLB/glTF/OBJ/PLY mesh.")
+    for kind in ("pdf", "text"):
+        assert checks[kind]["shown"] == checks[kind]["afterSubmit"] == wrong_type
+        assert checks[kind]["code"] == "unsupported_format" and checks[kind]["previewHidden"] is True
+    large = checks["large"]
+    assert large["code"] == "upload_too_large"
+    assert large["shown"].startswith("This file is 26 MB; the limit is 25 MB per upload.")
+    assert large["focused"] == "upload"
+    assert checks["posts"] == 0   # nothing was sent
+
+
+def test_the_interpretation_is_shown(session):
+    job = _succeeded(session)
+    seen = session["observed"]["interpretation"]
+    with session["client"]() as client:
+        report = client.get(f"/v1/jobs/{job['id']}/artifacts/report.json").json()
+    assert seen["misreadHidden"] is True
+    assert seen["facts"]["Read as"] == report["interpretation"]["text"] != ""
+    assert seen["facts"]["Action"] == f"{report['action']} (confidence {round(report['confidence'] * 100)}%)"
+    assert seen["facts"]["Words not used"] == (", ".join(report["interpretation"]["unused_words"]) or "none")
+
+
+def test_a_misread_prompt_shows_its_note(session):
+    job = session["misread_job"]
+    assert job is not None and job["status"] == "succeeded", job
+    seen = session["observed"]["misreadJob"]["interpretation"]
+    with session["client"]() as client:
+        report = client.get(f"/v1/jobs/{job['id']}/artifacts/report.json").json()
+    [note] = [n for n in report["notes"] if "not understood" in n]
+    assert seen["misreadHidden"] is False and note in seen["misread"]
+    assert seen["misread"].startswith("The prompt was not understood")
+    assert seen["facts"]["Words not used"] == "zorbly, quimp"
+
+
+def test_a_jump_shows_its_summary_table(session):
+    _succeeded(session)
+    mesh_job = session["mesh_job"]
+    assert mesh_job["status"] == "succeeded"
+    summary = session["observed"]["meshJob"]["interpretation"]["summary"]
+    with session["client"]() as client:
+        report = client.get(f"/v1/jobs/{mesh_job['id']}/artifacts/report.json").json()
+    assert report["action"] == "jump"
+    assert summary["Action"] == "jump" and summary["Frames"] == str(OPTIONS["frames"])
+    assert summary["Joints"] == str(report["joints"])
+    assert "Loop seam error (rad)" not in summary   # a jump does not loop: no number to show
+
+
+def test_viewer_controls(session):
+    _succeeded(session)
+    controls = session["observed"]["viewerControls"]
+    assert controls["speed"] == "2"
+    assert controls["clipPickerHidden"] is True          # one clip: no picker
+    assert controls["autoRotatePressed"] == "true"
+    with Image.open(ARTIFACTS / "rotate-a.png") as a, Image.open(ARTIFACTS / "rotate-b.png") as b:
+        turned = np.abs(np.asarray(a.convert("L"), np.int32) - np.asarray(b.convert("L"), np.int32)) > 40
+    assert turned.mean() > 0.002   # paused, yet the view turned
+    assert controls["cameraHeight"] > 0                  # dragged far down: still above the floor
+    assert controls["focusRing"] == {"focused": True, "outline": "solid 3px"}
+    assert controls["fullscreen"] == "FIGURE"
 
 
 def test_keyboard_reaches_every_control(session):
     _succeeded(session)
     order = session["observed"]["tabOrder"]
     for control in ("api-key", "key-save", "upload", "prompt", "submit", "play-toggle", "scrub",
-                    "reset-view", "download-glb", "download-mp4", "download-report"):
+                    "speed-select", "auto-rotate", "fullscreen", "reset-view", "download-glb",
+                    "download-mp4", "download-report", "remix-prompt"):
         assert control in order, f"{control} is not reachable with Tab: {order}"
     assert order.index("upload") < order.index("prompt") < order.index("submit")
 
@@ -287,11 +460,16 @@ def test_no_console_errors(session):
     assert observed["bootErrorVisible"] is False   # every module (three.js included) loaded
     assert observed["pageErrors"] == []
     # Chromium itself logs every non-2xx response and every aborted request: the two rejected
-    # submissions and the event streams the test blocked are expected, nothing else.
+    # submissions, the wrong key's check, the retry's look for a mask the job did not have and
+    # the event streams the test blocked are expected, nothing else.
     rejected = [f"the server responded with a status of {status}" for status in (session["rejected_status"], 422)]
 
     def expected(message: dict) -> bool:
         if message["url"].endswith("/v1/jobs") and any(text in message["text"] for text in rejected):
+            return True
+        if message["url"].endswith("/v1/jobs?limit=1") and "status of 401" in message["text"]:
+            return True
+        if message["url"].endswith("/input/mask") and "status of 404" in message["text"]:
             return True
         return "net::ERR_FAILED" in message["text"] and message["url"].endswith("/events")
 

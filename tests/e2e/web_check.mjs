@@ -3,7 +3,8 @@
 // the servers, runs this and asserts on the result.
 //
 // Config (JSON in $WEB_CHECK_CONFIG): baseUrl, apiKey, drawing, invalidUpload, prompt,
-// options {frames, fps, iterations, renderSize, supersample}, outDir, jobTimeoutMs, chromium.
+// misreadPrompt, options {frames, fps, iterations, renderSize, supersample}, maxUploadBytes,
+// outDir, jobTimeoutMs, chromium.
 
 import fs from 'node:fs';
 import os from 'node:os';
@@ -58,6 +59,94 @@ async function tabOrder(page, presses) {
   return seen;
 }
 
+/** Before any key: the welcome says what you get, and the three example results play. */
+async function firstVisit(page) {
+  step('first visit');
+  await page.waitForFunction(() => document.querySelectorAll('#gallery .viewer[data-state="ready"]').length === 3,
+    null, { timeout: 30000 }).catch(() => {});
+  result.firstVisit = await page.evaluate(() => ({
+    welcomeVisible: !document.querySelector('#welcome').hidden,
+    text: document.querySelector('.welcome-text').textContent.replace(/\s+/g, ' ').trim(),
+    examples: [...document.querySelectorAll('#gallery .gallery-item')].map((item) => ({
+      name: item.dataset.example, prompt: item.querySelector('.gallery-prompt').textContent,
+      state: item.querySelector('.viewer').dataset.state, clipCount: item.querySelector('.viewer').dataset.clipCount,
+    })),
+    keyHint: document.querySelector('#api-key-state').textContent,
+    iterationsPlaceholder: document.querySelector('#opt-iterations').placeholder,
+    uploadLimit: document.querySelector('#upload-limit').textContent,
+  }));
+  // The examples play: their clocks advance, and two pictures of the running dog differ.
+  const times = () => page.evaluate(() => [...document.querySelectorAll('#gallery .viewer')].map((v) => Number(v.dataset.time)));
+  result.firstVisit.timesA = await times();
+  const dog = page.locator('#gallery .viewer >> nth=1');
+  await dog.screenshot({ path: path.join(config.outDir, 'example-a.png') });
+  await page.waitForTimeout(450);
+  await dog.screenshot({ path: path.join(config.outDir, 'example-b.png') });
+  result.firstVisit.timesB = await times();
+  await page.screenshot({ path: path.join(config.outDir, 'first-visit-desktop.png'), fullPage: true });
+  await page.setViewportSize(PHONE);
+  await page.waitForTimeout(400);
+  await page.screenshot({ path: path.join(config.outDir, 'first-visit-phone.png'), fullPage: true });
+  result.firstVisit.phoneScroll = await page.evaluate(() => [document.documentElement.scrollWidth, document.documentElement.clientWidth]);
+  await page.setViewportSize(DESKTOP);
+  // "Use this prompt" copies the example's prompt into the form.
+  await page.click('#gallery .gallery-use >> nth=1');
+  result.firstVisit.usedPrompt = await page.inputValue('#prompt');
+  await page.fill('#prompt', '');
+}
+
+/** A wrong key is refused and not kept; the right one is. */
+async function checkKeys(page) {
+  step('keys');
+  await page.fill('#api-key', 'not-a-real-key');
+  await page.click('#key-save');
+  await page.waitForFunction(() => document.querySelector('#api-key-error').textContent !== '', null, { timeout: 10000 });
+  result.wrongKey = await page.evaluate(() => ({
+    error: document.querySelector('#api-key-error').textContent,
+    state: document.querySelector('#api-key-state').textContent,
+    stored: localStorage.getItem('sketch2motion.apiKey'),
+    invalid: document.querySelector('#api-key').getAttribute('aria-invalid'),
+  }));
+  await page.fill('#api-key', config.apiKey);
+  await page.click('#key-save');
+  await page.waitForFunction(() => document.querySelector('#api-key-state').textContent.startsWith('Saved'), null, { timeout: 10000 });
+  result.rightKey = await page.evaluate(() => ({
+    state: document.querySelector('#api-key-state').textContent,
+    stored: localStorage.getItem('sketch2motion.apiKey'),
+  }));
+}
+
+/** A PDF, a text file and a file over the limit are refused before anything is sent. */
+async function checkUploads(page) {
+  step('upload checks');
+  const posts = [];
+  const count = (request) => { if (request.method() === 'POST') posts.push(request.url()); };
+  page.on('request', count);
+  result.uploadChecks = {};
+  const files = {
+    pdf: { name: 'drawing.pdf', mimeType: 'application/pdf', buffer: Buffer.from('%PDF-1.4\n%fake\n') },
+    text: { name: 'notes.txt', mimeType: 'text/plain', buffer: Buffer.from('a dog running') },
+    large: { name: 'huge.png', mimeType: 'image/png', buffer: Buffer.alloc(config.maxUploadBytes + 1024 * 1024, 7) },
+  };
+  await page.fill('#prompt', 'a dog running');
+  for (const [name, file] of Object.entries(files)) {
+    await page.setInputFiles('#upload', file);
+    const shown = await page.textContent('#upload-error');
+    await page.click('#submit');
+    await page.waitForTimeout(200);
+    result.uploadChecks[name] = {
+      shown, afterSubmit: await page.textContent('#upload-error'),
+      code: await page.getAttribute('#upload-error', 'data-code'),
+      previewHidden: await page.evaluate(() => document.querySelector('#upload-preview').hidden),
+      focused: await page.evaluate(() => document.activeElement && document.activeElement.id),
+    };
+  }
+  page.off('request', count);
+  result.uploadChecks.posts = posts.length;
+  await page.setInputFiles('#upload', []);
+  await page.fill('#prompt', '');
+}
+
 async function submitInvalid(page) {
   step('invalid upload');
   await page.setInputFiles('#upload', config.invalidUpload);
@@ -93,26 +182,8 @@ async function submitInvalid(page) {
   await page.click('#advanced summary');   // closed again, as a fresh visitor would find it
 }
 
-/** Submit the drawing and cancel the job from its card at once. */
-async function cancelJob(page) {
-  step('cancel');
-  await page.setInputFiles('#upload', config.drawing);
-  await page.fill('#prompt', config.prompt);
-  const jobId = await submitJob(page);
-  await page.click(`#jobs .job[data-job-id="${jobId}"] .job-cancel`);
-  await page.waitForSelector(`#jobs .job[data-job-id="${jobId}"][data-status="canceled"]`, { timeout: 30000 });
-  result.canceled = await page.evaluate((id) => {
-    const card = document.querySelector(`#jobs .job[data-job-id="${id}"]`);
-    return {
-      id, status: card.dataset.status, badge: card.querySelector('.badge').textContent,
-      cancelHidden: card.querySelector('.job-cancel').hidden, openHidden: card.querySelector('.job-open').hidden,
-      announced: document.querySelector('#announcer').textContent,
-    };
-  }, jobId);
-}
-
 async function fillOptions(page) {
-  await page.click('#advanced summary');
+  if (!await page.evaluate(() => document.querySelector('#advanced').open)) await page.click('#advanced summary');
   const values = {
     '#opt-frames': config.options.frames, '#opt-fps': config.options.fps,
     '#opt-iterations': config.options.iterations, '#opt-render-size': config.options.renderSize,
@@ -225,7 +296,64 @@ async function submitMesh(page, glbPath) {
   const jobId = await submitJob(page);
   result.meshJob = await followJob(page, jobId);
   result.meshJob.viewer = await page.evaluate(() => ({ ...document.querySelector('#viewer').dataset }));
+  await page.waitForFunction(() => document.querySelector('#report-summary').children.length > 0, null, { timeout: 10000 }).catch(() => {});
+  result.meshJob.interpretation = await readInterpretation(page);
   await page.unroute(events);
+}
+
+async function readInterpretation(page) {
+  return page.evaluate(() => {
+    const facts = {};
+    const terms = document.querySelectorAll('#interpretation-facts dt');
+    for (const term of terms) facts[term.textContent] = term.nextElementSibling.textContent;
+    const summary = {};
+    for (const term of document.querySelectorAll('#report-summary dt')) summary[term.textContent] = term.nextElementSibling.textContent;
+    const note = document.querySelector('#misread-note');
+    return { facts, summary, misreadHidden: note.hidden, misread: note.textContent };
+  });
+}
+
+/** Speed, auto-rotate, fullscreen, the camera kept above the floor, the canvas's focus ring. */
+async function viewerControls(page) {
+  step('viewer controls');
+  const out = {};
+  await page.selectOption('#speed-select', '2');
+  out.speed = await page.evaluate(() => document.querySelector('#viewer').dataset.speed);
+  await page.selectOption('#speed-select', '1');
+  out.clipPickerHidden = await page.evaluate(() => document.querySelector('#clip-field').hidden);
+  // Paused, with auto-rotate on, the view still turns.
+  await page.evaluate(() => { if (document.querySelector('#play-toggle').getAttribute('aria-pressed') === 'true') document.querySelector('#play-toggle').click(); });
+  await page.click('#auto-rotate');
+  out.autoRotatePressed = await page.getAttribute('#auto-rotate', 'aria-pressed');
+  await page.waitForTimeout(300);
+  await page.locator('#viewer').screenshot({ path: path.join(config.outDir, 'rotate-a.png') });
+  await page.waitForTimeout(1200);
+  await page.locator('#viewer').screenshot({ path: path.join(config.outDir, 'rotate-b.png') });
+  await page.click('#auto-rotate');
+  // Dragging the view far "under" the floor leaves the camera above it.
+  const box = await page.locator('#viewer canvas').boundingBox();
+  await page.mouse.move(box.x + box.width / 2, box.y + box.height / 2);
+  await page.mouse.down();
+  await page.mouse.move(box.x + box.width / 2, box.y - 600, { steps: 8 });
+  await page.mouse.up();
+  await page.waitForTimeout(200);
+  out.cameraHeight = Number(await page.evaluate(() => document.querySelector('#viewer').dataset.cameraHeight));
+  await page.click('#reset-view');
+  // The canvas, reached with the keyboard, shows a focus ring.
+  await page.focus('#play-toggle');
+  await page.keyboard.press('Shift+Tab');
+  out.focusRing = await page.evaluate(() => {
+    const canvas = document.querySelector('#viewer canvas');
+    const style = getComputedStyle(canvas);
+    return { focused: document.activeElement === canvas, outline: `${style.outlineStyle} ${style.outlineWidth}` };
+  });
+  if (out.focusRing.focused) await page.locator('#viewer').screenshot({ path: path.join(config.outDir, 'viewer-focus.png') });
+  await page.click('#fullscreen');
+  await page.waitForTimeout(400);
+  out.fullscreen = await page.evaluate(() => (document.fullscreenElement ? document.fullscreenElement.tagName : null));
+  await page.evaluate(() => document.fullscreenElement && document.exitFullscreen());
+  await page.waitForTimeout(300);
+  result.viewerControls = out;
 }
 
 async function inspectResult(page) {
@@ -271,16 +399,28 @@ async function inspectResult(page) {
   result.scrubbed = { clock: await clock(), pressed: await page.getAttribute('#play-toggle', 'aria-pressed') };
   await page.click('#play-toggle');
 
+  await viewerControls(page);
+
   step('downloads');
+  result.interpretation = await readInterpretation(page);
+  result.hash = await page.evaluate(() => window.location.hash);
+  result.resultLink = await page.getAttribute('#result-link', 'href');
   result.downloads = await page.evaluate(async () => {
     const out = {};
-    for (const id of ['download-glb', 'download-mp4', 'download-report']) {
-      const link = document.getElementById(id);
-      const blob = await (await fetch(link.href)).blob();
-      out[id] = { download: link.download, size: blob.size, disabled: link.getAttribute('aria-disabled') };
+    for (const link of document.querySelectorAll('#downloads a')) {
+      let size = null;
+      if (link.dataset.fetched === 'true') size = (await (await fetch(link.href)).blob()).size;
+      out[link.id] = { artifact: link.dataset.artifact, download: link.download, size, fetched: link.dataset.fetched };
     }
     return out;
   });
+  // A file not fetched yet downloads on the first press, under the prompt's name.
+  const lazy = Object.entries(result.downloads).find(([, d]) => d.fetched === 'false');
+  if (lazy) {
+    const [download] = await Promise.all([page.waitForEvent('download', { timeout: 20000 }), page.click(`#${lazy[0]}`)]);
+    result.lazyDownload = { id: lazy[0], suggested: download.suggestedFilename(),
+                            size: fs.statSync(await download.path()).size };
+  }
   result.summary = await page.evaluate(() => document.querySelector('#report-summary').textContent);
   const glb = await page.evaluate(async () => {
     const bytes = new Uint8Array(await (await fetch(document.getElementById('download-glb').href)).arrayBuffer());
@@ -294,17 +434,33 @@ async function inspectResult(page) {
 }
 
 async function phoneSession(page, jobId, glbPath) {
-  step('phone width, reload');
+  step('phone width, reload of the job URL');
   await page.setViewportSize(PHONE);
+  // The job's URL reopens its result after a reload, without touching anything.
+  await page.goto(`${config.baseUrl}#/jobs/${jobId}`);
   await page.reload();
   await page.waitForSelector('body[data-ready="true"]');
   await page.waitForSelector(`#jobs .job[data-job-id="${jobId}"][data-status="succeeded"]`, { timeout: 20000 });
-  result.afterReload = {
-    keyKept: (await page.inputValue('#api-key')) === config.apiKey,
-    jobCards: await page.locator('#jobs .job').count(),
-  };
-  await page.click(`#jobs .job[data-job-id="${jobId}"] .job-open`);
-  await page.waitForSelector('#viewer[data-state="ready"]', { timeout: 30000 });
+  await page.waitForSelector(`#viewer[data-state="ready"][data-job-id="${jobId}"]`, { timeout: 30000 });
+  await page.waitForFunction((id) => {
+    const card = document.querySelector(`#jobs .job[data-job-id="${id}"]`);
+    const img = card.querySelector('.job-thumb');
+    return !img.hidden && img.complete && img.naturalWidth > 0;
+  }, jobId, { timeout: 10000 }).catch(() => {});
+  result.afterReload = await page.evaluate((id) => {
+    const card = document.querySelector(`#jobs .job[data-job-id="${id}"]`);
+    const img = card.querySelector('.job-thumb');
+    return {
+      keyKept: document.querySelector('#api-key').value !== '',
+      jobCards: document.querySelectorAll('#jobs .job').length,
+      openedJob: document.querySelector('#viewer').dataset.jobId,
+      hash: window.location.hash,
+      welcomeHidden: document.querySelector('#welcome').hidden,
+      thumb: { hidden: img.hidden, width: img.naturalWidth, source: img.dataset.source },
+      stageTimes: [...card.querySelectorAll('.stage')].map((item) => [item.dataset.stage, item.querySelector('.stage-time').textContent]),
+    };
+  }, jobId);
+  result.afterReload.keyKept = (await page.inputValue('#api-key')) === config.apiKey;
   await page.waitForFunction(() => document.querySelector('#preview-video').readyState >= 2, null, { timeout: 20000 }).catch(() => {});
   result.phone = await page.evaluate(() => ({
     scrollWidth: document.documentElement.scrollWidth,
@@ -316,7 +472,70 @@ async function phoneSession(page, jobId, glbPath) {
   await page.screenshot({ path: path.join(config.outDir, 'phone.png'), fullPage: true });
   await page.locator('#result').screenshot({ path: path.join(config.outDir, 'phone-result.png') });
   await submitMesh(page, glbPath);
-  await cancelJob(page);
+  await queueCancelRetryRemove(page);
+}
+
+/** Two jobs at once on a phone: the new card comes into view, the second waits (queued); both
+ * are canceled; a canceled job is retried (same input and prompt), then removed. */
+async function queueCancelRetryRemove(page) {
+  step('queue, cancel, retry, remove');
+  await page.evaluate(() => window.scrollTo(0, 0));
+  await page.setInputFiles('#upload', config.drawing);
+  await page.fill('#prompt', config.prompt);
+  const first = await submitJob(page);
+  const second = await submitJob(page);
+  await page.waitForTimeout(600);   // the smooth scroll
+  result.queued = await page.evaluate(([a, b]) => {
+    const card = (id) => document.querySelector(`#jobs .job[data-job-id="${id}"]`);
+    const rect = card(b).getBoundingClientRect();
+    return {
+      first: { status: card(a).dataset.status, badge: card(a).querySelector('.badge').textContent },
+      second: { status: card(b).dataset.status, badge: card(b).querySelector('.badge').textContent,
+                message: card(b).querySelector('.job-message').textContent },
+      inView: rect.top >= 0 && rect.bottom <= window.innerHeight,
+    };
+  }, [first, second]);
+  await page.screenshot({ path: path.join(config.outDir, 'phone-queued.png') });
+  for (const id of [second, first]) {
+    await page.click(`#jobs .job[data-job-id="${id}"] .job-cancel`);
+    await page.waitForSelector(`#jobs .job[data-job-id="${id}"][data-status="canceled"]`, { timeout: 30000 });
+  }
+  result.canceled = await page.evaluate((id) => {
+    const card = document.querySelector(`#jobs .job[data-job-id="${id}"]`);
+    return {
+      id, status: card.dataset.status, badge: card.querySelector('.badge').textContent,
+      cancelHidden: card.querySelector('.job-cancel').hidden, openHidden: card.querySelector('.job-open').hidden,
+      retryHidden: card.querySelector('.job-retry').hidden, removeHidden: card.querySelector('.job-remove').hidden,
+      announced: document.querySelector('#announcer').textContent,
+    };
+  }, first);
+  const before = await page.evaluate(() => [...document.querySelectorAll('#jobs .job')].map((c) => c.dataset.jobId));
+  await page.click(`#jobs .job[data-job-id="${first}"] .job-retry`);
+  const retried = await (await page.waitForFunction((known) => {
+    const card = [...document.querySelectorAll('#jobs .job')].find((c) => !known.includes(c.dataset.jobId));
+    return card ? card.dataset.jobId : null;
+  }, before, { timeout: 30000 })).jsonValue();
+  await page.click(`#jobs .job[data-job-id="${retried}"] .job-cancel`);
+  await page.waitForSelector(`#jobs .job[data-job-id="${retried}"][data-status="canceled"]`, { timeout: 30000 });
+  result.retried = { from: first, id: retried };
+  for (const id of [second, first]) {
+    await page.click(`#jobs .job[data-job-id="${id}"] .job-remove`);
+    await page.waitForSelector(`#jobs .job[data-job-id="${id}"]`, { state: 'detached', timeout: 10000 });
+  }
+  result.removed = [second, first];
+  result.afterRemove = await page.evaluate(() => [...document.querySelectorAll('#jobs .job')].map((c) => c.dataset.jobId));
+}
+
+/** A prompt the word rules cannot read: its result says so prominently. */
+async function submitMisread(page) {
+  step('misread prompt');
+  await page.setInputFiles('#upload', config.drawing);
+  await page.fill('#prompt', config.misreadPrompt);
+  await fillOptions(page);
+  const jobId = await submitJob(page);
+  result.misreadJob = await followJob(page, jobId);
+  result.misreadJob.interpretation = await readInterpretation(page);
+  await page.locator('#result').screenshot({ path: path.join(config.outDir, 'desktop-misread.png') });
 }
 
 async function main() {
@@ -329,16 +548,18 @@ async function main() {
     await page.goto(config.baseUrl, { waitUntil: 'load' });
     await page.waitForSelector('body[data-ready="true"]', { timeout: 20000 });
     result.bootErrorVisible = await page.isVisible('#boot-error');
-    await page.fill('#api-key', config.apiKey);
-    await page.click('#key-save');
+    await firstVisit(page);
+    await checkKeys(page);
+    await checkUploads(page);
     await submitInvalid(page);
     const jobId = await submitValid(page);
     const glbPath = await inspectResult(page);
-    result.tabOrder = await tabOrder(page, 40);
+    result.tabOrder = await tabOrder(page, 70);
     step('desktop screenshot');
     await page.evaluate(() => { document.activeElement.blur(); window.scrollTo(0, 0); });
     await page.waitForTimeout(300);
     await page.screenshot({ path: path.join(config.outDir, 'desktop.png'), fullPage: true });
+    await submitMisread(page);
     if (glbPath) await phoneSession(page, jobId, glbPath);
   } catch (error) {
     result.fatal = String(error.stack || error);
