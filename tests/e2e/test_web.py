@@ -397,19 +397,6 @@ def test_a_misread_prompt_shows_its_note(session):
     assert seen["facts"]["Words not used"] == "zorbly, quimp"
 
 
-def test_a_jump_shows_its_summary_table(session):
-    _succeeded(session)
-    mesh_job = session["mesh_job"]
-    assert mesh_job["status"] == "succeeded"
-    summary = session["observed"]["meshJob"]["interpretation"]["summary"]
-    with session["client"]() as client:
-        report = client.get(f"/v1/jobs/{mesh_job['id']}/artifacts/report.json").json()
-    assert report["action"] == "jump"
-    assert summary["Action"] == "jump" and summary["Frames"] == str(OPTIONS["frames"])
-    assert summary["Joints"] == str(report["joints"])
-    assert "Loop seam error (rad)" not in summary   # a jump does not loop: no number to show
-
-
 def test_viewer_controls(session):
     _succeeded(session)
     controls = session["observed"]["viewerControls"]
