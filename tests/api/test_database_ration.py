@@ -88,9 +88,13 @@ def _requests(job_id: str) -> list[tuple[str, str, str]]:
         ("DELETE", "/v1/jobs/{job_id}", f"/v1/jobs/{job_id}"),
         ("GET", "/v1/jobs/{job_id}/events", f"/v1/jobs/{job_id}/events"),
         ("GET", "/v1/jobs/{job_id}/artifacts/{name}", f"/v1/jobs/{job_id}/artifacts/report.json"),
+        ("GET", "/v1/jobs/{job_id}/input", f"/v1/jobs/{job_id}/input"),
+        ("GET", "/v1/jobs/{job_id}/input/mask", f"/v1/jobs/{job_id}/input/mask"),
+        ("GET", "/limits", "/limits"),
         ("GET", "/healthz", "/healthz"),
         ("GET", "/readyz", "/readyz"),
         ("GET", "/metrics", "/metrics"),
+        ("DELETE", "/v1/jobs/{job_id}/record", f"/v1/jobs/{job_id}/record"),   # last: it removes the job
     ]
 
 
