@@ -73,11 +73,18 @@ def test_conventions_do_not_change_the_result():
     np.testing.assert_allclose(a.root, b.root, atol=1e-3)
 
 
-def limb_errors(rig, text: str) -> dict[str, float]:
+def limb_errors(rig, text: str, sheet: Path | None = None) -> dict[str, float]:
     """Per limb: the largest distance over the clip between the rig's end effector and the
-    source's, each relative to its limb's root and in its limb's length."""
+    source's, each relative to its limb's root and in its limb's length. ``sheet``: where to
+    draw the retargeted motion for a person to look at."""
     clip = _clip(text)
-    motion = retarget(clip, rig, OPTIONS).motion_params()
+    init = retarget(clip, rig, OPTIONS)
+    motion = init.motion_params()
+    if sheet is not None:
+        from pipeline.motion.sheet import contact_sheet  # noqa: PLC0415
+
+        contact_sheet(rig, motion, sheet, title=sheet.stem, planted=init.contacts.planted,
+                      foot_joints=init.contacts.foot_joints)
     P = joint_positions(rig, motion.rot.astype(np.float64), motion.root.astype(np.float64))
     src = analyse_source(clip)
     segments, _ = match_segments(src, analyse_body(rig), rig)
@@ -120,11 +127,12 @@ def _drawing_rig(path: Path):
     (REPO / "examples/drawings/dog.png", sb.quadruped_trot_bvh()),
     (REPO / "examples/drawings/cat.png", sb.quadruped_trot_bvh()),
 ])
-def test_limbs_follow_the_source_on_drawings(drawing, text):
+def test_limbs_follow_the_source_on_drawings(drawing, text, artifacts_dir):
     if not drawing.exists():
         pytest.skip(f"{drawing} is not here")
     rig = _drawing_rig(drawing)
-    errors = limb_errors(rig, text)
+    name = drawing.stem if drawing.stem != "texture" else drawing.parent.name
+    errors = limb_errors(rig, text, artifacts_dir / f"mocap_{name}.png")
     legs = [k for k in errors if "leg" in k]
     assert len(legs) >= (4 if rig.morphology == "quadruped" else 2), errors
     assert max(errors.values()) < TRAJECTORY_TOLERANCE, errors
@@ -206,3 +214,36 @@ def test_init_stage_retargets_the_jobs_clip(tmp_path):
     assert any("+Z up" in note for note in info["notes"])
     init = MotionInit.load(job / "init.npz")
     assert init.frames == OPTIONS.frames and init.contacts.planted.any()
+
+
+def test_a_tilt_in_the_root_channels_is_taken_out():
+    """A Y-up skeleton whose root channels carry a constant quarter turn (a Z-up export) drives
+    the rig exactly like the upright file."""
+    import copy  # noqa: PLC0415
+
+    rig = make_rig("biped")
+    upright = sb.humanoid_walk()
+    tilted = copy.deepcopy(upright)
+    quarter = sb._rx(np.full(len(upright.rot), np.pi / 2))
+    tilted.rot[:, 0] = quarter @ upright.rot[:, 0]
+    tilted.root = (quarter @ upright.root[..., None])[..., 0]
+    src = analyse_source(_clip(sb.to_bvh(tilted, sb.MIXAMO_NAMES)))
+    np.testing.assert_array_equal(src.rest_basis, np.eye(3))
+    np.testing.assert_array_equal(src.pose_basis, [[1, 0, 0], [0, 0, 1], [0, -1, 0]])
+    a = retarget(_clip(sb.to_bvh(upright, sb.MIXAMO_NAMES)), rig, OPTIONS).motion_params()
+    b = retarget(_clip(sb.to_bvh(tilted, sb.MIXAMO_NAMES)), rig, OPTIONS).motion_params()
+    np.testing.assert_allclose(a.rot, b.rot, atol=1e-5)
+    np.testing.assert_allclose(a.root, b.root, atol=1e-5)
+
+
+def test_names_that_say_nothing_fall_back_on_the_shape():
+    import re  # noqa: PLC0415
+
+    numbers = iter(range(1000))
+    text = re.sub(r"(ROOT|JOINT) (\S+)", lambda m: f"{m.group(1)} bone{next(numbers)}", sb.mixamo_walk())
+    src = analyse_source(_clip(text))
+    assert sorted((l.kind, l.side) for l in src.limbs) == [
+        ("arm", "left"), ("arm", "right"), ("leg", "left"), ("leg", "right")]
+    np.testing.assert_array_equal(src.pose_basis, np.eye(3))
+    init = retarget(_clip(text), make_rig("biped"), OPTIONS)
+    assert init.motion_params().root[-1, 2] > 0.2          # still walks forward
