@@ -52,6 +52,7 @@ def build_report(workdir: Path, job: dict, options: AnimateOptions, anim: Animat
     history = opt.get("history", {})
     return {
         "prompt": job["prompt"],
+        "motion": job.get("motion"),
         "input_kind": job["kind"],
         "morphology": init_info["morphology"],
         "morphology_confidence": init_info["morphology_confidence"],
@@ -80,7 +81,7 @@ def build_report(workdir: Path, job: dict, options: AnimateOptions, anim: Animat
                    "morph_max_error_m": export.morph_max_error,
                    "morph_rms_error_m": export.morph_rms_error,
                    "dynamic_vertices": int(len(anim.secondary.vertex_ids)) if anim.secondary else 0},
-        "files": {"glb": "animation.glb", "video": "preview.mp4", "thumbnail": "thumbnail.png",
+        "files": {"glb": "animation.glb", "bvh": "animation.bvh", "video": "preview.mp4", "thumbnail": "thumbnail.png",
                   "contact_sheet": "contact_sheet.png", "overlay": "overlay.png",
                   "loss_curves": plot},
     }
@@ -134,6 +135,12 @@ def _fmt(v) -> str:
     return str(v)
 
 
+def _title(report: dict) -> str:
+    if report.get("prompt"):
+        return f"“{report['prompt']}”"
+    return f"motion capture {report.get('motion') or ''}".strip()
+
+
 def write_report_html(workdir: Path, report: dict) -> Path:
     """report.html beside the artifacts; every picture and the video are relative links, so the
     folder can be moved or served as it is."""
@@ -168,7 +175,7 @@ table{{border-collapse:collapse;font-size:.9rem}}
 th,td{{border-bottom:1px solid #eee;padding:.2rem .6rem;text-align:left}}
 th{{font-weight:600;color:#444}}
 </style></head><body>
-<h1>“{html.escape(report['prompt'])}”</h1>
+<h1>{html.escape(_title(report))}</h1>
 <div class="row">
 <video src="{files['video']}" controls autoplay loop muted playsinline width="512"></video>
 <div>{_table(classification)}<p><a href="{files['glb']}" download>animation.glb</a> ·
