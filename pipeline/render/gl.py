@@ -133,28 +133,36 @@ void main() {
 }
 """
 
-# Each pixel: the mean of its s × s character samples over the shadowed floor.
-_COMPOSITE_FS = """
+# The shadowed floor of the whole frame (alpha 0: no character yet).
+_GROUND_FS = """
 #version 330
-uniform sampler2D character;    // (s·W, s·H): premultiplied rgb, coverage in a
 uniform sampler2D floor_color;  // (W, H)
 uniform sampler2D shadow_coord; // (W, H) uv in [−1, 1] over the shadow map
 uniform sampler2D shadow;       // contact shadow of this frame, one zero texel of border
 uniform vec4 shadow_uv;         // texcoord = uv·xy + zw
 out vec4 color;
-
 void main() {
     ivec2 pixel = ivec2(gl_FragCoord.xy);
     vec2 uv = texelFetch(shadow_coord, pixel, 0).xy;
     float shade = uv.x < 8.0 ? texture(shadow, uv * shadow_uv.xy + shadow_uv.zw).r : 0.0;
-    vec3 ground = texelFetch(floor_color, pixel, 0).rgb * (1.0 - 0.5 * shade);
-    ivec2 base = pixel * SS;
+    color = vec4(texelFetch(floor_color, pixel, 0).rgb * (1.0 - 0.5 * shade), 0.0);
+}
+"""
+
+# The mean of each pixel's s × s character samples, blended over the ground as premultiplied
+# colour (ONE, ONE_MINUS_SRC_ALPHA): rgb + (1 − alpha) · ground, alpha = coverage. Drawn only
+# inside the character's box on screen.
+_RESOLVE_FS = """
+#version 330
+uniform sampler2D character;    // (s·W, s·H): premultiplied rgb, coverage in a
+out vec4 color;
+void main() {
+    ivec2 base = ivec2(gl_FragCoord.xy) * SS;
     vec4 acc = vec4(0.0);
     for (int i = 0; i < SS; ++i)            // SS (samples per axis) is a constant: unrolled
         for (int j = 0; j < SS; ++j)
             acc += texelFetch(character, base + ivec2(j, i), 0);
-    acc /= float(SS * SS);
-    color = vec4(acc.rgb + (1.0 - acc.a) * ground, acc.a);
+    color = acc / float(SS * SS);
 }
 """
 
@@ -279,8 +287,9 @@ class GLFrameSource:
         S, s = self.size, self.ss
         self.character = self._keep(ctx.program(vertex_shader=_CHARACTER_VS, fragment_shader=_CHARACTER_FS))
         self.floor = self._keep(ctx.program(vertex_shader=_QUAD_VS, fragment_shader=_FLOOR_FS))
-        composite_fs = _COMPOSITE_FS.replace("#version 330\n", f"#version 330\n#define SS {s}\n", 1)
-        self.composite = self._keep(ctx.program(vertex_shader=_QUAD_VS, fragment_shader=composite_fs))
+        self.ground = self._keep(ctx.program(vertex_shader=_QUAD_VS, fragment_shader=_GROUND_FS))
+        resolve_fs = _RESOLVE_FS.replace("#version 330\n", f"#version 330\n#define SS {s}\n", 1)
+        self.resolve = self._keep(ctx.program(vertex_shader=_QUAD_VS, fragment_shader=resolve_fs))
         self.shadow_program = self._keep(ctx.program(vertex_shader=_SHADOW_VS, fragment_shader=_SHADOW_FS))
         self.positions = self._keep(ctx.buffer(reserve=vertex_count * 12))
         self.normals = self._keep(ctx.buffer(reserve=vertex_count * 12))
@@ -296,21 +305,24 @@ class GLFrameSource:
         corners = self._keep(ctx.buffer(np.array([[-1, -1], [3, -1], [-1, 3]], np.float32).tobytes()))
         self.corners = corners
         self.quads = {name: self._keep(ctx.vertex_array(program, [(corners, "2f", "corner")]))
-                      for name, program in (("floor", self.floor), ("composite", self.composite))}
+                      for name, program in (("floor", self.floor), ("ground", self.ground),
+                                            ("resolve", self.resolve))}
         # Render targets: samples at s × the output size, the floor (colour, shadow-map uv), the frame.
         self.samples = self._texture((S * s, S * s), 4, "f1")
         self.sample_fbo = self._keep(ctx.framebuffer([self.samples],
                                                      self._keep(ctx.depth_renderbuffer((S * s, S * s)))))
         self.floor_color, self.shadow_coord = self._texture((S, S), 4, "f4"), self._texture((S, S), 4, "f4")
         self.floor_fbo = self._keep(ctx.framebuffer([self.floor_color, self.shadow_coord]))
-        self.frame_fbo = self._keep(ctx.framebuffer([self._keep(ctx.renderbuffer((S, S), 4, dtype="f1"))]))
+        # Float, so the character is blended over the ground before the one rounding to 8 bits.
+        self.frame_fbo = self._keep(ctx.framebuffer([self._keep(ctx.renderbuffer((S, S), 4, dtype="f4"))]))
         light = np.asarray(lighting.direction, np.float64)
         _uniforms(self.character, albedo_map=0, mode=mode,
                   base_color=tuple(float(c) for c in material.base_color),
                   light=tuple(float(x) for x in light / np.linalg.norm(light)),
                   ambient=float(lighting.ambient), diffuse=float(lighting.diffuse), sky=float(lighting.sky))
         _uniforms(self.floor, size=(float(S), float(S)), background=tuple(float(c) for c in background))
-        _uniforms(self.composite, character=1, floor_color=2, shadow_coord=3, shadow=4)
+        _uniforms(self.ground, floor_color=2, shadow_coord=3, shadow=4)
+        _uniforms(self.resolve, character=1)
         self._floor_view: tuple | None = None
 
     def _keep(self, obj):
@@ -372,7 +384,7 @@ class GLFrameSource:
             _uniforms(program, weights=unit, blurred=unit)
             self.quads[name] = self._keep(self.ctx.vertex_array(program, [(self.corners, "2f", "corner")]))
         # uv ∈ [−1, 1] over gw × gh texels → texcoord in the map padded by one texel per side.
-        _uniforms(self.composite, shadow_uv=(0.5 * gw / (gw + 2), 0.5 * gh / (gh + 2),
+        _uniforms(self.ground, shadow_uv=(0.5 * gw / (gw + 2), 0.5 * gh / (gh + 2),
                                              (0.5 * gw + 1) / (gw + 2), (0.5 * gh + 1) / (gh + 2)))
 
     def render(self, vertices: torch.Tensor, normals: torch.Tensor, cameras: Cameras
@@ -393,8 +405,13 @@ class GLFrameSource:
             self.normals.write(np.ascontiguousarray(normal_data[i]).tobytes())
             self._draw_shadow(positions[i])
             self._draw_floor(M, eye, cameras.focal)
-            self._draw_character(positions[i], M, cameras.focal)
-            rgba = self._composite()
+            view_proj = _projection(cameras.focal, M, positions[i]) @ M
+            box = _screen_box(view_proj, positions[i], S)
+            self._draw_ground()
+            if box is not None:
+                self._draw_character(view_proj, M, box)
+                self._resolve(box)
+            rgba = np.frombuffer(self.frame_fbo.read(components=4, dtype="f1"), np.uint8).reshape(S, S, 4)[::-1]
             frames[i] = rgba[..., :3]
             alpha[i] = rgba[..., 3] * (1.0 / 255.0)
         return frames, alpha
@@ -433,15 +450,29 @@ class GLFrameSource:
         self.floor_fbo.use()
         self.quads["floor"].render(moderngl.TRIANGLES)
 
-    def _draw_character(self, positions: np.ndarray, M: np.ndarray, focal: tuple[float, float]) -> None:
-        """positions: (V, 3) world space (uploaded with the normals); M: (4, 4) world → view."""
+    def _draw_ground(self) -> None:
+        """The floor darkened by this frame's shadow, over the whole frame."""
         import moderngl  # noqa: PLC0415
 
-        ctx = self.ctx
-        _uniforms(self.character, view_proj=_column_major(_projection(focal, M, positions) @ M),
-                  view_rot=_column_major(M[:3, :3]))
+        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
+        self.floor_color.use(2)
+        self.shadow_coord.use(3)
+        self.shadow.use(4)
+        self.frame_fbo.scissor = None
+        self.frame_fbo.use()
+        self.quads["ground"].render(moderngl.TRIANGLES)
+
+    def _draw_character(self, view_proj: np.ndarray, M: np.ndarray, box: tuple[int, int, int, int]) -> None:
+        """The character's samples inside ``box`` (x, y, w, h in output pixels, GL's origin at the
+        bottom). view_proj: (4, 4) world → clip; M: (4, 4) world → view."""
+        import moderngl  # noqa: PLC0415
+
+        ctx, s = self.ctx, self.ss
+        samples_box = tuple(v * s for v in box)
+        _uniforms(self.character, view_proj=_column_major(view_proj), view_rot=_column_major(M[:3, :3]))
+        self.sample_fbo.scissor = samples_box
         self.sample_fbo.use()
-        ctx.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        self.sample_fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0, viewport=samples_box)
         ctx.enable(moderngl.DEPTH_TEST)
         if self.cull:
             ctx.enable(moderngl.CULL_FACE)
@@ -452,19 +483,20 @@ class GLFrameSource:
             self.albedo.use(0)
         self.mesh.render(moderngl.TRIANGLES)
 
-    def _composite(self) -> np.ndarray:
-        """Average the samples over the shadowed floor. Returns (H, W, 4) uint8, top row first."""
+    def _resolve(self, box: tuple[int, int, int, int]) -> None:
+        """Average the samples of each pixel in ``box`` and blend them over the ground."""
         import moderngl  # noqa: PLC0415
 
-        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        ctx = self.ctx
+        ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        ctx.enable(moderngl.BLEND)
+        ctx.blend_func = moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA
         self.samples.use(1)
-        self.floor_color.use(2)
-        self.shadow_coord.use(3)
-        self.shadow.use(4)
+        self.frame_fbo.scissor = box
         self.frame_fbo.use()
-        self.quads["composite"].render(moderngl.TRIANGLES)
-        S = self.size
-        return np.frombuffer(self.frame_fbo.read(components=4), np.uint8).reshape(S, S, 4)[::-1]
+        self.quads["resolve"].render(moderngl.TRIANGLES)
+        ctx.disable(moderngl.BLEND)
+        self.frame_fbo.scissor = None
 
     def release(self) -> None:
         for obj in reversed(self._objects):
@@ -485,6 +517,22 @@ def _uniforms(program, **values) -> None:
 
 def _column_major(m: np.ndarray) -> bytes:
     return np.ascontiguousarray(m.T, np.float32).tobytes()
+
+
+def _screen_box(view_proj: np.ndarray, positions: np.ndarray, size: int
+                ) -> tuple[int, int, int, int] | None:
+    """(x, y, w, h) in output pixels (GL's origin, bottom left) of the frame's character, one
+    pixel of margin; None when it is entirely off screen. positions: (V, 3)."""
+    clip = positions @ view_proj[:3, :3].T.astype(np.float32) + view_proj[:3, 3].astype(np.float32)
+    w = positions @ view_proj[3, :3].astype(np.float32) + np.float32(view_proj[3, 3])
+    ndc = clip[:, :2] / np.maximum(w, 1e-9)[:, None]
+    lo = np.floor((ndc.min(0) + 1) * 0.5 * size) - 1
+    hi = np.ceil((ndc.max(0) + 1) * 0.5 * size) + 1
+    x0, y0 = (int(np.clip(v, 0, size)) for v in lo)
+    x1, y1 = (int(np.clip(v, 0, size)) for v in hi)
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return x0, y0, x1 - x0, y1 - y0
 
 
 def _projection(focal: tuple[float, float], world_to_view: np.ndarray, positions: np.ndarray) -> np.ndarray:
