@@ -33,6 +33,7 @@ from pipeline.io.bvh import animation_bvh
 from pipeline.io.gltf_export import export_glb, write_atomic
 from pipeline.io.jsonio import dumps_document
 from pipeline.io.limits import InputLimits
+from pipeline.memory import release_freed_memory
 from pipeline.progress import Progress, null_progress, sub_progress
 
 log = logging.getLogger(__name__)
@@ -265,6 +266,7 @@ def run_stage(stage: str, workdir: Path, progress: Progress = null_progress) -> 
     fingerprint = _fingerprint(stage, workdir)
     t0 = time.perf_counter()
     artifacts = _RUNNERS[stage](workdir, progress)
+    release_freed_memory()               # a stage's temporaries must not weigh on the next one
     seconds = time.perf_counter() - t0
     _write_json(_marker(stage, workdir), {"stage": stage, "fingerprint": fingerprint,
                                           "seconds": seconds, "artifacts": artifacts})

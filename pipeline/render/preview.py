@@ -23,6 +23,7 @@ from PIL import Image, ImageDraw
 from pipeline.config import RenderOptions
 from pipeline.io.video import write_mp4
 from pipeline.kinematics import RigTensors
+from pipeline.memory import release_freed_memory
 from pipeline.progress import ProgressFn, null_progress
 from pipeline.render.camera import Cameras, frame_cameras, pixel_rays
 from pipeline.render.frames import render_layers
@@ -347,6 +348,7 @@ def write_preview(animation: Animation, out_dir: Path | str, options: RenderOpti
     sheet = contact_sheet([kept[t] for t in sheet_ids], [t / animation.fps for t in sheet_ids],
                           options.background)
     paths["contact_sheet.png"] = _save_png(sheet, out_dir / "contact_sheet.png")
+    release_freed_memory()               # the encoder's and renderer's buffers, before the report
     progress(1.0, "preview written")
     return paths
 

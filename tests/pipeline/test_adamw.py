@@ -21,4 +21,4 @@ def test_adamw_matches_torch_bit_for_bit_with_groups_schedules_and_missing_grads
             loss.backward()                                       # q gets no gradient every 4th step
             opt.step()
         assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1]), it
-    assert float(((a[0] - target) ** 2).sum()) < float(((a[0].detach() * 0 - target) ** 2).sum())
+    assert float(((a[0].detach() - target) ** 2).sum()) < float((target ** 2).sum())
