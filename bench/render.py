@@ -1,6 +1,10 @@
 """Renderer benchmark: preview (render + encode) and differentiable forward + backward.
 
     .venv/bin/python bench/render.py [--frames 48] [--size 512] [--supersample 2] [--device cpu]
+    ../baseline/.venv/bin/python bench/render.py --no-gl     # the same cases with other code
+
+The preview rows run once per preview renderer this code has ("opengl", "torch"), both as
+frames alone (ms per frame, no encoding) and as the whole write_preview (render + encode).
 
 Prints one table. Throughput is pixel-samples × faces per second, so CPU and GPU runs (and
 other meshes) compare on one scale; it is given per wall second and per CPU second of this
@@ -19,6 +23,7 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse  # noqa: E402
+import inspect  # noqa: E402
 import math  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
@@ -30,7 +35,7 @@ import torch  # noqa: E402
 from pipeline.config import RenderOptions  # noqa: E402
 from pipeline.io.video import write_mp4  # noqa: E402
 from pipeline.render import Material, frame_cameras, render_frames  # noqa: E402
-from pipeline.render.preview import posed_vertices, write_preview  # noqa: E402
+from pipeline.render.preview import posed_vertices, render_preview_frames, write_preview  # noqa: E402
 from tools.synthetic import make_rig  # noqa: E402
 from pipeline.types import Animation, Mesh, MotionParams, Rig  # noqa: E402
 
@@ -75,10 +80,29 @@ def best_of(fn, repeat: int) -> tuple[float, float]:
     return min(runs)
 
 
-def bench_preview(anim: Animation, size: int, ss: int, repeat: int, device: str) -> float:
+def preview_renderers() -> list[str]:
+    """The preview renderers of the code under test (older code has only the torch one)."""
+    if "renderer" not in inspect.signature(write_preview).parameters:
+        return ["torch (only renderer)"]
+    from pipeline.render.preview import preview_renderer
+    return ["opengl", "torch"] if preview_renderer("auto")[0] == "opengl" else ["torch"]
+
+
+def _renderer_kwargs(renderer: str) -> dict:
+    return {} if renderer.startswith("torch (") else {"renderer": renderer}
+
+
+def bench_preview(anim: Animation, size: int, ss: int, repeat: int, device: str, renderer: str) -> float:
     with tempfile.TemporaryDirectory() as d:
         return best_of(lambda: write_preview(anim, Path(d), RenderOptions(size=size, supersample=ss),
-                                             device=device), repeat)
+                                             device=device, **_renderer_kwargs(renderer)), repeat)
+
+
+def bench_frames(anim: Animation, size: int, ss: int, repeat: int, device: str, renderer: str):
+    """The frames alone (no encoding, no thumbnail)."""
+    options = RenderOptions(size=size, supersample=ss)
+    return best_of(lambda: sum(1 for _ in render_preview_frames(anim, options, device=device,
+                                                                **_renderer_kwargs(renderer))), repeat)
 
 
 def bench_differentiable(anim: Animation, size: int, frames: int, repeat: int, device: str) -> float:
@@ -178,28 +202,35 @@ def main() -> None:
           f"load average {os.getloadavg()[0]:.1f}")
     ss = args.supersample
     samples = args.frames * (args.size * ss) ** 2
-    rows = [(f"preview {args.size}² ×{ss * ss} spp, render+encode",
-             bench_preview(anim, args.size, ss, args.repeat, args.device), samples, 6.0),
-            # 3 m is well past the "auto" view's follow threshold: one camera per frame.
-            (f"preview {args.size}² ×{ss * ss} spp, camera following a 3 m walk",
-             bench_preview(Animation(rig, walk(rig, args.frames, travel=3.0), fps=24), args.size, ss,
-                           args.repeat, args.device), samples, None),
-            (f"differentiable fwd+bwd {args.diff_size}² × {args.diff_frames} frames",
-             bench_differentiable(anim, args.diff_size, args.diff_frames, args.repeat, args.device),
-             args.diff_frames * args.diff_size ** 2, 4.0)]
+    rows = []
+    follow = Animation(rig, walk(rig, args.frames, travel=3.0), fps=24)
+    for renderer in preview_renderers():
+        # 3 m is well past the "auto" view's follow threshold: one camera per frame.
+        for label, clip in (("", anim), (", camera following a 3 m walk", follow)):
+            rows.append((f"preview {args.size}² ×{ss * ss} spp{label}, {renderer}: frames only",
+                         bench_frames(clip, args.size, ss, args.repeat, args.device, renderer), samples, None))
+            rows.append((f"preview {args.size}² ×{ss * ss} spp{label}, {renderer}: render+encode",
+                         bench_preview(clip, args.size, ss, args.repeat, args.device, renderer), samples,
+                         6.0 if not label else None))
+    rows.append((f"differentiable fwd+bwd {args.diff_size}² × {args.diff_frames} frames",
+                 bench_differentiable(anim, args.diff_size, args.diff_frames, args.repeat, args.device),
+                 args.diff_frames * args.diff_size ** 2, 4.0))
     if not args.no_gl:
         gl = bench_moderngl(anim, args.size, ss * ss, args.repeat)
         name = f"moderngl EGL {ss * ss}×MSAA (no floor/shadow) +encode"
         rows.append((name, gl, samples, None) if not isinstance(gl, str) else (f"{name}: {gl}", None, 0, None))
-    print(f"{'case':<50} {'wall s':>7} {'CPU s':>7} {'target':>7} {'Gpix·face/s wall':>17} {'per CPU s':>10}")
+    print(f"load average {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
+    print("| case | wall s | CPU s | ms / frame (wall) | ms / frame (CPU) | target s | Gpix·face/s (wall) |")
+    print("|---|---|---|---|---|---|---|")
     for name, t, px, target in rows:
         if t is None:
-            print(name)
+            print(f"| {name} | | | | | | |")
             continue
         wall, cpu = t
         goal = f"{target:.1f}" if target else ""
-        print(f"{name:<50} {wall:>7.2f} {cpu:>7.2f} {goal:>7} {px * F / wall / 1e9:>17.1f} "
-              f"{px * F / max(cpu, 1e-9) / 1e9:>10.1f}")
+        n = args.diff_frames if name.startswith("differentiable") else args.frames
+        print(f"| {name} | {wall:.2f} | {cpu:.2f} | {1000 * wall / n:.1f} | {1000 * cpu / n:.1f} | {goal} | "
+              f"{px * F / wall / 1e9:.1f} |")
 
 
 if __name__ == "__main__":
