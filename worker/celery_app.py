@@ -10,6 +10,7 @@ import logging
 
 from celery import Celery
 from celery.signals import worker_init, worker_process_init
+from celery.worker.consumer import Consumer
 from celery.worker.request import Request
 
 from store.settings import STAGE_NAMES, Settings, get_settings
@@ -59,6 +60,7 @@ def celery_config(settings: Settings) -> dict:
             for stage in STAGE_NAMES
         },
         "worker_hijack_root_logger": False,
+        "worker_consumer": "worker.celery_app:StageConsumer",
     }
 
 
@@ -96,6 +98,36 @@ class StageRequest(Request):
         log.warning("task %s ended after its broker connection was lost; not %s", self.id, what)
         self.acknowledged = True
         return True
+
+
+class StageConsumer(Consumer):
+    """Celery's consumer, able to let go of a lost broker connection.
+
+    On a connection loss Celery first collects the connection (which drops its transport's
+    link to it) and then closes it; closing the Redis channel hands its unacknowledged messages
+    back, which needs a new client, built from the link just dropped: ``AttributeError:
+    'NoneType' object has no attribute 'hostname'``. That is not a connection error, so it
+    escaped the reconnect and stopped the worker ("Unrecoverable error"). Here a close that
+    fails so is logged and the reconnect goes on; the messages it could not hand back stay in
+    Redis's unacknowledged set, restored after the visibility timeout (and, when the restart
+    lost them, the sweeper resends the stages from the database).
+    """
+
+    def on_connection_error_after_connected(self, exc: Exception) -> None:
+        if self.connection is not None:
+            self.connection.close = _close_ignoring_a_dropped_transport(self.connection.close)
+        super().on_connection_error_after_connected(exc)
+
+
+def _close_ignoring_a_dropped_transport(close):
+    def close_lost_connection() -> None:
+        try:
+            close()
+        except AttributeError as exc:
+            log.warning("the lost broker connection could not hand its unacknowledged messages back "
+                        "(%r); reconnecting", exc)
+
+    return close_lost_connection
 
 
 def create_app() -> Celery:

@@ -1,6 +1,7 @@
 """The supervising parent of `sketch2motion worker`: it runs the Celery worker in a forked child
-and starts a fresh child when that one exits wedged (`worker.watchdog.WEDGED_EXIT_CODE`) or dies
-of a signal nobody asked for; any other exit ends the supervisor with the child's code.
+and starts a fresh child, with back-off, whenever that one fails without being asked to stop:
+exits wedged (`worker.watchdog.WEDGED_EXIT_CODE`), with an error, or dies of a signal. A child that
+exits 0 (a shutdown asked for by a control command) ends the supervisor.
 
 Stop signals (TERM, INT, QUIT) are passed on to the child, whose Celery shutdown they drive,
 and the supervisor exits once the child has. The supervisor is a child subreaper (Linux), so pool
@@ -19,8 +20,6 @@ import signal
 import sys
 import time
 from collections.abc import Callable
-
-from worker.watchdog import WEDGED_EXIT_CODE
 
 log = logging.getLogger(__name__)
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGQUIT)
@@ -87,8 +86,9 @@ def reap_zombies() -> None:
 
 
 def should_restart(exit_code: int) -> bool:
-    """The watchdog's code, or a death by signal (the supervisor forwarded none)."""
-    return exit_code == WEDGED_EXIT_CODE or exit_code < 0
+    """Any failure (the watchdog's code, Celery's "unrecoverable error", a death by signal)
+    when no stop was asked for; 0 is a shutdown asked for another way (a control command)."""
+    return exit_code != 0
 
 
 def restart_delay(previous_delay: float, ran_s: float, first_s: float = 1.0, max_s: float = 30.0) -> float:

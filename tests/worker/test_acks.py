@@ -1,8 +1,10 @@
-"""Acknowledging a finished stage (`worker.celery_app.StageRequest`) on real Redis through kombu:
-on a live channel the message leaves Redis's unacknowledged hash; on the channel of a connection
-that has been closed since (a broker reconnect during the stage) nothing is sent on the dead
-channel and the request counts as settled, instead of the AttributeError that stopped the
-consumer."""
+"""Letting go of a lost broker connection (`worker.celery_app`), on real Redis through kombu.
+
+Acknowledging a finished stage (`StageRequest`): on a live channel the message leaves Redis's
+unacknowledged hash; on the channel of a connection that has been closed since (a broker
+reconnect during the stage) nothing is sent on the dead channel and the request counts as
+settled. Closing the lost connection (`StageConsumer`) goes on past kombu's AttributeError,
+which stopped the worker."""
 
 from __future__ import annotations
 
@@ -14,8 +16,6 @@ from kombu import Connection, Queue
 
 from tests.worker.conftest import REDIS_HOST_URL, _pick_redis_db
 from worker.celery_app import StageRequest, channel_is_gone
-
-pytestmark = pytest.mark.services
 
 
 @pytest.fixture
@@ -64,6 +64,7 @@ def _queued(broker_url: str, queue: str) -> int:
         client.close()
 
 
+@pytest.mark.services
 def test_a_live_channel_acknowledges(broker_url):
     connection, message = _received(broker_url)
     try:
@@ -77,6 +78,7 @@ def test_a_live_channel_acknowledges(broker_url):
         connection.close()
 
 
+@pytest.mark.services
 def test_a_channel_closed_by_a_reconnect_is_left_alone(broker_url):
     connection, message = _received(broker_url)
     connection.close()  # what the consumer does to the old connection when the broker went away
@@ -93,6 +95,7 @@ def test_a_channel_closed_by_a_reconnect_is_left_alone(broker_url):
     assert _queued(broker_url, message.delivery_info["routing_key"]) == 1
 
 
+@pytest.mark.services
 def test_rejecting_on_a_dead_channel_is_skipped_too(broker_url):
     connection, message = _received(broker_url)
     connection.close()
@@ -115,3 +118,38 @@ def test_a_transport_without_its_client_counts_as_gone():
     assert channel_is_gone(Channel())
     Channel.connection.client = object()
     assert not channel_is_gone(Channel())
+
+
+def test_closing_a_lost_connection_survives_kombus_missing_client(caplog):
+    # Celery collects a lost connection, then closes it; kombu's Redis channel then builds a new
+    # client from the dropped transport link and fails with this AttributeError, which stopped
+    # the worker. StageConsumer's close lets that one go; connection errors still propagate to
+    # Celery's own handling.
+    from kombu.exceptions import OperationalError
+
+    from worker.celery_app import _close_ignoring_a_dropped_transport
+
+    calls = []
+
+    def failing_close():
+        calls.append("close")
+        raise AttributeError("'NoneType' object has no attribute 'hostname'")
+
+    _close_ignoring_a_dropped_transport(failing_close)()
+    assert calls == ["close"] and "could not hand its unacknowledged messages back" in caplog.text
+
+    def refused():
+        raise OperationalError("Error 111 connecting")
+
+    with pytest.raises(OperationalError):
+        _close_ignoring_a_dropped_transport(refused)()
+
+
+def test_the_worker_uses_the_stage_consumer_and_request():
+    from celery.utils.imports import symbol_by_name
+
+    from worker.celery_app import StageConsumer, app
+    from worker.tasks import STAGE_TASKS
+
+    assert symbol_by_name(app.conf.worker_consumer) is StageConsumer
+    assert all(task.Request is StageRequest for task in STAGE_TASKS.values())

@@ -69,8 +69,8 @@ def test_a_node_that_never_answered_is_not_judged():
 
 
 def test_restart_policy():
-    assert should_restart(WEDGED_EXIT_CODE) and should_restart(-signal.SIGKILL)
-    assert not should_restart(0) and not should_restart(1)
+    assert should_restart(WEDGED_EXIT_CODE) and should_restart(-signal.SIGKILL) and should_restart(1)
+    assert not should_restart(0)
     assert restart_delay(0.0, ran_s=5.0) == 1.0
     assert [restart_delay(d, ran_s=5.0) for d in (1.0, 2.0, 16.0, 30.0)] == [2.0, 4.0, 30.0, 30.0]
     assert restart_delay(16.0, ran_s=600.0) == 1.0  # a child that lived long starts the series again
@@ -109,9 +109,9 @@ def _supervisor(tmp_path, codes: str) -> tuple[subprocess.Popen, Path]:
     return proc, runs
 
 
-def test_the_supervisor_restarts_wedged_and_killed_children_and_ends_on_a_plain_exit(tmp_path):
-    proc, runs = _supervisor(tmp_path, f"{WEDGED_EXIT_CODE},-9,{WEDGED_EXIT_CODE},3")
-    assert proc.wait(timeout=30) == 3  # the first exit that is not a wedge or a signal
+def test_the_supervisor_restarts_failed_children_and_ends_on_a_clean_exit(tmp_path):
+    proc, runs = _supervisor(tmp_path, f"{WEDGED_EXIT_CODE},-9,1,0")
+    assert proc.wait(timeout=30) == 0  # wedged, killed, failed: restarted; a clean exit ends it
     pids = runs.read_text().split()
     assert len(pids) == 4 and len(set(pids)) == 4  # a fresh child each time
 
