@@ -13,7 +13,9 @@ one every ``--every`` seconds while, every ``--fault-every`` seconds, one of
 is chosen at random (in shuffled rounds, so each kind strikes). Prints a markdown table: jobs
 lost (not ``succeeded`` 2 minutes after the last fault), stages committed twice, artifacts whose
 file does not match its recorded sha256, stage attempts repeated because of a fault, and p50/p99
-of the added delay (a job's latency minus the baseline's median).
+of the added delay (a job's latency minus the baseline's median), and from the workers' logs
+how often a supervisor replaced a wedged or failed worker and how often a reconnect went on past
+kombu's failures on the lost connection.
 
     .venv/bin/python bench/soak.py                   # 100 jobs, fake stages (about 5 minutes)
     .venv/bin/python bench/soak.py --real --jobs 20  # the real pipeline with tiny options
@@ -103,6 +105,17 @@ def _integrity(cluster, job_ids) -> tuple[int, int, int]:
     return twice, mismatched, repeated
 
 
+def _worker_log_counts(cluster) -> tuple[int, int]:
+    """(workers stopped by their watchdog or by an unrecoverable Celery error, and restarted by
+    their supervisor; broker reconnects that went on past kombu's failures on the lost
+    connection: an acknowledgement left on its channel, a close that could not hand messages
+    back), from the workers' logs."""
+    logs = b"".join(w.log_path.read_bytes() for w in cluster.workers if w.log_path.exists())
+    return (logs.count(b"has not answered for") + logs.count(b"Unrecoverable error"),
+            logs.count(b"broker connection was lost; not")
+            + logs.count(b"could not hand its unacknowledged messages back"))
+
+
 def _percentile(values: list[float], q: float) -> float:
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, max(0, round(q * (len(ordered) - 1))))]
@@ -160,6 +173,7 @@ def main() -> None:
         late = [j for j, job in final.items() if job["status"] == "succeeded"
                 and job["finished_at"].timestamp() > last_fault + 120]
         twice, mismatched, repeated = _integrity(cluster, ids)
+        restarts, unacked = _worker_log_counts(cluster)
         added = [v - typical for v in latency.values() if v is not None]
         counts = {f: sum(name.startswith(f) for _, name in faults) for f in FAULTS}
         print()
@@ -169,10 +183,12 @@ def main() -> None:
         print()
         print("| jobs | succeeded | lost | finished > 2 min after the last fault | stages committed twice "
               "| artifacts not matching their sha256 | attempts repeated | baseline p50 latency s "
-              "| added delay p50 s | added delay p99 s |")
-        print("|---|---|---|---|---|---|---|---|---|---|")
+              "| added delay p50 s | added delay p99 s | worker restarts (watchdog, error) "
+              "| lost-connection failures let go |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
         print(f"| {len(ids)} | {len(ids) - len(lost)} | {len(lost)} | {len(late)} | {twice} | {mismatched} "
-              f"| {repeated} | {typical:.2f} | {_percentile(added, 0.5):.2f} | {_percentile(added, 0.99):.2f} |")
+              f"| {repeated} | {typical:.2f} | {_percentile(added, 0.5):.2f} | {_percentile(added, 0.99):.2f} "
+              f"| {restarts} | {unacked} |")
         stuck = [j for j, job in final.items() if job["status"] not in TERMINAL]
         if lost:
             print(f"\nlost: {[(j[:8], final[j]['status'], final[j]['error_code']) for j in lost]}; "

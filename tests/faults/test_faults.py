@@ -1,16 +1,17 @@
 """Faults on a real deployment (tests/faults/cluster.py): PostgreSQL behind a proxy, a redis-server
-of our own, `sketch2motion serve`, a `sketch2motion worker` killed with SIGKILL (main process and
-children) and restarted.
+of our own, `sketch2motion serve`, a `sketch2motion worker` killed with SIGKILL (supervisor, Celery
+worker and pool at once) and restarted.
 
-For each fault, five jobs are in flight (submitted a moment apart, so the fault meets them in
-different stages), and each of the five must end ``succeeded`` with whole artifacts (every file
-served matches the sha256 and size of the artifact list) within 2 minutes of the fault ending.
-Jobs that cannot succeed end with their typed code: a stage that keeps killing its worker
-(``worker_lost``), MoSDS without a GPU worker (``guidance_unavailable``, at submit and after a
-bounded wait), an over-budget request (``job_too_costly``) and a full disk (``storage_full``).
-No job of the suite is left non-terminal.
+Each fault is injected five times, in separate trials: each trial submits a fresh job, waits until
+it is at its position (queued, then running in init, optimize, secondary and render), injects the
+fault and waits for that job, which must end ``succeeded`` with whole artifacts (every file served
+matches the sha256 and size of the artifact list) within 2 minutes of the fault ending. A worker
+whose consumer wedges is replaced by its own supervisor. Jobs that cannot succeed end with their
+typed code: a stage that keeps killing its worker (``worker_lost``), MoSDS without a GPU worker
+(``guidance_unavailable``, at submit and after a bounded wait), an over-budget request
+(``job_too_costly``) and a full disk (``storage_full``). No job of the suite is left non-terminal.
 
-The fake stages (tests/worker/fake_stages.py: each stage four steps of 0.25 s) keep the suite
+The fake stages (tests/worker/fake_stages.py: each stage four steps of 0.15 s) keep the suite
 short; test_real_stages.py repeats the lost-host trials on the real pipeline.
 """
 
@@ -29,7 +30,10 @@ from tests.faults.cluster import TERMINAL, Cluster, job_ids_in
 pytestmark = [pytest.mark.services, pytest.mark.slow]
 TRIALS = 5
 RECOVERY_LIMIT_S = 120.0
-SPACING_S = 0.6  # between the submissions of one trial set
+SPACING_S = 0.6  # between the submissions of one set of jobs
+# Where each of a fault's five trials finds its job: waiting in the queue, then in each stage.
+TRIAL_POSITIONS = ("queued", "init", "optimize", "secondary", "render")
+DATABASE_OUTAGES_S = (8.0, 11.0, 14.0, 17.0, 20.0)  # one per trial
 DISK_BYTES = 48 << 20
 
 
@@ -49,7 +53,7 @@ def disk(tmp_path_factory):
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory, disk):
     deployment = Cluster(tmp_path_factory.mktemp("faults"), artifact_root=disk[0],
-                         extra_env={"FAKE_STAGE_STEPS": "4", "FAKE_STAGE_DELAY": "0.25"})
+                         extra_env={"FAKE_STAGE_STEPS": "4", "FAKE_STAGE_DELAY": "0.15"})
     try:
         yield deployment.start(workers=1, concurrency=TRIALS)
     finally:
@@ -71,11 +75,6 @@ def _submit_set(cluster, upload, prompt: str = "a dog running happily", count: i
     return ids
 
 
-def _wait_until_running(cluster, ids, timeout=60.0):
-    jobs = cluster.wait(ids, timeout, until=lambda job: job["status"] == "running" or job["status"] in TERMINAL)
-    assert all(job["status"] == "running" for job in jobs.values()), jobs
-
-
 def _assert_recovered(cluster, ids, fault_ended: float, worker_logs=True):
     jobs = cluster.wait(ids, RECOVERY_LIMIT_S + 10)
     report = []
@@ -91,50 +90,79 @@ def _assert_recovered(cluster, ids, fault_ended: float, worker_logs=True):
 
 
 def _print_trials(fault: str, report) -> None:
-    """One row per trial: the stage whose attempt the fault cost, seconds from its end to done."""
+    """One row per job: the stages whose attempts the fault cost, seconds from its end to done."""
     for job_id, status, _, delay, attempts in report:
         lost = ",".join(a[0] for a in attempts if a[2] == "lost") or "-"
         print(f"| {fault} | {job_id} | {status} | {lost} | {delay:.1f} |")
 
 
+def _job_at(cluster, upload, position: str, label: str) -> str:
+    """Submit a job and return its id once it is at ``position``: ``queued`` right after the
+    submit, or a stage's name once that stage's attempt is running."""
+    response = cluster.submit(upload, prompt=f"a dog running happily {label}")
+    assert response.status_code == 202, response.text
+    job_id = response.json()["id"]
+    deadline = time.monotonic() + 60
+    while position != "queued":
+        job = cluster.job(job_id)
+        if any(stage == position and outcome == "running" for stage, _, outcome in job["attempts"]):
+            break
+        assert job["status"] not in TERMINAL and time.monotonic() < deadline, (position, job)
+        time.sleep(0.05)
+    return job_id
+
+
+def _run_trials(cluster, upload, fault: str, inject) -> list[tuple]:
+    """Five trials of one fault: each injects it afresh (``inject(trial)``) with a new job at the
+    next of `TRIAL_POSITIONS`, and waits for that job, which must end ``succeeded`` with whole
+    artifacts within `RECOVERY_LIMIT_S` of the fault's end. Returns one row per trial:
+    (position, job id, status, seconds from the fault's end to done, stages of lost attempts)."""
+    rows = []
+    for trial, position in enumerate(TRIAL_POSITIONS):
+        job_id = _job_at(cluster, upload, position, f"{fault} {trial}")
+        inject(trial)
+        fault_ended = time.time()
+        job = cluster.wait([job_id], RECOVERY_LIMIT_S + 10)[job_id]
+        delay = job["finished_at"].timestamp() - fault_ended if job["finished_at"] else None
+        lost = [stage for stage, _, outcome in job["attempts"] if outcome == "lost"]
+        rows.append((position, job_id, job["status"], delay, lost))
+        ok = job["status"] == "succeeded" and delay is not None and delay <= RECOVERY_LIMIT_S
+        assert ok, (rows[-1], job, "\n".join(w.tail(3000) for w in cluster.workers))
+        assert cluster.whole_artifacts(job_id) == [], job_id
+    for position, job_id, status, delay, lost in rows:
+        print(f"| {fault} | {position} | {job_id[:8]} | {status} | {','.join(lost) or '-'} | {delay:.1f} |")
+    return rows
+
+
 def test_a_lost_worker_host_is_recovered_from_the_database(cluster, upload):
-    ids = _submit_set(cluster, upload)
-    _wait_until_running(cluster, ids[-1:])
-    in_flight = [i for i in ids if cluster.job(i)["status"] == "running"]
-    worker = cluster.kill_worker()  # main process and pool children: the host is gone
-    time.sleep(2)
-    worker.restart()
-    fault_ended = time.time()
-    report = _assert_recovered(cluster, ids, fault_ended)
-    # Each job that was running lost an attempt, and its stage was run again.
-    lost = [job_id for job_id in in_flight if any(a[2] == "lost" for a in cluster.job(job_id)["attempts"])]
-    assert len(lost) >= 3, report
-    _print_trials("worker host lost", report)
+    def lose_the_host(_trial):
+        worker = cluster.kill_worker()  # supervisor, Celery worker and pool at once: the host is gone
+        time.sleep(2)
+        worker.restart()
+
+    rows = _run_trials(cluster, upload, "worker host lost", lose_the_host)
+    # A job killed mid-stage lost exactly that stage's attempt, and the stage ran again.
+    for position, _, _, _, lost in rows[1:]:
+        assert lost == [position], rows
 
 
-@pytest.mark.parametrize("outage_s", [8.0, 20.0])
-def test_a_database_outage_is_waited_out(cluster, upload, outage_s):
-    ids = _submit_set(cluster, upload)
-    _wait_until_running(cluster, ids[-1:])
-    cluster.database_outage(outage_s)
-    report = _assert_recovered(cluster, ids, time.time())
-    _print_trials(f"database refusing connections {outage_s:.0f} s", report)
+def test_a_database_outage_is_waited_out(cluster, upload):
+    # Outages from twice to five times the lease: longer than the lease, the running attempt is
+    # taken back by the sweeper once the database returns.
+    _run_trials(cluster, upload, "database refusing connections",
+                lambda trial: cluster.database_outage(DATABASE_OUTAGES_S[trial]))
 
 
 def test_jobs_in_flight_survive_a_redis_restart(cluster, upload):
-    ids = _submit_set(cluster, upload)
-    _wait_until_running(cluster, ids[-1:])
-    cluster.restart_redis(down_seconds=2.0)  # no persistence: every queued and unacked message is gone
-    report = _assert_recovered(cluster, ids, time.time())
-    _print_trials("Redis restarted", report)
+    # No persistence: every queued and unacknowledged message is gone.
+    _run_trials(cluster, upload, "Redis restarted", lambda _trial: cluster.restart_redis(down_seconds=2.0))
 
 
 def test_dropped_database_connections_are_reopened(cluster, upload):
-    ids = _submit_set(cluster, upload)
-    _wait_until_running(cluster, ids[-1:])
-    assert cluster.drop_database_connections() > 0  # pg_terminate_backend
-    report = _assert_recovered(cluster, ids, time.time())
-    _print_trials("database connections terminated", report)
+    def terminate_connections(_trial):
+        assert cluster.drop_database_connections() > 0  # pg_terminate_backend
+
+    _run_trials(cluster, upload, "database connections terminated", terminate_connections)
 
 
 def _celery_main_pid(worker) -> int:
