@@ -209,4 +209,9 @@ CASES: list[Case] = [
     C("example:robot", "the robot lies down for a nap", [lies_flat()]),
     C("synthetic:many-limbed", "lies flat on its back", [lies_flat()]),
     C("synthetic:biped", "she lies down, then gets back up", [lies_flat().during(0, 0.5), negate(hips_lower(0.1))]),
+    # --- the new families on objects, fish and birds (what they mean for those bodies)
+    C("synthetic:non-living", "the box rolls over", [rolls_over(180)]),
+    C("example:chair", "a chair shuffling sideways", [travels_sideways(0.08)]),
+    C("example:whale", "a whale rolling over in the water", [rolls_over(180)]),
+    C("example:duck", "a duck disco dancing", [sways(0.02)]),
 ]

@@ -521,15 +521,19 @@ def roll_angle(m: GlbMotion) -> np.ndarray:
     return np.degrees(ang - ang[0])
 
 
-def rolls_over(degrees: float = 180, rise: float = 0.15) -> Check:
-    """The root turns ≥ ``degrees`` about the forward axis, while no joint sinks ≥ 0.05 h under
-    the floor and the root never rises ≥ ``rise`` h above its rest height (it rolls on the floor)."""
+def rolls_over(degrees: float = 180, rise: float = 0.15, touch: float = 0.12) -> Check:
+    """The root turns ≥ ``degrees`` about the forward axis on the floor: no joint sinks ≥ 0.05 h
+    under it, and in every frame the root is under ``rise`` h above its rest height or some
+    joint within ``touch`` h of the floor (a tall object rolling lifts its base, a fat one
+    keeps its joints high inside it; neither leaves the floor)."""
     def fn(m):
         r = roll_angle(m)
-        sink = float((m.min_y - m.positions[..., 1].min()) / m.height)
-        up = float((m.positions[:, 0, 1] - m.positions[0, 0, 1]).max() / m.height)
-        ok = np.abs(r).max() >= degrees and sink < 0.05 and up < rise
-        return ok, f"rolls {np.abs(r).max():.0f}°, lowest joint {-sink:+.2f} h, root rises ≤{up:.2f} h"
+        low = (m.positions[..., 1].min(1) - m.min_y) / m.height            # (T,) lowest joint
+        up = (m.positions[:, 0, 1] - m.positions[0, 0, 1]) / m.height      # (T,) root rise
+        on_floor = (up < rise) | (low < touch)
+        ok = np.abs(r).max() >= degrees and low.min() > -0.05 and on_floor.all()
+        return ok, (f"rolls {np.abs(r).max():.0f}°, lowest joint ≥{low.min():+.2f} h, "
+                    f"on the floor {on_floor.mean():.0%} of frames")
     return Check(f"rolls over ≥{degrees:.0f}°", fn)
 
 

@@ -134,6 +134,9 @@ def test_path_and_whole_body_checks_on_made_up_motions():
     assert not C.zigzags(15, 2, 0.2)(_posed(fwd, still, labels, sides, parents))[0]
     rolled = Rotation.from_rotvec(np.linspace(0, 1.2 * np.pi, T)[:, None] * [0, 0, 1.0]).as_matrix()
     assert C.rolls_over(180)(_posed(np.tile(rest, (T, 1, 1)), rolled, labels, sides, parents))[0]
+    thrown = np.tile(rest, (T, 1, 1))
+    thrown[:, :, 1] += 0.5 * np.sin(np.linspace(0, np.pi, T))[:, None]    # the same turn, in the air
+    assert not C.rolls_over(180)(_posed(thrown, rolled, labels, sides, parents))[0]
     half = Rotation.from_rotvec(np.linspace(0, 0.5 * np.pi, T)[:, None] * [0, 0, 1.0]).as_matrix()
     assert not C.rolls_over(180)(_posed(np.tile(rest, (T, 1, 1)), half, labels, sides, parents))[0]
     lying = np.tile(rest, (T, 1, 1))

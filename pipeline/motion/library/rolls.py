@@ -1,12 +1,12 @@
-"""Rolling over: the whole body turns about its forward axis on the ground.
+"""Rolling over: the whole body turns about its forward axis on the floor.
 
 A person first lies flat on the back (`poses.lie_flat_keys`) and rolls about the long axis of
-the lying body; anything else lowers itself (legs folded under, `poses.lie_pose`) and rolls
-about the forward axis, legs tucked, then gets back up. In both cases the roll axis is the
-character's starting forward axis (+Z) and the root turns a full turn, so the roll ends the
-right way up. The lowest vertex stays on the floor (root height is derived from it, see
-`pipeline.motion.grounding`) and the body travels sideways by the distance a cylinder of the
-body's girth covers rolling that far.
+the lying body, a tall object tips over first and does the same; anything else lowers itself
+(legs folded under, `poses.lie_pose`) and rolls about the forward axis, legs tucked, then gets
+back up. In every case the roll axis is the character's starting forward axis (+Z) and the
+root turns a full turn, so the roll ends the right way up. The lowest vertex stays on the
+floor (root height is derived from it, see `pipeline.motion.grounding`) and the body travels
+sideways by the distance a cylinder of the body's girth covers rolling that far.
 """
 
 from __future__ import annotations
@@ -49,9 +49,16 @@ def _tucked(body: Body) -> np.ndarray:
     return p
 
 
+def stands_tall(body: Body) -> bool:
+    """A legless object more than half again as tall as it is wide or deep: rolling it about
+    its base would cartwheel it through the air, so it tips over and rolls along its length."""
+    extent = np.ptp(body.rest, axis=0)
+    return not body.legs and body.morphology == "non-living" and extent[1] > 1.5 * max(extent[0], extent[2])
+
+
 def _phases(body: Body) -> tuple[float, float, float]:
     """(lie down by, roll from, roll until) as fractions of the segment."""
-    return (0.3, 0.3, 0.9) if lies_flat(body) else (0.2, 0.2, 0.78)
+    return (0.3, 0.3, 0.9) if lies_flat(body) or stands_tall(body) else (0.2, 0.2, 0.78)
 
 
 @register("roll", "spin")
@@ -65,6 +72,10 @@ def roll(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
     if lies_flat(body):
         times, poses = lie_flat_keys(body, face_down=False)
         b.rot += keyed(np.asarray(times) * (down / times[2]), poses, np.minimum(b.s, down), False)
+    elif stands_tall(body):            # a bottle, a lamp: tips over onto its back, then rolls
+        tipped = pose(body)
+        tipped[0, X] = -np.pi / 2
+        b.rot += keyed([0.0, down, 1.0], [pose(body), tipped, tipped], b.s, False)
     else:
         tuck = _tucked(body)
         b.rot += keyed([0.0, down, end, 1.0], [pose(body), tuck, tuck, pose(body)], b.s, False)
