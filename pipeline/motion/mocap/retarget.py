@@ -98,7 +98,8 @@ def match_segments(src: SourceSkeleton, body: Body, rig: Rig) -> tuple[list[Segm
     quadruped_rig = any(l.front for l in body.legs)
     for limb in body.limbs:
         match = _source_limb(src, limb, quadruped_rig)
-        name = f"{limb.side} {'front ' if limb.front else ''}{limb.kind}"
+        side = "" if limb.side == "center" else f"{limb.side} "
+        name = f"{side}{'front ' if limb.front else ''}{limb.kind}"
         if match is None:
             notes.append(f"the motion has no {name}: it follows the body")
             continue

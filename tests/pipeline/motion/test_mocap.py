@@ -68,9 +68,10 @@ def test_conventions_do_not_change_the_result():
     rest, ZYX channels) drives the rig the same way."""
     rig = make_rig("biped")
     a = retarget(_clip(sb.mixamo_walk()), rig, OPTIONS).motion_params()
-    b = retarget(_clip(sb.cmu_walk()), rig, OPTIONS).motion_params()
-    np.testing.assert_allclose(a.rot, b.rot, atol=2e-3)
-    np.testing.assert_allclose(a.root, b.root, atol=1e-3)
+    for other in (sb.cmu_walk(), sb.to_bvh(sb.humanoid_walk(), sb.BLENDER_NAMES, sb.Z_UP, 1.0, "XYZ")):
+        b = retarget(_clip(other), rig, OPTIONS).motion_params()
+        np.testing.assert_allclose(a.rot, b.rot, atol=2e-3)
+        np.testing.assert_allclose(a.root, b.root, atol=1e-3)
 
 
 def limb_errors(rig, text: str, sheet: Path | None = None) -> dict[str, float]:
@@ -247,3 +248,21 @@ def test_names_that_say_nothing_fall_back_on_the_shape():
     np.testing.assert_array_equal(src.pose_basis, np.eye(3))
     init = retarget(_clip(text), make_rig("biped"), OPTIONS)
     assert init.motion_params().root[-1, 2] > 0.2          # still walks forward
+
+
+def test_across_body_plans():
+    """A walk on four legs takes its front legs from the arms; a trot on two, its legs from the
+    hind legs and its arms from the front legs; what has no counterpart is said."""
+    quad, biped = make_rig("quadruped"), make_rig("biped")
+    walk, trot = analyse_source(_clip(sb.mixamo_walk())), analyse_source(_clip(sb.quadruped_trot_bvh()))
+
+    def sources(src, rig):
+        segments, notes = match_segments(src, analyse_body(rig), rig)
+        return {s.name: src.clip.names[s.source[0]] for s in segments}, notes
+
+    on_quad, notes = sources(walk, quad)
+    assert on_quad["left front leg"] == "mixamorig:LeftArm" and on_quad["left leg"] == "mixamorig:LeftUpLeg"
+    assert notes == ["the motion has no tail: it follows the body"]
+    on_biped, notes = sources(trot, biped)
+    assert on_biped["left leg"] == "LeftUpLeg" and on_biped["right arm"] == "FrontRightUpLeg"
+    assert notes == []
