@@ -378,13 +378,17 @@ def write_bvh(names: list[str], parents: np.ndarray, offsets: np.ndarray, rotati
     euler = np.unwrap(euler.reshape(T, J, 3), axis=0, period=360.0)     # (T, J, 3) Z, X, Y
     lines = ["HIERARCHY"]
     columns: list[np.ndarray] = []
-
-    def emit(j: int, depth: int) -> None:
+    # Depth first without recursion: ("open", j, depth) writes a joint's header and schedules
+    # its children and its closing brace; ("close", j, depth) writes the brace.
+    todo: list[tuple[str, int, int]] = [("open", 0, 0)]
+    while todo:
+        step, j, depth = todo.pop()
         pad = "  " * depth
-        keyword = "ROOT" if j == 0 else "JOINT"
-        lines.append(f"{pad}{keyword} {names[j]}")
-        lines.append(f"{pad}{{")
-        lines.append(f"{pad}  OFFSET {_fmt(offsets[j])}")
+        if step == "close":
+            lines.append(f"{pad}}}")
+            continue
+        lines += [f"{pad}{'ROOT' if j == 0 else 'JOINT'} {names[j]}", f"{pad}{{",
+                  f"{pad}  OFFSET {_fmt(offsets[j])}"]
         if moving[j]:
             lines.append(f"{pad}  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation")
             columns.append(translations[:, j])
@@ -393,37 +397,13 @@ def write_bvh(names: list[str], parents: np.ndarray, offsets: np.ndarray, rotati
         columns.append(euler[:, j])
         if not children[j]:
             tip = end_sites[j] if end_sites is not None else _default_end_site(offsets[j])
-            lines.extend([f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET {_fmt(tip)}", f"{pad}  }}"])
-        for c in children[j]:
-            emit(c, depth + 1)
-        lines.append(f"{pad}}}")
-
-    stack_safe_emit(emit, children)
+            lines += [f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET {_fmt(tip)}", f"{pad}  }}"]
+        todo.append(("close", j, depth))
+        todo += [("open", c, depth + 1) for c in reversed(children[j])]
     motion = np.concatenate(columns, axis=1)                               # (T, C)
     lines += ["MOTION", f"Frames: {T}", f"Frame Time: {1.0 / fps:.8f}"]
     lines += [" ".join(f"{v:.6f}" for v in row) for row in motion]
     return "\n".join(lines) + "\n"
-
-
-def stack_safe_emit(emit, children: list[list[int]]) -> None:
-    """Run the recursive ``emit`` from the root with a recursion limit that fits the tree."""
-    import sys  # noqa: PLC0415
-
-    depth = _tree_depth(children)
-    old = sys.getrecursionlimit()
-    sys.setrecursionlimit(max(old, depth + 200))
-    try:
-        emit(0, 0)
-    finally:
-        sys.setrecursionlimit(old)
-
-
-def _tree_depth(children: list[list[int]]) -> int:
-    depth, frontier = 0, [0]
-    while frontier:
-        frontier = [c for j in frontier for c in children[j]]
-        depth += 1
-    return depth
 
 
 def _default_end_site(offset: np.ndarray) -> np.ndarray:

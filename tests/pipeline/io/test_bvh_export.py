@@ -98,3 +98,18 @@ def test_blender_imports_the_bvh(tmp_path):
     heads = np.array([[frame[n] for n in names] for frame in result["frames"]])   # Blender: Z up
     heads = heads[..., [0, 2, 1]] * np.array([1.0, 1.0, -1.0])                     # back to +Y up
     np.testing.assert_allclose(heads, glb, atol=1e-4)
+
+
+def test_a_deep_chain_is_written_without_recursion():
+    from pipeline.io.bvh import write_bvh  # noqa: PLC0415
+    from pipeline.io.limits import InputLimits  # noqa: PLC0415
+
+    J, T = 4000, 2                       # deeper than Python's default recursion limit
+    parents = np.arange(-1, J - 1)
+    offsets = np.tile([0.0, 0.01, 0.0], (J, 1))
+    rotations = np.tile(np.eye(3), (T, J, 1, 1))
+    translations = np.tile(offsets, (T, 1, 1))
+    text = write_bvh([f"j{k}" for k in range(J)], parents, offsets, rotations, translations, fps=30)
+    clip = read_bvh(text.encode(), InputLimits(max_motion_joints=J + 1))
+    assert clip.num_joints == J + 1 and clip.end_site[-1]
+    assert clip.rest_positions()[J - 1, 1] == pytest.approx(0.01 * J)
