@@ -337,6 +337,7 @@ def _is_number(token: str) -> bool:
 # ----------------------------------------------------------------------------- writing
 
 _SAFE_NAME = re.compile(r"[^A-Za-z0-9_.:\-]")
+_MAX_INDENT = 24   # levels; deeper joints are not indented further (readers ignore whitespace)
 
 
 def bvh_joint_names(names: list[str]) -> list[str]:
@@ -383,7 +384,7 @@ def write_bvh(names: list[str], parents: np.ndarray, offsets: np.ndarray, rotati
     todo: list[tuple[str, int, int]] = [("open", 0, 0)]
     while todo:
         step, j, depth = todo.pop()
-        pad = "  " * depth
+        pad = "  " * min(depth, _MAX_INDENT)
         if step == "close":
             lines.append(f"{pad}}}")
             continue
