@@ -158,7 +158,14 @@ function setupJobForm(upload, jobs, crop, onSubmitted) {
     const body = new FormData();
     body.append(kind, file, file.name);
     const mask = $('#mask').files[0];
-    if (mask && kind === 'sketch') body.append('mask', mask, mask.name);
+    if (mask && kind === 'sketch') {
+      if (uploadKind(mask) !== 'sketch') {
+        showProblem(new ApiProblem(0, { code: 'unsupported_format', field: 'mask',
+          message: 'The mask must be a picture: a PNG, JPEG, WebP or HEIC image, white where the character is.' }), $('#form-error'));
+        return;
+      }
+      body.append('mask', mask, mask.name);
+    }
     body.append('prompt', $('#prompt').value.trim());
     const options = collectOptions(form);
     if (kind === 'sketch' && crop.crop) options.crop = crop.crop;

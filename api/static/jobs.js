@@ -196,17 +196,21 @@ export class JobList {
     this.showThumbnail(card, job);
   }
 
-  /** The drawing the job was made from (whatever became of the job); a mesh job shows its
-   * rendered thumbnail once it has one. */
+  /** The drawing the job was made from (whatever became of the job): its upright, small copy
+   * (`input.png`) once the job has one, else the upload itself; a mesh job shows its rendered
+   * thumbnail once it has one. */
   async showThumbnail(card, job) {
     const img = $('.job-thumb', card);
-    const source = job.input_kind === 'mesh'
-      ? (job.status === 'succeeded' ? artifactUrl(job, 'thumbnail.png') : null)
-      : `/v1/jobs/${encodeURIComponent(jobId(job))}/input`;
+    const names = new Set((job.artifacts || []).map((a) => a.name));
+    let source = null;
+    if (job.input_kind === 'mesh') source = names.has('thumbnail.png') ? artifactUrl(job, 'thumbnail.png') : null;
+    else source = names.has('input.png') ? artifactUrl(job, 'input.png') : `/v1/jobs/${encodeURIComponent(jobId(job))}/input`;
     if (!source || img.dataset.source === source) return;
     img.dataset.source = source;
     try {
-      img.src = URL.createObjectURL(await fetchBlob(source));
+      const blob = await fetchBlob(source);
+      if (img.src.startsWith('blob:')) URL.revokeObjectURL(img.src);
+      img.src = URL.createObjectURL(blob);
       img.alt = job.input_kind === 'mesh' ? 'Rendered thumbnail' : 'The drawing';
       img.hidden = false;
     } catch {

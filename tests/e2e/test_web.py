@@ -306,7 +306,9 @@ def test_job_cards_keep_thumbnails_and_stage_times_after_a_reload(session):
     job = _succeeded(session)
     reload = session["observed"]["afterReload"]
     assert reload["thumb"]["hidden"] is False and reload["thumb"]["width"] == 384   # the drawing itself
-    assert reload["thumb"]["source"] == f"/v1/jobs/{job['id']}/input"
+    small_copy = any(a["name"] == "input.png" for a in job["artifacts"])
+    assert reload["thumb"]["source"] == (f"/v1/jobs/{job['id']}/artifacts/input.png" if small_copy
+                                         else f"/v1/jobs/{job['id']}/input")
     import re
 
     times = dict(reload["stageTimes"])
