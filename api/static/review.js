@@ -12,6 +12,8 @@ import { $, apiJson, artifactUrl, fetchBlob, jobId, newIdempotencyKey } from './
 // over paint does not darken it.
 const TINT = [58, 86, 212];
 const JOINT_RADIUS_PX = 7;           // on screen
+const LABEL_WIDTH_PX = 70;           // a label's room on screen, for decluttering
+const LABEL_HEIGHT_PX = 14;
 const MIN_CROP = 16;                 // the service refuses a smaller crop
 
 function loadImage(blob) {
@@ -168,8 +170,11 @@ export class ReviewEditor {
       const mark = this.svg.querySelector(`.joint[data-index="${joint.index}"]`);
       const dot = mark.querySelector('circle');
       Object.entries({ cx: x, cy: y, r: JOINT_RADIUS_PX / k }).forEach(([n, v]) => dot.setAttribute(n, v));
+      // A character faces the viewer: its right side is on the left, so are the labels.
+      const leftward = joint.side === 'right';
       const label = mark.querySelector('text');
-      label.setAttribute('x', x + (JOINT_RADIUS_PX + 3) / k);
+      label.setAttribute('text-anchor', leftward ? 'end' : 'start');
+      label.setAttribute('x', x + ((leftward ? -1 : 1) * (JOINT_RADIUS_PX + 3)) / k);
       label.setAttribute('y', y + 4 / k);
       label.setAttribute('font-size', 12 / k);
       mark.dataset.x = x.toFixed(1);
@@ -184,6 +189,22 @@ export class ReviewEditor {
       }
     }
     this.svg.style.setProperty('--stroke', `${2 / k}px`);
+    this.declutterLabels();
+  }
+
+  /** Where joints crowd (hands, a spine drawn in short bones), only the first label of a
+   * cluster shows; the others appear when their joint is hovered or focused. */
+  declutterLabels() {
+    const k = this.scale;
+    const shown = [];
+    for (const joint of this.joints) {
+      const [x, y] = joint.pixel.map((v) => v * k);
+      const side = joint.side === 'right' ? -1 : 1;   // which way its label runs
+      const crowded = shown.some(([sx, sy, sside]) => sside === side
+        && Math.abs(sx - x) < LABEL_WIDTH_PX && Math.abs(sy - y) < LABEL_HEIGHT_PX);
+      this.svg.querySelector(`.joint[data-index="${joint.index}"]`).classList.toggle('crowded', crowded);
+      if (!crowded) shown.push([x, y, side]);
+    }
   }
 
   placeBone(line) {

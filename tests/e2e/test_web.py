@@ -126,14 +126,16 @@ def session(live_service, web_toolchain, tmp_path_factory) -> dict:
             if job["status"] == "succeeded":
                 artifacts = {name: client.get(f"/v1/jobs/{job['id']}/artifacts/{name}").content
                              for name in ("animation.glb", "preview.mp4", "report.json")}
-    mesh_job = misread_job = None
+    mesh_job = misread_job = review_job = None
     with live_service.client() as client:
         if observed.get("meshJob"):
             mesh_job = client.get(f"/v1/jobs/{observed['meshJob']['id']}").json()
         if observed.get("misreadJob"):
             misread_job = client.get(f"/v1/jobs/{observed['misreadJob']['id']}").json()
+        if observed.get("review", {}).get("job"):
+            review_job = client.get(f"/v1/jobs/{observed['review']['job']['id']}").json()
     return {"observed": observed, "expected_error": expected_error, "mesh_job": mesh_job,
-            "misread_job": misread_job, "limits": limits, "drawing": drawing,
+            "misread_job": misread_job, "review_job": review_job, "limits": limits, "drawing": drawing,
             "expected_option_error": out_of_range.json(),
             "rejected_status": rejected.status_code, "job": job, "artifacts": artifacts,
             "diagnostics": live_service.diagnostics, "client": live_service.client}
@@ -388,8 +390,12 @@ def test_the_interpretation_is_shown(session):
 
 
 def test_a_misread_prompt_shows_its_note(session):
+    """A remix of the first job (same rig, another prompt) with a prompt no rule reads."""
+    first = _succeeded(session)
     job = session["misread_job"]
     assert job is not None and job["status"] == "succeeded", job
+    # The page remixes the result it shows: by then the corrections job of the review test.
+    assert job["mode"] == "remix" and job["from_job"] in (first["id"], (session["review_job"] or {}).get("id"))
     seen = session["observed"]["misreadJob"]["interpretation"]
     with session["client"]() as client:
         report = client.get(f"/v1/jobs/{job['id']}/artifacts/report.json").json()
@@ -397,6 +403,19 @@ def test_a_misread_prompt_shows_its_note(session):
     assert seen["misreadHidden"] is False and note in seen["misread"]
     assert seen["misread"].startswith("The prompt was not understood")
     assert seen["facts"]["Words not used"] == "zorbly, quimp"
+
+
+def test_a_jump_shows_its_summary_table(session):
+    _succeeded(session)
+    mesh_job = session["mesh_job"]
+    assert mesh_job["status"] == "succeeded"
+    summary = session["observed"]["meshJob"]["interpretation"]["summary"]
+    with session["client"]() as client:
+        report = client.get(f"/v1/jobs/{mesh_job['id']}/artifacts/report.json").json()
+    assert report["action"] == "jump"
+    assert summary["Action"] == "jump" and summary["Frames"] == str(OPTIONS["frames"])
+    assert summary["Joints"] == str(report["joints"])
+    assert "Loop seam error (rad)" not in summary   # a jump does not loop: no number to show
 
 
 def test_viewer_controls(session):
@@ -418,7 +437,8 @@ def test_keyboard_reaches_every_control(session):
     order = session["observed"]["tabOrder"]
     for control in ("api-key", "key-save", "upload", "prompt", "submit", "play-toggle", "scrub",
                     "speed-select", "auto-rotate", "fullscreen", "reset-view", "download-glb",
-                    "download-mp4", "download-report", "remix-prompt"):
+                    "download-mp4", "download-report", "remix-prompt", "remix-submit", "brush-size",
+                    "joint-0", "review-submit"):
         assert control in order, f"{control} is not reachable with Tab: {order}"
     assert order.index("upload") < order.index("prompt") < order.index("submit")
 
@@ -465,3 +485,71 @@ def test_no_console_errors(session):
     errors = [m for m in observed["console"] if m["type"] == "error" and not expected(m)]
     assert errors == []
     assert sum(m["url"].endswith("/v1/jobs") for m in observed["console"] if m["type"] == "error") == 2
+
+
+def _white(png: bytes) -> np.ndarray:
+    import io
+
+    with Image.open(io.BytesIO(png)) as image:
+        return np.asarray(image.convert("L")) > 127
+
+
+def test_the_review_step_shows_the_rig_over_the_drawing(session):
+    job = _succeeded(session)
+    review = session["observed"]["review"]
+    with session["client"]() as client:
+        record = client.get(f"/v1/jobs/{job['id']}/artifacts/joints.json").json()
+        mask = _white(client.get(f"/v1/jobs/{job['id']}/artifacts/mask.png").content)
+    before = review["before"]
+    assert before["joints"] == len(record["joints"]) > 5
+    assert before["size"] == [record["image"]["width"], record["image"]["height"]] == [mask.shape[1], mask.shape[0]]
+    assert before["tinted"] == int(mask.sum())         # the silhouette, pixel for pixel
+    assert len(before["deep"]) >= 3 and all(before["labels"])
+    assert "crop" in review["cropStatus"]
+    for name, width in (("desktop-review.png", 1280), ("review.png", None), ("phone-review.png", None)):
+        with Image.open(ARTIFACTS / name) as shot:
+            assert width is None or shot.width == width
+
+
+def test_joints_move_by_mouse_keyboard_and_touch_and_the_mask_is_painted(session):
+    _succeeded(session)
+    review = session["observed"]["review"]
+    k = review["scale"]   # screen pixels per drawing pixel
+    mouse, key, touch = (review["after"][name] for name in ("mouse", "key", "touch"))
+    assert mouse["after"]["x"] - mouse["before"]["x"] == pytest.approx(8 / k, abs=0.15 + 1 / k)
+    assert mouse["after"]["y"] == pytest.approx(mouse["before"]["y"], abs=0.15 + 1 / k)
+    assert key["after"]["y"] - key["before"]["y"] == pytest.approx(-4 / k, abs=0.15)
+    assert key["after"]["x"] == key["before"]["x"]
+    assert key["focusedAfterKeys"] == str(key["index"]) and key["tabbedTo"] not in (None, str(key["index"]))
+    assert touch is not None
+    assert touch["after"]["y"] - touch["before"]["y"] == pytest.approx(6 / k, abs=0.15 + 1 / k)
+    assert review["after"]["tinted"] > review["before"]["tinted"]
+    assert review["after"]["status"].startswith("Changes: 3 joints moved, silhouette edited")
+
+
+def test_a_dragged_joint_changes_the_re_rig(session):
+    first = _succeeded(session)
+    review = session["observed"]["review"]
+    assert review.get("error") in (None, ""), review.get("error")
+    job = session["review_job"]
+    assert job is not None and job["status"] == "succeeded", (job, session["diagnostics"]())
+    assert job["mode"] == "correction" and job["from_job"] == first["id"]
+    with session["client"]() as client:
+        old = client.get(f"/v1/jobs/{first['id']}/artifacts/joints.json").json()
+        new = client.get(f"/v1/jobs/{job['id']}/artifacts/joints.json").json()
+        old_mask = _white(client.get(f"/v1/jobs/{first['id']}/artifacts/mask.png").content)
+        new_mask = _white(client.get(f"/v1/jobs/{job['id']}/artifacts/mask.png").content)
+    k = review["scale"]
+    moved = {review["after"][name]["index"]: review["after"][name]["after"] for name in ("mouse", "key", "touch")}
+    assert len(new["joints"]) == len(old["joints"])
+    for before, after in zip(old["joints"], new["joints"]):
+        if before["index"] in moved:
+            target = moved[before["index"]]
+            # The joint is where it was put (the page sends 1/100 px; the rig keeps it within 1 px)
+            # and no longer where the automatic rig had it.
+            assert after["pixel"] == pytest.approx([target["x"], target["y"]], abs=1.0)
+            assert np.hypot(*np.subtract(after["pixel"], before["pixel"])) >= 3.5 / k
+        else:
+            assert after["pixel"] == pytest.approx(before["pixel"], abs=1.0)
+    # The painted stroke is in the new silhouette.
+    assert new_mask.sum() > old_mask.sum() and (new_mask | old_mask).sum() == new_mask.sum()

@@ -46,14 +46,15 @@ function watchConsole(page) {
 
 /** Ids (or tag names) of the elements Tab visits, starting from the top of the page. */
 async function tabOrder(page, presses) {
-  await page.evaluate(() => document.activeElement && document.activeElement.blur());
+  await page.evaluate(() => { if (document.activeElement) document.activeElement.blur(); window.scrollTo(0, 0); });
   await page.mouse.click(1, 1);
   const seen = [];
   for (let i = 0; i < presses; i++) {
     await page.keyboard.press('Tab');
     seen.push(await page.evaluate(() => {
       const el = document.activeElement;
-      return el ? el.id || `${el.tagName.toLowerCase()}.${el.className}` : '';
+      if (!el) return '';
+      return el.id || (el.dataset.index != null ? `joint-${el.dataset.index}` : `${el.tagName.toLowerCase()}.${el.getAttribute('class') || ''}`);
     }));
   }
   return seen;
@@ -471,6 +472,9 @@ async function phoneSession(page, jobId, glbPath) {
   await page.evaluate(() => window.scrollTo(0, 0));
   await page.screenshot({ path: path.join(config.outDir, 'phone.png'), fullPage: true });
   await page.locator('#result').screenshot({ path: path.join(config.outDir, 'phone-result.png') });
+  if (await page.waitForSelector('#review:not([hidden]) .joint', { timeout: 10000 }).catch(() => null)) {
+    await page.locator('#review').screenshot({ path: path.join(config.outDir, 'phone-review.png') });
+  }
   await submitMesh(page, glbPath);
   await queueCancelRetryRemove(page);
 }
@@ -526,14 +530,127 @@ async function queueCancelRetryRemove(page) {
   result.afterRemove = await page.evaluate(() => [...document.querySelectorAll('#jobs .job')].map((c) => c.dataset.jobId));
 }
 
-/** A prompt the word rules cannot read: its result says so prominently. */
-async function submitMisread(page) {
-  step('misread prompt');
-  await page.setInputFiles('#upload', config.drawing);
-  await page.fill('#prompt', config.misreadPrompt);
-  await fillOptions(page);
-  const jobId = await submitJob(page);
-  result.misreadJob = await followJob(page, jobId);
+/** The review step of the first job: the overlay shows its joints over the tinted silhouette; a
+ * joint dragged with the mouse, one moved with the keyboard, one dragged by touch and a painted
+ * stroke go to a corrections job. */
+async function reviewRig(page, context) {
+  step('review');
+  await page.waitForSelector('#review:not([hidden]) .joint', { timeout: 20000 });
+  await page.locator('#review').scrollIntoViewIfNeeded();
+  // Joints deep inside the silhouette (the mask canvas is opaque there 12 px around them).
+  const picked = await page.evaluate(() => {
+    const canvas = document.querySelector('#review-mask');
+    const data = canvas.getContext('2d').getImageData(0, 0, canvas.width, canvas.height).data;
+    const inside = (x, y) => x >= 0 && y >= 0 && x < canvas.width && y < canvas.height
+      && data[(Math.round(y) * canvas.width + Math.round(x)) * 4 + 3] > 127;
+    const deep = [...document.querySelectorAll('#review-joints .joint')].filter((mark) => {
+      const x = Number(mark.dataset.x); const y = Number(mark.dataset.y);
+      for (let a = 0; a < 16; a++) {
+        const t = (a / 16) * 2 * Math.PI;
+        if (!inside(x + 12 * Math.cos(t), y + 12 * Math.sin(t))) return false;
+      }
+      return true;
+    });
+    return {
+      joints: document.querySelectorAll('#review-joints .joint').length,
+      deep: deep.map((mark) => Number(mark.dataset.index)),
+      size: [canvas.width, canvas.height],
+      tinted: data.filter((_, i) => i % 4 === 3 && data[i] > 127).length,
+      labels: [...document.querySelectorAll('#review-joints .joint-label')].map((t) => t.textContent),
+    };
+  });
+  result.review = { before: picked };
+  await page.screenshot({ path: path.join(config.outDir, 'desktop-review.png'), fullPage: false });
+  await page.locator('#review').screenshot({ path: path.join(config.outDir, 'review.png') });
+  const [mouseJoint, keyJoint, touchJoint] = picked.deep;
+  const where = (index) => page.evaluate((i) => {
+    const mark = document.querySelector(`#review-joints .joint[data-index="${i}"]`);
+    const dot = mark.querySelector('circle').getBoundingClientRect();
+    return { x: Number(mark.dataset.x), y: Number(mark.dataset.y), cx: dot.x + dot.width / 2, cy: dot.y + dot.height / 2 };
+  }, index);
+  const scale = await page.evaluate(() => document.querySelector('#review-image').clientWidth / document.querySelector('#review-mask').width);
+  result.review.scale = scale;
+  // A crop box can be drawn (and is then undone with the rest of a first try).
+  await page.check('input[name="review-tool"][value="crop"]');
+  const image = await page.locator('#review-image').boundingBox();
+  await page.mouse.move(image.x + image.width * 0.1, image.y + image.height * 0.1);
+  await page.mouse.down();
+  await page.mouse.move(image.x + image.width * 0.9, image.y + image.height * 0.9, { steps: 4 });
+  await page.mouse.up();
+  result.review.cropStatus = await page.textContent('#review-status');
+  await page.click('#review-undo');
+  await page.waitForFunction(() => document.querySelector('#review-status').textContent === 'No changes yet.', null, { timeout: 10000 });
+  await page.check('input[name="review-tool"][value="joints"]');
+  await page.evaluate(() => document.querySelector('#review-stage').scrollIntoView({ block: 'center' }));
+  await page.waitForTimeout(300);
+  // Mouse: drag a joint 8 screen pixels to the right.
+  const a = await where(mouseJoint);
+  await page.mouse.move(a.cx, a.cy);
+  await page.mouse.down();
+  await page.mouse.move(a.cx + 4, a.cy, { steps: 2 });
+  await page.mouse.move(a.cx + 8, a.cy, { steps: 2 });
+  await page.mouse.up();
+  // Keyboard: focus a joint, arrow keys move it (4 screen pixels up).
+  const keyBefore = await where(keyJoint);
+  await page.focus(`#review-joints .joint[data-index="${keyJoint}"]`);
+  for (let i = 0; i < 4; i++) await page.keyboard.press('ArrowUp');
+  const focusedAfterKeys = await page.evaluate(() => document.activeElement.dataset.index);
+  await page.keyboard.press('Tab');
+  const tabbedTo = await page.evaluate(() => document.activeElement.dataset.index);
+  // Touch: a finger drags a third joint 6 screen pixels down (real touch events, via CDP).
+  let touch = null;
+  if (touchJoint != null) {
+    const cdp = await context.newCDPSession(page);
+    const c = await where(touchJoint);
+    await cdp.send('Input.dispatchTouchEvent', { type: 'touchStart', touchPoints: [{ x: c.cx, y: c.cy }] });
+    await cdp.send('Input.dispatchTouchEvent', { type: 'touchMove', touchPoints: [{ x: c.cx, y: c.cy + 3 }] });
+    await cdp.send('Input.dispatchTouchEvent', { type: 'touchMove', touchPoints: [{ x: c.cx, y: c.cy + 6 }] });
+    await cdp.send('Input.dispatchTouchEvent', { type: 'touchEnd', touchPoints: [] });
+    touch = { index: touchJoint, before: c, after: await where(touchJoint) };
+  }
+  // Paint: a stroke on the torso's edge adds silhouette.
+  await page.check('input[name="review-tool"][value="paint"]');
+  const p = await where(mouseJoint);
+  await page.mouse.move(p.cx, p.cy);
+  await page.mouse.down();
+  await page.mouse.move(p.cx + 40 * scale, p.cy, { steps: 5 });
+  await page.mouse.up();
+  result.review.after = {
+    mouse: { index: mouseJoint, before: a, after: await where(mouseJoint) },
+    key: { index: keyJoint, before: keyBefore, after: await where(keyJoint), focusedAfterKeys, tabbedTo },
+    touch,
+    status: await page.textContent('#review-status'),
+    tinted: await page.evaluate(() => {
+      const canvas = document.querySelector('#review-mask');
+      const data = canvas.getContext('2d').getImageData(0, 0, canvas.width, canvas.height).data;
+      return data.filter((_, i) => i % 4 === 3 && data[i] > 127).length;
+    }),
+  };
+  await page.locator('#review').screenshot({ path: path.join(config.outDir, 'review-edited.png') });
+  const before = await page.evaluate(() => [...document.querySelectorAll('#jobs .job')].map((card) => card.dataset.jobId));
+  await page.click('#review-submit');
+  const created = await page.waitForFunction((known) => {
+    const card = [...document.querySelectorAll('#jobs .job')].find((c) => !known.includes(c.dataset.jobId));
+    return card ? card.dataset.jobId : (document.querySelector('#review-error').textContent || null);
+  }, before, { timeout: 30000 });
+  const id = await created.jsonValue();
+  result.review.error = await page.textContent('#review-error');
+  if (result.review.error) return;
+  result.review.job = await followJob(page, id);
+}
+
+/** Same character, another prompt: a remix of the shown job with a prompt nobody can read. */
+async function remixMisread(page) {
+  step('remix, misread prompt');
+  await page.fill('#remix-prompt', config.misreadPrompt);
+  const before = await page.evaluate(() => [...document.querySelectorAll('#jobs .job')].map((card) => card.dataset.jobId));
+  await page.click('#remix-submit');
+  const created = await page.waitForFunction((known) => {
+    const card = [...document.querySelectorAll('#jobs .job')].find((c) => !known.includes(c.dataset.jobId));
+    return card ? card.dataset.jobId : (document.querySelector('#remix-error').textContent || null);
+  }, before, { timeout: 30000 });
+  const id = await created.jsonValue();
+  result.misreadJob = await followJob(page, id);
   result.misreadJob.interpretation = await readInterpretation(page);
   await page.locator('#result').screenshot({ path: path.join(config.outDir, 'desktop-misread.png') });
 }
@@ -554,13 +671,16 @@ async function main() {
     await submitInvalid(page);
     const jobId = await submitValid(page);
     const glbPath = await inspectResult(page);
-    result.tabOrder = await tabOrder(page, 70);
+    result.tabOrder = await tabOrder(page, 90);
     step('desktop screenshot');
     await page.evaluate(() => { document.activeElement.blur(); window.scrollTo(0, 0); });
     await page.waitForTimeout(300);
     await page.screenshot({ path: path.join(config.outDir, 'desktop.png'), fullPage: true });
-    await submitMisread(page);
-    if (glbPath) await phoneSession(page, jobId, glbPath);
+    if (glbPath) {
+      await reviewRig(page, context);
+      await remixMisread(page);
+      await phoneSession(page, jobId, glbPath);
+    }
   } catch (error) {
     result.fatal = String(error.stack || error);
   } finally {
