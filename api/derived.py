@@ -83,6 +83,9 @@ def check_derived_form(form: JobForm, limits: InputLimits) -> CheckedDerived:
         if name in form.files:
             raise ApiError(422, "invalid_request", f"`{FIELD}` reuses that job's drawing or mesh; "
                            f"send no `{name}` with it", field=name)
+    if "motion" in form.files:
+        raise ApiError(422, "invalid_request", f"`motion` animates a new upload; `{FIELD}` jobs take "
+                       "a prompt", field="motion")
     try:
         source_id = uuid.UUID(form.texts[FIELD].strip())
     except ValueError:

@@ -240,8 +240,13 @@ CREATE_JOB_BODY = {
                          "description": "a mesh, rigged or not: GLB, glTF (embedded data), OBJ or PLY"},
                 "mask": {"type": "string", "format": "binary",
                          "description": "optional foreground mask of the drawing (white = inside)"},
+                "motion": {"type": "string", "format": "binary",
+                           "description": "optional BVH motion capture clip retargeted onto the rig "
+                                          "instead of motion from the prompt (frames default to "
+                                          "the clip's length)"},
                 "prompt": {"type": "string", "minLength": 1, "maxLength": 500,
-                           "description": "the motion, e.g. 'a dog running happily'"},
+                           "description": "the motion, e.g. 'a dog running happily' (optional "
+                                          "with `motion`)"},
                 "options": {"type": "string", "description": "JSON object of AnimateOptions, "
                             "e.g. {\"frames\": 48, \"fps\": 24} (with `from_job`: left out, "
                             "the source job's)"},
@@ -252,11 +257,11 @@ CREATE_JOB_BODY = {
                            "description": "with `from_job`: its joints.json with moved `pixel`s "
                                           "(and changed labels, sides or parents)"},
             },
-            "required": ["prompt"],
         },
         "encoding": {"sketch": {"contentType": "image/png, image/jpeg, image/webp"},
                      "mask": {"contentType": "image/png, image/jpeg, image/webp"},
                      "joints": {"contentType": "application/json"},
+                     "motion": {"contentType": "application/octet-stream, text/plain"},
                      "mesh": {"contentType": "model/gltf-binary, model/gltf+json, model/obj, "
                               "application/ply, application/octet-stream"}},
         "examples": {"remix": {"summary": "another motion for a finished job's rig", "value": {

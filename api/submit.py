@@ -63,6 +63,7 @@ class CheckedUpload:
     options: AnimateOptions
     options_json: dict
     limits: InputLimits
+    motion: UploadedFile | None = None   # a BVH clip animating the job instead of the prompt
 
     def fingerprint(self) -> str:
         """Hash of everything that defines the job: the same job → the same fingerprint. The
@@ -71,14 +72,15 @@ class CheckedUpload:
         digest = hashlib.sha256()
         options = self.options.model_dump(mode="json")
         for part in (self.kind, self.upload.sha256, self.mask.sha256 if self.mask else "",
-                     self.prompt, json.dumps(options, sort_keys=True)):
+                     self.motion.sha256 if self.motion else "", self.prompt,
+                     json.dumps(options, sort_keys=True)):
             digest.update(part.encode() + b"\0")
         return digest.hexdigest()
 
     @property
     def needed_bytes(self) -> int:
         """What the new job's directory needs on the artifact disk, about."""
-        return self.upload.size + (self.mask.size if self.mask else 0)
+        return self.upload.size + sum(f.size for f in (self.mask, self.motion) if f is not None)
 
     def create(self, settings: ApiSettings, owner: ApiKey, idempotency_key: str | None,
                fingerprint: str) -> tuple:
@@ -86,8 +88,8 @@ class CheckedUpload:
         return jobs.submit_job(
             upload=self.upload.path, kind=self.kind, prompt=self.prompt, options=self.options,
             owner_id=owner.id, limits=self.limits, mask=self.mask.path if self.mask else None,
-            idempotency_key=idempotency_key, request_checksum=fingerprint, settings=settings,
-            enqueue=False)
+            motion=self.motion.path if self.motion else None, idempotency_key=idempotency_key,
+            request_checksum=fingerprint, settings=settings, enqueue=False)
 
 
 class JobRequest(Protocol):
@@ -124,7 +126,7 @@ def _require_format(upload: UploadedFile) -> str:
 
 def check_form(form: JobForm, limits: InputLimits) -> CheckedUpload:
     """Cheap checks of the form's shape, in the order a client would fix them."""
-    sketch, mesh, mask, joints = (form.files.get(name) for name in FILE_FIELDS)
+    sketch, mesh, mask, joints, motion = (form.files.get(name) for name in FILE_FIELDS)
     if joints is not None:
         raise ApiError(422, "invalid_request", "`joints` corrects a finished job's rig: send it "
                        "with `from_job`", field="joints")
@@ -138,13 +140,16 @@ def check_form(form: JobForm, limits: InputLimits) -> CheckedUpload:
     if upload is None:
         raise ApiError(422, "missing_upload", "send a drawing as `sketch` or a mesh as `mesh`",
                        field="sketch")
-    prompt = inputs.check_prompt(form.texts.get("prompt"), limits)
+    text = form.texts.get("prompt")
+    # a motion capture clip needs no words; a prompt sent with one is kept for the record
+    prompt = "" if motion is not None and not (text or "").strip() else inputs.check_prompt(text, limits)
     options, options_json = inputs.read_options(form.texts.get("options"))
     _require_format(upload)
-    if mask is not None:
-        _require_format(mask)
+    for extra in (mask, motion):
+        if extra is not None:
+            _require_format(extra)
     return CheckedUpload("sketch" if sketch is not None else "mesh", upload, mask, prompt,
-                         options, options_json, limits)
+                         options, options_json, limits, motion=motion)
 
 
 def check_contents(checked: CheckedUpload) -> None:
@@ -157,6 +162,8 @@ def check_contents(checked: CheckedUpload) -> None:
     try:
         inputs.check_upload(checked.upload.path, checked.kind, checked.limits,
                             mask=checked.mask.path if checked.mask else None, crop=checked.options.crop)
+        if checked.motion is not None:
+            _frames_from_motion(checked)
     except InputError as exc:
         if exc.field in (None, "file"):  # the pipeline does not know the form's field names
             exc.field = checked.kind
@@ -166,6 +173,16 @@ def check_contents(checked: CheckedUpload) -> None:
         code = "invalid_mesh" if checked.kind == "mesh" else "invalid_image"
         raise InputError(code, f"the {checked.kind} file cannot be read "
                          f"({type(exc).__name__})", field=checked.kind) from None
+
+
+def _frames_from_motion(checked: CheckedUpload) -> None:
+    """Read the BVH clip; without ``frames`` in the options the job plays the clip's length."""
+    assert checked.motion is not None
+    clip = inputs.load_motion(checked.motion.path, checked.limits)
+    if "frames" not in checked.options_json:
+        frames = inputs.motion_frames(clip.duration, checked.options.fps)
+        checked.options = AnimateOptions.parse({**checked.options.model_dump(mode="json"),
+                                                "frames": frames})
 
 
 def _conflict(key: str) -> ApiError:

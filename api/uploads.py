@@ -24,7 +24,7 @@ from pipeline.io.limits import InputLimits
 if TYPE_CHECKING:
     from python_multipart.multipart import MultipartCallbacks
 
-FILE_FIELDS = ("sketch", "mesh", "mask", "joints")
+FILE_FIELDS = ("sketch", "mesh", "mask", "joints", "motion")
 TEXT_FIELDS = ("prompt", "options", "from_job")
 
 
