@@ -109,7 +109,7 @@ def _assert_whole_artifacts(settings, job_id, artifacts, kind="sketch"):
     workdir = Path(settings.artifact_root) / str(job_id)
     expected = {name for stage in STAGES for name in STAGE_OUTPUTS[stage]}
     if kind == "mesh":
-        expected.discard("mask.png")  # the silhouette used: drawings only
+        expected -= {"mask.png", "joints.json", "input.png"}  # a drawing's silhouette, joints and preview
     assert set(artifacts) == expected
     for name, (size, checksum, _) in artifacts.items():
         assert (workdir / name).stat().st_size == size and sha256_file(workdir / name) == checksum, name
