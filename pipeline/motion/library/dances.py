@@ -137,7 +137,7 @@ def disco(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
     (pointer,) = pick_side(body.arms, spec.side if spec.side in ("left", "right") else "right")[:1]
     # the pointing arm's (raise about Z, forward about X): down across the body, then high up
     keys = [0.0, 0.15, 0.45, 0.6, 1.0]
-    up_z = keyed(keys, [-0.35, 2.5, 2.5, -0.35, -0.35], u, periodic=True)
+    up_z = keyed(keys, [-0.35, 2.2, 2.2, -0.35, -0.35], u, periodic=True)
     up_x = keyed(keys, [-0.45, -0.25, -0.25, -0.45, -0.45], u, periodic=True)
     b.add(pointer.joints[0], Z, pointer.sign * up_z)
     b.add(pointer.joints[0], X, a * up_x)
