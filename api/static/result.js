@@ -112,6 +112,14 @@ export function interpretationRows(read, report) {
   if (performed && performed.negated && performed.negated.length) rows.push(['Ruled out', performed.negated.join(', ')]);
   const notes = ((report && report.notes) || []).filter((note) => !/not understood/i.test(note));
   if (notes.length) rows.push(['Notes', notes]);
+  // A job of several clips: what each clip's prompt became.
+  const clips = (report && Array.isArray(report.clips)) ? report.clips : [];
+  if (clips.length > 1) {
+    for (const clip of clips) {
+      const reading = (clip.interpretation && clip.interpretation.text) || clip.action || '';
+      rows.push([`Clip “${clip.name}”`, clip.prompt ? `“${clip.prompt}” → ${reading}` : reading]);
+    }
+  }
   return rows;
 }
 

@@ -339,7 +339,7 @@ def test_first_visit_says_what_you_get_and_plays_three_examples(session):
 
     first = session["observed"]["firstVisit"]
     assert first["welcomeVisible"] is True
-    assert "animated 3D model" in first["text"] and "about a minute" in first["text"]
+    assert "animated 3D model" in first["text"] and "about ten seconds" in first["text"]
     assert [e["name"] for e in first["examples"]] == [name for name, _, _ in EXAMPLES]
     assert [e["prompt"] for e in first["examples"]] == [f"“{prompt}”" for _, _, prompt in EXAMPLES]
     assert all(e["state"] == "ready" and e["clipCount"] == "1" for e in first["examples"])
