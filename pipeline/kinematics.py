@@ -177,8 +177,8 @@ def dense_skin_weights(indices: torch.Tensor, weights: torch.Tensor, num_joints:
 
 
 # Above this many joints the skinning matrix is stored sparse (CSR): each row has only 16 of its
-# 4J entries set (top-4 weights), and past ~32 joints the sparse product beats the dense GEMM.
-SPARSE_SKINNING_JOINTS = 32
+# 4J entries set (top-4 weights); below ~64 joints the dense GEMM is still the faster one.
+SPARSE_SKINNING_JOINTS = 64
 
 
 def skinning_matrix(rest_vertices: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:

@@ -23,6 +23,7 @@ import os
 import threading
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
 
@@ -194,36 +195,43 @@ void main() { weight = vec4(exp(-max(height, 0.0) / falloff), 0.0, 0.0, 1.0); }
 # runs unrolled constant code several times faster than loops over uniform arrays.
 _BLUR_X_HEAD = """
 #version 330
-uniform sampler2D weights;
+uniform sampler2D weights;       // linear filtering, clamped to the edge (= replicated)
 out vec4 blurred;
-float at(ivec2 p, int dx, int last) { return texelFetch(weights, ivec2(clamp(p.x + dx, 0, last), p.y), 0).r; }
+float at(ivec2 p, float dx, vec2 texel) { return texture(weights, (vec2(p) + vec2(0.5 + dx, 0.5)) * texel).r; }
 void main() {
     ivec2 p = ivec2(gl_FragCoord.xy);
-    int last = textureSize(weights, 0).x - 1;
+    vec2 texel = 1.0 / vec2(textureSize(weights, 0));
 """
 
 # Vertical pass into a map one texel larger on every side, whose border stays zero (so bilinear
 # lookups fade to zero past the edge, like the torch path's zero-padded grid_sample).
 _BLUR_Y_HEAD = """
 #version 330
-uniform sampler2D blurred;
+uniform sampler2D blurred;       // linear filtering, clamped to the edge (= replicated)
 out vec4 shadow;
-vec2 at(ivec2 p, int dy, int last) { return texelFetch(blurred, ivec2(p.x, clamp(p.y + dy, 0, last)), 0).rg; }
+vec2 at(ivec2 p, float dy, vec2 texel) { return texture(blurred, (vec2(p) + vec2(0.5, 0.5 + dy)) * texel).rg; }
 void main() {
     ivec2 size = textureSize(blurred, 0);
     ivec2 p = ivec2(gl_FragCoord.xy) - 1;
     if (p.x < 0 || p.y < 0 || p.x >= size.x || p.y >= size.y) { shadow = vec4(0.0); return; }
-    int last = size.y - 1;
+    vec2 texel = 1.0 / vec2(size);
 """
 
 
 def blur_shaders(kernels: list[np.ndarray], shares: list[float]) -> tuple[str, str]:
     """Fragment shaders of the horizontal and vertical passes of two separable blurs.
-    kernels: two (2r + 1,) normalised tap arrays; the result is Σ shares[b] · blur_b, clamped."""
+    kernels: two (2r + 1,) normalised tap arrays; the result is Σ shares[b] · blur_b, clamped.
+
+    Two neighbouring taps (weights a, b at offsets i, i + 1) are one bilinear lookup at
+    i + b / (a + b) weighted a + b, so a pass reads about half as many texels."""
     x_lines, y_lines = [], []
     for b, k in enumerate(kernels):
         r = len(k) // 2
-        terms = " + ".join(f"{float(k[i + r]):.9g} * at(p, {i}, last)" for i in range(-r, r + 1))
+        taps = []
+        for i in range(-r, r + 1, 2):
+            wa, wb = float(k[i + r]), float(k[i + r + 1]) if i + 1 <= r else 0.0
+            taps.append((wa + wb, i + wb / (wa + wb)))
+        terms = " + ".join(f"{w:.9g} * at(p, {o:.9g}, texel)" for w, o in taps)
         x_lines.append(f"    float b{b} = {terms};")
         y_lines.append(f"    vec2 b{b} = {terms};")
     mix = f"clamp({shares[0]:.9g} * b0.x + {shares[1]:.9g} * b1.y, 0.0, 1.0)"
@@ -313,8 +321,9 @@ class GLFrameSource:
                                                      self._keep(ctx.depth_renderbuffer((S * s, S * s)))))
         self.floor_color, self.shadow_coord = self._texture((S, S), 4, "f4"), self._texture((S, S), 4, "f4")
         self.floor_fbo = self._keep(ctx.framebuffer([self.floor_color, self.shadow_coord]))
-        # Float, so the character is blended over the ground before the one rounding to 8 bits.
-        self.frame_fbo = self._keep(ctx.framebuffer([self._keep(ctx.renderbuffer((S, S), 4, dtype="f4"))]))
+        # 8 bits, as the video: the ground is rounded once before the character's edges are blended
+        # over it (≤ 1 level at partly covered pixels), and reading the frame back is a copy.
+        self.frame_fbo = self._keep(ctx.framebuffer([self._keep(ctx.renderbuffer((S, S), 4, dtype="f1"))]))
         light = np.asarray(lighting.direction, np.float64)
         _uniforms(self.character, albedo_map=0, mode=mode,
                   base_color=tuple(float(c) for c in material.base_color),
@@ -367,9 +376,13 @@ class GLFrameSource:
         # Shadow map: cell (i, j) covers x0 + [j, j+1)·cell, z0 + [i, i+1)·cell, as in the torch path.
         cell, gw, gh = shadow_grid(region)
         self.weights = self._texture((gw, gh), 1, "f4")
+        self.weights.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        self.weights.repeat_x = self.weights.repeat_y = False
         self.weight_fbo = self._keep(self.ctx.framebuffer([self.weights], self._keep(
             self.ctx.depth_renderbuffer((gw, gh)))))
         self.blurred = self._texture((gw, gh), 2, "f4")
+        self.blurred.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        self.blurred.repeat_x = self.blurred.repeat_y = False
         self.blur_fbo = self._keep(self.ctx.framebuffer([self.blurred]))
         self.shadow = self._texture((gw + 2, gh + 2), 1, "f4")
         self.shadow.filter = (moderngl.LINEAR, moderngl.LINEAR)
@@ -411,8 +424,9 @@ class GLFrameSource:
             if box is not None:
                 self._draw_character(view_proj, M, box)
                 self._resolve(box)
-            rgba = np.frombuffer(self.frame_fbo.read(components=4, dtype="f1"), np.uint8).reshape(S, S, 4)[::-1]
-            frames[i] = rgba[..., :3]
+            # GL's rows run bottom up: flip, then drop alpha into the frame (OpenCV: one pass each).
+            rgba = cv2.flip(np.frombuffer(self.frame_fbo.read(components=4, dtype="f1"), np.uint8).reshape(S, S, 4), 0)
+            cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB, dst=frames[i])
             alpha[i] = rgba[..., 3] * (1.0 / 255.0)
         return frames, alpha
 

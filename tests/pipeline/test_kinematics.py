@@ -153,7 +153,7 @@ def test_dense_weights_match_sparse():
     assert np.allclose(W.sum(1).numpy(), 1.0, atol=1e-6)
 
 
-@pytest.mark.parametrize("J", [5, 40])
+@pytest.mark.parametrize("J", [5, 70])
 def test_skinning_matrix_product_matches_the_per_joint_sum_and_its_gradient(J):
     """Dense (few joints) and sparse CSR (many) skinning matrices against an explicit
     Σ_j w_ij A_j v_i, values and gradients w.r.t. the transforms."""
