@@ -43,7 +43,8 @@ MEANINGS: dict[tuple[str, str], tuple[str, str]] = {
     ("non-living", "punch"): ("nod", "an object without arms punches by snapping its top forward"),
     ("non-living", "nod"): ("nod", "an object nods by bending at its joints"),
     ("non-living", "sit"): ("sit", "an object sits by curling down at its joints"),
-    ("non-living", "lie"): ("lie", "an object lies down by curling down at its joints"),
+    ("non-living", "lie"): ("lie", "an object lies down by tipping over if it stands tall, else by curling "
+                                   "down at its joints"),
     ("non-living", "clap"): ("nod", "an object without hands claps by bobbing its top"),
 }
 

@@ -214,4 +214,10 @@ CASES: list[Case] = [
     C("example:chair", "a chair shuffling sideways", [travels_sideways(0.08)]),
     C("example:whale", "a whale rolling over in the water", [rolls_over(180)]),
     C("example:duck", "a duck disco dancing", [sways(0.02)]),
+    C("example:dino", "the dinosaur rolls over in the mud", [rolls_over(180)]),
+    C("example:giraffe", "a giraffe walking in a zigzag", [zigzags(15, 2, 0.1)]),
+    C("example:eagle", "an eagle flies around in a circle", [circles(300)]),
+    C("example:octopus", "the octopus dances the salsa", [sways(0.02)]),
+    C("example:lamp", "the lamp hops sideways to the right", [travels_sideways(0.08, "right"), airborne(2)]),
+    C("example:tree", "a tree lying down on the ground", [lies_flat(30, 0.3)]),
 ]

@@ -331,12 +331,30 @@ def lie_flat_keys(body: Body, face_down: bool) -> tuple[list[float], list[np.nda
     return [0.0, 0.18, ARRIVE, 1.0], [pose(body), via, lie_flat_pose(body, face_down), lie_flat_pose(body, face_down)]
 
 
+def stands_tall(body: Body) -> bool:
+    """A legless object more than half again as tall as it is wide or deep (a tree, a bottle, a
+    lamp): it lies down, or starts a roll, by tipping over along its length."""
+    extent = np.ptp(body.rest, axis=0)
+    return not body.legs and body.morphology == "non-living" and extent[1] > 1.5 * max(extent[0], extent[2])
+
+
+def tipped_over(body: Body) -> np.ndarray:
+    """A tall object fallen onto its back: the root pitched a quarter turn back, the rest as drawn."""
+    p = pose(body)
+    p[0, X] = -LIE_FLAT_PITCH
+    return p
+
+
 @register("lie", "idle")
 def lie(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
     """Lie down. A person lies flat on the back ("on its front": face down), through sitting
-    (kneeling): the body ends horizontal with the hips on the floor. Other bodies fold their
-    legs under them (`lie_pose`)."""
+    (kneeling): the body ends horizontal with the hips on the floor; a tall object tips over.
+    Other bodies fold their legs under them, or their chain down (`lie_pose`)."""
     b = Builder(body, spec, frames, fps)
+    if stands_tall(body):
+        hold(b, tipped_over(body), returns=False)
+        b.root_limit = LIE_ROOT_LIMIT
+        return b.design(cyclic=False)
     if not lies_flat(body):
         hold(b, lie_pose(body), returns=False)
         return b.design(cyclic=False)

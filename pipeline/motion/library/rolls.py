@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from pipeline.motion.body import Body
 from pipeline.motion.library.base import Builder, Design, X, Z, keyed, pose, raised, register
-from pipeline.motion.library.poses import lie_flat_keys, lie_pose, lies_flat
+from pipeline.motion.library.poses import lie_flat_keys, lie_pose, lies_flat, stands_tall, tipped_over
 from pipeline.motion.spec import ActionSpec
 
 ROLL_TURN = 2 * np.pi            # radians turned about the forward axis
@@ -49,13 +49,6 @@ def _tucked(body: Body) -> np.ndarray:
     return p
 
 
-def stands_tall(body: Body) -> bool:
-    """A legless object more than half again as tall as it is wide or deep: rolling it about
-    its base would cartwheel it through the air, so it tips over and rolls along its length."""
-    extent = np.ptp(body.rest, axis=0)
-    return not body.legs and body.morphology == "non-living" and extent[1] > 1.5 * max(extent[0], extent[2])
-
-
 def _phases(body: Body) -> tuple[float, float, float]:
     """(lie down by, roll from, roll until) as fractions of the segment."""
     return (0.3, 0.3, 0.9) if lies_flat(body) or stands_tall(body) else (0.2, 0.2, 0.78)
@@ -73,9 +66,7 @@ def roll(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
         times, poses = lie_flat_keys(body, face_down=False)
         b.rot += keyed(np.asarray(times) * (down / times[2]), poses, np.minimum(b.s, down), False)
     elif stands_tall(body):            # a bottle, a lamp: tips over onto its back, then rolls
-        tipped = pose(body)
-        tipped[0, X] = -np.pi / 2
-        b.rot += keyed([0.0, down, 1.0], [pose(body), tipped, tipped], b.s, False)
+        b.rot += keyed([0.0, down, 1.0], [pose(body), tipped_over(body), tipped_over(body)], b.s, False)
     else:
         tuck = _tucked(body)
         b.rot += keyed([0.0, down, end, 1.0], [pose(body), tuck, tuck, pose(body)], b.s, False)

@@ -152,3 +152,14 @@ def test_root_limit_survives_save_and_load(rigs, tmp_path):
     init = init_motion(rigs["biped"], "a man lies down", AnimateOptions(frames=24))
     init.save(tmp_path / "init.npz")
     assert MotionInit.load(tmp_path / "init.npz").root_limit == pytest.approx(LIE_ROOT_LIMIT)
+
+
+def test_a_tall_object_lies_down_by_tipping_over():
+    rig = make_rig("non-living")
+    init = init_motion(rig, "the lamp lies down", AnimateOptions(frames=24))
+    m, verts, _ = _pose(rig, init)
+    assert init.root_limit == LIE_ROOT_LIMIT
+    assert m.rot[-1, 0, 0] == pytest.approx(-np.pi / 2, abs=0.05)
+    # lying: as high as its bend (0.22 h) and the shade (0.1 h) make it, not standing
+    assert np.ptp(verts[-1], axis=0)[1] < 0.4 * np.ptp(verts[0], axis=0)[1]
+    assert any("tipping over" in n for n in init.notes)
