@@ -159,20 +159,22 @@ def check_contents(checked: CheckedUpload) -> None:
     (422), never as a server error; an exception that is not an `InputError` is still logged,
     because it points at a parser bug worth fixing.
     """
+    field = checked.kind
     try:
         inputs.check_upload(checked.upload.path, checked.kind, checked.limits,
                             mask=checked.mask.path if checked.mask else None, crop=checked.options.crop)
         if checked.motion is not None:
+            field = "motion"
             _frames_from_motion(checked)
     except InputError as exc:
         if exc.field in (None, "file"):  # the pipeline does not know the form's field names
             exc.field = checked.kind
         raise
     except Exception as exc:  # noqa: BLE001 (RecursionError, MemoryError, parser bugs: see above)
-        log.warning("reading a %s upload failed unexpectedly", checked.kind, exc_info=True)
-        code = "invalid_mesh" if checked.kind == "mesh" else "invalid_image"
-        raise InputError(code, f"the {checked.kind} file cannot be read "
-                         f"({type(exc).__name__})", field=checked.kind) from None
+        log.warning("reading a %s upload failed unexpectedly", field, exc_info=True)
+        code = {"mesh": "invalid_mesh", "motion": "invalid_motion"}.get(field, "invalid_image")
+        raise InputError(code, f"the {field} file cannot be read "
+                         f"({type(exc).__name__})", field=field) from None
 
 
 def _frames_from_motion(checked: CheckedUpload) -> None:

@@ -52,3 +52,26 @@ def test_bad_clips_are_refused(client, key, settings, motion, status, code):
     assert response.json()["code"] == code and response.json()["field"] == "motion"
     after = set(settings.artifact_root.iterdir()) if settings.artifact_root.exists() else set()
     assert after == before
+
+
+def test_an_unexpected_reader_failure_is_a_422_on_the_motion_field(tmp_path, monkeypatch):
+    from api.submit import CheckedUpload, check_contents  # noqa: PLC0415
+    from api.uploads import UploadedFile  # noqa: PLC0415
+    from pipeline.config import AnimateOptions  # noqa: PLC0415
+    from pipeline.errors import InputError  # noqa: PLC0415
+    from pipeline.io import inputs  # noqa: PLC0415
+    from pipeline.io.limits import InputLimits  # noqa: PLC0415
+
+    def broken(path, limits=None):
+        raise IndexError("a bug in a parser")
+
+    monkeypatch.setattr(inputs, "check_upload", lambda *a, **k: None)
+    monkeypatch.setattr(inputs, "load_motion", broken)
+    path = tmp_path / "walk.bvh"
+    path.write_text(mixamo_walk())
+    upload = UploadedFile("sketch", "a.png", path, 1, "x", b"", "png")
+    motion = UploadedFile("motion", "walk.bvh", path, path.stat().st_size, "y", b"", "bvh")
+    with pytest.raises(InputError) as err:
+        check_contents(CheckedUpload("sketch", upload, None, "", AnimateOptions(), {}, InputLimits(),
+                                     motion=motion))
+    assert (err.value.code, err.value.field) == ("invalid_motion", "motion")
