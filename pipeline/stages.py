@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -32,7 +33,10 @@ from pipeline.io.bvh import animation_bvh
 from pipeline.io.gltf_export import export_glb, write_atomic
 from pipeline.io.jsonio import dumps_document
 from pipeline.io.limits import InputLimits
+from pipeline.memory import release_freed_memory
 from pipeline.progress import Progress, null_progress, sub_progress
+
+log = logging.getLogger(__name__)
 
 
 
@@ -106,6 +110,41 @@ MEDIA_TYPES = {
     ".json": "application/json", ".npz": "application/octet-stream", ".html": "text/html",
     ".bvh": "text/plain",
 }
+
+
+def warm_up() -> dict[str, float]:
+    """Pay this process's one-off costs before its first job, as a worker does at start: the
+    stages' imports, the sentence model and its prototype sentences, the preview's OpenGL
+    context. Each step that fails is left to the first job (which then reports the error).
+    Returns seconds per step."""
+    def imports() -> None:
+        import pipeline.io.video  # noqa: F401, PLC0415
+        import pipeline.motion  # noqa: F401, PLC0415
+        import pipeline.optimize  # noqa: F401, PLC0415
+        import pipeline.physics.secondary  # noqa: F401, PLC0415
+        import pipeline.render.preview  # noqa: F401, PLC0415
+        import pipeline.report  # noqa: F401, PLC0415
+        import pipeline.rigging  # noqa: F401, PLC0415
+
+    def sentence_model() -> None:
+        from pipeline.motion.prompt import parse_embedding  # noqa: PLC0415
+
+        parse_embedding(["warming up"])          # loads the model and embeds the prototypes
+
+    def opengl() -> None:
+        from pipeline.render.preview import preview_renderer  # noqa: PLC0415
+
+        preview_renderer("auto")
+
+    seconds: dict[str, float] = {}
+    for name, step in (("imports", imports), ("sentence model", sentence_model), ("opengl", opengl)):
+        t0 = time.perf_counter()
+        try:
+            step()
+        except Exception as exc:  # the first job meets it again and reports it
+            log.warning("warm-up step %s failed: %s", name, exc)
+        seconds[name] = time.perf_counter() - t0
+    return seconds
 
 
 # ----------------------------------------------------------------------------- job directory
@@ -227,6 +266,7 @@ def run_stage(stage: str, workdir: Path, progress: Progress = null_progress) -> 
     fingerprint = _fingerprint(stage, workdir)
     t0 = time.perf_counter()
     artifacts = _RUNNERS[stage](workdir, progress)
+    release_freed_memory()               # a stage's temporaries must not weigh on the next one
     seconds = time.perf_counter() - t0
     _write_json(_marker(stage, workdir), {"stage": stage, "fingerprint": fingerprint,
                                           "seconds": seconds, "artifacts": artifacts})
@@ -553,7 +593,7 @@ def load_animation(workdir: Path):
 
 
 def _run_render(workdir: Path, progress: Progress) -> list[str]:
-    from pipeline.render.preview import write_preview  # noqa: PLC0415
+    from pipeline.render.preview import preview_renderer, write_preview  # noqa: PLC0415
     from pipeline.report import build_report, write_report_html  # noqa: PLC0415
 
     t0 = time.perf_counter()
@@ -562,10 +602,12 @@ def _run_render(workdir: Path, progress: Progress) -> list[str]:
     progress(0.02, "writing the GLB")
     export = export_glb(anim, workdir / "animation.glb", morph_targets=options.secondary.morph_targets)
     write_atomic(workdir / "animation.bvh", animation_bvh(anim).encode())
-    write_preview(anim, workdir, options.render, progress=sub_progress(progress, 0.05, 0.85))
+    renderer, why_not_gl = preview_renderer(options.render.renderer)
+    write_preview(anim, workdir, options.render, progress=sub_progress(progress, 0.05, 0.85), renderer=renderer)
     progress(0.9, "measuring")
     report = build_report(workdir, job, options, anim, export,
                           render_seconds=time.perf_counter() - t0)
+    report["renderer"] = {"preview": renderer, "requested": options.render.renderer, "note": why_not_gl}
     _write_json(workdir / "report.json", report)
     write_report_html(workdir, report)
     return list(STAGE_OUTPUTS["render"])
