@@ -10,6 +10,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from pipeline.clips import ClipSpec, parse_clips
 from pipeline.errors import InputError
 
 Morphology = Literal["biped", "quadruped", "flying", "aquatic", "non-living"]
@@ -114,6 +115,11 @@ class RenderOptions(_Options):
     background: tuple[float, float, float] = (0.93, 0.94, 0.96)
     view: Literal["auto", "front", "three_quarter", "side", "orbit"] = Field(
         "auto", description="auto: the three-quarter view, or mostly the side for a profile drawing")
+    transparent: bool = Field(False, description="preview.gif with a transparent background "
+                                                 "instead of the floor")
+    gif_size: int = Field(256, ge=32, le=1080, description="preview.gif's side in pixels")
+    sprite_size: int = Field(192, ge=16, le=1024, description="side of one sprites.png tile")
+    webm: bool = Field(True, description="write preview.webm (VP9 with alpha) when the encoder exists")
 
 
 class AnimateOptions(_Options):
@@ -127,6 +133,12 @@ class AnimateOptions(_Options):
     crop: tuple[int, int, int, int] | None = Field(
         None, description="(x, y, width, height) of the drawing in the upload's displayed pixels "
                           "(after EXIF orientation); only that part is used")
+    clips: list[ClipSpec] | None = Field(
+        None, description="named clips of one rig, each {name, prompt, frames?, fps?, root_motion?}"
+                          " (1–10); None: one clip of the job's prompt")
+    root_motion: Literal["travel", "in_place"] = Field(
+        "travel", description="travel: the character moves through the scene; in_place: its root "
+                              "stays over the origin (the report gives the velocity to move it by)")
     no_motion_init: bool = Field(False, description="ablation: start from the rest pose")
     no_physics: bool = Field(False, description="ablation: no physics regularisation")
     no_secondary: bool = Field(False, description="ablation: no spring–mass secondary motion")
@@ -135,6 +147,16 @@ class AnimateOptions(_Options):
     guidance: GuidanceOptions = GuidanceOptions()
     secondary: SecondaryOptions = SecondaryOptions()
     render: RenderOptions = RenderOptions()
+
+    @field_validator("clips", mode="before")
+    @classmethod
+    def _valid_clips(cls, clips):
+        # parse_clips raises typed InputErrors (too_many_clips, duplicate_clip_name, …), which
+        # pass through pydantic unchanged.
+        if clips is None:
+            return None
+        return parse_clips([c.model_dump() if isinstance(c, ClipSpec) else c for c in clips]
+                           if isinstance(clips, (list, tuple)) else clips)
 
     @model_validator(mode="after")
     def _crop_size(self):

@@ -24,7 +24,8 @@ SECONDS_PER_PIXEL_FRAME = 7.0e-8  # one supersampled pixel of one rendered frame
 
 def estimate_seconds(options: AnimateOptions) -> float:
     """Estimated CPU-worker seconds of a whole job with these options."""
-    frames = options.frames
+    # Every clip is optimised and rendered (the rig is made once).
+    frames = sum(clip.frames or options.frames for clip in options.clips) if options.clips else options.frames
     pose_steps = frames * options.optimize.iterations
     pixel_frames = frames * (options.render.size * options.render.supersample) ** 2
     return BASE_SECONDS + SECONDS_PER_POSE_STEP * pose_steps + SECONDS_PER_PIXEL_FRAME * pixel_frames

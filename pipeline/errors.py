@@ -31,6 +31,9 @@ class ErrorCode(enum.StrEnum):
     job_too_costly = "job_too_costly"
     guidance_unavailable = "guidance_unavailable"
     model_unavailable = "model_unavailable"
+    invalid_clip = "invalid_clip"
+    duplicate_clip_name = "duplicate_clip_name"
+    too_many_clips = "too_many_clips"
     # The request itself
     bad_request = "bad_request"
     malformed_body = "malformed_body"
@@ -92,6 +95,9 @@ _DESCRIPTIONS: dict[ErrorCode, str] = {
     ErrorCode.job_too_costly: "the options need more worker time than the limit (fewer frames or iterations)",
     ErrorCode.guidance_unavailable: "MoSDS guidance was asked for but no model or GPU worker is available",
     ErrorCode.model_unavailable: "a model the request needs (prompt encoder, metric model) cannot be loaded",
+    ErrorCode.invalid_clip: "a clip's name, frames, fps or root motion breaks a rule (`field` names it)",
+    ErrorCode.duplicate_clip_name: "two clips have the same name (names are compared ignoring case)",
+    ErrorCode.too_many_clips: "a job has more clips than the limit (10), or none",
     ErrorCode.bad_request: "the HTTP request is malformed",
     ErrorCode.malformed_body: "the multipart body cannot be parsed",
     ErrorCode.missing_upload: "neither `sketch` nor `mesh` was sent",
@@ -128,7 +134,9 @@ _KINDS: dict[ErrorCode, str] = {
                            ErrorCode.unsupported_format, ErrorCode.mesh_too_large, ErrorCode.invalid_mesh,
                            ErrorCode.invalid_rig, ErrorCode.prompt_empty, ErrorCode.prompt_too_long,
                            ErrorCode.prompt_invalid, ErrorCode.invalid_options, ErrorCode.job_too_costly,
-                           ErrorCode.guidance_unavailable, ErrorCode.model_unavailable)},
+                           ErrorCode.guidance_unavailable, ErrorCode.model_unavailable,
+                           ErrorCode.invalid_clip, ErrorCode.duplicate_clip_name,
+                           ErrorCode.too_many_clips)},
     **{c: _SERVICE for c in (ErrorCode.internal_error, ErrorCode.service_unavailable,
                              ErrorCode.storage_full, ErrorCode.stage_timeout, ErrorCode.job_timeout,
                              ErrorCode.worker_lost,
