@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.clips import clip_file, clip_options, job_clips
 from pipeline.config import AnimateOptions
 from pipeline.types import Animation
 
@@ -46,24 +47,29 @@ def _loss_plot(workdir: Path, history: dict[str, list[float]]) -> str | None:
     return "loss_curves.png"
 
 
-def build_report(workdir: Path, job: dict, options: AnimateOptions, anim: Animation, export,
-                 render_seconds: float | None = None) -> dict:
-    """Everything a client or a person wants to know about a finished job."""
-    from pipeline.metrics import physics_metrics  # noqa: PLC0415
-    from pipeline.motion import MotionInit  # noqa: PLC0415
+def build_report(workdir: Path, job: dict, options: AnimateOptions, anims: Animation | list[Animation],
+                 export, render_seconds: float | None = None) -> dict:
+    """Everything a client or a person wants to know about a finished job.
 
+    The top-level fields describe the first clip (what a one-clip job always reported);
+    ``clips`` has one entry per clip, in job order.
+    """
     workdir = Path(workdir)
+    anims = [anims] if isinstance(anims, Animation) else list(anims)
     init_info = json.loads((workdir / "init.json").read_text())
+    from pipeline.render.preview import Timeline  # noqa: PLC0415
+
+    clips = [clip_report(workdir, job, options, i, anim, export) for i, anim in enumerate(anims)]
+    timeline = Timeline.of(anims)
+    ends = timeline.starts[1:] + [len(timeline.frames)]
+    for clip, start, end in zip(clips, timeline.starts, ends):
+        clip["preview"] = {"start_frame": start, "end_frame": end - 1, "fps": timeline.fps}
+    first, anim = clips[0], anims[0]
     opt = json.loads((workdir / "optimize.json").read_text())
-    init = MotionInit.load(workdir / "init.npz")
-    metrics = physics_metrics(anim.rig, anim.motion, anim.fps, contacts=init.contacts,
-                              cyclic=init.cyclic, secondary=anim.secondary)
     timings = _stage_seconds(workdir)
     if render_seconds is not None:
         timings["render"] = render_seconds
-    segments = segment_metrics(anim, init, metrics)
     plot = _loss_plot(workdir, opt.get("history", {}))
-    history = opt.get("history", {})
     return {
         "prompt": job["prompt"],
         "input_kind": job["kind"],
@@ -75,7 +81,7 @@ def build_report(workdir: Path, job: dict, options: AnimateOptions, anim: Animat
                                                         "cyclic")},
         "notes": init_info.get("notes", []),
         "interpretation": interpretation(init_info),
-        "segments": segments,
+        "segments": first["segments"],
         "frames": anim.num_frames,
         "fps": anim.fps,
         "duration_s": anim.duration,
@@ -87,16 +93,61 @@ def build_report(workdir: Path, job: dict, options: AnimateOptions, anim: Animat
                      "no_secondary": options.no_secondary},
         "seed": options.seed,
         "timings": timings,
-        "optimize": {"iterations": opt.get("iterations"),
-                     "final_losses": {k: v[-1] for k, v in history.items() if v}},
-        "metrics": metrics,
+        "optimize": first["optimize"],
+        "metrics": first["metrics"],
+        "root_motion": first["root_motion"],
+        "velocity_m_s": first["velocity_m_s"],
         "export": {"bytes": export.bytes, "morph_targets": export.morph_targets,
                    "morph_max_error_m": export.morph_max_error,
                    "morph_rms_error_m": export.morph_rms_error,
                    "dynamic_vertices": int(len(anim.secondary.vertex_ids)) if anim.secondary else 0},
+        "clips": clips,
         "files": {"glb": "animation.glb", "video": "preview.mp4", "thumbnail": "thumbnail.png",
                   "contact_sheet": "contact_sheet.png", "overlay": "overlay.png",
-                  "loss_curves": plot},
+                  "loss_curves": plot, **_format_files(workdir)},
+    }
+
+
+def _format_files(workdir: Path) -> dict:
+    """The other renders of the preview, None where one was not written."""
+    names = {"gif": "preview.gif", "sprites": "sprites.png", "sprites_json": "sprites.json",
+             "webm": "preview.webm"}
+    return {k: (n if (workdir / n).exists() else None) for k, n in names.items()}
+
+
+def clip_report(workdir: Path, job: dict, options: AnimateOptions, index: int, anim: Animation,
+                export) -> dict:
+    """One clip's entry: what it was asked and understood, its physics, root motion and morph
+    targets, and where it sits in the preview."""
+    from pipeline.metrics import physics_metrics  # noqa: PLC0415
+    from pipeline.motion import MotionInit  # noqa: PLC0415
+
+    clip = job_clips(job)[index]
+    own = clip_options(options, clip)
+    init = MotionInit.load(workdir / clip_file("init.npz", index))
+    opt = json.loads((workdir / clip_file("optimize.json", index)).read_text())
+    info = json.loads((workdir / "init.json").read_text())
+    clip_info = (info.get("clips") or [info])[index]
+    metrics = physics_metrics(anim.rig, anim.motion, anim.fps, contacts=init.contacts,
+                              cyclic=init.cyclic, secondary=anim.secondary)
+    history = opt.get("history", {})
+    root = opt.get("root_motion") or {"mode": "travel", "velocity_m_s": [0.0, 0.0, 0.0]}
+    morph = export.clips[index] if getattr(export, "clips", None) else None
+    return {
+        "name": clip.name, "index": index, "source": clip.source, "prompt": clip.prompt,
+        "action": clip_info.get("action"), "notes": clip_info.get("notes", []),
+        "interpretation": interpretation(clip_info),
+        "segments": segment_metrics(anim, init, metrics),
+        "metrics": metrics,
+        "frames": anim.num_frames, "fps": anim.fps, "duration_s": anim.duration,
+        "root_motion": root["mode"], "velocity_m_s": [float(v) for v in root["velocity_m_s"]],
+        "optimize": {"iterations": opt.get("iterations"),
+                     "final_losses": {k: v[-1] for k, v in history.items() if v}},
+        "export": None if morph is None else {
+            "first_target": morph.first_target, "morph_targets": morph.morph_targets,
+            "morph_max_error_m": morph.morph_max_error, "morph_rms_error_m": morph.morph_rms_error},
+        "seconds": {"optimize": opt.get("seconds")},
+        "requested": {"frames": own.frames, "fps": own.fps},
     }
 
 

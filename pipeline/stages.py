@@ -3,9 +3,12 @@ functions over one job directory. Used by the CLI (in-process) and the Celery ta
 per stage).
 
 Job directory layout:
-  job.json            prompt, options, input limits, input kind and checksums (`prepare_job_dir`)
+  job.json            prompt, clips, options, input limits, input kind and checksums
+                      (`prepare_job_dir`)
   input/upload.<ext>  the user's drawing or mesh; input/mask.png when given
-  <artifacts>         see `STAGE_OUTPUTS`
+  <artifacts>         see `stage_outputs`: the rig is made once, then each clip (`pipeline.clips`)
+                      has its own init / motion / secondary files and the render stage writes
+                      them all into one GLB, one preview and one report
   .stages/<s>.json    completion marker: input fingerprint, seconds, artifact names
 
 A stage is done when its marker exists with the fingerprint of its current inputs; running a
@@ -26,6 +29,7 @@ from typing import Protocol
 
 import numpy as np
 
+from pipeline.clips import ClipSpec, apply_root_motion, clip_file, clip_motion_init, clip_options, job_clips
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
 from pipeline.io.gltf_export import export_glb, write_atomic
@@ -85,22 +89,47 @@ def stage_fraction(stage: str, job_progress: float) -> float:
     return min(max((job_progress - before) / STAGE_INFO[index].weight, 0.0), 1.0)
 
 
-STAGE_OUTPUTS: dict[str, tuple[str, ...]] = {
-    "init": ("rig.glb", "init.npz", "init.json", "overlay.png", "mask.png"),
-    "optimize": ("motion.npz", "optimize.json"),
-    "secondary": ("secondary.npz",),
-    "render": ("animation.glb", "preview.mp4", "thumbnail.png", "contact_sheet.png", "report.json",
-               "report.html"),
+# Files of the job as a whole, and files each clip has (named by `pipeline.clips.clip_file`).
+_SHARED_OUTPUTS: dict[str, tuple[str, ...]] = {
+    "init": ("rig.glb", "init.json", "overlay.png", "mask.png"),
+    "optimize": (),
+    "secondary": (),
+    "render": ("animation.glb", "preview.mp4", "thumbnail.png", "contact_sheet.png", "preview.gif",
+               "sprites.png", "sprites.json", "preview.webm", "report.json", "report.html"),
 }
-# What each stage reads besides job.json and the input files.
-STAGE_INPUTS: dict[str, tuple[str, ...]] = {
-    "init": (),
-    "optimize": ("rig.glb", "init.npz"),
-    "secondary": ("rig.glb", "motion.npz"),
-    "render": ("rig.glb", "init.json", "motion.npz", "secondary.npz", "optimize.json"),
+_CLIP_OUTPUTS: dict[str, tuple[str, ...]] = {
+    "init": ("init.npz",), "optimize": ("motion.npz", "optimize.json"),
+    "secondary": ("secondary.npz",), "render": (),
 }
+_SHARED_INPUTS: dict[str, tuple[str, ...]] = {
+    "init": (), "optimize": ("rig.glb",), "secondary": ("rig.glb",), "render": ("rig.glb", "init.json"),
+}
+_CLIP_INPUTS: dict[str, tuple[str, ...]] = {
+    "init": (), "optimize": ("init.npz",), "secondary": ("motion.npz",),
+    "render": ("init.npz", "motion.npz", "secondary.npz", "optimize.json"),
+}
+
+
+def _with_clips(shared: tuple[str, ...], per_clip: tuple[str, ...], clips: int) -> tuple[str, ...]:
+    return shared + tuple(clip_file(base, i) for i in range(clips) for base in per_clip)
+
+
+def stage_outputs(stage: str, clips: int = 1) -> tuple[str, ...]:
+    """Every artifact ``stage`` may write for a job of ``clips`` clips."""
+    return _with_clips(_SHARED_OUTPUTS[stage], _CLIP_OUTPUTS[stage], clips)
+
+
+def stage_inputs(stage: str, clips: int = 1) -> tuple[str, ...]:
+    """What ``stage`` reads besides job.json and the input files."""
+    return _with_clips(_SHARED_INPUTS[stage], _CLIP_INPUTS[stage], clips)
+
+
+# The one-clip lists (the worker's attempt directories and the tests read these).
+STAGE_OUTPUTS: dict[str, tuple[str, ...]] = {s: stage_outputs(s) for s in STAGES}
+STAGE_INPUTS: dict[str, tuple[str, ...]] = {s: stage_inputs(s) for s in STAGES}
 MEDIA_TYPES = {
-    ".glb": "model/gltf-binary", ".mp4": "video/mp4", ".png": "image/png",
+    ".glb": "model/gltf-binary", ".mp4": "video/mp4", ".png": "image/png", ".gif": "image/gif",
+    ".webm": "video/webm",
     ".json": "application/json", ".npz": "application/octet-stream", ".html": "text/html",
 }
 
@@ -142,18 +171,26 @@ def _upload_suffix(path: Path, kind: str) -> str:
 
 
 def prepare_job_dir(workdir: Path, upload: Path, kind: str, prompt: str, options: AnimateOptions,
-                    mask: Path | None = None, limits: InputLimits | None = None) -> None:
+                    mask: Path | None = None, limits: InputLimits | None = None,
+                    clips: list[ClipSpec] | None = None) -> None:
     """Copy the inputs into ``workdir`` and write job.json (idempotent for the same inputs).
 
-    ``limits`` (the defaults when None) are the budgets the inputs were accepted under; the
-    stages read the inputs under the same ones (`job_limits`).
+    ``clips`` (validated by `pipeline.clips.parse_clips`) are the job's motions; None means
+    ``options.clips``, or one clip of ``prompt`` without them. ``limits`` (the defaults when
+    None) are the budgets the inputs were accepted under; the stages read the inputs under the
+    same ones (`job_limits`).
     """
+    from pipeline.clips import clip_from_prompt  # noqa: PLC0415
+
     workdir = Path(workdir)
     (workdir / "input").mkdir(parents=True, exist_ok=True)
     target = workdir / "input" / f"upload{_upload_suffix(Path(upload), kind)}"
     if Path(upload).resolve() != target.resolve():
         write_atomic(target, Path(upload).read_bytes())
-    job = {"prompt": prompt, "kind": kind, "options": options.model_dump(mode="json"),
+    clips = list(clips or options.clips or [clip_from_prompt(prompt)])
+    job = {"prompt": prompt or clips[0].prompt, "kind": kind,
+           "clips": [c.model_dump(mode="json") for c in clips],
+           "options": options.model_dump(mode="json"),
            "limits": (limits or InputLimits()).model_dump(mode="json"),
            "upload": target.name, "upload_sha256": _sha256(target), "mask": None}
     if mask is not None:
@@ -174,6 +211,10 @@ def job_limits(job: dict) -> InputLimits:
     return InputLimits.model_validate(job.get("limits") or {})
 
 
+def _clip_count(workdir: Path) -> int:
+    return len(job_clips(json.loads((Path(workdir) / "job.json").read_text())))
+
+
 def _fingerprint(stage: str, workdir: Path) -> str:
     """Hash of the pipeline's version, job.json and the stage's input artifacts: a job folder
     kept across an upgrade is computed again rather than served from the old code's results."""
@@ -181,7 +222,7 @@ def _fingerprint(stage: str, workdir: Path) -> str:
 
     h = hashlib.sha256(pipeline.__version__.encode())
     h.update((Path(workdir) / "job.json").read_bytes())
-    for name in STAGE_INPUTS[stage]:
+    for name in stage_inputs(stage, _clip_count(workdir)):
         p = Path(workdir) / name
         h.update(name.encode() + (_sha256(p).encode() if p.exists() else b"-"))
     return h.hexdigest()
@@ -218,7 +259,7 @@ def run_stage(stage: str, workdir: Path, progress: Progress = null_progress) -> 
     if record is not None:
         progress(1.0, "already done")
         return list(record["artifacts"])
-    for name in STAGE_INPUTS[stage]:
+    for name in stage_inputs(stage, _clip_count(workdir)):
         if not (workdir / name).exists():
             raise FileNotFoundError(f"stage {stage} needs {name}; run the earlier stages first")
     fingerprint = _fingerprint(stage, workdir)
@@ -258,42 +299,57 @@ def _save_png(path: Path, image: np.ndarray) -> None:
 
 
 def _run_init(workdir: Path, progress: Progress) -> list[str]:
-    from pipeline.motion import init_motion  # noqa: PLC0415
     from pipeline.rigging import rig_from_upload, skeleton_overlay  # noqa: PLC0415
 
     job, options = load_job(workdir)
+    clips = job_clips(job)
     upload = workdir / "input" / job["upload"]
     mask = workdir / "input" / job["mask"] if job.get("mask") else None
-    result = rig_from_upload(upload, options, mask_path=mask, progress=sub_progress(progress, 0, 0.8),
+    result = rig_from_upload(upload, options, mask_path=mask, progress=sub_progress(progress, 0, 0.7),
                              limits=job_limits(job))
-    progress(0.8, "reading the prompt")
-    result.rig, note = _morphology_from_prompt(result.rig, job["prompt"], options)
-    init = init_motion(result.rig, job["prompt"], options)
-    if note:
-        init.notes.insert(0, note)
+    progress(0.7, "reading the prompts")
+    # Every clip animates the same body: all the prompts may name its subject ("a dog …").
+    subject_text = ". ".join(c.prompt for c in clips if c.prompt)
+    result.rig, note = _morphology_from_prompt(result.rig, subject_text, options)
+    inits = []
+    for i, clip in enumerate(clips):
+        progress(0.7 + 0.25 * i / len(clips), f"initial motion of {clip.name}")
+        init = clip_motion_init(result.rig, clip, options, workdir)
+        if note:
+            init.notes.insert(0, note)
+        inits.append(init)
     progress(0.95, "writing the rig")
     export_glb(result.rig, workdir / "rig.glb")
-    tmp = workdir / ".init.tmp.npz"
-    init.save(tmp)
-    tmp.replace(workdir / "init.npz")
+    for i, init in enumerate(inits):
+        tmp = workdir / f".init.{i}.tmp.npz"
+        init.save(tmp)
+        tmp.replace(workdir / clip_file("init.npz", i))
     _save_png(workdir / "overlay.png", skeleton_overlay(result))
     if result.mask is not None:  # the silhouette used, resubmittable as `mask`
         _save_png(workdir / "mask.png", result.mask.astype(np.uint8) * 255)
-    a = init.action
+    clip_info = [{"name": clip.name, "source": clip.source, **_init_info(init)}
+                 for clip, init in zip(clips, inits)]
     _write_json(workdir / "init.json", {
         "morphology": result.rig.morphology,
         "morphology_confidence": float(result.rig.morphology_confidence),
-        "action": a.action, "speed": a.speed, "intensity": a.intensity, "direction": a.direction,
-        "confidence": float(a.confidence), "evidence": a.evidence, "cyclic": bool(init.cyclic),
-        "notes": list(init.notes), "joints": result.rig.skeleton.num_joints,
-        "interpretation": init.interpretation, "program": init.program, "spans": init.spans,
+        **_init_info(inits[0]), "clips": clip_info,
+        "joints": result.rig.skeleton.num_joints,
         "vertices": int(len(result.rig.mesh.vertices)), "faces": int(len(result.rig.mesh.faces)),
         "rig_timings": result.timings,
         "photo": None if result.frame is None else {
             **result.frame.record(), "left_out": [list(b) for b in result.left_out]},
     })
     # mask.png exists for drawings only (a mesh has no silhouette).
-    return [n for n in STAGE_OUTPUTS["init"] if (workdir / n).exists()]
+    return [n for n in stage_outputs("init", len(clips)) if (workdir / n).exists()]
+
+
+def _init_info(init) -> dict:
+    """What init.json says about one clip's initial motion."""
+    a = init.action
+    return {"action": a.action, "speed": a.speed, "intensity": a.intensity, "direction": a.direction,
+            "confidence": float(a.confidence), "evidence": a.evidence, "cyclic": bool(init.cyclic),
+            "notes": list(init.notes), "interpretation": init.interpretation, "program": init.program,
+            "spans": init.spans, "frames": int(init.frames), "fps": int(init.fps)}
 
 
 def _morphology_from_prompt(rig, prompt: str, options: AnimateOptions):
@@ -324,43 +380,63 @@ def _run_optimize(workdir: Path, progress: Progress) -> list[str]:
     from pipeline.optimize import optimize_motion  # noqa: PLC0415
 
     job, options = load_job(workdir)
+    clips = job_clips(job)
     rig = _load_rig(workdir, job)
-    init = MotionInit.load(workdir / "init.npz")
-    res = optimize_motion(rig, init, options, progress=progress, prompt=job["prompt"])
-    tmp = workdir / ".motion.tmp.npz"
-    res.motion.save_npz(tmp)
-    tmp.replace(workdir / "motion.npz")
-    _write_json(workdir / "optimize.json", {"iterations": res.iterations, "seconds": res.seconds,
-                                            "history": res.history})
-    return list(STAGE_OUTPUTS["optimize"])
+    for i, clip in enumerate(clips):
+        own = clip_options(options, clip)
+        init = MotionInit.load(workdir / clip_file("init.npz", i))
+        res = optimize_motion(rig, init, own, prompt=clip.prompt,
+                              progress=sub_progress(progress, i / len(clips), (i + 1) / len(clips)))
+        motion, velocity = apply_root_motion(rig, res.motion, own.root_motion, own.fps)
+        tmp = workdir / f".motion.{i}.tmp.npz"
+        motion.save_npz(tmp)
+        tmp.replace(workdir / clip_file("motion.npz", i))
+        _write_json(workdir / clip_file("optimize.json", i), {
+            "iterations": res.iterations, "seconds": res.seconds, "history": res.history,
+            "root_motion": {"mode": own.root_motion, "velocity_m_s": velocity.tolist()}})
+    return list(stage_outputs("optimize", len(clips)))
 
 
 def _run_secondary(workdir: Path, progress: Progress) -> list[str]:
     from pipeline.types import MotionParams, SecondaryMotion  # noqa: PLC0415
 
     job, options = load_job(workdir)
-    motion = MotionParams.load_npz(workdir / "motion.npz")
-    if options.no_secondary:
-        sec = SecondaryMotion.empty(motion.num_frames)
-    else:
-        from pipeline.physics.secondary import simulate_secondary  # noqa: PLC0415
+    clips = job_clips(job)
+    rig = None if options.no_secondary else _load_rig(workdir, job)
+    for i, clip in enumerate(clips):
+        motion = MotionParams.load_npz(workdir / clip_file("motion.npz", i))
+        if rig is None:
+            sec = SecondaryMotion.empty(motion.num_frames)
+        else:
+            from pipeline.physics.secondary import simulate_secondary  # noqa: PLC0415
 
-        sec = simulate_secondary(_load_rig(workdir, job), motion, options, progress=progress)
-    tmp = workdir / ".secondary.tmp.npz"
-    np.savez(tmp, vertex_ids=sec.vertex_ids, residuals=sec.residuals)
-    tmp.replace(workdir / "secondary.npz")
-    return list(STAGE_OUTPUTS["secondary"])
+            sec = simulate_secondary(rig, motion, clip_options(options, clip),
+                                     progress=sub_progress(progress, i / len(clips), (i + 1) / len(clips)))
+        tmp = workdir / f".secondary.{i}.tmp.npz"
+        np.savez(tmp, vertex_ids=sec.vertex_ids, residuals=sec.residuals)
+        tmp.replace(workdir / clip_file("secondary.npz", i))
+    return list(stage_outputs("secondary", len(clips)))
 
 
-def load_animation(workdir: Path):
-    """The job's final Animation (rig + optimised motion + secondary motion)."""
+def load_animations(workdir: Path) -> list:
+    """Every clip's final Animation (the rig, loaded once, + optimised and secondary motion),
+    named by its clip, in job order."""
     from pipeline.types import Animation, MotionParams, SecondaryMotion  # noqa: PLC0415
 
     job, options = load_job(workdir)
-    motion = MotionParams.load_npz(workdir / "motion.npz")
-    with np.load(workdir / "secondary.npz") as z:
-        sec = SecondaryMotion(z["vertex_ids"], z["residuals"])
-    return Animation(_load_rig(workdir, job), motion, float(options.fps), sec)
+    rig = _load_rig(workdir, job)
+    out = []
+    for i, clip in enumerate(job_clips(job)):
+        motion = MotionParams.load_npz(workdir / clip_file("motion.npz", i))
+        with np.load(workdir / clip_file("secondary.npz", i)) as z:
+            sec = SecondaryMotion(z["vertex_ids"], z["residuals"])
+        out.append(Animation(rig, motion, float(clip_options(options, clip).fps), sec, name=clip.name))
+    return out
+
+
+def load_animation(workdir: Path):
+    """The job's first clip as an Animation (rig + optimised motion + secondary motion)."""
+    return load_animations(workdir)[0]
 
 
 def _run_render(workdir: Path, progress: Progress) -> list[str]:
@@ -369,16 +445,16 @@ def _run_render(workdir: Path, progress: Progress) -> list[str]:
 
     t0 = time.perf_counter()
     job, options = load_job(workdir)
-    anim = load_animation(workdir)
+    anims = load_animations(workdir)
     progress(0.02, "writing the GLB")
-    export = export_glb(anim, workdir / "animation.glb", morph_targets=options.secondary.morph_targets)
-    write_preview(anim, workdir, options.render, progress=sub_progress(progress, 0.05, 0.85))
+    export = export_glb(anims, workdir / "animation.glb", morph_targets=options.secondary.morph_targets)
+    write_preview(anims, workdir, options.render, progress=sub_progress(progress, 0.05, 0.85))
     progress(0.9, "measuring")
-    report = build_report(workdir, job, options, anim, export,
+    report = build_report(workdir, job, options, anims, export,
                           render_seconds=time.perf_counter() - t0)
     _write_json(workdir / "report.json", report)
     write_report_html(workdir, report)
-    return list(STAGE_OUTPUTS["render"])
+    return [n for n in stage_outputs("render", len(anims)) if (workdir / n).exists()]
 
 
 _RUNNERS = {"init": _run_init, "optimize": _run_optimize, "secondary": _run_secondary,

@@ -33,6 +33,8 @@ MEDIA_TYPES = {
     ".glb": "model/gltf-binary",
     ".gltf": "model/gltf+json",
     ".mp4": "video/mp4",
+    ".webm": "video/webm",
+    ".gif": "image/gif",
     ".png": "image/png",
     ".jpg": "image/jpeg",
     ".jpeg": "image/jpeg",

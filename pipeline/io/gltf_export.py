@@ -4,12 +4,14 @@ Layout of the written file:
   nodes 0..J-1   the joints, in skeleton order, each with its rest offset o_j as translation
   node J         the skinned mesh (no transform, as the spec recommends for skinned meshes)
   skin 0         joints 0..J-1 with inverse bind matrices
-  animation 0    per joint: rotation (unit quaternions, LINEAR); the root's translation
-                 (t_root + o_root + δ_root); translation of any other joint whose offsets δ are
-                 non-zero (o_j + δ_j); morph-target weights of the mesh node when secondary
-                 motion is present.
+  animation i    one per clip, named by it: per joint rotation (unit quaternions, LINEAR); the
+                 root's translation (t_root + o_root + δ_root); translation of any other joint
+                 whose offsets δ are non-zero (o_j + δ_j); morph-target weights of the mesh
+                 node when any clip has secondary motion.
 Secondary motion (per-frame residuals of dynamic vertices) is compressed by PCA to at most K
-morph targets; the reconstruction error is returned so callers can report it.
+morph targets per clip; the reconstruction error is returned so callers can report it. The mesh
+holds every clip's targets one block after another (``mesh.extras.clipTargets``: per clip in
+order, {name, first, count}); animation i animates all the weights, zero outside its own block.
 
 Writing is deterministic: the same inputs give the same bytes.
 """
@@ -51,12 +53,26 @@ class MorphCompression:
 
 
 @dataclass
+class ClipExport:
+    """One clip's morph-target block in the written mesh."""
+
+    name: str
+    first_target: int
+    morph_targets: int
+    morph_max_error: float
+    morph_rms_error: float
+
+
+@dataclass
 class ExportReport:
+    """Sizes and the morph error of a written GLB; ``morph_*`` sum / take the worst over clips."""
+
     path: Path
     bytes: int
     morph_targets: int
     morph_max_error: float
     morph_rms_error: float
+    clips: list[ClipExport]
 
 
 def compress_residuals(secondary: SecondaryMotion, max_targets: int) -> MorphCompression:
@@ -142,8 +158,8 @@ def _continuous_quaternions(rot: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
-def _mesh_primitive(b: _GltfBuilder, rig: Rig, morph: MorphCompression | None,
-                    dynamic_ids: np.ndarray) -> dict:
+def _mesh_primitive(b: _GltfBuilder, rig: Rig, morphs: list[tuple[MorphCompression, np.ndarray]]) -> dict:
+    """The skinned primitive; ``morphs``: per clip, its compression and dynamic vertex ids (D,)."""
     mesh = rig.mesh
     attrs = {
         "POSITION": b.accessor(mesh.vertices, _FLOAT, _ARRAY_BUFFER, minmax=True),
@@ -159,13 +175,14 @@ def _mesh_primitive(b: _GltfBuilder, rig: Rig, morph: MorphCompression | None,
     attrs["WEIGHTS_0"] = b.accessor(rig.skin_weights, _FLOAT, _ARRAY_BUFFER)
     prim = {"attributes": attrs, "mode": 4, "material": 0,
             "indices": b.accessor(mesh.faces.reshape(-1), _UINT, _ELEMENT_ARRAY_BUFFER)}
-    if morph is not None and len(morph.targets):
-        V = len(mesh.vertices)
-        targets = []
+    V = len(mesh.vertices)
+    targets = []
+    for morph, dynamic_ids in morphs:
         for target in morph.targets:                         # (D, 3) → dense (V, 3)
             dense = np.zeros((V, 3), np.float32)
             dense[dynamic_ids] = target
             targets.append({"POSITION": b.accessor(dense, _FLOAT, _ARRAY_BUFFER, minmax=True)})
+    if targets:
         prim["targets"] = targets
     return prim
 
@@ -181,7 +198,9 @@ def _material(b: _GltfBuilder, rig: Rig, doc: dict) -> None:
     doc["materials"] = [{"name": "drawing", "pbrMetallicRoughness": pbr, "doubleSided": False}]
 
 
-def _animation(b: _GltfBuilder, anim: Animation, morph: MorphCompression | None, mesh_node: int) -> dict:
+def _animation(b: _GltfBuilder, anim: Animation, weights: np.ndarray | None, mesh_node: int) -> dict:
+    """One glTF animation of ``anim``; ``weights``: (T, K_all) morph weights of every target of
+    the mesh, or None when the mesh has none."""
     motion, skel = anim.motion, anim.rig.skeleton
     T = motion.num_frames
     times = (np.arange(T, dtype=np.float64) / anim.fps).astype(np.float32)
@@ -200,24 +219,59 @@ def _animation(b: _GltfBuilder, anim: Animation, morph: MorphCompression | None,
             channel(0, "translation", rest[0] + motion.offsets[:, 0] + motion.root)
         elif np.any(motion.offsets[:, j] != 0):
             channel(j, "translation", rest[j] + motion.offsets[:, j])
-    if morph is not None and len(morph.targets):
-        channel(mesh_node, "weights", morph.weights.reshape(-1))
+    if weights is not None:
+        channel(mesh_node, "weights", weights.reshape(-1))
     return {"name": anim.name, "samplers": samplers, "channels": channels}
 
 
-def build_glb(obj: Animation | Rig, morph_targets: int = 8) -> tuple[bytes, MorphCompression | None]:
-    """Serialise a rig (rest pose) or an animation into GLB bytes."""
-    anim = obj if isinstance(obj, Animation) else None
-    rig = obj.rig if isinstance(obj, Animation) else obj
+def _compress_clips(anims: list[Animation], morph_targets: int) -> list[MorphCompression | None]:
+    """Each clip's secondary motion compressed on its own (None: the clip has none)."""
+    out: list[MorphCompression | None] = []
+    for anim in anims:
+        sec = anim.secondary
+        out.append(compress_residuals(sec, morph_targets) if sec is not None and len(sec.vertex_ids)
+                   else None)
+    return out
+
+
+def _clip_weights(anims: list[Animation], morphs: list[MorphCompression | None]) -> list[np.ndarray | None]:
+    """Per clip (T_i, K_all) weights: the clip's own block filled, every other target at 0."""
+    sizes = [0 if m is None else len(m.targets) for m in morphs]
+    total = sum(sizes)
+    if total == 0:
+        return [None] * len(anims)
+    out: list[np.ndarray | None] = []
+    first = 0
+    for anim, morph, k in zip(anims, morphs, sizes):
+        w = np.zeros((anim.num_frames, total), np.float32)
+        if morph is not None:
+            w[:, first:first + k] = morph.weights
+        out.append(w)
+        first += k
+    return out
+
+
+def build_glb(obj: Animation | list[Animation] | Rig, morph_targets: int = 8
+              ) -> tuple[bytes, list[MorphCompression | None]]:
+    """Serialise a rig (rest pose), an animation or several clips of one rig into GLB bytes.
+
+    Returns the bytes and, per clip, its morph compression (None without secondary motion).
+    """
+    anims = [obj] if isinstance(obj, Animation) else list(obj) if isinstance(obj, (list, tuple)) else []
+    rig = anims[0].rig if anims else obj
+    assert isinstance(rig, Rig)
+    if any(a.rig is not rig for a in anims):
+        raise ValueError("every clip of one GLB must share the rig object")
+    if len({a.name for a in anims}) != len(anims):
+        raise ValueError("clip names must differ")
     skel = rig.skeleton
     J = skel.num_joints
     b = _GltfBuilder()
     doc: dict = {"asset": {"version": "2.0", "generator": "sketch2motion"}, "scene": 0}
-    morph, dyn = None, np.zeros(0, np.int64)
-    if anim is not None and anim.secondary is not None and len(anim.secondary.vertex_ids):
-        morph = compress_residuals(anim.secondary, morph_targets)
-        dyn = anim.secondary.vertex_ids
-    prim = _mesh_primitive(b, rig, morph, dyn)
+    morphs = _compress_clips(anims, morph_targets)
+    blocks = [(m, a.secondary.vertex_ids) for a, m in zip(anims, morphs)
+              if m is not None and a.secondary is not None and len(m.targets)]
+    prim = _mesh_primitive(b, rig, blocks)
     _material(b, rig, doc)
     nodes: list[dict[str, object]] = []
     rest = skel.rest_offsets
@@ -233,15 +287,16 @@ def build_glb(obj: Animation | Rig, morph_targets: int = 8) -> tuple[bytes, Morp
     mesh_doc: dict = {"name": "character", "primitives": [prim]}
     if "targets" in prim:
         mesh_doc["weights"] = [0.0] * len(prim["targets"])
-        mesh_doc["extras"] = {"targetNames": [f"secondary_{k}" for k in range(len(prim["targets"]))]}
+        mesh_doc["extras"] = _target_extras(anims, morphs)
     doc["nodes"] = nodes
     doc["meshes"] = [mesh_doc]
     assert rig.inverse_bind is not None  # filled in by Rig.__post_init__
     ibm = np.transpose(rig.inverse_bind, (0, 2, 1)).reshape(J, 16)   # glTF matrices are column-major
     doc["skins"] = [{"joints": list(range(J)), "skeleton": 0, "inverseBindMatrices": b.accessor(ibm, _FLOAT)}]
     doc["scenes"] = [{"nodes": [0, mesh_node]}]
-    if anim is not None:
-        doc["animations"] = [_animation(b, anim, morph, mesh_node)]
+    if anims:
+        weights = _clip_weights(anims, morphs)
+        doc["animations"] = [_animation(b, a, w, mesh_node) for a, w in zip(anims, weights)]
     doc["extras"] = {"morphology": rig.morphology,
                      "morphology_confidence": float(rig.morphology_confidence)}
     doc["bufferViews"], doc["accessors"] = b.views, b.accessors
@@ -254,7 +309,23 @@ def build_glb(obj: Animation | Rig, morph_targets: int = 8) -> tuple[bytes, Morp
     out = struct.pack("<4sII", b"glTF", 2, total)
     out += struct.pack("<I4s", len(js), b"JSON") + js
     out += struct.pack("<I4s", len(b.blob), b"BIN\x00") + bytes(b.blob)
-    return out, morph
+    return out, morphs
+
+
+def _target_extras(anims: list[Animation], morphs: list[MorphCompression | None]) -> dict:
+    """Names of the morph targets and each clip's block. A one-clip file keeps the names it
+    always had (``secondary_k``); with several clips they are ``<clip>/secondary_k``."""
+    names, blocks, first = [], [], 0
+    for anim, morph in zip(anims, morphs):
+        k = 0 if morph is None else len(morph.targets)
+        prefix = "" if len(anims) == 1 else f"{anim.name}/"
+        names += [f"{prefix}secondary_{i}" for i in range(k)]
+        blocks.append({"name": anim.name, "first": first, "count": k})
+        first += k
+    extras: dict = {"targetNames": names}
+    if len(anims) > 1:
+        extras["clipTargets"] = blocks
+    return extras
 
 
 def write_atomic(path: Path, data: bytes) -> None:
@@ -271,13 +342,21 @@ def write_atomic(path: Path, data: bytes) -> None:
         raise
 
 
-def export_glb(obj: Animation | Rig, path: str | Path, morph_targets: int = 8) -> ExportReport:
-    """Write ``obj`` as a GLB at ``path`` atomically; returns sizes and morph error."""
+def export_glb(obj: Animation | list[Animation] | Rig, path: str | Path, morph_targets: int = 8
+               ) -> ExportReport:
+    """Write ``obj`` as a GLB at ``path`` atomically; returns sizes and morph errors per clip."""
     try:
-        data, morph = build_glb(obj, morph_targets)
+        data, morphs = build_glb(obj, morph_targets)
         write_atomic(Path(path), data)
     except OSError as exc:
         raise ExportError(f"cannot write {path}: {exc}") from exc
-    return ExportReport(Path(path), len(data), 0 if morph is None else len(morph.targets),
-                        0.0 if morph is None else morph.max_error,
-                        0.0 if morph is None else morph.rms_error)
+    anims = [obj] if isinstance(obj, Animation) else list(obj) if isinstance(obj, (list, tuple)) else []
+    clips, first = [], 0
+    for anim, morph in zip(anims, morphs):
+        k = 0 if morph is None else len(morph.targets)
+        clips.append(ClipExport(anim.name, first, k, 0.0 if morph is None else morph.max_error,
+                                0.0 if morph is None else morph.rms_error))
+        first += k
+    return ExportReport(Path(path), len(data), first,
+                        max((c.morph_max_error for c in clips), default=0.0),
+                        max((c.morph_rms_error for c in clips), default=0.0), clips)

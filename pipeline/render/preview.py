@@ -2,9 +2,11 @@
 
 `write_preview` renders every frame (supersampled for anti-aliasing), streams the frames into an
 H.264 MP4, and keeps a thumbnail (the frame with the most extended pose) and a contact sheet
-(a grid of evenly spaced frames) for the report. The floor is drawn analytically per pixel (ray ∩
-y = 0); the shadow is a blurred top-down coverage map of the character, darker where the body is
-close to the ground.
+(a grid of evenly spaced frames) for the report. Several clips of one rig play one after another
+under one camera (so the character keeps its size across clips), each captioned with its name.
+The same pass feeds the GIF, sprite sheet and WebM (`pipeline.render.formats`). The floor is
+drawn analytically per pixel (ray ∩ y = 0); the shadow is a blurred top-down coverage map of the
+character, darker where the body is close to the ground.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +28,7 @@ from pipeline.io.video import write_mp4
 from pipeline.kinematics import RigTensors
 from pipeline.progress import ProgressFn, null_progress
 from pipeline.render.camera import Cameras, frame_cameras, pixel_rays
+from pipeline.render.formats import ClipRange, FormatWriter, webm_available
 from pipeline.render.frames import render_layers
 from pipeline.render.raster import rasterize
 from pipeline.render.shading import Lighting, Material, weld
@@ -183,16 +187,59 @@ def _blur(img: torch.Tensor, sigma: float) -> torch.Tensor:
     return Fn.conv2d(Fn.pad(img, (0, 0, radius, radius), mode="replicate"), k.view(1, 1, -1, 1))
 
 
-def render_preview_frames(animation: Animation, options: RenderOptions, *, chunk: int = 8,
-                          device: str | torch.device = "cpu", progress: ProgressFn = null_progress):
-    """Yield (frame index, (H, W, 3) uint8 RGB, character alpha (H, W) float) for every frame."""
+@dataclass
+class Timeline:
+    """Which clip frame each preview frame shows: clips one after another at one frame rate.
+
+    fps: the preview's rate (the fastest clip's); frames: (clip index, clip frame) per preview
+    frame; starts: first preview frame of each clip.
+    """
+
+    fps: float
+    frames: list[tuple[int, int]]
+    starts: list[int]
+
+    @classmethod
+    def of(cls, animations: Sequence[Animation]) -> "Timeline":
+        fps = max(a.fps for a in animations)
+        frames: list[tuple[int, int]] = []
+        starts = []
+        for c, anim in enumerate(animations):
+            starts.append(len(frames))
+            # A slower clip repeats frames (nearest key), so every clip keeps its duration.
+            count = anim.num_frames if anim.fps == fps else int(round(anim.duration * fps)) + 1
+            frames += [(c, min(anim.num_frames - 1, int(round(k * anim.fps / fps)))) for k in range(count)]
+        return cls(float(fps), frames, starts)
+
+    def clip_at(self, t: int) -> int:
+        return self.frames[t][0]
+
+
+def _as_list(animation: Animation | Sequence[Animation]) -> list[Animation]:
+    return [animation] if isinstance(animation, Animation) else list(animation)
+
+
+def timeline_vertices(animations: Sequence[Animation], timeline: Timeline,
+                      device: str | torch.device = "cpu") -> torch.Tensor:
+    """Posed vertices of every preview frame, (T_preview, V, 3)."""
+    per_clip = [posed_vertices(a, device) for a in animations]
+    return torch.stack([per_clip[c][f] for c, f in timeline.frames])
+
+
+def render_preview_frames(animation: Animation | Sequence[Animation], options: RenderOptions, *,
+                          chunk: int = 8, device: str | torch.device = "cpu",
+                          progress: ProgressFn = null_progress):
+    """Yield, for every preview frame (`Timeline`): (frame index, (H, W, 3) uint8 RGB over the
+    floor, character alpha (H, W) float, character colour premultiplied by alpha (H, W, 3) float)."""
+    animations = _as_list(animation)
+    first = animations[0]
     size = options.size + options.size % 2                              # yuv420p needs even sizes
-    verts = posed_vertices(animation, device)
+    verts = timeline_vertices(animations, Timeline.of(animations), device)
     T = verts.shape[0]
-    faces = torch.from_numpy(animation.rig.mesh.faces).to(device)
-    stage = build_stage(verts.cpu(), size, options, facing=drawing_normal(animation.rig))
-    material = Material.from_mesh(animation.rig.mesh, device)
-    cull = is_closed_and_oriented(animation.rig.mesh.faces, animation.rig.mesh.vertices)
+    faces = torch.from_numpy(first.rig.mesh.faces).to(device)
+    stage = build_stage(verts.cpu(), size, options, facing=drawing_normal(first.rig))
+    material = Material.from_mesh(first.rig.mesh, device)
+    cull = is_closed_and_oriented(first.rig.mesh.faces, first.rig.mesh.vertices)
     height = character_size(verts)
     shadows = shadow_maps(verts.cpu(), faces.cpu(), stage.region, height)
     fixed_floor = stage.floor(0, 1) if stage.num_views == 1 else None
@@ -216,30 +263,43 @@ def render_preview_frames(animation: Animation, options: RenderOptions, *, chunk
         out = rgb + (1 - alpha[..., None]) * ground
         frames = (out.clamp(0, 1) * 255 + 0.5).to(torch.uint8).numpy()
         for i in range(t1 - t0):
-            yield t0 + i, frames[i], alpha[i].numpy()
+            yield t0 + i, frames[i], alpha[i].numpy(), rgb[i].numpy()
         progress(0.9 * t1 / T, f"rendered frame {t1}/{T}")
 
 
-def write_preview(animation: Animation, out_dir: Path | str, options: RenderOptions | None = None,
-                  progress: ProgressFn = null_progress, *, device: str | torch.device = "cpu"
-                  ) -> dict[str, Path]:
-    """Write preview.mp4, thumbnail.png and contact_sheet.png into ``out_dir``.
+def write_preview(animation: Animation | Sequence[Animation], out_dir: Path | str,
+                  options: RenderOptions | None = None, progress: ProgressFn = null_progress, *,
+                  device: str | torch.device = "cpu") -> dict[str, Path]:
+    """Write preview.mp4, thumbnail.png, contact_sheet.png, preview.gif, sprites.png,
+    sprites.json and (when PyAV has libvpx) preview.webm into ``out_dir``.
 
-    The MP4 is H.264/yuv420p/+faststart at the animation's fps with exactly T frames; frame size
-    is ``options.size`` (rounded up to even). Returns {artifact name: path}.
+    The MP4 is H.264/yuv420p/+faststart at the animation's fps with exactly T frames (several
+    clips: their frames one after another at the fastest clip's fps, each frame captioned with
+    its clip's name); frame size is ``options.size`` (rounded up to even). Returns {artifact
+    name: path}.
     """
     options = options or RenderOptions()
+    animations = _as_list(animation)
+    timeline = Timeline.of(animations)
+    names = [a.name for a in animations] if len(animations) > 1 else None
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    T = animation.num_frames
-    # Evenly spaced over [0, T): the last frame of a loop repeats the first, so it is left out.
-    n = min(SHEET_FRAMES, T)
-    sheet_ids = [i * T // n for i in range(n)]
+    sheet_ids = _sheet_frames(timeline)
     kept: dict[int, np.ndarray] = {}
     best: dict[str, Any] = {"score": -1.0, "frame": None}
 
+    formats = format_writer(animations, timeline, options)
+    formats.open_webm(out_dir / "preview.webm")
+
+    def with_formats():
+        for t, frame, alpha, premultiplied in render_preview_frames(animations, options, device=device,
+                                                                    progress=progress):
+            frame = frame if names is None else caption(frame, names[timeline.clip_at(t)])
+            formats.add(t, frame, alpha, premultiplied)
+            yield t, frame, alpha
+
     def frames():
-        for t, frame, alpha in render_preview_frames(animation, options, device=device, progress=progress):
+        for t, frame, alpha in with_formats():
             if t in sheet_ids:
                 kept[t] = frame
             score = _extent(alpha)
@@ -247,14 +307,73 @@ def write_preview(animation: Animation, out_dir: Path | str, options: RenderOpti
                 best.update(score=score, frame=frame)
             yield frame
 
-    paths = {"preview.mp4": write_mp4(frames(), out_dir / "preview.mp4", animation.fps)}
+    try:
+        paths = {"preview.mp4": write_mp4(frames(), out_dir / "preview.mp4", timeline.fps)}
+        progress(0.93, "writing the GIF, sprite sheet and WebM")
+        paths.update(formats.write(out_dir))
+    except BaseException:
+        formats.abort()
+        raise
     progress(0.95, "writing thumbnail and contact sheet")
     paths["thumbnail.png"] = _save_png(best["frame"], out_dir / "thumbnail.png")
-    sheet = contact_sheet([kept[t] for t in sheet_ids], [t / animation.fps for t in sheet_ids],
-                          options.background)
+    labels = [_sheet_label(timeline, t, names) for t in sheet_ids]
+    sheet = contact_sheet([kept[t] for t in sheet_ids], labels, options.background)
     paths["contact_sheet.png"] = _save_png(sheet, out_dir / "contact_sheet.png")
     progress(1.0, "preview written")
     return paths
+
+
+def format_writer(animations: Sequence[Animation], timeline: Timeline, options: RenderOptions) -> FormatWriter:
+    """The GIF / sprite sheet / WebM writer for this preview's clips."""
+    ends = timeline.starts[1:] + [len(timeline.frames)]
+    clips = [ClipRange(a.name, s, e - s) for a, s, e in zip(animations, timeline.starts, ends)]
+    size = options.size + options.size % 2
+    return FormatWriter(clips, timeline.fps, options.gif_size, options.sprite_size, options.transparent,
+                        webm_size=size if options.webm and webm_available() else 0)
+
+
+def _sheet_frames(timeline: Timeline) -> list[int]:
+    """Preview frames for the contact sheet: evenly spaced over [0, T) (the last frame of a loop
+    repeats the first, so it is left out); with several clips, one row of `SHEET_COLUMNS`
+    frames per clip."""
+    T = len(timeline.frames)
+    clips = len(timeline.starts)
+    if clips == 1:
+        n = min(SHEET_FRAMES, T)
+        return [i * T // n for i in range(n)]
+    ids = []
+    for c, start in enumerate(timeline.starts):
+        end = timeline.starts[c + 1] if c + 1 < clips else T
+        ids += [start + i * (end - start) // SHEET_COLUMNS for i in range(SHEET_COLUMNS)]
+    return ids
+
+
+def _sheet_label(timeline: Timeline, t: int, names: list[str] | None) -> str:
+    clip, frame = timeline.frames[t]
+    seconds = frame / timeline.fps if names is None else (t - timeline.starts[clip]) / timeline.fps
+    return f"t = {seconds:.2f} s" if names is None else f"{names[clip]} · {seconds:.2f} s"
+
+
+def caption(frame: np.ndarray, text: str) -> np.ndarray:
+    """``frame`` (H, W, 3) uint8 with ``text`` in a dark band at its top left."""
+    image = Image.fromarray(frame)
+    draw = ImageDraw.Draw(image)
+    scale = max(1, frame.shape[0] // 256)
+    font = _caption_font(12 * scale)
+    box = draw.textbbox((0, 0), text, font=font)
+    pad = 4 * scale
+    draw.rectangle((0, 0, box[2] + 2 * pad, box[3] + 2 * pad), fill=(40, 42, 48))
+    draw.text((pad, pad), text, fill=(245, 245, 245), font=font)
+    return np.asarray(image)
+
+
+def _caption_font(size: int):
+    from PIL import ImageFont  # noqa: PLC0415
+
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:  # Pillow < 10.1 has one bitmap size
+        return ImageFont.load_default()
 
 
 def _extent(alpha: np.ndarray) -> float:
@@ -265,21 +384,22 @@ def _extent(alpha: np.ndarray) -> float:
     return float((xs.max() - xs.min() + 1) * (ys.max() - ys.min() + 1))
 
 
-def contact_sheet(frames: list[np.ndarray], times: list[float],
+def contact_sheet(frames: list[np.ndarray], labels: list[str],
                   background: tuple[float, float, float]) -> np.ndarray:
-    """A grid of frames, each labelled with its time. frames: (H, W, 3) uint8 → (H', W', 3)."""
+    """A grid of frames, each labelled (its time, and its clip). frames: (H, W, 3) uint8 →
+    (H', W', 3)."""
     cols = min(SHEET_COLUMNS, len(frames))
     rows = math.ceil(len(frames) / cols)
     gap = 6
     bg = tuple(int(c * 255 * 0.85) for c in background)
     sheet = Image.new("RGB", (cols * SHEET_TILE + (cols + 1) * gap, rows * SHEET_TILE + (rows + 1) * gap), bg)
     draw = ImageDraw.Draw(sheet)
-    for i, (frame, t) in enumerate(zip(frames, times)):
+    for i, (frame, label) in enumerate(zip(frames, labels)):
         r, c = divmod(i, cols)
         x, y = gap + c * (SHEET_TILE + gap), gap + r * (SHEET_TILE + gap)
         tile = Image.fromarray(frame).resize((SHEET_TILE, SHEET_TILE), Image.Resampling.LANCZOS)
         sheet.paste(tile, (x, y))
-        draw.text((x + 6, y + 4), f"t = {t:.2f} s", fill=(60, 60, 70))
+        draw.text((x + 6, y + 4), label, fill=(60, 60, 70))
     return np.asarray(sheet)
 
 

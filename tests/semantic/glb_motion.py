@@ -50,7 +50,8 @@ class GlbMotion:
                 if l == label and (side is None or s == side)]
 
 
-def read_glb(path: str | Path) -> GlbMotion:
+def read_glb(path: str | Path, animation: int | str = 0) -> GlbMotion:
+    """The joint motion of one of the file's animations (by index or by name)."""
     data = Path(path).read_bytes()
     magic, _, length = struct.unpack_from("<4sII", data, 0)
     if magic != b"glTF":
@@ -80,7 +81,9 @@ def read_glb(path: str | Path) -> GlbMotion:
     for i, n in enumerate(nodes):
         for c in n.get("children", []):
             parent[c] = i
-    anim = doc["animations"][0]
+    anims = doc["animations"]
+    anim = anims[animation] if isinstance(animation, int) else \
+        next(a for a in anims if a.get("name") == animation)
     times = None
     keyed: dict[tuple[int, str], np.ndarray] = {}
     for ch in anim["channels"]:

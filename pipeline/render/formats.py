@@ -1,0 +1,264 @@
+"""The preview in the formats games and web pages use: an animated GIF, a sprite sheet with its
+frame atlas, and a WebM with alpha.
+
+All three come from the same render pass as preview.mp4 (`pipeline.render.preview`): each frame
+arrives once, as the picture over the floor and as the character alone (colour premultiplied by
+coverage), and is downscaled here and kept small (palette GIF frames, sprite tiles), so memory
+stays bounded for ten long clips.
+
+- ``preview.gif``: every clip in sequence, looping; over the floor, or with a transparent
+  background (``RenderOptions.transparent``: one palette entry transparent, coverage cut at 50 %).
+- ``sprites.png`` + ``sprites.json``: the character alone on a transparent background, one tile
+  per frame, rows filled left to right; the atlas is TexturePacker's "JSON (Hash)" layout that
+  Phaser, PixiJS and Cocos read (``frames`` by name with ``frame`` rectangles, ``meta.size``),
+  plus ``animations`` (clip → frame names) and Aseprite-style ``frameTags`` and per-frame
+  ``duration`` (ms).
+- ``preview.webm``: VP9 with an alpha plane (yuva420p), when PyAV's ffmpeg has libvpx.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from pipeline.io.gltf_export import write_atomic
+
+MAX_GIF_FRAMES = 480          # more frames are thinned evenly (a GIF of ten long clips stays small)
+MAX_SHEET_SIDE = 4096         # the texture size every WebGL implementation supports
+GIF_ALPHA_CUT = 0.5           # coverage above which a transparent GIF's pixel is opaque
+
+
+def straight_rgba(premultiplied: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """(H, W, 3) colour premultiplied by ``alpha`` (H, W), floats in [0, 1] → (H, W, 4) uint8
+    with straight (un-premultiplied) colour, as PNG and GIF store it."""
+    a = np.clip(alpha, 0.0, 1.0)[..., None]
+    rgb = np.where(a > 1e-4, premultiplied / np.maximum(a, 1e-4), 0.0)
+    out = np.concatenate([np.clip(rgb, 0, 1), a], axis=-1)
+    return (out * 255 + 0.5).astype(np.uint8)
+
+
+def _resize(rgba: np.ndarray, size: int) -> Image.Image:
+    """Downscale with premultiplied alpha, so no dark fringe bleeds in from transparent pixels."""
+    img = Image.fromarray(rgba, "RGBA")
+    if img.size == (size, size):
+        return img
+    return img.convert("RGBa").resize((size, size), Image.Resampling.LANCZOS).convert("RGBA")
+
+
+@dataclass
+class ClipRange:
+    name: str
+    start: int            # first preview frame
+    count: int
+
+
+@dataclass
+class FormatWriter:
+    """Collects frames of the preview pass and writes the GIF, the sprite sheet and the WebM.
+
+    clips: the preview's clips (their preview-frame ranges); fps: the preview's frame rate.
+    """
+
+    clips: list[ClipRange]
+    fps: float
+    gif_size: int
+    sprite_size: int
+    transparent: bool
+    webm_size: int = 0                      # 0: no WebM
+    gif_frames: list[Image.Image] = field(default_factory=list)
+    tiles: dict[int, Image.Image] = field(default_factory=dict)
+    _webm: "_WebmStream | None" = None
+    _tile_set: set[int] = field(default_factory=set)
+
+    def __post_init__(self) -> None:
+        self._tile_set = {t for _, _, t in self.sprite_frames()}
+
+    @property
+    def total(self) -> int:
+        return sum(c.count for c in self.clips)
+
+    def gif_step(self) -> int:
+        return max(1, math.ceil(self.total / MAX_GIF_FRAMES))
+
+    def sprite_step(self) -> int:
+        """Every n-th frame of each clip goes on the sheet, so it fits `MAX_SHEET_SIDE`."""
+        capacity = (MAX_SHEET_SIDE // self.sprite_size) ** 2
+        return max(1, math.ceil(self.total / capacity))
+
+    def sprite_frames(self) -> list[tuple[str, int, int]]:
+        """(clip name, frame within the clip, preview frame) of every tile, in sheet order."""
+        step = self.sprite_step()
+        return [(c.name, k, c.start + k) for c in self.clips for k in range(0, c.count, step)]
+
+    def open_webm(self, path: Path) -> None:
+        if self.webm_size:
+            self._webm = _WebmStream.open(path, self.webm_size, self.fps)
+
+    def add(self, t: int, over_floor: np.ndarray, alpha: np.ndarray, premultiplied: np.ndarray) -> None:
+        """Preview frame ``t``: (H, W, 3) uint8 over the floor, coverage (H, W), character
+        colour premultiplied (H, W, 3) float."""
+        wants_gif = t % self.gif_step() == 0
+        wants_tile = t in self._tile_set
+        if not (wants_gif or wants_tile or self._webm):
+            return
+        rgba = straight_rgba(premultiplied, alpha)
+        if wants_gif:
+            self.gif_frames.append(_gif_frame(rgba, over_floor, self.gif_size, self.transparent))
+        if wants_tile:
+            self.tiles[t] = _resize(rgba, self.sprite_size)
+        if self._webm is not None:
+            self._webm.write(np.asarray(_resize(rgba, self.webm_size)))
+
+    def write(self, out_dir: Path) -> dict[str, Path]:
+        out_dir = Path(out_dir)
+        paths = {"preview.gif": self._write_gif(out_dir / "preview.gif")}
+        paths.update(self._write_sheet(out_dir / "sprites.png", out_dir / "sprites.json"))
+        if self._webm is not None:
+            paths["preview.webm"] = self._webm.close()
+        return paths
+
+    def abort(self) -> None:
+        if self._webm is not None:
+            self._webm.abort()
+
+    # --------------------------------------------------------------------- GIF
+
+    def _write_gif(self, path: Path) -> Path:
+        # GIF delays are in 1/100 s: keep the clip's duration by spreading the rounding.
+        delay = 1000.0 * self.gif_step() / self.fps
+        durations = [int(round(delay * (i + 1) / 10) * 10 - round(delay * i / 10) * 10)
+                     for i in range(len(self.gif_frames))]
+        buf = io.BytesIO()
+        first, *rest = self.gif_frames
+        extra = {"transparency": 0, "disposal": 2} if self.transparent else {"disposal": 1}
+        first.save(buf, format="GIF", save_all=True, append_images=rest, loop=0,
+                   duration=[max(d, 10) for d in durations], optimize=False, **extra)
+        write_atomic(path, buf.getvalue())
+        return path
+
+    # --------------------------------------------------------------------- sprite sheet
+
+    def sheet_layout(self) -> tuple[int, int]:
+        """(columns, rows) of a near-square sheet."""
+        n = len(self.sprite_frames())
+        cols = max(1, math.ceil(math.sqrt(n)))
+        return cols, math.ceil(n / cols)
+
+    def _write_sheet(self, png: Path, atlas: Path) -> dict[str, Path]:
+        cols, rows = self.sheet_layout()
+        s = self.sprite_size
+        sheet = Image.new("RGBA", (cols * s, rows * s), (0, 0, 0, 0))
+        frames: dict[str, dict] = {}
+        animations: dict[str, list[str]] = {}
+        tags = []
+        duration = int(round(1000.0 * self.sprite_step() / self.fps))
+        for i, (clip, k, t) in enumerate(self.sprite_frames()):
+            x, y = (i % cols) * s, (i // cols) * s
+            sheet.paste(self.tiles[t], (x, y))
+            key = f"{clip}/{k:04d}"
+            frames[key] = {"frame": {"x": x, "y": y, "w": s, "h": s}, "rotated": False,
+                           "trimmed": False, "spriteSourceSize": {"x": 0, "y": 0, "w": s, "h": s},
+                           "sourceSize": {"w": s, "h": s}, "duration": duration}
+            if clip not in animations:
+                tags.append({"name": clip, "from": i, "to": i, "direction": "forward"})
+            animations.setdefault(clip, []).append(key)
+            tags[-1]["to"] = i
+        buf = io.BytesIO()
+        sheet.save(buf, format="PNG", optimize=False, compress_level=6)
+        write_atomic(png, buf.getvalue())
+        doc = {"frames": frames, "animations": animations,
+               "meta": {"app": "sketch2motion", "version": "1.0", "image": png.name,
+                        "format": "RGBA8888", "size": {"w": cols * s, "h": rows * s}, "scale": "1",
+                        "fps": self.fps / self.sprite_step(), "frameTags": tags}}
+        write_atomic(atlas, json.dumps(doc, indent=1).encode())
+        return {png.name: png, atlas.name: atlas}
+
+
+def _gif_frame(rgba: np.ndarray, over_floor: np.ndarray, size: int, transparent: bool) -> Image.Image:
+    """One palette frame. Transparent: index 0 is the background, the character gets the other
+    255 colours; else the frame over the floor, quantised."""
+    if not transparent:
+        img = Image.fromarray(over_floor).resize((size, size), Image.Resampling.LANCZOS)
+        return img.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    small = _resize(rgba, size)
+    arr = np.asarray(small)
+    opaque = arr[..., 3] >= int(255 * GIF_ALPHA_CUT)
+    rgb = Image.fromarray(np.ascontiguousarray(arr[..., :3]))
+    pal = rgb.quantize(colors=255, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    index = np.asarray(pal).astype(np.int16) + 1                    # 1..255: the character
+    index[~opaque] = 0
+    out = Image.fromarray(index.astype(np.uint8), "P")
+    palette = (pal.getpalette() or [])[:255 * 3]
+    out.putpalette([0, 0, 0] + palette + [0, 0, 0] * (255 - len(palette) // 3))
+    out.info["transparency"] = 0
+    return out
+
+
+class _WebmStream:
+    """VP9 + alpha (yuva420p) WebM through PyAV, written to a temporary name and renamed."""
+
+    def __init__(self, box, stream, tmp: Path, path: Path):
+        self.box, self.stream, self.tmp, self.path, self.count = box, stream, tmp, path, 0
+
+    @staticmethod
+    def available() -> bool:
+        import av  # noqa: PLC0415
+
+        return "libvpx-vp9" in av.codecs_available
+
+    @classmethod
+    def open(cls, path: Path, size: int, fps: float) -> "_WebmStream":
+        import av  # noqa: PLC0415
+
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        box = av.open(str(tmp), mode="w", format="webm")
+        rate = Fraction(fps).limit_denominator(1001)
+        stream = box.add_stream("libvpx-vp9", rate=rate,
+                                options={"deadline": "realtime", "cpu-used": "8", "crf": "32",
+                                         "b": "0", "auto-alt-ref": "0"})
+        stream.width = stream.height = size
+        stream.pix_fmt = "yuva420p"
+        stream.time_base = 1 / rate
+        return cls(box, stream, tmp, path)
+
+    def write(self, rgba: np.ndarray) -> None:
+        import av  # noqa: PLC0415
+
+        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgba), format="rgba")
+        frame = frame.reformat(format="yuva420p")
+        frame.pts = self.count
+        for packet in self.stream.encode(frame):
+            self.box.mux(packet)
+        self.count += 1
+
+    def close(self) -> Path:
+        try:
+            for packet in self.stream.encode():
+                self.box.mux(packet)
+            self.box.close()
+            os.replace(self.tmp, self.path)
+        finally:
+            self.tmp.unlink(missing_ok=True)
+        return self.path
+
+    def abort(self) -> None:
+        try:
+            self.box.close()
+        finally:
+            self.tmp.unlink(missing_ok=True)
+
+
+def webm_available() -> bool:
+    """Whether this PyAV build can write VP9 (the WebM is skipped without it)."""
+    try:
+        return _WebmStream.available()
+    except ImportError:
+        return False
