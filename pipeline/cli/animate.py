@@ -10,6 +10,7 @@ from pathlib import Path
 import click
 from tqdm import tqdm
 
+from pipeline.clips import parse_clips
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
 from pipeline.io.inputs import check_prompt, upload_kind
@@ -29,6 +30,23 @@ def build_options(options_file: Path | None, **overrides) -> AnimateOptions:
     if iterations is not None:
         data.setdefault("optimize", {})["iterations"] = iterations
     return AnimateOptions.parse(data)
+
+
+def clips_from_args(prompt: str | None, clip_args: tuple[str, ...]):
+    """``--clip NAME=PROMPT`` flags → validated clips (None: a one-clip job of ``--prompt``)."""
+    if not clip_args:
+        if prompt is None:
+            raise click.UsageError("give --prompt TEXT or at least one --clip NAME=PROMPT")
+        return None
+    if prompt is not None:
+        raise click.UsageError("give either --prompt or --clip, not both")
+    raw = []
+    for arg in clip_args:
+        name, eq, text = arg.partition("=")
+        if not eq:
+            raise click.UsageError(f"--clip takes NAME=PROMPT, got {arg!r}")
+        raw.append({"name": name, "prompt": text})
+    return parse_clips(raw)
 
 
 class _Bar:
@@ -52,7 +70,11 @@ class _Bar:
 
 @click.command("animate")
 @click.argument("input_path", metavar="INPUT", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("--prompt", required=True, help='what the character does, e.g. "a dog running happily"')
+@click.option("--prompt", help='what the character does, e.g. "a dog running happily" (one clip)')
+@click.option("--clip", "clip_args", multiple=True, metavar="NAME=PROMPT",
+              help='a named clip, repeatable (up to 10): --clip idle="stands still" --clip walk="walks"')
+@click.option("--root-motion", type=click.Choice(["travel", "in_place"]),
+              help="travel (default) or in_place: the root stays over the origin")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="folder for the results")
 @click.option("--mask", type=click.Path(exists=True, dir_okay=False, path_type=Path),
@@ -70,13 +92,18 @@ class _Bar:
 @click.option("--no-physics", is_flag=True, help="ablation: no physics regularisation")
 @click.option("--no-secondary", is_flag=True, help="ablation: no secondary motion")
 @click.option("--quiet", is_flag=True, help="no progress bars")
-def command(input_path: Path, prompt: str, out_dir: Path, mask: Path | None, options_file: Path | None,
-            quiet: bool, **flags) -> None:
-    """Turn a drawing or a mesh (INPUT) and a prompt into animation.glb, preview.mp4 and a report."""
+def command(input_path: Path, prompt: str | None, clip_args: tuple[str, ...], out_dir: Path,
+            mask: Path | None, options_file: Path | None, quiet: bool, **flags) -> None:
+    """Turn a drawing or a mesh (INPUT) and a prompt (or named clips) into animation.glb,
+    preview.mp4 and a report."""
     try:
         options = build_options(options_file, **flags)
+        clips = clips_from_args(prompt, clip_args)
+        if clips is not None:
+            options = options.with_updates(clips=[c.model_dump() for c in clips])
         kind = upload_kind(input_path)
-        prepare_job_dir(out_dir, input_path, kind, check_prompt(prompt), options, mask=mask)
+        prepare_job_dir(out_dir, input_path, kind, check_prompt(prompt) if clips is None else "",
+                        options, mask=mask, clips=clips)
         t0 = time.perf_counter()
         for i, stage in enumerate(STAGES, start=1):
             bar = None if quiet else _Bar(stage, i)
@@ -92,5 +119,9 @@ def command(input_path: Path, prompt: str, out_dir: Path, mask: Path | None, opt
     click.echo(f"{report['morphology']} ({report['morphology_confidence']:.2f}) · "
                f"{report['action']} ({report['confidence']:.2f}) · {report['frames']} frames at "
                f"{report['fps']} fps · {time.perf_counter() - t0:.1f} s")
+    if len(report["clips"]) > 1:
+        for clip in report["clips"]:
+            click.echo(f"  clip {clip['name']}: {clip['action']} · {clip['frames']} frames · "
+                       f"{clip['root_motion']}")
     for name in ("animation.glb", "preview.mp4", "report.html"):
         click.echo(f"  {out_dir / name}")

@@ -91,3 +91,97 @@ def test_animate_reports_input_errors(tmp_path):
     res = CliRunner().invoke(command, [str(blank), "--prompt", "x", "--frames", "3", "--out",
                                        str(tmp_path / "o2"), "--quiet"])
     assert res.exit_code == 2 and "invalid_options" in res.output
+
+
+# ----------------------------------------------------------------------------- clips
+
+CLIPS = ("idle=standing idle, breathing", "walk=walks forward", "jump=jumps up")
+
+
+def _run_clips(tmp_path, input_path, name, extra=(), options=None):
+    opts = tmp_path / f"{name}-opts.json"
+    opts.write_text(json.dumps({**SMALL, **(options or {})}))
+    out = tmp_path / name
+    flags = [a for clip in CLIPS for a in ("--clip", clip)]
+    res = CliRunner().invoke(command, [str(input_path), *flags, "--out", str(out), "--options", str(opts),
+                                       "--quiet", *extra])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    return out
+
+
+def _check_clip_job(out, gltf_validator, frames=12):
+    """Three named animations sharing one skin, per-clip files, a report entry per clip, and the
+    preview formats holding every clip's frames."""
+    from tests.semantic.glb_motion import read_glb
+
+    gltf_validator(out / "animation.glb")
+    data = (out / "animation.glb").read_bytes()
+    doc = json.loads(data[20:20 + int.from_bytes(data[12:16], "little")])
+    names = ["idle", "walk", "jump"]
+    assert [a["name"] for a in doc["animations"]] == names and len(doc["skins"]) == 1
+    for i in range(3):
+        for base in ("init.npz", "motion.npz", "optimize.json", "secondary.npz"):
+            stem, ext = base.split(".")
+            assert (out / (base if i == 0 else f"{stem}_{i}.{ext}")).stat().st_size > 0
+    report = json.loads((out / "report.json").read_text())
+    assert [c["name"] for c in report["clips"]] == names
+    assert [c["action"] for c in report["clips"]] == ["idle", "walk", "jump"]
+    assert [c["preview"]["start_frame"] for c in report["clips"]] == [0, frames, 2 * frames]
+    for clip in report["clips"]:
+        glb = read_glb(out / "animation.glb", clip["name"])
+        assert len(glb.times) == clip["frames"] == frames
+        assert clip["metrics"]["foot_skating"] == clip["metrics"]["foot_skating"]   # a number
+    walk = report["clips"][1]
+    assert walk["velocity_m_s"][2] > 0.05 and walk["root_motion"] == "travel"   # walks towards +z
+    init = json.loads((out / "init.json").read_text())
+    assert [c["name"] for c in init["clips"]] == names
+    with av.open(str(out / "preview.mp4")) as c:
+        assert sum(1 for _ in c.decode(c.streams.video[0])) == 3 * frames
+    gif = Image.open(out / "preview.gif")
+    assert gif.n_frames == 3 * frames and gif.info["loop"] == 0
+    atlas = json.loads((out / "sprites.json").read_text())
+    assert list(atlas["animations"]) == names
+    assert all(len(atlas["animations"][n]) == frames for n in names)
+    sheet = Image.open(out / "sprites.png")
+    assert sheet.mode == "RGBA" and (sheet.width, sheet.height) == (atlas["meta"]["size"]["w"],
+                                                                    atlas["meta"]["size"]["h"])
+    alpha = np.asarray(sheet)[..., 3]
+    for rect in (f["frame"] for f in atlas["frames"].values()):
+        tile = alpha[rect["y"]:rect["y"] + rect["h"], rect["x"]:rect["x"] + rect["w"]]
+        assert tile[0].max() == 0 and tile.max() == 255            # a character on transparency
+    return report, doc
+
+
+@pytest.mark.slow
+def test_three_clips_on_a_drawing(tmp_path, gltf_validator):
+    out = _run_clips(tmp_path, _stick_figure(tmp_path / "kid.png"), "kid")
+    report, _ = _check_clip_job(out, gltf_validator)
+    assert report["input_kind"] == "sketch" and report["action"] == "idle"
+
+
+@pytest.mark.slow
+def test_three_clips_on_an_uploaded_rigged_glb(tmp_path, gltf_validator):
+    glb = tmp_path / "dog.glb"
+    export_glb(make_rig("quadruped"), glb)
+    out = _run_clips(tmp_path, glb, "dog")
+    report, doc = _check_clip_job(out, gltf_validator)
+    assert report["morphology"] == "quadruped"
+    # The dog's tail and ears swing: each clip has its own block of morph targets.
+    blocks = doc["meshes"][0]["extras"]["clipTargets"]
+    assert [b["name"] for b in blocks] == ["idle", "walk", "jump"]
+    assert all(b["count"] > 0 for b in blocks)
+    assert sum(b["count"] for b in blocks) == len(doc["meshes"][0]["primitives"][0]["targets"])
+
+
+def test_clip_flags_are_checked(tmp_path):
+    glb = tmp_path / "dog.glb"
+    export_glb(make_rig("quadruped"), glb)
+    base = [str(glb), "--out", str(tmp_path / "o"), "--quiet"]
+    res = CliRunner().invoke(command, [*base, "--clip", "walk"])
+    assert res.exit_code == 2 and "NAME=PROMPT" in res.output
+    res = CliRunner().invoke(command, [*base, "--clip", "walk=walks", "--clip", "WALK=runs"])
+    assert res.exit_code == 2 and "duplicate_clip_name" in res.output
+    res = CliRunner().invoke(command, [*base, "--clip", "walk=walks", "--prompt", "runs"])
+    assert res.exit_code == 2 and "not both" in res.output
+    res = CliRunner().invoke(command, base)
+    assert res.exit_code == 2 and "--prompt" in res.output
