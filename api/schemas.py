@@ -148,6 +148,16 @@ class Interpretation(BaseModel):
                                          "model then picks the action when the job runs)")
 
 
+class ClipOut(BaseModel):
+    """One clip of the job: one named animation in animation.glb."""
+
+    name: str
+    prompt: str
+    frames: int = Field(description="the clip's frames (its own or the job's options.frames)")
+    fps: int
+    root_motion: Literal["travel", "in_place"]
+
+
 class JobOut(BaseModel):
     model_config = ConfigDict(json_schema_extra={"examples": [{
         "id": _JOB_ID, "status": "running", "stage": "optimize", "progress": 0.42,
@@ -188,6 +198,8 @@ class JobOut(BaseModel):
     links: JobLinks
     interpretation: Interpretation | None = Field(None, description="what the prompt was read as "
                                                   "(report.json has what was performed)")
+    clips: list[ClipOut] = Field(default_factory=list, description="the job's clips in order "
+                                 "(one clip named 'animation' for a job with a single prompt)")
 
 
 class JobList(BaseModel):

@@ -6,7 +6,9 @@ from functools import lru_cache
 
 from sqlalchemy.orm import Session
 
-from api.schemas import ArtifactOut, Interpretation, JobError, JobLinks, JobOut, StageProgress, StageTiming
+from api.schemas import (ArtifactOut, ClipOut, Interpretation, JobError, JobLinks, JobOut, StageProgress,
+                         StageTiming)
+from pipeline.clips import clip_from_prompt, clip_options
 from pipeline.config import AnimateOptions
 from pipeline.errors import ErrorCode
 from pipeline.stages import STAGE_INFO, STAGES, stage_fraction
@@ -56,11 +58,12 @@ def job_out(job: JobRecord) -> JobOut:
                if run.outcome in ("succeeded", "skipped") and run.seconds is not None}
     error = (JobError(code=_listed(job.error_code), message=job.error_message or job.error_code)
              if job.error_code else None)
+    options = AnimateOptions.model_validate(job.options or {})
     return JobOut(
         id=job.id, status=job.status, stage=job.stage, progress=min(max(job.progress, 0.0), 1.0),
         message=job.message, queue_position=job.queue_position,
         prompt=job.prompt, input_kind=job.input_kind,
-        options=AnimateOptions.model_validate(job.options or {}),
+        options=options, clips=job_clips_out(job.prompt, options),
         attempts=job.attempts, created_at=job.created_at, started_at=job.started_at,
         finished_at=job.finished_at, timings=timings,
         stages=[StageTiming(stage=r.stage, attempt=r.attempt, outcome=r.outcome,
@@ -72,6 +75,16 @@ def job_out(job: JobRecord) -> JobOut:
         links=JobLinks(self=job_url(job.id), events=f"{job_url(job.id)}/events",
                        artifacts={a.name: a.url for a in artifacts}),
         interpretation=prompt_interpretation(job.prompt))
+
+
+def job_clips_out(prompt: str, options: AnimateOptions) -> list[ClipOut]:
+    """The clips of a job, each with its effective frames, fps and root motion."""
+    out = []
+    for clip in options.clips or [clip_from_prompt(prompt)]:
+        own = clip_options(options, clip)
+        out.append(ClipOut(name=clip.name, prompt=clip.prompt, frames=own.frames, fps=own.fps,
+                           root_motion=own.root_motion))
+    return out
 
 
 @lru_cache(maxsize=1024)

@@ -38,6 +38,7 @@ from api.database import Database
 from api.errors import ApiError
 from api.ratelimit import SubmitLock, active_jobs_exceeded, unavailable
 from api.uploads import FILE_FIELDS, JobForm, UploadedFile
+from pipeline.clips import parse_clips
 from pipeline.config import AnimateOptions
 from pipeline.cost import estimate_seconds
 from pipeline.errors import InputError
@@ -105,13 +106,43 @@ def check_form(form: JobForm, limits: InputLimits) -> CheckedUpload:
     if upload is None:
         raise ApiError(422, "missing_upload", "send a drawing as `sketch` or a mesh as `mesh`",
                        field="sketch")
-    prompt = inputs.check_prompt(form.texts.get("prompt"), limits)
     options, options_json = inputs.read_options(form.texts.get("options"))
+    options, prompt = _clips_and_prompt(form, options, limits)
     _require_format(upload)
     if mask is not None:
         _require_format(mask)
     return CheckedUpload("sketch" if sketch is not None else "mesh", upload, mask, prompt,
                          options, options_json, limits)
+
+
+def _clips_and_prompt(form: JobForm, options: AnimateOptions, limits: InputLimits
+                      ) -> tuple[AnimateOptions, str]:
+    """A job has a `prompt` (one clip) or `clips` (a JSON array, or ``options.clips``), never
+    both. Returns the options with the clips checked under ``limits`` and the job's prompt (the
+    first clip's)."""
+    clips_text = form.texts.get("clips")
+    if clips_text is not None and options.clips is not None:
+        raise ApiError(422, "invalid_request", "send the clips as `clips` or as `options.clips`, "
+                       "not both", field="clips")
+    if clips_text is None and options.clips is None:
+        return options, inputs.check_prompt(form.texts.get("prompt"), limits)
+    if form.texts.get("prompt") is not None:
+        raise ApiError(422, "invalid_request", "send either a `prompt` or `clips`, not both",
+                       field="prompt")
+    if clips_text is not None:
+        try:
+            raw = json.loads(clips_text)
+        except (ValueError, RecursionError):
+            raise InputError("invalid_clip", "clips must be a JSON array of {name, prompt} objects",
+                             field="clips") from None
+    else:
+        raw = [c.model_dump(exclude_defaults=True) for c in options.clips or []]
+    clips = parse_clips(raw, limits)           # the prompts under this service's limits
+    if any(c.source != "prompt" for c in clips):
+        raise InputError("invalid_clip", "a clip's source must be \"prompt\" here",
+                         field="clips")
+    options = options.with_updates(clips=[c.model_dump() for c in clips])
+    return options, clips[0].prompt
 
 
 def check_contents(checked: CheckedUpload) -> None:

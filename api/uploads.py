@@ -25,7 +25,7 @@ if TYPE_CHECKING:
     from python_multipart.multipart import MultipartCallbacks
 
 FILE_FIELDS = ("sketch", "mesh", "mask")
-TEXT_FIELDS = ("prompt", "options")
+TEXT_FIELDS = ("prompt", "options", "clips")
 
 
 @dataclass

@@ -615,6 +615,14 @@ const REPORT_ROWS = [
   ['Penetration, max (m)', 'metrics.penetration_max', fixed(3)],
 ];
 
+// Artifacts linked below the result when the job wrote them: name → link id.
+const EXTRA_DOWNLOADS = {
+  'preview.gif': 'download-gif',
+  'sprites.png': 'download-sprites',
+  'sprites.json': 'download-sprites-json',
+  'preview.webm': 'download-webm',
+};
+
 function reportRows(report) {
   const rows = [];
   for (const [label, path, format] of REPORT_ROWS) {
@@ -641,6 +649,28 @@ class ResultPanel {
       this.showPlaying();
     });
     $('#reset-view').addEventListener('click', () => this.viewer && this.viewer.resetView());
+    this.clipSelect = $('#clip-select');
+    this.clipSelect.addEventListener('change', () => {
+      if (!this.viewer) return;
+      this.viewer.selectClip(Number(this.clipSelect.value));
+      this.viewerBox.dataset.activeClip = this.clipSelect.selectedOptions[0].textContent;
+      this.viewer.play();
+      this.showPlaying();
+    });
+  }
+
+  /** The animation picker: one option per glTF animation, shown when there are several. */
+  showClips(names) {
+    const options = names.map((name, i) => {
+      const option = document.createElement('option');
+      option.value = String(i);
+      option.textContent = name;
+      return option;
+    });
+    this.clipSelect.replaceChildren(...options);
+    this.clipSelect.hidden = names.length < 2;
+    this.viewerBox.dataset.clipNames = JSON.stringify(names);
+    this.viewerBox.dataset.activeClip = names[0] || '';
   }
 
   togglePlay() {
@@ -666,7 +696,8 @@ class ResultPanel {
     this.urls = [];
     $('#result-error').textContent = '';
     $('#report-summary').replaceChildren();
-    for (const id of ['download-glb', 'download-mp4', 'download-report']) {
+    this.showClips([]);
+    for (const id of ['download-glb', 'download-mp4', 'download-report', ...Object.values(EXTRA_DOWNLOADS)]) {
       const link = $(`#${id}`);
       link.removeAttribute('href');
       link.setAttribute('aria-disabled', 'true');
@@ -695,7 +726,8 @@ class ResultPanel {
     $('#result-caption').textContent = `“${job.prompt || ''}” — job ${id.slice(0, 8)}`;
     this.viewerBox.dataset.jobId = id;
     $('#result').scrollIntoView({ behavior: 'smooth', block: 'start' });
-    const results = await Promise.allSettled([this.showGlb(job), this.showVideo(job), this.showReport(job)]);
+    const results = await Promise.allSettled([this.showGlb(job), this.showVideo(job), this.showReport(job),
+                                              this.linkDownloads(job)]);
     if (this.current !== id) return;
     const failures = results.filter((r) => r.status === 'rejected').map((r) => r.reason.message);
     $('#result-error').textContent = failures.join(' ');
@@ -730,12 +762,21 @@ class ResultPanel {
         clipCount: String(facts.clipCount),
         vertexCount: String(facts.vertexCount),
       });
+      this.showClips(facts.clipNames || []);
       this.showPlaying();
     } catch (error) {
       if (this.current !== id) return;
       this.viewerBox.dataset.state = 'error';
       throw new Error(`3D viewer: ${error.message}`);
     }
+  }
+
+  /** Download links for the other formats the job wrote (GIF, sprite sheet, WebM). */
+  async linkDownloads(job) {
+    const listed = new Set((job.artifacts || []).map((a) => a.name));
+    await Promise.all(Object.entries(EXTRA_DOWNLOADS)
+      .filter(([name]) => listed.has(name))
+      .map(([name, linkId]) => this.fetchArtifact(job, name, linkId)));
   }
 
   async showVideo(job) {

@@ -55,6 +55,8 @@ export class Viewer {
     this.helpers = [];
     this.mixer = null;
     this.action = null;
+    this.clips = [];
+    this.clipIndex = 0;
     this.duration = 0;
     this.playing = false;
     this.lastFrameTime = null;   // ms timestamp of the previous animation frame while playing
@@ -82,15 +84,32 @@ export class Viewer {
     });
     const clips = gltf.animations || [];
     this.setModel(root);
+    this.clips = clips;
     if (clips.length) {
       this.mixer = new THREE.AnimationMixer(root);
-      this.action = this.mixer.clipAction(clips[0]);
-      this.action.play();
-      this.duration = clips[0].duration;
+      this.frame(root, clips);
+      this.selectClip(0);
+    } else {
+      this.frame(root, []);
     }
-    this.frame(root, clips[0]);
     if (autoplay) this.play();
-    return { jointCount: bones.size, duration: this.duration, clipCount: clips.length, vertexCount: vertices };
+    return {
+      jointCount: bones.size, duration: this.duration, clipCount: clips.length, vertexCount: vertices,
+      clipNames: clips.map((clip, i) => clip.name || `clip ${i + 1}`),
+    };
+  }
+
+  /** Play the file's `index`-th animation from its start (the others stop). */
+  selectClip(index) {
+    const clip = this.clips[index];
+    if (!this.mixer || !clip) return;
+    this.mixer.stopAllAction();
+    this.action = this.mixer.clipAction(clip);
+    this.action.reset().play();
+    this.clipIndex = index;
+    this.duration = clip.duration;
+    this.mixer.setTime(0);
+    this.requestRender();
   }
 
   /** Show an OBJ mesh given its text. */
@@ -116,7 +135,7 @@ export class Viewer {
 
   showStatic(root) {
     this.setModel(root);
-    this.frame(root, null);
+    this.frame(root, []);
     let vertices = 0;
     root.traverse((node) => { if (node.isMesh) vertices += node.geometry.attributes.position.count; });
     this.requestRender();
@@ -135,6 +154,7 @@ export class Viewer {
     if (this.mixer) this.mixer.stopAllAction();
     this.mixer = null;
     this.action = null;
+    this.clips = [];
     this.duration = 0;
     for (const object of [this.model, ...this.helpers]) {
       if (!object) continue;
@@ -154,18 +174,26 @@ export class Viewer {
     this.requestRender();
   }
 
-  /** Aim the camera at the whole clip: the union of the model's bounds at a few sampled times. */
-  frame(root, clip) {
+  /** Aim the camera at every clip: the union of the model's bounds at a few sampled times of
+   * each, so switching clips keeps the view. */
+  frame(root, clips) {
     const box = new THREE.Box3();
-    const samples = clip && this.mixer ? 6 : 1;
-    for (let i = 0; i < samples; i++) {
-      if (this.mixer) this.mixer.setTime((clip.duration * i) / Math.max(samples - 1, 1));
+    const measure = () => {
       root.updateMatrixWorld(true);
       // Precise bounds skin each vertex with the bone matrices, which only a render updates.
       root.traverse((node) => { if (node.isSkinnedMesh) node.skeleton.update(); });
       box.union(new THREE.Box3().setFromObject(root, true));
+    };
+    if (!this.mixer || !clips.length) measure();
+    for (const clip of this.mixer ? clips : []) {
+      this.mixer.stopAllAction();
+      this.mixer.clipAction(clip).reset().play();
+      for (let i = 0; i < 6; i++) {
+        this.mixer.setTime((clip.duration * i) / 5);
+        measure();
+      }
     }
-    if (this.mixer) this.mixer.setTime(0);
+    if (this.mixer) this.mixer.stopAllAction();
     if (box.isEmpty()) box.set(new THREE.Vector3(-0.5, 0, -0.5), new THREE.Vector3(0.5, 1, 0.5));
     const size = box.getSize(new THREE.Vector3());
     const radius = Math.max(size.length() / 2, 1e-3);
