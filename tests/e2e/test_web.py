@@ -27,7 +27,9 @@ PROMPT = "a person dancing happily"   # a clip whose poses differ clearly (see t
 BAD_FRAMES = 500   # AnimateOptions allows 8..240
 JOB_TIMEOUT_S = 120   # each of the two jobs; about 15 s on an idle 2-core machine
 VIEWER_BACKGROUND = (0xEE, 0xF0, 0xF4)   # viewer.js BACKGROUND
-BROWSER_TIMEOUT_S = 2 * JOB_TIMEOUT_S + 90
+BROWSER_TIMEOUT_S = 3 * JOB_TIMEOUT_S + 120
+CLIPS = [{"name": "idle", "prompt": "standing idle"}, {"name": "walk", "prompt": "walks forward"},
+         {"name": "jump", "prompt": "jumps up"}]
 
 
 def make_drawing(path: Path) -> Path:
@@ -93,7 +95,7 @@ def session(live_service, web_toolchain, tmp_path_factory) -> dict:
                     "renderSize": OPTIONS["render"]["size"],
                     "supersample": OPTIONS["render"]["supersample"]},
         "badFrames": BAD_FRAMES, "outDir": str(ARTIFACTS), "jobTimeoutMs": JOB_TIMEOUT_S * 1000,
-        "chromium": str(web_toolchain),
+        "chromium": str(web_toolchain), "clips": CLIPS,
     }
     for old in ARTIFACTS.glob("*.png"):
         old.unlink()
@@ -118,11 +120,15 @@ def session(live_service, web_toolchain, tmp_path_factory) -> dict:
             if job["status"] == "succeeded":
                 artifacts = {name: client.get(f"/v1/jobs/{job['id']}/artifacts/{name}").content
                              for name in ("animation.glb", "preview.mp4", "report.json")}
+    clip_glb = None
+    if observed.get("clipJob"):
+        with live_service.client() as client:
+            clip_glb = client.get(f"/v1/jobs/{observed['clipJob']['id']}/artifacts/animation.glb").content
     mesh_job = None
     if observed.get("meshJob"):
         with live_service.client() as client:
             mesh_job = client.get(f"/v1/jobs/{observed['meshJob']['id']}").json()
-    return {"observed": observed, "expected_error": expected_error, "mesh_job": mesh_job,
+    return {"observed": observed, "expected_error": expected_error, "mesh_job": mesh_job, "clip_glb": clip_glb,
             "expected_option_error": out_of_range.json(),
             "rejected_status": rejected.status_code, "job": job, "artifacts": artifacts,
             "diagnostics": live_service.diagnostics, "client": live_service.client}
@@ -230,13 +236,37 @@ def test_preview_video_plays(session):
 
 
 def test_downloads_are_the_artifacts(session):
-    _succeeded(session)
+    job = _succeeded(session)
     downloads = session["observed"]["downloads"]
     for link, name in (("download-glb", "animation.glb"), ("download-mp4", "preview.mp4"),
                        ("download-report", "report.json")):
         assert downloads[link]["download"] == name
         assert downloads[link]["size"] == len(session["artifacts"][name]) > 0
         assert downloads[link]["disabled"] is None
+    sizes = {a["name"]: a["size"] for a in job["artifacts"]}
+    for link, name in (("download-gif", "preview.gif"), ("download-sprites", "sprites.png"),
+                       ("download-sprites-json", "sprites.json"), ("download-webm", "preview.webm")):
+        assert downloads[link]["download"] == name
+        assert downloads[link]["size"] == sizes[name] > 0 and downloads[link]["disabled"] is None
+
+
+def test_the_animation_picker_plays_each_clip(session):
+    """A 3-clip job (idle, walk, jump) sent through the API: the page lists its animations and
+    three.js plays each one, with the skinned mesh moving within each clip."""
+    seen = session["observed"].get("clipJob")
+    assert seen is not None, session["observed"].get("fatal")
+    gltf = glb_json(session["clip_glb"])
+    names = [a["name"] for a in gltf["animations"]]
+    assert names == ["idle", "walk", "jump"]
+    assert seen["picker"] == {"hidden": False, "options": names}
+    fps = AnimateOptions().fps
+    for name, clip in zip(names, seen["clips"]):
+        assert clip["activeClip"] == name and clip["clipCount"] == "3"
+        assert float(clip["animationDuration"]) == pytest.approx((OPTIONS["frames"] - 1) / fps, abs=1e-3)
+        start, middle = (np.asarray(Image.open(p).convert("L"), np.int32) for p in clip["shots"])
+        moved = (np.abs(start - middle) > 40).mean()
+        print(f"{name}: pixels moved between t = 0 and the middle: {moved:.4%}")
+        assert moved > 0.001, name
 
 
 def test_key_is_kept_and_layout_fits_phone_and_desktop(session):

@@ -3,7 +3,8 @@
 // the servers, runs this and asserts on the result.
 //
 // Config (JSON in $WEB_CHECK_CONFIG): baseUrl, apiKey, drawing, invalidUpload, prompt,
-// options {frames, fps, iterations, renderSize, supersample}, outDir, jobTimeoutMs, chromium.
+// options {frames, fps, iterations, renderSize, supersample}, outDir, jobTimeoutMs, chromium,
+// clips (a list of {name, prompt} submitted through the API at the end).
 
 import fs from 'node:fs';
 import os from 'node:os';
@@ -274,7 +275,8 @@ async function inspectResult(page) {
   step('downloads');
   result.downloads = await page.evaluate(async () => {
     const out = {};
-    for (const id of ['download-glb', 'download-mp4', 'download-report']) {
+    for (const id of ['download-glb', 'download-mp4', 'download-report', 'download-gif',
+      'download-sprites', 'download-sprites-json', 'download-webm']) {
       const link = document.getElementById(id);
       const blob = await (await fetch(link.href)).blob();
       out[id] = { download: link.download, size: blob.size, disabled: link.getAttribute('aria-disabled') };
@@ -291,6 +293,54 @@ async function inspectResult(page) {
   const glbPath = path.join(workDir, 'downloaded-animation.glb');
   fs.writeFileSync(glbPath, Buffer.from(glb, 'base64'));
   return glbPath;
+}
+
+/** Submit a job of several clips through the API (the form sends one prompt), open it from its
+ * card and play each clip through the animation picker, with a screenshot at two times of each. */
+async function clipSession(page) {
+  step('clips job');
+  await page.setViewportSize(DESKTOP);
+  const form = new FormData();
+  form.append('sketch', new Blob([fs.readFileSync(config.drawing)], { type: 'image/png' }), 'person.png');
+  form.append('clips', JSON.stringify(config.clips));
+  form.append('options', JSON.stringify({
+    frames: config.options.frames, optimize: { iterations: config.options.iterations },
+    render: { size: config.options.renderSize, supersample: config.options.supersample },
+  }));
+  const response = await fetch(new URL('v1/jobs', config.baseUrl), {
+    method: 'POST', headers: { Authorization: `Bearer ${config.apiKey}` }, body: form,
+  });
+  const job = await response.json();
+  if (response.status !== 202) throw new Error(`clips job refused: ${response.status} ${JSON.stringify(job)}`);
+  step(`clips job ${job.id} created`);
+  await page.click('#jobs-refresh');
+  await page.waitForSelector(`#jobs .job[data-job-id="${job.id}"][data-status="succeeded"]`, { timeout: config.jobTimeoutMs });
+  await page.click(`#jobs .job[data-job-id="${job.id}"] .job-open`);
+  await page.waitForFunction((id) => {
+    const viewer = document.querySelector('#viewer').dataset;
+    return viewer.jobId === id && viewer.state === 'ready';
+  }, job.id, { timeout: 30000 });
+  const seen = { id: job.id, picker: await page.evaluate(() => {
+    const select = document.querySelector('#clip-select');
+    return { hidden: select.hidden, options: [...select.options].map((o) => o.textContent) };
+  }), clips: [] };
+  for (let i = 0; i < seen.picker.options.length; i++) {
+    await page.selectOption('#clip-select', String(i));
+    const shots = [];
+    for (const fraction of [0, 0.5]) {
+      await page.evaluate((value) => {
+        const scrub = document.querySelector('#scrub');
+        scrub.value = String(value);
+        scrub.dispatchEvent(new Event('input', { bubbles: true }));
+      }, fraction);
+      await page.waitForTimeout(250);
+      const shot = path.join(config.outDir, `clip-${i}-${fraction}.png`);
+      await page.locator('#viewer').screenshot({ path: shot });
+      shots.push(shot);
+    }
+    seen.clips.push({ ...await page.evaluate(() => ({ ...document.querySelector('#viewer').dataset })), shots });
+  }
+  result.clipJob = seen;
 }
 
 async function phoneSession(page, jobId, glbPath) {
@@ -340,6 +390,7 @@ async function main() {
     await page.waitForTimeout(300);
     await page.screenshot({ path: path.join(config.outDir, 'desktop.png'), fullPage: true });
     if (glbPath) await phoneSession(page, jobId, glbPath);
+    if (glbPath && config.clips) await clipSession(page);
   } catch (error) {
     result.fatal = String(error.stack || error);
   } finally {
