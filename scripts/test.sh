@@ -5,6 +5,8 @@ cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 if [ -f scripts/services.sh ]; then bash scripts/services.sh; fi
 if [ -f scripts/install_browser.sh ]; then bash scripts/install_browser.sh; fi
+# Blender imports every kind of GLB the project writes (tests/pipeline/io/test_blender.py).
+if [ -f scripts/install_blender.sh ]; then bash scripts/install_blender.sh; fi
 # The deployment test checks docker-compose.yml with Debian's docker-compose (no engine needed).
 if ! command -v docker-compose >/dev/null 2>&1 && ! docker compose version >/dev/null 2>&1; then
   (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq docker-compose >/dev/null) \

@@ -162,3 +162,37 @@ def live_service(tmp_path_factory) -> LiveService:
             if log.exists():
                 ARTIFACTS.mkdir(parents=True, exist_ok=True)
                 shutil.copyfile(log, ARTIFACTS / f"{name}.log")
+
+
+# ----------------------------------------------------------------------------- clip jobs
+
+CLIP_FLAGS = ("idle=standing idle, breathing", "walk=walks forward", "jump=jumps up")
+CLIP_OPTIONS = {"frames": 12, "optimize": {"iterations": 8}, "render": {"size": 128, "supersample": 1}}
+
+
+@pytest.fixture(scope="session")
+def clip_jobs(tmp_path_factory) -> dict[str, Path]:
+    """Two 3-clip jobs (idle, walk, jump) run once through `sketch2motion animate`: one on a
+    drawing of a person, one on an uploaded rigged GLB of a dog (its tail and ears swing, so each
+    clip has morph targets). Returns their output folders."""
+    import json
+
+    from click.testing import CliRunner
+
+    from pipeline.cli.animate import command
+    from pipeline.io.gltf_export import export_glb
+    from tests.e2e.test_animate import _stick_figure
+    from tools.synthetic import make_rig
+
+    work = tmp_path_factory.mktemp("clip-jobs")
+    (work / "options.json").write_text(json.dumps(CLIP_OPTIONS))
+    dog = work / "dog.glb"
+    export_glb(make_rig("quadruped"), dog)
+    outputs = {}
+    for kind, upload in (("drawing", _stick_figure(work / "kid.png")), ("mesh", dog)):
+        flags = [a for clip in CLIP_FLAGS for a in ("--clip", clip)]
+        res = CliRunner().invoke(command, [str(upload), *flags, "--out", str(work / kind), "--options",
+                                           str(work / "options.json"), "--quiet"])
+        assert res.exit_code == 0, res.output + repr(res.exception)
+        outputs[kind] = work / kind
+    return outputs

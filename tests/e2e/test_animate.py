@@ -95,20 +95,6 @@ def test_animate_reports_input_errors(tmp_path):
 
 # ----------------------------------------------------------------------------- clips
 
-CLIPS = ("idle=standing idle, breathing", "walk=walks forward", "jump=jumps up")
-
-
-def _run_clips(tmp_path, input_path, name, extra=(), options=None):
-    opts = tmp_path / f"{name}-opts.json"
-    opts.write_text(json.dumps({**SMALL, **(options or {})}))
-    out = tmp_path / name
-    flags = [a for clip in CLIPS for a in ("--clip", clip)]
-    res = CliRunner().invoke(command, [str(input_path), *flags, "--out", str(out), "--options", str(opts),
-                                       "--quiet", *extra])
-    assert res.exit_code == 0, res.output + repr(res.exception)
-    return out
-
-
 def _check_clip_job(out, gltf_validator, frames=12):
     """Three named animations sharing one skin, per-clip files, a report entry per clip, and the
     preview formats holding every clip's frames."""
@@ -153,18 +139,14 @@ def _check_clip_job(out, gltf_validator, frames=12):
 
 
 @pytest.mark.slow
-def test_three_clips_on_a_drawing(tmp_path, gltf_validator):
-    out = _run_clips(tmp_path, _stick_figure(tmp_path / "kid.png"), "kid")
-    report, _ = _check_clip_job(out, gltf_validator)
+def test_three_clips_on_a_drawing(clip_jobs, gltf_validator):
+    report, _ = _check_clip_job(clip_jobs["drawing"], gltf_validator)
     assert report["input_kind"] == "sketch" and report["action"] == "idle"
 
 
 @pytest.mark.slow
-def test_three_clips_on_an_uploaded_rigged_glb(tmp_path, gltf_validator):
-    glb = tmp_path / "dog.glb"
-    export_glb(make_rig("quadruped"), glb)
-    out = _run_clips(tmp_path, glb, "dog")
-    report, doc = _check_clip_job(out, gltf_validator)
+def test_three_clips_on_an_uploaded_rigged_glb(clip_jobs, gltf_validator):
+    report, doc = _check_clip_job(clip_jobs["mesh"], gltf_validator)
     assert report["morphology"] == "quadruped"
     # The dog's tail and ears swing: each clip has its own block of morph targets.
     blocks = doc["meshes"][0]["extras"]["clipTargets"]
