@@ -212,7 +212,7 @@ def root_velocity(rig: Rig, motion: MotionParams, fps: float) -> np.ndarray:
     return np.array([v[0], 0.0, v[2]], dtype=np.float64)
 
 
-WANDER_LIMIT = 0.01      # of the character's height: an in-place root may sway this much
+WANDER_LIMIT = 0.015     # of the character's height: an in-place root may sway this much
 
 
 def apply_root_motion(rig: Rig, motion: MotionParams, mode: RootMotion, fps: float

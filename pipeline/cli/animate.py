@@ -32,14 +32,16 @@ def build_options(options_file: Path | None, **overrides) -> AnimateOptions:
     return AnimateOptions.parse(data)
 
 
-def clips_from_args(prompt: str | None, clip_args: tuple[str, ...]):
-    """``--clip NAME=PROMPT`` flags → validated clips (None: a one-clip job of ``--prompt``)."""
+def clips_from_args(prompt: str | None, clip_args: tuple[str, ...], in_options: bool = False):
+    """``--clip NAME=PROMPT`` flags → validated clips (None: a one-clip job of ``--prompt``, or
+    the clips of the ``--options`` file when ``in_options``)."""
+    given = sum((prompt is not None, bool(clip_args), in_options))
+    if given == 0:
+        raise click.UsageError("give --prompt TEXT or at least one --clip NAME=PROMPT")
+    if given > 1:
+        raise click.UsageError("give one of --prompt, --clip or clips in --options, not both")
     if not clip_args:
-        if prompt is None:
-            raise click.UsageError("give --prompt TEXT or at least one --clip NAME=PROMPT")
         return None
-    if prompt is not None:
-        raise click.UsageError("give either --prompt or --clip, not both")
     raw = []
     for arg in clip_args:
         name, eq, text = arg.partition("=")
@@ -98,11 +100,11 @@ def command(input_path: Path, prompt: str | None, clip_args: tuple[str, ...], ou
     preview.mp4 and a report."""
     try:
         options = build_options(options_file, **flags)
-        clips = clips_from_args(prompt, clip_args)
+        clips = clips_from_args(prompt, clip_args, in_options=options.clips is not None)
         if clips is not None:
             options = options.with_updates(clips=[c.model_dump() for c in clips])
         kind = upload_kind(input_path)
-        prepare_job_dir(out_dir, input_path, kind, check_prompt(prompt) if clips is None else "",
+        prepare_job_dir(out_dir, input_path, kind, "" if prompt is None else check_prompt(prompt),
                         options, mask=mask, clips=clips)
         t0 = time.perf_counter()
         for i, stage in enumerate(STAGES, start=1):

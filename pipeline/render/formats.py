@@ -9,7 +9,9 @@ stays bounded for ten long clips.
 - ``preview.gif``: every clip in sequence, looping; over the floor, or with a transparent
   background (``RenderOptions.transparent``: one palette entry transparent, coverage cut at 50 %).
 - ``sprites.png`` + ``sprites.json``: the character alone on a transparent background, one tile
-  per frame, rows filled left to right; the atlas is TexturePacker's "JSON (Hash)" layout that
+  per frame, rows filled left to right; every tile is the same box of the frame (the region the
+  character covers over the whole preview, one camera), so a sprite keeps its size and its
+  ground point from frame to frame and clip to clip; the atlas is TexturePacker's "JSON (Hash)" layout that
   Phaser, PixiJS and Cocos read (``frames`` by name with ``frame`` rectangles, ``meta.size``),
   plus ``animations`` (clip → frame names) and Aseprite-style ``frameTags`` and per-frame
   ``duration`` (ms).
@@ -33,6 +35,7 @@ from pipeline.io.gltf_export import write_atomic
 
 MAX_GIF_FRAMES = 480          # more frames are thinned evenly (a GIF of ten long clips stays small)
 MAX_SHEET_SIDE = 4096         # the texture size every WebGL implementation supports
+CROP_MARGIN = 0.04            # of the character box's long side, kept around it in sprite tiles
 GIF_ALPHA_CUT = 0.5           # coverage above which a transparent GIF's pixel is opaque
 
 
@@ -45,12 +48,14 @@ def straight_rgba(premultiplied: np.ndarray, alpha: np.ndarray) -> np.ndarray:
     return (out * 255 + 0.5).astype(np.uint8)
 
 
-def _resize(rgba: np.ndarray, size: int) -> Image.Image:
-    """Downscale with premultiplied alpha, so no dark fringe bleeds in from transparent pixels."""
-    img = Image.fromarray(rgba, "RGBA")
-    if img.size == (size, size):
+def _resize(rgba: np.ndarray, size: int | tuple[int, int]) -> Image.Image:
+    """Downscale to ``size`` (a side, or (width, height)) with premultiplied alpha, so no dark
+    fringe bleeds in from transparent pixels."""
+    img = Image.fromarray(np.ascontiguousarray(rgba), "RGBA")
+    wh = (size, size) if isinstance(size, int) else size
+    if img.size == wh:
         return img
-    return img.convert("RGBa").resize((size, size), Image.Resampling.LANCZOS).convert("RGBA")
+    return img.convert("RGBa").resize(wh, Image.Resampling.LANCZOS).convert("RGBA")
 
 
 @dataclass
@@ -73,6 +78,9 @@ class FormatWriter:
     sprite_size: int
     transparent: bool
     webm_size: int = 0                      # 0: no WebM
+    # The frames' region the character covers over the whole preview (x0, y0, x1, y1 pixels):
+    # every sprite tile is this box, scaled so its long side is `sprite_size`.
+    crop: tuple[int, int, int, int] | None = None
     gif_frames: list[Image.Image] = field(default_factory=list)
     tiles: dict[int, Image.Image] = field(default_factory=dict)
     _webm: "_WebmStream | None" = None
@@ -80,6 +88,16 @@ class FormatWriter:
 
     def __post_init__(self) -> None:
         self._tile_set = {t for _, _, t in self.sprite_frames()}
+
+    def tile_size(self, frame_size: int) -> tuple[int, int]:
+        """(width, height) of a sprite tile: the crop box, its long side `sprite_size`."""
+        x0, y0, x1, y1 = self.crop or (0, 0, frame_size, frame_size)
+        scale = self.sprite_size / max(x1 - x0, y1 - y0)
+        return max(1, round((x1 - x0) * scale)), max(1, round((y1 - y0) * scale))
+
+    def _tile(self, rgba: np.ndarray) -> Image.Image:
+        x0, y0, x1, y1 = self.crop or (0, 0, rgba.shape[1], rgba.shape[0])
+        return _resize(rgba[y0:y1, x0:x1], self.tile_size(rgba.shape[0]))
 
     @property
     def total(self) -> int:
@@ -98,6 +116,15 @@ class FormatWriter:
         step = self.sprite_step()
         return [(c.name, k, c.start + k) for c in self.clips for k in range(0, c.count, step)]
 
+    def set_crop(self, points: np.ndarray, frame_size: int) -> None:
+        """The sprite box from the character's projected points over the whole preview, (N, 2)
+        pixel coordinates, with a margin, clamped to the frame."""
+        lo, hi = points.min(0), points.max(0)
+        margin = CROP_MARGIN * float((hi - lo).max()) + 2
+        x0, y0 = (max(0, int(math.floor(v - margin))) for v in lo)
+        x1, y1 = (min(frame_size, int(math.ceil(v + margin))) for v in hi)
+        self.crop = (x0, y0, x1, y1) if x1 - x0 >= 2 and y1 - y0 >= 2 else None
+
     def open_webm(self, path: Path) -> None:
         if self.webm_size:
             self._webm = _WebmStream.open(path, self.webm_size, self.fps)
@@ -113,7 +140,7 @@ class FormatWriter:
         if wants_gif:
             self.gif_frames.append(_gif_frame(rgba, over_floor, self.gif_size, self.transparent))
         if wants_tile:
-            self.tiles[t] = _resize(rgba, self.sprite_size)
+            self.tiles[t] = self._tile(rgba)
         if self._webm is not None:
             self._webm.write(np.asarray(_resize(rgba, self.webm_size)))
 
@@ -146,27 +173,27 @@ class FormatWriter:
 
     # --------------------------------------------------------------------- sprite sheet
 
-    def sheet_layout(self) -> tuple[int, int]:
-        """(columns, rows) of a near-square sheet."""
+    def sheet_layout(self, tile: tuple[int, int]) -> tuple[int, int]:
+        """(columns, rows) of a sheet of ``tile`` (w, h) tiles that is about square."""
         n = len(self.sprite_frames())
-        cols = max(1, math.ceil(math.sqrt(n)))
+        cols = max(1, min(n, round(math.sqrt(n * tile[1] / tile[0]))))
         return cols, math.ceil(n / cols)
 
     def _write_sheet(self, png: Path, atlas: Path) -> dict[str, Path]:
-        cols, rows = self.sheet_layout()
-        s = self.sprite_size
-        sheet = Image.new("RGBA", (cols * s, rows * s), (0, 0, 0, 0))
+        w, h = next(iter(self.tiles.values())).size
+        cols, rows = self.sheet_layout((w, h))
+        sheet = Image.new("RGBA", (cols * w, rows * h), (0, 0, 0, 0))
         frames: dict[str, dict] = {}
         animations: dict[str, list[str]] = {}
         tags = []
         duration = int(round(1000.0 * self.sprite_step() / self.fps))
         for i, (clip, k, t) in enumerate(self.sprite_frames()):
-            x, y = (i % cols) * s, (i // cols) * s
+            x, y = (i % cols) * w, (i // cols) * h
             sheet.paste(self.tiles[t], (x, y))
             key = f"{clip}/{k:04d}"
-            frames[key] = {"frame": {"x": x, "y": y, "w": s, "h": s}, "rotated": False,
-                           "trimmed": False, "spriteSourceSize": {"x": 0, "y": 0, "w": s, "h": s},
-                           "sourceSize": {"w": s, "h": s}, "duration": duration}
+            frames[key] = {"frame": {"x": x, "y": y, "w": w, "h": h}, "rotated": False,
+                           "trimmed": False, "spriteSourceSize": {"x": 0, "y": 0, "w": w, "h": h},
+                           "sourceSize": {"w": w, "h": h}, "duration": duration}
             if clip not in animations:
                 tags.append({"name": clip, "from": i, "to": i, "direction": "forward"})
             animations.setdefault(clip, []).append(key)
@@ -176,7 +203,7 @@ class FormatWriter:
         write_atomic(png, buf.getvalue())
         doc = {"frames": frames, "animations": animations,
                "meta": {"app": "sketch2motion", "version": "1.0", "image": png.name,
-                        "format": "RGBA8888", "size": {"w": cols * s, "h": rows * s}, "scale": "1",
+                        "format": "RGBA8888", "size": {"w": cols * w, "h": rows * h}, "scale": "1",
                         "fps": self.fps / self.sprite_step(), "frameTags": tags}}
         write_atomic(atlas, json.dumps(doc, indent=1).encode())
         return {png.name: png, atlas.name: atlas}

@@ -27,7 +27,7 @@ from pipeline.config import RenderOptions
 from pipeline.io.video import write_mp4
 from pipeline.kinematics import RigTensors
 from pipeline.progress import ProgressFn, null_progress
-from pipeline.render.camera import Cameras, frame_cameras, pixel_rays
+from pipeline.render.camera import Cameras, frame_cameras, pixel_rays, project
 from pipeline.render.formats import ClipRange, FormatWriter, webm_available
 from pipeline.render.frames import render_layers
 from pipeline.render.raster import rasterize
@@ -228,9 +228,12 @@ def timeline_vertices(animations: Sequence[Animation], timeline: Timeline,
 
 def render_preview_frames(animation: Animation | Sequence[Animation], options: RenderOptions, *,
                           chunk: int = 8, device: str | torch.device = "cpu",
-                          progress: ProgressFn = null_progress):
+                          progress: ProgressFn = null_progress, on_stage=None):
     """Yield, for every preview frame (`Timeline`): (frame index, (H, W, 3) uint8 RGB over the
-    floor, character alpha (H, W) float, character colour premultiplied by alpha (H, W, 3) float)."""
+    floor, character alpha (H, W) float, character colour premultiplied by alpha (H, W, 3) float).
+
+    ``on_stage(points, size)``, when given, first receives where the character's vertices land
+    in the frames over the whole preview ((N, 2) pixels; a subsample) and the frame size."""
     animations = _as_list(animation)
     first = animations[0]
     size = options.size + options.size % 2                              # yuv420p needs even sizes
@@ -243,6 +246,8 @@ def render_preview_frames(animation: Animation | Sequence[Animation], options: R
     height = character_size(verts)
     shadows = shadow_maps(verts.cpu(), faces.cpu(), stage.region, height)
     fixed_floor = stage.floor(0, 1) if stage.num_views == 1 else None
+    if on_stage is not None:
+        on_stage(_screen_points(verts.cpu(), stage, size), size)
     for t0 in range(0, T, chunk):
         t1 = min(T, t0 + chunk)
         cams = stage.cameras
@@ -265,6 +270,17 @@ def render_preview_frames(animation: Animation | Sequence[Animation], options: R
         for i in range(t1 - t0):
             yield t0 + i, frames[i], alpha[i].numpy(), rgb[i].numpy()
         progress(0.9 * t1 / T, f"rendered frame {t1}/{T}")
+
+
+def _screen_points(verts: torch.Tensor, stage: Stage, size: int, limit: int = 4000) -> np.ndarray:
+    """Pixel positions (N, 2) of up to ``limit`` vertices per frame, every frame, in its view."""
+    step = max(1, verts.shape[1] // limit)
+    points = verts[:, ::step]
+    w2v = stage.cameras.world_to_view
+    w2v = w2v.expand(points.shape[0], -1, -1, -1) if w2v.shape[0] == 1 else w2v
+    with torch.no_grad():
+        pix = project(points, w2v[:, :1], stage.cameras, size, size)[:, 0]      # (T, n, 3)
+    return pix[..., :2].reshape(-1, 2).numpy()
 
 
 def write_preview(animation: Animation | Sequence[Animation], out_dir: Path | str,
@@ -293,7 +309,8 @@ def write_preview(animation: Animation | Sequence[Animation], out_dir: Path | st
 
     def with_formats():
         for t, frame, alpha, premultiplied in render_preview_frames(animations, options, device=device,
-                                                                    progress=progress):
+                                                                    progress=progress,
+                                                                    on_stage=formats.set_crop):
             frame = frame if names is None else caption(frame, names[timeline.clip_at(t)])
             formats.add(t, frame, alpha, premultiplied)
             yield t, frame, alpha

@@ -167,3 +167,50 @@ def test_clip_flags_are_checked(tmp_path):
     assert res.exit_code == 2 and "not both" in res.output
     res = CliRunner().invoke(command, base)
     assert res.exit_code == 2 and "--prompt" in res.output
+
+
+def _planted_slide(positions, planted, fps, height, ground_velocity):
+    """Mean horizontal speed (heights per second) of feet over the frames they are planted,
+    measured against a ground moving at ``ground_velocity`` (3,) m/s. positions: (T, n, 3)."""
+    T = len(positions)
+    rel = positions + (np.arange(T) / fps)[:, None, None] * np.asarray(ground_velocity)[None, None]
+    speed = np.linalg.norm(np.diff(rel[..., [0, 2]], axis=0), axis=-1) * fps / height   # (T-1, n)
+    both = planted[1:] & planted[:-1]
+    return float(speed[both].mean())
+
+
+@pytest.mark.slow
+def test_in_place_walk_stays_over_the_origin_and_keeps_its_feet(tmp_path, gltf_validator):
+    """The same walk travelling and in place, as two clips of one job: read back from the GLB,
+    the in-place pelvis stays within 0.02 h of the origin and its planted feet slide (against a
+    ground moving at the reported velocity) no more than the travelling clip's."""
+    from pipeline.motion import MotionInit
+    from tests.semantic.glb_motion import read_glb
+
+    options = {**SMALL, "frames": 24, "clips": [
+        {"name": "walk", "prompt": "walks forward"},
+        {"name": "walk_in_place", "prompt": "walks forward", "root_motion": "in_place"}]}
+    (tmp_path / "opts.json").write_text(json.dumps(options))
+    out = tmp_path / "walks"
+    res = CliRunner().invoke(command, [str(_stick_figure(tmp_path / "kid.png")), "--out", str(out),
+                                       "--options", str(tmp_path / "opts.json"), "--quiet"])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    gltf_validator(out / "animation.glb")
+    report = json.loads((out / "report.json").read_text())
+    travel, still = report["clips"]
+    assert (travel["root_motion"], still["root_motion"]) == ("travel", "in_place")
+    assert travel["velocity_m_s"] == still["velocity_m_s"] and still["velocity_m_s"][2] > 0.05
+    moving, staying = read_glb(out / "animation.glb", "walk"), read_glb(out / "animation.glb", "walk_in_place")
+    h = moving.height
+    pelvis = staying.positions[:, 0]
+    drift = np.abs(pelvis[:, [0, 2]]).max() / h
+    bob = np.ptp(pelvis[:, 1]) / h
+    init = MotionInit.load(out / "init_1.npz")
+    feet, planted = init.contacts.foot_joints, np.asarray(init.contacts.planted, bool)
+    fps = still["fps"]
+    slide_travel = _planted_slide(moving.positions[:, feet], planted, fps, h, [0, 0, 0])
+    slide_still = _planted_slide(staying.positions[:, feet], planted, fps, h, still["velocity_m_s"])
+    print(f"in place: drift {drift:.4f} h, bob {bob:.4f} h, planted-foot slide {slide_still:.4f} h/s "
+          f"(travelling {slide_travel:.4f} h/s), velocity {still['velocity_m_s']}")
+    assert drift <= 0.02 and bob > 0.002
+    assert slide_still <= slide_travel + 1e-4

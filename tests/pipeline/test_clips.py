@@ -110,7 +110,7 @@ def _height(rig):
     return float(np.ptp(rig.mesh.vertices[:, 1]))
 
 
-@pytest.mark.parametrize("sway_of_height", [0.004, 0.05])
+@pytest.mark.parametrize("sway_of_height", [0.006, 0.05])
 def test_in_place_takes_out_the_velocity_and_keeps_the_bob(sway_of_height):
     rig = make_rig("biped")
     h = _height(rig)
@@ -127,14 +127,14 @@ def test_in_place_takes_out_the_velocity_and_keeps_the_bob(sway_of_height):
     t = np.arange(25) / 24.0
     v0, _ = pose_numpy(rig, motion.rot, motion.root, motion.offsets)
     v1, _ = pose_numpy(rig, still.rot, still.root, still.offsets)
-    if sway_of_height < 0.01:
+    if sway_of_height < 0.015:
         # Small sway: kept, and only −v·t (plus centring) is taken out, so every vertex, a
         # planted foot too, moves exactly as a ground moving at −v.
         assert np.allclose(path[:, 0], sway, atol=1e-6) and np.abs(path[:, 2]).max() < 1e-6
         shift = np.c_[before[:, 0] - sway, np.zeros(25), before[0, 2] + v[2] * t]   # x: the mean
         assert np.abs(v1 - (v0 - shift[:, None])).max() < 1e-5
     else:
-        # Wide sway (more than 1 % of the height): the root stays exactly over the origin.
+        # Wide sway (more than 1.5 % of the height): the root stays exactly over the origin.
         assert np.abs(path[:, [0, 2]]).max() < 1e-6
     assert np.abs(path[:, [0, 2]]).max() <= 0.02 * h
 
