@@ -137,10 +137,17 @@ def clip_from_prompt(prompt: str) -> ClipSpec:
     return ClipSpec(name=DEFAULT_CLIP_NAME, prompt=prompt)
 
 
+def clip_from_motion(prompt: str, path: str) -> ClipSpec:
+    """The one clip of a job given a BVH file (``path`` relative to the job folder)."""
+    return ClipSpec(name=DEFAULT_CLIP_NAME, prompt=prompt, source="bvh", motion=path)
+
+
 def job_clips(job: dict) -> list[ClipSpec]:
-    """The clips of a job.json (one `clip_from_prompt` clip for a folder written before clips)."""
+    """The clips of a job.json (one clip of its prompt or BVH for a folder written before clips)."""
     raw = job.get("clips")
     if not raw:
+        if job.get("motion"):
+            return [clip_from_motion(job.get("prompt", ""), f"input/{job['motion']}")]
         return [clip_from_prompt(job.get("prompt", ""))]
     return [ClipSpec.model_validate(c) for c in raw]
 
@@ -176,7 +183,24 @@ def prompt_motion_init(rig: Rig, clip: ClipSpec, options: AnimateOptions, workdi
     return init_motion(rig, clip.prompt, options)
 
 
-MOTION_SOURCES: dict[str, MotionSource] = {"prompt": prompt_motion_init}
+def bvh_motion_init(rig: Rig, clip: ClipSpec, options: AnimateOptions, workdir: Path) -> MotionInit:
+    """A BVH clip retargeted onto the rig (`pipeline.motion.mocap`), read under the limits the
+    job was accepted under."""
+    import json  # noqa: PLC0415
+
+    from pipeline.io.inputs import load_motion  # noqa: PLC0415
+    from pipeline.io.limits import InputLimits  # noqa: PLC0415
+    from pipeline.motion.mocap import retarget  # noqa: PLC0415
+
+    if not clip.motion:
+        raise InputError("invalid_clip", f"clip {clip.name!r} has no motion file", field="clips")
+    job = json.loads((Path(workdir) / "job.json").read_text())
+    limits = InputLimits.model_validate(job.get("limits") or {})
+    motion = load_motion(Path(workdir) / clip.motion, limits)
+    return retarget(motion, rig, options, source_name=Path(clip.motion).name)
+
+
+MOTION_SOURCES: dict[str, MotionSource] = {"prompt": prompt_motion_init, "bvh": bvh_motion_init}
 
 
 def register_motion_source(name: str, source: MotionSource) -> None:

@@ -5,7 +5,7 @@ per stage).
 Job directory layout:
   job.json            prompt, clips, options, input limits, input kind and checksums
                       (`prepare_job_dir`)
-  input/upload.<ext>  the user's drawing or mesh; input/mask.png when given
+  input/upload.<ext>  the user's drawing or mesh; input/mask.img and input/motion.bvh when given
   <artifacts>         see `stage_outputs`: the rig is made once, then each clip (`pipeline.clips`)
                       has its own init / motion / secondary files and the render stage writes
                       them all into one GLB, one preview and one report
@@ -172,22 +172,24 @@ def _upload_suffix(path: Path, kind: str) -> str:
 
 def prepare_job_dir(workdir: Path, upload: Path, kind: str, prompt: str, options: AnimateOptions,
                     mask: Path | None = None, limits: InputLimits | None = None,
-                    clips: list[ClipSpec] | None = None) -> None:
+                    motion: Path | None = None, clips: list[ClipSpec] | None = None) -> None:
     """Copy the inputs into ``workdir`` and write job.json (idempotent for the same inputs).
 
     ``clips`` (validated by `pipeline.clips.parse_clips`) are the job's motions; None means
-    ``options.clips``, or one clip of ``prompt`` without them. ``limits`` (the defaults when
-    None) are the budgets the inputs were accepted under; the stages read the inputs under the
-    same ones (`job_limits`).
+    ``options.clips``, or one clip of ``prompt`` without them (of ``motion`` when given: a BVH
+    clip the init stage retargets instead of generating motion from the prompt). ``limits``
+    (the defaults when None) are the budgets the inputs were accepted under; the stages read the
+    inputs under the same ones (`job_limits`).
     """
-    from pipeline.clips import clip_from_prompt  # noqa: PLC0415
+    from pipeline.clips import clip_from_motion, clip_from_prompt  # noqa: PLC0415
 
     workdir = Path(workdir)
     (workdir / "input").mkdir(parents=True, exist_ok=True)
     target = workdir / "input" / f"upload{_upload_suffix(Path(upload), kind)}"
     if Path(upload).resolve() != target.resolve():
         write_atomic(target, Path(upload).read_bytes())
-    clips = list(clips or options.clips or [clip_from_prompt(prompt)])
+    one = clip_from_prompt(prompt) if motion is None else clip_from_motion(prompt, "input/motion.bvh")
+    clips = list(clips or options.clips or [one])
     job = {"prompt": prompt or clips[0].prompt, "kind": kind,
            "clips": [c.model_dump(mode="json") for c in clips],
            "options": options.model_dump(mode="json"),
@@ -198,6 +200,12 @@ def prepare_job_dir(workdir: Path, upload: Path, kind: str, prompt: str, options
         if Path(mask).resolve() != mtarget.resolve():
             write_atomic(mtarget, Path(mask).read_bytes())
         job["mask"], job["mask_sha256"] = mtarget.name, _sha256(mtarget)
+    job["motion"] = None
+    if motion is not None:
+        btarget = workdir / "input" / "motion.bvh"
+        if Path(motion).resolve() != btarget.resolve():
+            write_atomic(btarget, Path(motion).read_bytes())
+        job["motion"], job["motion_sha256"] = btarget.name, _sha256(btarget)
     _write_json(workdir / "job.json", job)
 
 
