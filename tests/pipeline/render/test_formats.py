@@ -1,0 +1,107 @@
+"""GIF, sprite sheet and WebM read back: frame counts, sizes, timing, alpha, atlas rectangles."""
+
+from __future__ import annotations
+
+import json
+
+import av
+import numpy as np
+import pytest
+from PIL import Image
+
+from pipeline.render.formats import ClipRange, FormatWriter, straight_rgba, webm_available
+
+SIZE = 64
+
+
+def _frame(t: int):
+    """A disc moving right over 64×64: (over the floor RGB uint8, alpha, premultiplied colour)."""
+    y, x = np.mgrid[0:SIZE, 0:SIZE]
+    cx = 16 + 3 * t
+    alpha = ((x - cx) ** 2 + (y - 32) ** 2 <= 100).astype(np.float32)
+    colour = np.zeros((SIZE, SIZE, 3), np.float32)
+    colour[..., 0], colour[..., 2] = 0.9, 0.2 + 0.05 * t
+    premultiplied = colour * alpha[..., None]
+    floor = np.full((SIZE, SIZE, 3), 0.8, np.float32)
+    over = ((premultiplied + (1 - alpha[..., None]) * floor) * 255).astype(np.uint8)
+    return over, alpha, premultiplied
+
+
+def _write(tmp_path, transparent: bool, webm: bool = False, sprite_size: int = 32):
+    clips = [ClipRange("walk", 0, 5), ClipRange("jump", 5, 3)]
+    writer = FormatWriter(clips, 24.0, gif_size=48, sprite_size=sprite_size, transparent=transparent,
+                          webm_size=SIZE if webm else 0)
+    points = np.array([[6.0, 22.0], [16 + 3 * 7 + 10, 42.0]])             # the disc's extent
+    writer.set_crop(points, SIZE)
+    writer.open_webm(tmp_path / "preview.webm")
+    for t in range(8):
+        writer.add(t, *_frame(t))
+    return writer.write(tmp_path)
+
+
+def test_straight_alpha_undoes_premultiplication():
+    colour = np.array([[[0.2, 0.4, 0.6]]])
+    rgba = straight_rgba(colour * 0.5, np.array([[0.5]]))
+    assert rgba.tolist() == [[[51, 102, 153, 128]]]
+    assert straight_rgba(np.zeros((1, 1, 3)), np.zeros((1, 1))).tolist() == [[[0, 0, 0, 0]]]
+
+
+@pytest.mark.parametrize("transparent", [False, True])
+def test_gif_has_every_frame_and_keeps_the_duration(tmp_path, transparent):
+    _write(tmp_path, transparent)
+    gif = Image.open(tmp_path / "preview.gif")
+    assert gif.n_frames == 8 and gif.size == (48, 48) and gif.info["loop"] == 0
+    durations = []
+    for i in range(8):
+        gif.seek(i)
+        durations.append(gif.info["duration"])
+        rgba = np.asarray(gif.convert("RGBA"))
+        corner, centre = rgba[2, 2], rgba[24, int((16 + 3 * i) * 48 / 64)]
+        assert centre[3] == 255 and centre[0] > 200                      # the red disc, opaque
+        assert corner[3] == (0 if transparent else 255)                  # floor or transparent
+    assert sum(durations) == pytest.approx(8 / 24 * 1000, abs=10)        # 1/100 s steps, spread
+
+
+def test_sprite_sheet_tiles_the_character_on_transparency(tmp_path):
+    _write(tmp_path, transparent=False, sprite_size=32)
+    atlas = json.loads((tmp_path / "sprites.json").read_text())
+    sheet = Image.open(tmp_path / "sprites.png")
+    assert sheet.mode == "RGBA" and sheet.size == (atlas["meta"]["size"]["w"], atlas["meta"]["size"]["h"])
+    assert atlas["meta"]["image"] == "sprites.png"
+    assert atlas["animations"] == {"walk": [f"walk/{k:04d}" for k in range(5)],
+                                   "jump": [f"jump/{k:04d}" for k in range(3)]}
+    assert [(t["name"], t["from"], t["to"]) for t in atlas["meta"]["frameTags"]] == [("walk", 0, 4), ("jump", 5, 7)]
+    # The crop box: x 4..49 (±(0.04·35 + 2) px around 6..47), y 20..44 → 46 × 24 px, long side 32.
+    w, h = atlas["frames"]["walk/0000"]["frame"]["w"], atlas["frames"]["walk/0000"]["frame"]["h"]
+    assert max(w, h) == 32 and w > h
+    alpha = np.asarray(sheet)[..., 3]
+    seen = np.zeros(alpha.shape, bool)
+    for name, entry in atlas["frames"].items():
+        r = entry["frame"]
+        assert entry["sourceSize"] == {"w": r["w"], "h": r["h"]} and entry["duration"] == 42
+        assert not seen[r["y"]:r["y"] + r["h"], r["x"]:r["x"] + r["w"]].any()     # no overlap
+        seen[r["y"]:r["y"] + r["h"], r["x"]:r["x"] + r["w"]] = True
+        tile = alpha[r["y"]:r["y"] + r["h"], r["x"]:r["x"] + r["w"]]
+        assert tile.max() == 255 and tile[:, 0].max() < 8                        # disc on transparency
+    # The disc moves right: its centre of coverage moves right from tile to tile within a clip.
+    centres = []
+    for k in range(5):
+        r = atlas["frames"][f"walk/{k:04d}"]["frame"]
+        tile = alpha[r["y"]:r["y"] + r["h"], r["x"]:r["x"] + r["w"]].astype(float)
+        centres.append((tile.sum(0) * np.arange(r["w"])).sum() / tile.sum())
+    assert np.all(np.diff(centres) > 0)
+
+
+@pytest.mark.skipif(not webm_available(), reason="PyAV's ffmpeg has no libvpx-vp9")
+def test_webm_carries_an_alpha_plane(tmp_path):
+    _write(tmp_path, transparent=False, webm=True)
+    with av.open(str(tmp_path / "preview.webm")) as box:
+        stream = box.streams.video[0]
+        assert stream.codec_context.name == "vp9" and stream.metadata.get("alpha_mode") == "1"
+        decoder = av.CodecContext.create("libvpx-vp9", "r")     # ffmpeg's own vp9 decoder drops alpha
+        # demux ends with an empty packet, which flushes the decoder
+        frames = [f for packet in box.demux(stream) for f in decoder.decode(packet)]
+    assert len(frames) == 8
+    rgba = frames[0].to_ndarray(format="rgba")
+    assert frames[0].format.name == "yuva420p" and rgba.shape == (SIZE, SIZE, 4)
+    assert rgba[32, 16, 3] > 240 and rgba[2, 2, 3] < 16               # the disc, transparency around
