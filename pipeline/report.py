@@ -182,6 +182,24 @@ def segment_metrics(anim: Animation, init, clip_metrics: dict) -> list[dict]:
     return out
 
 
+def _format_links(files: dict) -> str:
+    links = [(files.get(k), label) for k, label in (("gif", "GIF"), ("sprites", "sprite sheet"),
+                                                    ("sprites_json", "sprite atlas"), ("webm", "WebM"))]
+    return "".join(f' · <a href="{html.escape(src)}" download>{label}</a>' for src, label in links if src)
+
+
+def _clips_table(report: dict) -> str:
+    """One row per clip (a job of several clips only)."""
+    clips = report.get("clips") or []
+    if len(clips) < 2:
+        return ""
+    rows = {f"{c['name']} (“{c['prompt']}”)": {
+        "action": c["action"], "frames": c["frames"], "fps": c["fps"], "root motion": c["root_motion"],
+        "velocity m/s": ", ".join(f"{v:.2f}" for v in c["velocity_m_s"]),
+        "foot skating": c["metrics"].get("foot_skating")} for c in clips}
+    return f"<h2>Clips</h2>{_table(rows)}"
+
+
 def _table(rows: dict) -> str:
     cells = "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(_fmt(v))}</td></tr>"
                     for k, v in rows.items())
@@ -244,7 +262,8 @@ th{{font-weight:600;color:#444}}
 <div class="row">
 <video src="{files['video']}" controls autoplay loop muted playsinline width="512"></video>
 <div>{_table(classification)}<p><a href="{files['glb']}" download>animation.glb</a> ·
-<a href="report.json">report.json</a></p></div></div>
+<a href="report.json">report.json</a>{_format_links(files)}</p></div></div>
+{_clips_table(report)}
 <h2>Input and rig</h2><div class="row">{figures}</div>
 <h2>Frames</h2><img src="{files['contact_sheet']}" alt="contact sheet">
 <h2>Metrics</h2>{_table(report['metrics'])}
