@@ -24,6 +24,8 @@ class ErrorCode(enum.StrEnum):
     mesh_too_large = "mesh_too_large"
     invalid_mesh = "invalid_mesh"
     invalid_rig = "invalid_rig"
+    invalid_joints = "invalid_joints"
+    invalid_mask = "invalid_mask"
     invalid_motion = "invalid_motion"
     motion_too_large = "motion_too_large"
     motion_unmappable = "motion_unmappable"
@@ -91,6 +93,9 @@ _DESCRIPTIONS: dict[ErrorCode, str] = {
     ErrorCode.mesh_too_large: "a mesh has more vertices or faces than the budget",
     ErrorCode.invalid_mesh: "a mesh cannot be parsed or has unusable geometry",
     ErrorCode.invalid_rig: "a mesh's skeleton or skin cannot be used",
+    ErrorCode.invalid_joints: "corrected joints do not fit the job's rig or drawing (the message "
+                              "names the joint)",
+    ErrorCode.invalid_mask: "a corrected mask is not the drawing's size",
     ErrorCode.invalid_motion: "a motion capture (BVH) file is malformed: truncated, NaN, unknown channels, no frames",
     ErrorCode.motion_too_large: "a motion capture file has more bytes, joints or frames than the limit",
     ErrorCode.motion_unmappable: "a motion capture skeleton has no legs, arms or spine to map onto the rig",
@@ -138,7 +143,8 @@ _KINDS: dict[ErrorCode, str] = {
     **{c: _INPUT for c in (ErrorCode.no_shape_found, ErrorCode.invalid_image, ErrorCode.invalid_crop,
                            ErrorCode.image_too_large,
                            ErrorCode.unsupported_format, ErrorCode.mesh_too_large, ErrorCode.invalid_mesh,
-                           ErrorCode.invalid_rig, ErrorCode.invalid_motion, ErrorCode.motion_too_large,
+                           ErrorCode.invalid_rig, ErrorCode.invalid_joints, ErrorCode.invalid_mask,
+                           ErrorCode.invalid_motion, ErrorCode.motion_too_large,
                            ErrorCode.motion_unmappable, ErrorCode.prompt_empty, ErrorCode.prompt_too_long,
                            ErrorCode.prompt_invalid, ErrorCode.invalid_options, ErrorCode.job_too_costly,
                            ErrorCode.guidance_unavailable, ErrorCode.model_unavailable,

@@ -103,7 +103,8 @@ def build_report(workdir: Path, job: dict, options: AnimateOptions, anims: Anima
                    "morph_rms_error_m": export.morph_rms_error,
                    "dynamic_vertices": int(len(anim.secondary.vertex_ids)) if anim.secondary else 0},
         "clips": clips,
-        "files": {"glb": "animation.glb", "video": "preview.mp4", "thumbnail": "thumbnail.png",
+        "files": {"glb": "animation.glb", "bvh": "animation.bvh", "video": "preview.mp4",
+                  "thumbnail": "thumbnail.png",
                   "contact_sheet": "contact_sheet.png", "overlay": "overlay.png",
                   "loss_curves": plot, **_format_files(workdir)},
     }
@@ -136,6 +137,7 @@ def clip_report(workdir: Path, job: dict, options: AnimateOptions, index: int, a
     morph = export.clips[index] if getattr(export, "clips", None) else None
     return {
         "name": clip.name, "index": index, "source": clip.source, "prompt": clip.prompt,
+        "bvh": clip_file("animation.bvh", index),
         "action": clip_info.get("action"), "notes": clip_info.get("notes", []),
         "interpretation": interpretation(clip_info),
         "segments": segment_metrics(anim, init, metrics),
