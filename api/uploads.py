@@ -25,7 +25,7 @@ if TYPE_CHECKING:
     from python_multipart.multipart import MultipartCallbacks
 
 FILE_FIELDS = ("sketch", "mesh", "mask", "joints", "motion")
-TEXT_FIELDS = ("prompt", "options", "from_job")
+TEXT_FIELDS = ("prompt", "options", "from_job", "clips")
 
 
 @dataclass

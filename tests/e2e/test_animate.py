@@ -163,3 +163,126 @@ def test_animate_rig_refuses_an_input_or_a_mask_beside_it(tmp_path):
                                           "--out", str(tmp_path / "o")])
     assert masked.exit_code == 2 and "--mask" in masked.output
     assert not (tmp_path / "o").exists()
+
+
+# ----------------------------------------------------------------------------- clips
+
+def _check_clip_job(out, gltf_validator, frames=12):
+    """Three named animations sharing one skin, per-clip files, a report entry per clip, and the
+    preview formats holding every clip's frames."""
+    from tests.semantic.glb_motion import read_glb
+
+    gltf_validator(out / "animation.glb")
+    data = (out / "animation.glb").read_bytes()
+    doc = json.loads(data[20:20 + int.from_bytes(data[12:16], "little")])
+    names = ["idle", "walk", "jump"]
+    assert [a["name"] for a in doc["animations"]] == names and len(doc["skins"]) == 1
+    for i in range(3):
+        for base in ("init.npz", "motion.npz", "optimize.json", "secondary.npz"):
+            stem, ext = base.split(".")
+            assert (out / (base if i == 0 else f"{stem}_{i}.{ext}")).stat().st_size > 0
+    report = json.loads((out / "report.json").read_text())
+    assert [c["name"] for c in report["clips"]] == names
+    assert [c["action"] for c in report["clips"]] == ["idle", "walk", "jump"]
+    assert [c["preview"]["start_frame"] for c in report["clips"]] == [0, frames, 2 * frames]
+    for clip in report["clips"]:
+        glb = read_glb(out / "animation.glb", clip["name"])
+        assert len(glb.times) == clip["frames"] == frames
+        assert clip["metrics"]["foot_skating"] == clip["metrics"]["foot_skating"]   # a number
+    walk = report["clips"][1]
+    assert walk["velocity_m_s"][2] > 0.05 and walk["root_motion"] == "travel"   # walks towards +z
+    init = json.loads((out / "init.json").read_text())
+    assert [c["name"] for c in init["clips"]] == names
+    with av.open(str(out / "preview.mp4")) as c:
+        assert sum(1 for _ in c.decode(c.streams.video[0])) == 3 * frames
+    gif = Image.open(out / "preview.gif")
+    assert gif.n_frames == 3 * frames and gif.info["loop"] == 0
+    atlas = json.loads((out / "sprites.json").read_text())
+    assert list(atlas["animations"]) == names
+    assert all(len(atlas["animations"][n]) == frames for n in names)
+    sheet = Image.open(out / "sprites.png")
+    assert sheet.mode == "RGBA" and (sheet.width, sheet.height) == (atlas["meta"]["size"]["w"],
+                                                                    atlas["meta"]["size"]["h"])
+    alpha = np.asarray(sheet)[..., 3]
+    for rect in (f["frame"] for f in atlas["frames"].values()):
+        tile = alpha[rect["y"]:rect["y"] + rect["h"], rect["x"]:rect["x"] + rect["w"]]
+        assert tile[0].max() == 0 and tile.max() == 255            # a character on transparency
+    return report, doc
+
+
+@pytest.mark.slow
+def test_three_clips_on_a_drawing(clip_jobs, gltf_validator):
+    report, _ = _check_clip_job(clip_jobs["drawing"], gltf_validator)
+    assert report["input_kind"] == "sketch" and report["action"] == "idle"
+
+
+@pytest.mark.slow
+def test_three_clips_on_an_uploaded_rigged_glb(clip_jobs, gltf_validator):
+    report, doc = _check_clip_job(clip_jobs["mesh"], gltf_validator)
+    assert report["morphology"] == "quadruped"
+    # The dog's tail and ears swing: each clip has its own block of morph targets.
+    blocks = doc["meshes"][0]["extras"]["clipTargets"]
+    assert [b["name"] for b in blocks] == ["idle", "walk", "jump"]
+    assert all(b["count"] > 0 for b in blocks)
+    assert sum(b["count"] for b in blocks) == len(doc["meshes"][0]["primitives"][0]["targets"])
+
+
+def test_clip_flags_are_checked(tmp_path):
+    glb = tmp_path / "dog.glb"
+    export_glb(make_rig("quadruped"), glb)
+    base = [str(glb), "--out", str(tmp_path / "o"), "--quiet"]
+    res = CliRunner().invoke(command, [*base, "--clip", "walk"])
+    assert res.exit_code == 2 and "NAME=PROMPT" in res.output
+    res = CliRunner().invoke(command, [*base, "--clip", "walk=walks", "--clip", "WALK=runs"])
+    assert res.exit_code == 2 and "duplicate_clip_name" in res.output
+    res = CliRunner().invoke(command, [*base, "--clip", "walk=walks", "--prompt", "runs"])
+    assert res.exit_code == 2 and "not both" in res.output
+    res = CliRunner().invoke(command, base)
+    assert res.exit_code == 2 and "--prompt" in res.output
+
+
+def _planted_slide(positions, planted, fps, height, ground_velocity):
+    """Mean horizontal speed (heights per second) of feet over the frames they are planted,
+    measured against a ground moving at ``ground_velocity`` (3,) m/s. positions: (T, n, 3)."""
+    T = len(positions)
+    rel = positions + (np.arange(T) / fps)[:, None, None] * np.asarray(ground_velocity)[None, None]
+    speed = np.linalg.norm(np.diff(rel[..., [0, 2]], axis=0), axis=-1) * fps / height   # (T-1, n)
+    both = planted[1:] & planted[:-1]
+    return float(speed[both].mean())
+
+
+@pytest.mark.slow
+def test_in_place_walk_stays_over_the_origin_and_keeps_its_feet(tmp_path, gltf_validator):
+    """The same walk travelling and in place, as two clips of one job: read back from the GLB,
+    the in-place pelvis stays within 0.02 h of the origin and its planted feet slide (against a
+    ground moving at the reported velocity) no more than the travelling clip's."""
+    from pipeline.motion import MotionInit
+    from tests.semantic.glb_motion import read_glb
+
+    options = {**SMALL, "frames": 24, "clips": [
+        {"name": "walk", "prompt": "walks forward"},
+        {"name": "walk_in_place", "prompt": "walks forward", "root_motion": "in_place"}]}
+    (tmp_path / "opts.json").write_text(json.dumps(options))
+    out = tmp_path / "walks"
+    res = CliRunner().invoke(command, [str(_stick_figure(tmp_path / "kid.png")), "--out", str(out),
+                                       "--options", str(tmp_path / "opts.json"), "--quiet"])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    gltf_validator(out / "animation.glb")
+    report = json.loads((out / "report.json").read_text())
+    travel, still = report["clips"]
+    assert (travel["root_motion"], still["root_motion"]) == ("travel", "in_place")
+    assert travel["velocity_m_s"] == still["velocity_m_s"] and still["velocity_m_s"][2] > 0.05
+    moving, staying = read_glb(out / "animation.glb", "walk"), read_glb(out / "animation.glb", "walk_in_place")
+    h = moving.height
+    pelvis = staying.positions[:, 0]
+    drift = np.abs(pelvis[:, [0, 2]]).max() / h
+    bob = np.ptp(pelvis[:, 1]) / h
+    init = MotionInit.load(out / "init_1.npz")
+    feet, planted = init.contacts.foot_joints, np.asarray(init.contacts.planted, bool)
+    fps = still["fps"]
+    slide_travel = _planted_slide(moving.positions[:, feet], planted, fps, h, [0, 0, 0])
+    slide_still = _planted_slide(staying.positions[:, feet], planted, fps, h, still["velocity_m_s"])
+    print(f"in place: drift {drift:.4f} h, bob {bob:.4f} h, planted-foot slide {slide_still:.4f} h/s "
+          f"(travelling {slide_travel:.4f} h/s), velocity {still['velocity_m_s']}")
+    assert drift <= 0.02 and bob > 0.002
+    assert slide_still <= slide_travel + 1e-4

@@ -33,7 +33,9 @@ SLUG = "person-dancing-happily"        # the downloads' names
 BAD_FRAMES = 500   # AnimateOptions allows 8..240
 JOB_TIMEOUT_S = 120   # each of the three jobs; about 15 s on an idle 2-core machine
 VIEWER_BACKGROUND = (0xEE, 0xF0, 0xF4)   # viewer.js BACKGROUND
-BROWSER_TIMEOUT_S = 3 * JOB_TIMEOUT_S + 150
+BROWSER_TIMEOUT_S = 4 * JOB_TIMEOUT_S + 150
+CLIPS = [{"name": "idle", "prompt": "standing idle"}, {"name": "walk", "prompt": "walks forward"},
+         {"name": "jump", "prompt": "jumps up"}]   # one more job, sent through the API at the end
 
 
 def make_drawing(path: Path) -> Path:
@@ -101,7 +103,7 @@ def session(live_service, web_toolchain, tmp_path_factory) -> dict:
                     "renderSize": OPTIONS["render"]["size"],
                     "supersample": OPTIONS["render"]["supersample"]},
         "badFrames": BAD_FRAMES, "outDir": str(ARTIFACTS), "jobTimeoutMs": JOB_TIMEOUT_S * 1000,
-        "chromium": str(web_toolchain),
+        "chromium": str(web_toolchain), "clips": CLIPS,
     }
     for old in ARTIFACTS.glob("*.png"):
         old.unlink()
@@ -126,15 +128,17 @@ def session(live_service, web_toolchain, tmp_path_factory) -> dict:
             if job["status"] == "succeeded":
                 artifacts = {name: client.get(f"/v1/jobs/{job['id']}/artifacts/{name}").content
                              for name in ("animation.glb", "preview.mp4", "report.json")}
-    mesh_job = misread_job = review_job = None
+    mesh_job = misread_job = review_job = clip_glb = None
     with live_service.client() as client:
+        if observed.get("clipJob", {}).get("status") == "succeeded":
+            clip_glb = client.get(f"/v1/jobs/{observed['clipJob']['id']}/artifacts/animation.glb").content
         if observed.get("meshJob"):
             mesh_job = client.get(f"/v1/jobs/{observed['meshJob']['id']}").json()
         if observed.get("misreadJob"):
             misread_job = client.get(f"/v1/jobs/{observed['misreadJob']['id']}").json()
         if observed.get("review", {}).get("job"):
             review_job = client.get(f"/v1/jobs/{observed['review']['job']['id']}").json()
-    return {"observed": observed, "expected_error": expected_error, "mesh_job": mesh_job,
+    return {"observed": observed, "expected_error": expected_error, "mesh_job": mesh_job, "clip_glb": clip_glb,
             "misread_job": misread_job, "review_job": review_job, "limits": limits, "drawing": drawing,
             "expected_option_error": out_of_range.json(),
             "rejected_status": rejected.status_code, "job": job, "artifacts": artifacts,
@@ -553,3 +557,23 @@ def test_a_dragged_joint_changes_the_re_rig(session):
             assert after["pixel"] == pytest.approx(before["pixel"], abs=1.0)
     # The painted stroke is in the new silhouette.
     assert new_mask.sum() > old_mask.sum() and (new_mask | old_mask).sum() == new_mask.sum()
+
+
+def test_the_animation_picker_plays_each_clip(session):
+    """A 3-clip job (idle, walk, jump) sent through the API: the page lists its animations and
+    three.js plays each one, the skinned mesh moving within each clip."""
+    seen = session["observed"].get("clipJob")
+    assert seen is not None, session["observed"].get("fatal")
+    assert seen["status"] == "succeeded", f"{seen}\n{session['diagnostics']()}"
+    gltf = glb_json(session["clip_glb"])
+    names = [a["name"] for a in gltf["animations"]]
+    assert names == ["idle", "walk", "jump"]
+    assert seen["picker"] == {"hidden": False, "options": names}
+    fps = AnimateOptions().fps
+    for index, (name, clip) in enumerate(zip(names, seen["clips"])):
+        assert clip["clip"] == str(index) and clip["clipCount"] == "3"
+        assert float(clip["animationDuration"]) == pytest.approx((OPTIONS["frames"] - 1) / fps, abs=1e-3)
+        with Image.open(clip["shots"][0]) as a, Image.open(clip["shots"][1]) as b:
+            moved = np.abs(np.asarray(a.convert("L"), np.int32) - np.asarray(b.convert("L"), np.int32)) > 40
+        print(f"{name}: pixels moved between t = 0 and the middle: {moved.mean():.4%}")
+        assert moved.mean() > 0.0005, name

@@ -4,7 +4,7 @@
 //
 // Config (JSON in $WEB_CHECK_CONFIG): baseUrl, apiKey, drawing, invalidUpload, prompt,
 // misreadPrompt, options {frames, fps, iterations, renderSize, supersample}, maxUploadBytes,
-// outDir, jobTimeoutMs, chromium.
+// outDir, jobTimeoutMs, chromium, clips (a list of {name, prompt} submitted through the API last).
 
 import fs from 'node:fs';
 import os from 'node:os';
@@ -655,6 +655,60 @@ async function remixMisread(page) {
   await page.locator('#result').screenshot({ path: path.join(config.outDir, 'desktop-misread.png') });
 }
 
+/** Submit a job of several clips through the API (the form sends one prompt), wait for it,
+ * open it by its URL and play each clip through the animation picker, with a screenshot at
+ * the start and the middle of each. */
+async function clipSession(page) {
+  step('clips job');
+  await page.setViewportSize(DESKTOP);
+  const headers = { Authorization: `Bearer ${config.apiKey}` };
+  const form = new FormData();
+  form.append('sketch', new Blob([fs.readFileSync(config.drawing)], { type: 'image/png' }), 'person.png');
+  form.append('clips', JSON.stringify(config.clips));
+  form.append('options', JSON.stringify({
+    frames: config.options.frames, optimize: { iterations: config.options.iterations },
+    render: { size: config.options.renderSize, supersample: config.options.supersample },
+  }));
+  const response = await fetch(new URL('v1/jobs', config.baseUrl), { method: 'POST', headers, body: form });
+  let job = await response.json();
+  if (response.status !== 202) throw new Error(`clips job refused: ${response.status} ${JSON.stringify(job)}`);
+  step(`clips job ${job.id} created`);
+  const deadline = Date.now() + config.jobTimeoutMs;
+  while (!['succeeded', 'failed', 'canceled'].includes(job.status) && Date.now() < deadline) {
+    await page.waitForTimeout(500);
+    job = await (await fetch(new URL(`v1/jobs/${job.id}`, config.baseUrl), { headers })).json();
+  }
+  const seen = { id: job.id, status: job.status, clips: [] };
+  result.clipJob = seen;
+  if (job.status !== 'succeeded') return;
+  await page.goto(`${config.baseUrl}#/jobs/${job.id}`);
+  await page.waitForSelector('body[data-ready="true"]', { timeout: 20000 });
+  await page.waitForFunction((id) => {
+    const viewer = document.querySelector('#viewer').dataset;
+    return viewer.jobId === id && viewer.state === 'ready';
+  }, job.id, { timeout: 30000 });
+  seen.picker = await page.evaluate(() => ({
+    hidden: document.querySelector('#clip-field').hidden,
+    options: [...document.querySelector('#clip-select').options].map((o) => o.textContent),
+  }));
+  for (let i = 0; i < seen.picker.options.length; i++) {
+    await page.selectOption('#clip-select', String(i));
+    const shots = [];
+    for (const fraction of [0, 0.5]) {
+      await page.evaluate((value) => {
+        const scrub = document.querySelector('#scrub');
+        scrub.value = String(value);
+        scrub.dispatchEvent(new Event('input', { bubbles: true }));
+      }, fraction);
+      await page.waitForTimeout(250);
+      const shot = path.join(config.outDir, `clip-${i}-${fraction}.png`);
+      await page.locator('#viewer').screenshot({ path: shot });
+      shots.push(shot);
+    }
+    seen.clips.push({ ...await page.evaluate(() => ({ ...document.querySelector('#viewer').dataset })), shots });
+  }
+}
+
 async function main() {
   fs.mkdirSync(config.outDir, { recursive: true });
   const { context, userDataDir } = await launch();
@@ -680,6 +734,7 @@ async function main() {
       await reviewRig(page, context);
       await remixMisread(page);
       await phoneSession(page, jobId, glbPath);
+      if (config.clips) await clipSession(page);
     }
   } catch (error) {
     result.fatal = String(error.stack || error);
