@@ -19,7 +19,7 @@ from sqlalchemy.orm import Session
 
 from api.config import ApiSettings
 from api.errors import ApiError
-from api.submit import _require_format
+from api.submit import _require_format, clips_and_prompt
 from api.uploads import JobForm, UploadedFile
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
@@ -90,9 +90,9 @@ def check_derived_form(form: JobForm, limits: InputLimits) -> CheckedDerived:
         source_id = uuid.UUID(form.texts[FIELD].strip())
     except ValueError:
         raise ApiError(422, "invalid_request", f"`{FIELD}` is not a job id", field=FIELD) from None
-    prompt = inputs.check_prompt(form.texts.get("prompt"), limits)
     given = form.texts.get("options") is not None
     options = inputs.read_options(form.texts.get("options"))[0] if given else AnimateOptions()
+    options, prompt = clips_and_prompt(form, options, limits)   # a remix may have clips too
     mask, joints = form.files.get("mask"), form.files.get("joints")
     if mask is not None:
         _require_format(mask)
@@ -114,8 +114,9 @@ def check_source(session: Session, owner: ApiKey, checked: CheckedDerived) -> No
         field = "joints" if checked.joints is not None else "mask"
         raise ApiError(422, "invalid_request", "corrections re-rig a drawing; this job's input "
                        "is a mesh", field=field)
-    if not checked.options_given:
-        checked.options = AnimateOptions.model_validate(source.options or {})
+    if not checked.options_given:   # the source's options, with this request's clips (or none)
+        checked.options = AnimateOptions.model_validate(source.options or {}).with_updates(
+            clips=None if checked.options.clips is None else [c.model_dump() for c in checked.options.clips])
 
 
 def check_corrections(checked: CheckedDerived, settings: ApiSettings) -> None:
