@@ -6,6 +6,7 @@ processes, the real pipeline. Prints markdown tables.
 
     .venv/bin/python bench/worker.py                       # default CPU pipeline options
     .venv/bin/python bench/worker.py --small --jobs 4      # quick look with tiny options
+    S2M_BENCH_CODE=../baseline ../baseline/.venv/bin/python bench/worker.py   # other code's workers
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ import uuid
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+# The checkout whose workers are measured (run with that checkout's interpreter).
+sys.path.insert(0, os.environ.get("S2M_BENCH_CODE", str(REPO)))
 
 SMALL = {"frames": 12, "optimize": {"iterations": 5}, "render": {"size": 96, "supersample": 1}}
 
@@ -95,7 +97,9 @@ def main() -> None:
 
     from pipeline.config import AnimateOptions
     from store.db import dispose_engines, upgrade_database
-    from tests.worker.conftest import PG_ADMIN_URL, ServiceEnv, _sqlalchemy_url
+    from tests.store.database import PG_ADMIN_URL
+    from tests.store.database import sqlalchemy_url as _sqlalchemy_url
+    from tests.worker.conftest import ServiceEnv
     from worker.celery_app import reconfigure, warm_up_producer
 
     options = AnimateOptions.parse(SMALL if args.small else None)

@@ -269,6 +269,26 @@ def gl_unavailable_reason() -> str | None:
     return _state.get("reason")
 
 
+# Compiled programs stay with the context for the process's next previews (a worker's next job):
+# compiling and JIT-translating them is a per-process cost, not a per-job one. The blur passes
+# differ per stage, so only the most recent few are kept.
+MAX_CACHED_PROGRAMS = 24
+
+
+def _program(ctx, vertex_shader: str, fragment_shader: str):
+    """The program of these sources on ``ctx``, compiled once per process."""
+    with _lock:
+        cache: dict = _state.setdefault("programs", {})
+        key = (id(ctx), vertex_shader, fragment_shader)
+        program = cache.pop(key, None)
+        if program is None:
+            program = ctx.program(vertex_shader=vertex_shader, fragment_shader=fragment_shader)
+            while len(cache) >= MAX_CACHED_PROGRAMS:
+                cache.pop(next(iter(cache))).release()                    # the least recently used
+        cache[key] = program                                              # most recent last
+        return program
+
+
 def _turned_off() -> bool:
     return os.environ.get("S2M_PREVIEW_GL", "1") == "0"
 
@@ -293,12 +313,12 @@ class GLFrameSource:
         self.ctx, self.size, self.ss, self.cull = ctx, int(size), int(supersample), cull_backfaces
         self._objects: list[Any] = []
         S, s = self.size, self.ss
-        self.character = self._keep(ctx.program(vertex_shader=_CHARACTER_VS, fragment_shader=_CHARACTER_FS))
-        self.floor = self._keep(ctx.program(vertex_shader=_QUAD_VS, fragment_shader=_FLOOR_FS))
-        self.ground = self._keep(ctx.program(vertex_shader=_QUAD_VS, fragment_shader=_GROUND_FS))
+        self.character = _program(ctx, _CHARACTER_VS, _CHARACTER_FS)
+        self.floor = _program(ctx, _QUAD_VS, _FLOOR_FS)
+        self.ground = _program(ctx, _QUAD_VS, _GROUND_FS)
         resolve_fs = _RESOLVE_FS.replace("#version 330\n", f"#version 330\n#define SS {s}\n", 1)
-        self.resolve = self._keep(ctx.program(vertex_shader=_QUAD_VS, fragment_shader=resolve_fs))
-        self.shadow_program = self._keep(ctx.program(vertex_shader=_SHADOW_VS, fragment_shader=_SHADOW_FS))
+        self.resolve = _program(ctx, _QUAD_VS, resolve_fs)
+        self.shadow_program = _program(ctx, _SHADOW_VS, _SHADOW_FS)
         self.positions = self._keep(ctx.buffer(reserve=vertex_count * 12))
         self.normals = self._keep(ctx.buffer(reserve=vertex_count * 12))
         uv, colors, mode = self._material(material, vertex_count)
@@ -393,7 +413,7 @@ class GLFrameSource:
         kernels = [gaussian_kernel(sigma * height / cell).numpy() for _, sigma in SHADOW_BLURS]
         blur_x, blur_y = blur_shaders(kernels, [share for share, _ in SHADOW_BLURS])
         for name, source, unit in (("blur_x", blur_x, 5), ("blur_y", blur_y, 6)):
-            program = self._keep(self.ctx.program(vertex_shader=_QUAD_VS, fragment_shader=source))
+            program = _program(self.ctx, _QUAD_VS, source)
             _uniforms(program, weights=unit, blurred=unit)
             self.quads[name] = self._keep(self.ctx.vertex_array(program, [(self.corners, "2f", "corner")]))
         # uv ∈ [−1, 1] over gw × gh texels → texcoord in the map padded by one texel per side.

@@ -158,3 +158,18 @@ def test_frames_are_streamed_chunk_by_chunk():
         buffers.add(id(frame.base))
         assert frame.shape == (64, 64, 3) and alpha.shape == (64, 64)
     assert seen == list(range(20)) and len(buffers) == 3            # chunks of 8, 8 and 4
+
+
+def test_a_second_preview_in_the_process_reuses_the_compiled_programs():
+    from pipeline.render.preview import PREVIEW_LIGHTING, PreviewScene, _nice_spacing
+
+    rig = make_rig("biped")
+    scene = PreviewScene.build(Animation(rig, _walk(rig, 4, 0.0), fps=24), RenderOptions(size=64))
+    sources = []
+    for _ in range(2):
+        source = gl.GLFrameSource(gl.gl_context(), scene.faces, scene.material, scene.vertices.shape[1], 64, 2,
+                                  PREVIEW_LIGHTING, (0.9, 0.9, 0.9), scene.cull)
+        source.set_stage(scene.stage.region, scene.stage.height, _nice_spacing(scene.stage.height / 2))
+        sources.append((source.character, source.ground, source.quads["blur_x"].program))
+        source.release()
+    assert all(a is b for a, b in zip(*sources))
