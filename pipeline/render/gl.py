@@ -92,15 +92,35 @@ in vec2 corner;
 void main() { gl_Position = vec4(corner, 0.0, 1.0); }
 """
 
-# The floor a view sees, as `preview.Stage.floor` computes it: colour (grid lines, fade) and the
-# shadow-map coordinates of each pixel (9 where the ray misses the floor). Drawn once for a fixed
-# view, once per frame for a moving one.
-_FLOOR_FS = """
+# Where each pixel's ray meets the floor, relative to the eye, and that point's footprint (how
+# far it moves from one pixel to the next). A camera that follows a walk only translates (same
+# rotation, same height), so these stay the same from frame to frame: they are drawn once per
+# rotation and eye height, and the floor of every frame is read off them (`_FLOOR_FS`).
+# Out: (Δx, Δz, |∂x| + |∂x|′, |∂z| + |∂z|′), the footprints negative where the ray misses the floor.
+_FLOOR_RAYS_FS = """
 #version 330
 uniform vec2 size;              // output W, H
 uniform mat3 view_to_world;
-uniform vec3 eye;
+uniform float eye_height;
 uniform vec2 focal;             // NDC focal lengths f_x, f_y
+out vec4 hit;
+void main() {
+    vec2 ndc = gl_FragCoord.xy / size * 2.0 - 1.0;
+    vec3 ray = view_to_world * normalize(vec3(ndc.x / focal.x, ndc.y / focal.y, -1.0));
+    bool down = ray.y < -1e-4;
+    float t = down ? -eye_height / min(ray.y, -1e-4) : 0.0;
+    vec2 rel = t * ray.xz;
+    vec2 foot = max(vec2(fwidth(rel.x), fwidth(rel.y)), vec2(1e-6));
+    hit = vec4(rel, down ? foot : -foot);
+}
+"""
+
+# The floor a view sees, as `preview.Stage.floor` computes it: colour (grid lines, fade) and the
+# shadow-map coordinates of each pixel (9 where the ray misses the floor).
+_FLOOR_FS = """
+#version 330
+uniform sampler2D rays;         // (W, H) from _FLOOR_RAYS_FS
+uniform vec2 eye_xz;
 uniform vec3 background;
 uniform float spacing;          // grid spacing
 uniform float line_width;
@@ -111,20 +131,17 @@ uniform float fade_length;
 layout(location = 0) out vec4 floor_color;
 layout(location = 1) out vec4 shadow_coord;
 
-float grid_line(float u) {
-    float foot = max(fwidth(u), 1e-6);
+float grid_line(float u, float foot) {
     float d = abs(u / spacing - round(u / spacing)) * spacing;
     float line = clamp(0.5 + (0.5 * line_width - d) / foot, 0.0, 1.0);
     return line * min(line_width / foot, 1.0);   // thinner than a pixel far away: fade, not alias
 }
 
 void main() {
-    vec2 ndc = gl_FragCoord.xy / size * 2.0 - 1.0;
-    vec3 ray = view_to_world * normalize(vec3(ndc.x / focal.x, ndc.y / focal.y, -1.0));
-    bool down = ray.y < -1e-4;
-    float t = down ? -eye.y / min(ray.y, -1e-4) : 0.0;
-    vec2 xz = eye.xz + t * ray.xz;
-    float lines = max(grid_line(xz.x), grid_line(xz.y));
+    vec4 hit = texelFetch(rays, ivec2(gl_FragCoord.xy), 0);
+    bool down = hit.z > 0.0;
+    vec2 xz = eye_xz + hit.xy;
+    float lines = max(grid_line(xz.x, abs(hit.z)), grid_line(xz.y, abs(hit.w)));
     vec3 rgb = background * 0.94 * (1.0 - 0.10 * lines);
     float fade = clamp((length(xz - centre) - reach) / fade_length, 0.0, 1.0);
     fade = down ? fade * fade * (3.0 - 2.0 * fade) : 1.0;
@@ -314,6 +331,7 @@ class GLFrameSource:
         self._objects: list[Any] = []
         S, s = self.size, self.ss
         self.character = _program(ctx, _CHARACTER_VS, _CHARACTER_FS)
+        self.floor_rays = _program(ctx, _QUAD_VS, _FLOOR_RAYS_FS)
         self.floor = _program(ctx, _QUAD_VS, _FLOOR_FS)
         self.ground = _program(ctx, _QUAD_VS, _GROUND_FS)
         resolve_fs = _RESOLVE_FS.replace("#version 330\n", f"#version 330\n#define SS {s}\n", 1)
@@ -333,7 +351,8 @@ class GLFrameSource:
         corners = self._keep(ctx.buffer(np.array([[-1, -1], [3, -1], [-1, 3]], np.float32).tobytes()))
         self.corners = corners
         self.quads = {name: self._keep(ctx.vertex_array(program, [(corners, "2f", "corner")]))
-                      for name, program in (("floor", self.floor), ("ground", self.ground),
+                      for name, program in (("floor_rays", self.floor_rays), ("floor", self.floor),
+                                            ("ground", self.ground),
                                             ("resolve", self.resolve))}
         # Render targets: samples at s × the output size, the floor (colour, shadow-map uv), the frame.
         self.samples = self._texture((S * s, S * s), 4, "f1")
@@ -341,6 +360,8 @@ class GLFrameSource:
                                                      self._keep(ctx.depth_renderbuffer((S * s, S * s)))))
         self.floor_color, self.shadow_coord = self._texture((S, S), 4, "f4"), self._texture((S, S), 4, "f4")
         self.floor_fbo = self._keep(ctx.framebuffer([self.floor_color, self.shadow_coord]))
+        self.rays = self._texture((S, S), 4, "f4")
+        self.rays_fbo = self._keep(ctx.framebuffer([self.rays]))
         # 8 bits, as the video: the ground is rounded once before the character's edges are blended
         # over it (≤ 1 level at partly covered pixels), and reading the frame back is a copy.
         self.frame_fbo = self._keep(ctx.framebuffer([self._keep(ctx.renderbuffer((S, S), 4, dtype="f1"))]))
@@ -349,10 +370,12 @@ class GLFrameSource:
                   base_color=tuple(float(c) for c in material.base_color),
                   light=tuple(float(x) for x in light / np.linalg.norm(light)),
                   ambient=float(lighting.ambient), diffuse=float(lighting.diffuse), sky=float(lighting.sky))
-        _uniforms(self.floor, size=(float(S), float(S)), background=tuple(float(c) for c in background))
+        _uniforms(self.floor_rays, size=(float(S), float(S)))
+        _uniforms(self.floor, rays=7, background=tuple(float(c) for c in background))
         _uniforms(self.ground, floor_color=2, shadow_coord=3, shadow=4)
         _uniforms(self.resolve, character=1)
         self._floor_view: tuple | None = None
+        self._rays_view: tuple | None = None
 
     def _keep(self, obj):
         self._objects.append(obj)
@@ -478,9 +501,16 @@ class GLFrameSource:
         if key == self._floor_view:
             return
         self._floor_view = key
-        _uniforms(self.floor, view_to_world=_column_major(M[:3, :3].T), eye=tuple(float(x) for x in eye),
-                  focal=(float(focal[0]), float(focal[1])))
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        rays_key = (M[:3, :3].tobytes(), float(eye[1]), focal)
+        if rays_key != self._rays_view:                 # a new rotation or eye height
+            self._rays_view = rays_key
+            _uniforms(self.floor_rays, view_to_world=_column_major(M[:3, :3].T), eye_height=float(eye[1]),
+                      focal=(float(focal[0]), float(focal[1])))
+            self.rays_fbo.use()
+            self.quads["floor_rays"].render(moderngl.TRIANGLES)
+        _uniforms(self.floor, eye_xz=(float(eye[0]), float(eye[2])))
+        self.rays.use(7)
         self.floor_fbo.use()
         self.quads["floor"].render(moderngl.TRIANGLES)
 
