@@ -27,8 +27,8 @@ def _settings():
 @click.option("--sweep/--no-sweep", default=True, show_default=True,
               help="run the sweeper in this process (every S2M_SWEEP_INTERVAL_S seconds)")
 @click.option("--supervise/--no-supervise", default=True, show_default=True,
-              help="run the Celery worker in a child process and start a fresh one when its watchdog "
-                   "finds the consumer wedged (without: the process exits, for its orchestrator to restart)")
+              help="run the Celery worker in a child process and start a fresh one whenever it fails, "
+                   "wedged consumers included (without: the process exits, for its orchestrator to restart)")
 def worker_command(queues: str, concurrency: int, hostname: str | None, loglevel: str, sweep: bool,
                    supervise: bool) -> None:
     """Run a Celery worker for the pipeline stages (migrates the database first)."""
@@ -61,6 +61,7 @@ def _run_node(settings, names: list[str], node: str, concurrency: int, loglevel:
     exit code."""
     from worker.celery_app import app
     from worker.registry import run_heartbeats
+    from worker.supervisor import exit_code
     from worker.sweeper import run_forever
     from worker.watchdog import run_watchdog
 
@@ -78,7 +79,7 @@ def _run_node(settings, names: list[str], node: str, concurrency: int, loglevel:
                               "--hostname", node, "--loglevel", loglevel, "--pool", "prefork",
                               "--without-gossip", "--without-mingle"])
     except SystemExit as exc:
-        return exc.code if isinstance(exc.code, int) else 1
+        return exit_code(exc)
     finally:
         stop.set()
     return 0

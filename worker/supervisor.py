@@ -52,7 +52,7 @@ def fork_child(run: Callable[[], int]) -> int:
         _prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)  # a supervisor killed outright takes its worker along
         code = run()
     except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else 1
+        code = exit_code(exc)
     except BaseException:
         log.exception("worker child failed")
     finally:
@@ -60,6 +60,11 @@ def fork_child(run: Callable[[], int]) -> int:
         sys.stderr.flush()
         os._exit(code)
     return 0  # not reached
+
+
+def exit_code(exc: SystemExit) -> int:
+    """The process exit code a SystemExit stands for (None: 0, a message: 1)."""
+    return exc.code if isinstance(exc.code, int) else 0 if exc.code is None else 1
 
 
 def kill_leftovers() -> list[int]:

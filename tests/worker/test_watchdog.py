@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from worker.supervisor import restart_delay, should_restart
+from worker.supervisor import exit_code, restart_delay, should_restart
 from worker.watchdog import WEDGED_EXIT_CODE, ConsumerWatchdog
 
 REPO = Path(__file__).resolve().parents[2]
@@ -71,6 +71,7 @@ def test_a_node_that_never_answered_is_not_judged():
 def test_restart_policy():
     assert should_restart(WEDGED_EXIT_CODE) and should_restart(-signal.SIGKILL) and should_restart(1)
     assert not should_restart(0)
+    assert [exit_code(SystemExit(c)) for c in (None, 0, 3, "bad option")] == [0, 0, 3, 1]
     assert restart_delay(0.0, ran_s=5.0) == 1.0
     assert [restart_delay(d, ran_s=5.0) for d in (1.0, 2.0, 16.0, 30.0)] == [2.0, 4.0, 30.0, 30.0]
     assert restart_delay(16.0, ran_s=600.0) == 1.0  # a child that lived long starts the series again
