@@ -39,6 +39,7 @@ from api.database import Database
 from api.errors import ApiError
 from api.ratelimit import SubmitLock, active_jobs_exceeded, unavailable
 from api.uploads import FILE_FIELDS, JobForm, UploadedFile
+from pipeline.clips import parse_clips
 from pipeline.config import AnimateOptions
 from pipeline.cost import estimate_seconds
 from pipeline.errors import InputError
@@ -140,16 +141,51 @@ def check_form(form: JobForm, limits: InputLimits) -> CheckedUpload:
     if upload is None:
         raise ApiError(422, "missing_upload", "send a drawing as `sketch` or a mesh as `mesh`",
                        field="sketch")
-    text = form.texts.get("prompt")
-    # a motion capture clip needs no words; a prompt sent with one is kept for the record
-    prompt = "" if motion is not None and not (text or "").strip() else inputs.check_prompt(text, limits)
     options, options_json = inputs.read_options(form.texts.get("options"))
+    options, prompt = clips_and_prompt(form, options, limits, with_motion=motion is not None)
     _require_format(upload)
     for extra in (mask, motion):
         if extra is not None:
             _require_format(extra)
     return CheckedUpload("sketch" if sketch is not None else "mesh", upload, mask, prompt,
                          options, options_json, limits, motion=motion)
+
+
+def clips_and_prompt(form: JobForm, options: AnimateOptions, limits: InputLimits,
+                      with_motion: bool = False) -> tuple[AnimateOptions, str]:
+    """A job has a `prompt` (one clip; optional with a `motion` upload) or `clips` (a JSON
+    array, or ``options.clips``), never both. Returns the options with the clips checked under
+    ``limits`` and the job's prompt (the first clip's)."""
+    clips_text = form.texts.get("clips")
+    if clips_text is not None and options.clips is not None:
+        raise ApiError(422, "invalid_request", "send the clips as `clips` or as `options.clips`, "
+                       "not both", field="clips")
+    if clips_text is None and options.clips is None:
+        text = form.texts.get("prompt")
+        # a motion capture clip needs no words; a prompt sent with one is kept for the record
+        if with_motion and not (text or "").strip():
+            return options, ""
+        return options, inputs.check_prompt(text, limits)
+    if with_motion:
+        raise ApiError(422, "invalid_request", "a `motion` upload makes a one-clip job; send it "
+                       "without `clips`", field="clips")
+    if form.texts.get("prompt") is not None:
+        raise ApiError(422, "invalid_request", "send either a `prompt` or `clips`, not both",
+                       field="prompt")
+    if clips_text is not None:
+        try:
+            raw = json.loads(clips_text)
+        except (ValueError, RecursionError):
+            raise InputError("invalid_clip", "clips must be a JSON array of {name, prompt} objects",
+                             field="clips") from None
+    else:
+        raw = [c.model_dump(exclude_defaults=True) for c in options.clips or []]
+    clips = parse_clips(raw, limits)           # the prompts under this service's limits
+    if any(c.source != "prompt" for c in clips):
+        raise InputError("invalid_clip", "a clip's source must be \"prompt\" here",
+                         field="clips")
+    options = options.with_updates(clips=[c.model_dump() for c in clips])
+    return options, clips[0].prompt
 
 
 def check_contents(checked: CheckedUpload) -> None:
@@ -159,20 +195,22 @@ def check_contents(checked: CheckedUpload) -> None:
     (422), never as a server error; an exception that is not an `InputError` is still logged,
     because it points at a parser bug worth fixing.
     """
+    field = checked.kind
     try:
         inputs.check_upload(checked.upload.path, checked.kind, checked.limits,
                             mask=checked.mask.path if checked.mask else None, crop=checked.options.crop)
         if checked.motion is not None:
+            field = "motion"
             _frames_from_motion(checked)
     except InputError as exc:
         if exc.field in (None, "file"):  # the pipeline does not know the form's field names
             exc.field = checked.kind
         raise
     except Exception as exc:  # noqa: BLE001 (RecursionError, MemoryError, parser bugs: see above)
-        log.warning("reading a %s upload failed unexpectedly", checked.kind, exc_info=True)
-        code = "invalid_mesh" if checked.kind == "mesh" else "invalid_image"
-        raise InputError(code, f"the {checked.kind} file cannot be read "
-                         f"({type(exc).__name__})", field=checked.kind) from None
+        log.warning("reading a %s upload failed unexpectedly", field, exc_info=True)
+        code = {"mesh": "invalid_mesh", "motion": "invalid_motion"}.get(field, "invalid_image")
+        raise InputError(code, f"the {field} file cannot be read "
+                         f"({type(exc).__name__})", field=field) from None
 
 
 def _frames_from_motion(checked: CheckedUpload) -> None:
