@@ -240,6 +240,9 @@ def prepare_job_dir(workdir: Path, upload: Path, kind: str, prompt: str, options
         if Path(motion).resolve() != btarget.resolve():
             write_atomic(btarget, Path(motion).read_bytes())
         job["motion"], job["motion_sha256"] = btarget.name, _sha256(btarget)
+    # a clip's motion capture file is an input too: its bytes belong in the stages' fingerprint
+    job["clip_motion_sha256"] = {c.motion: _sha256(workdir / c.motion) for c in clips
+                                 if c.source != "prompt" and c.motion and (workdir / c.motion).is_file()}
     _write_json(workdir / "job.json", job)
 
 

@@ -15,6 +15,7 @@ import click
 from tqdm import tqdm
 
 from pipeline.clips import parse_clips
+from pipeline.io.gltf_export import write_atomic
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
 from pipeline.io.inputs import check_prompt, load_motion, motion_frames, upload_kind
@@ -36,9 +37,12 @@ def build_options(options_file: Path | None, **overrides) -> AnimateOptions:
     return AnimateOptions.parse(data)
 
 
-def clips_from_args(prompt: str | None, clip_args: tuple[str, ...], in_options: bool = False):
+def clips_from_args(prompt: str | None, clip_args: tuple[str, ...], in_options: bool = False,
+                    fps: int = 24):
     """``--clip NAME=PROMPT`` flags → validated clips (None: a one-clip job of ``--prompt``, or
-    the clips of the ``--options`` file when ``in_options``)."""
+    the clips of the ``--options`` file when ``in_options``). ``NAME=@FILE.bvh`` makes a motion
+    capture clip of that file (read here, so a bad file fails before anything runs), as long as
+    the clip at ``fps``; `stage_clip_motions` copies its file into the job."""
     given = sum((prompt is not None, bool(clip_args), in_options))
     if given == 0:
         raise click.UsageError("give --prompt TEXT or at least one --clip NAME=PROMPT")
@@ -51,8 +55,28 @@ def clips_from_args(prompt: str | None, clip_args: tuple[str, ...], in_options: 
         name, eq, text = arg.partition("=")
         if not eq:
             raise click.UsageError(f"--clip takes NAME=PROMPT, got {arg!r}")
-        raw.append({"name": name, "prompt": text})
+        if text.startswith("@"):
+            bvh = load_motion(Path(text[1:]))
+            raw.append({"name": name, "source": "bvh", "motion": text[1:],
+                        "frames": motion_frames(bvh.duration, fps)})
+        else:
+            raw.append({"name": name, "prompt": text})
     return parse_clips(raw)
+
+
+def stage_clip_motions(clips, out_dir: Path):
+    """Copy each motion capture clip's file into ``out_dir/input`` (``motion_<i>.bvh``, i the
+    clip's index) and point the clip at it, relative to the job folder."""
+    staged = []
+    for i, clip in enumerate(clips):
+        if clip.source == "bvh" and clip.motion:
+            name = f"input/motion_{i}.bvh"
+            (out_dir / "input").mkdir(parents=True, exist_ok=True)
+            if Path(clip.motion).resolve() != (out_dir / name).resolve():
+                write_atomic(out_dir / name, Path(clip.motion).read_bytes())
+            clip = clip.model_copy(update={"motion": name})
+        staged.append(clip)
+    return staged
 
 
 class _Bar:
@@ -84,7 +108,8 @@ def _sets_frames(options_file: Path | None) -> bool:
 @click.option("--prompt", help='what the character does, e.g. "a dog running happily" '
               "(one clip; optional with --motion)")
 @click.option("--clip", "clip_args", multiple=True, metavar="NAME=PROMPT",
-              help='a named clip, repeatable (up to 10): --clip idle="stands still" --clip walk="walks"')
+              help='a named clip, repeatable (up to 10): --clip idle="stands still" --clip walk="walks"; '
+                   "NAME=@FILE.bvh for a motion capture clip")
 @click.option("--root-motion", type=click.Choice(["travel", "in_place"]),
               help="travel (default) or in_place: the root stays over the origin")
 @click.option("--rig", "rig_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
@@ -131,8 +156,10 @@ def command(input_path: Path | None, prompt: str | None, clip_args: tuple[str, .
             prompt = check_prompt(prompt) if prompt and prompt.strip() else ""
             clips = None
         else:
-            clips = clips_from_args(prompt, clip_args, in_options=options.clips is not None)
+            clips = clips_from_args(prompt, clip_args, in_options=options.clips is not None,
+                                    fps=options.fps)
             if clips is not None:   # the job's clips travel in its options
+                clips = stage_clip_motions(clips, out_dir)
                 options = options.with_updates(clips=[c.model_dump() for c in clips])
             prompt = "" if prompt is None else check_prompt(prompt)
         if rig_path is not None:

@@ -108,6 +108,39 @@ def test_animate_with_motion_capture(tmp_path, gltf_validator):
     assert res.exit_code == 2 and "unsupported_format" in res.output
 
 
+@pytest.mark.slow
+def test_a_clip_may_come_from_a_bvh_file(tmp_path, gltf_validator):
+    """--clip NAME=@FILE.bvh: one GLB with a prompt clip and a motion capture clip, each with
+    its own animation.bvh; a broken file fails before anything runs."""
+    from pipeline.io.bvh import read_bvh  # noqa: PLC0415
+    from tools.synthetic_bvh import quadruped_trot_bvh  # noqa: PLC0415
+
+    glb, bvh = tmp_path / "dog.glb", tmp_path / "trot.bvh"
+    export_glb(make_rig("quadruped"), glb)
+    bvh.write_text(quadruped_trot_bvh())
+    opts = tmp_path / "opts.json"
+    opts.write_text(json.dumps(SMALL | {"fps": 12}))
+    out = tmp_path / "two"
+    res = CliRunner().invoke(command, [str(glb), "--clip", "idle=a dog standing still", "--clip",
+                                       f"trot=@{bvh}", "--out", str(out), "--options", str(opts), "--quiet"])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    job = json.loads((out / "job.json").read_text())
+    assert [(c["name"], c["source"], c["motion"], c["frames"]) for c in job["clips"]] == [
+        ("idle", "prompt", None, None), ("trot", "bvh", "input/motion_1.bvh", 25)]
+    assert list(job["clip_motion_sha256"]) == ["input/motion_1.bvh"]
+    gltf_validator(out / "animation.glb")
+    report = json.loads((out / "report.json").read_text())
+    assert [c["name"] for c in report["clips"]] == ["idle", "trot"]
+    assert report["clips"][1]["interpretation"]["text"].startswith("motion capture motion_1.bvh")
+    assert read_bvh((out / "animation.bvh").read_bytes()).num_frames == 12
+    assert read_bvh((out / "animation_1.bvh").read_bytes()).num_frames == 25
+    broken = tmp_path / "broken.bvh"
+    broken.write_text(quadruped_trot_bvh()[:-200])
+    res = CliRunner().invoke(command, [str(glb), "--clip", f"trot=@{broken}", "--out",
+                                       str(tmp_path / "x"), "--quiet"])
+    assert res.exit_code == 2 and "invalid_motion" in res.output and not (tmp_path / "x").exists()
+
+
 def test_animate_reports_input_errors(tmp_path):
     blank = tmp_path / "blank.png"
     Image.new("RGB", (300, 300), (250, 250, 250)).save(blank)
