@@ -365,21 +365,24 @@ def _unfloored(frames: np.ndarray, alpha: np.ndarray, background) -> np.ndarray:
 
 def render_preview_layers(animation: Animation | Sequence[Animation], options: RenderOptions, *,
                           chunk: int = 8, device: str | torch.device = "cpu",
-                          progress: ProgressFn = null_progress, renderer: str = "torch", on_scene=None):
+                          progress: ProgressFn = null_progress, renderer: str = "torch", on_scene=None,
+                          with_colour: bool = True):
     """Yield, for every preview frame (one animation, or clips one after another: `Timeline`):
     (frame index, (H, W, 3) uint8 RGB over the floor, character alpha (H, W) float, character
     colour premultiplied by alpha (H, W, 3) float), drawn by ``renderer`` ("opengl" or "torch";
     see `preview_renderer`), ``chunk`` frames at a time: only one chunk's images exist at once.
-    ``on_scene(scene)``, when given, first sees the `PreviewScene`."""
+    ``on_scene(scene)``, when given, first sees the `PreviewScene`. Without ``with_colour`` the
+    colour is None where the renderer does not give it for free (OpenGL)."""
     scene = PreviewScene.build(animation, options, device)
     if on_scene is not None:
         on_scene(scene)
     T = scene.num_frames
     chunks = _gl_chunks(scene, chunk, options) if renderer == "opengl" else _torch_chunks(scene, chunk, device)
     for t0, frames, alpha, colour in chunks:
-        colour = _unfloored(frames, alpha, options.background) if colour is None else colour
+        if colour is None and with_colour:
+            colour = _unfloored(frames, alpha, options.background)
         for i in range(len(frames)):
-            yield t0 + i, frames[i], alpha[i], colour[i]
+            yield t0 + i, frames[i], alpha[i], None if colour is None else colour[i]
         t1 = t0 + len(frames)
         progress(0.9 * t1 / T, f"rendered frame {t1}/{T}")
 
@@ -390,7 +393,7 @@ def render_preview_frames(animation: Animation | Sequence[Animation], options: R
     """Yield (frame index, (H, W, 3) uint8 RGB, character alpha (H, W) float) for every frame
     (`render_preview_layers` without the character's own colour)."""
     for t, frame, alpha, _ in render_preview_layers(animation, options, chunk=chunk, device=device,
-                                                    progress=progress, renderer=renderer):
+                                                    progress=progress, renderer=renderer, with_colour=False):
         yield t, frame, alpha
 
 
