@@ -184,7 +184,8 @@ def _pixel_to_world_fit(pixels: np.ndarray, world: np.ndarray) -> np.ndarray:
     return np.linalg.lstsq(A, world, rcond=None)[0]
 
 
-def test_corrected_joints_are_where_they_were_put(client, owner, settings, source, gltf_validator):
+def test_corrected_joints_are_where_they_were_put(client, owner, settings, source, gltf_validator,
+                                                  artifacts_dir):
     doc = joints_of(client, owner, source["id"])
     leaf, parent = _leaf_and_parent(doc)
     moved = np.array(leaf["pixel"]) + 0.4 * (np.array(parent["pixel"]) - np.array(leaf["pixel"]))
@@ -215,6 +216,12 @@ def test_corrected_joints_are_where_they_were_put(client, owner, settings, sourc
     assert skeleton.labels[:leaf["index"]] == [j["label"] for j in doc["joints"][:leaf["index"]]]
     new_doc = joints_of(client, owner, job["id"])
     assert np.abs(np.array([j["pixel"] for j in new_doc["joints"]]) - given).max() < 0.05
+    # For a person to look at: the source's overlay beside the corrected one.
+    pictures = [Image.open(io.BytesIO(artifact(client, owner, j, "overlay.png"))) for j in (source["id"], job["id"])]
+    side_by_side = Image.new("RGB", (sum(p.width for p in pictures), max(p.height for p in pictures)), "white")
+    side_by_side.paste(pictures[0], (0, 0))
+    side_by_side.paste(pictures[1], (pictures[0].width, 0))
+    side_by_side.save(artifacts_dir / "correction_overlay.png")
 
 
 def test_a_corrected_mask_rigs_the_drawing_again(client, owner, settings, source):
