@@ -151,6 +151,16 @@ class Interpretation(BaseModel):
                                          "model then picks the action when the job runs)")
 
 
+class ClipOut(BaseModel):
+    """One clip of the job: one named animation in animation.glb."""
+
+    name: str
+    prompt: str
+    frames: int = Field(description="the clip's frames (its own or the job's options.frames)")
+    fps: int
+    root_motion: Literal["travel", "in_place"]
+
+
 class JobOut(BaseModel):
     model_config = ConfigDict(json_schema_extra={"examples": [{
         "id": _JOB_ID, "status": "running", "stage": "optimize", "progress": 0.42,
@@ -196,6 +206,8 @@ class JobOut(BaseModel):
     links: JobLinks
     interpretation: Interpretation | None = Field(None, description="what the prompt was read as "
                                                   "(report.json has what was performed)")
+    clips: list[ClipOut] = Field(default_factory=list, description="the job's clips in order "
+                                 "(one clip named 'animation' for a job with a single prompt)")
 
 
 class JobList(BaseModel):
@@ -240,8 +252,13 @@ CREATE_JOB_BODY = {
                          "description": "a mesh, rigged or not: GLB, glTF (embedded data), OBJ or PLY"},
                 "mask": {"type": "string", "format": "binary",
                          "description": "optional foreground mask of the drawing (white = inside)"},
+                "motion": {"type": "string", "format": "binary",
+                           "description": "optional BVH motion capture clip retargeted onto the rig "
+                                          "instead of motion from the prompt (frames default to "
+                                          "the clip's length)"},
                 "prompt": {"type": "string", "minLength": 1, "maxLength": 500,
-                           "description": "the motion, e.g. 'a dog running happily'"},
+                           "description": "the motion, e.g. 'a dog running happily' (optional "
+                                          "with `motion`)"},
                 "options": {"type": "string", "description": "JSON object of AnimateOptions, "
                             "e.g. {\"frames\": 48, \"fps\": 24} (with `from_job`: left out, "
                             "the source job's)"},
@@ -252,11 +269,11 @@ CREATE_JOB_BODY = {
                            "description": "with `from_job`: its joints.json with moved `pixel`s "
                                           "(and changed labels, sides or parents)"},
             },
-            "required": ["prompt"],
         },
         "encoding": {"sketch": {"contentType": "image/png, image/jpeg, image/webp"},
                      "mask": {"contentType": "image/png, image/jpeg, image/webp"},
                      "joints": {"contentType": "application/json"},
+                     "motion": {"contentType": "application/octet-stream, text/plain"},
                      "mesh": {"contentType": "model/gltf-binary, model/gltf+json, model/obj, "
                               "application/ply, application/octet-stream"}},
         "examples": {"remix": {"summary": "another motion for a finished job's rig", "value": {

@@ -10,6 +10,7 @@ import logging
 
 from celery import Celery
 from celery.signals import worker_init, worker_process_init
+from celery.worker.consumer import Consumer
 from celery.worker.request import Request
 
 from store.settings import STAGE_NAMES, Settings, get_settings
@@ -59,6 +60,10 @@ def celery_config(settings: Settings) -> dict:
             for stage in STAGE_NAMES
         },
         "worker_hijack_root_logger": False,
+        # A pool child warms up (sentence model, OpenGL) before it reports itself alive; under
+        # load that takes longer than Celery's default 4 s.
+        "worker_proc_alive_timeout": 120.0,
+        "worker_consumer": "worker.celery_app:StageConsumer",
     }
 
 
@@ -96,6 +101,36 @@ class StageRequest(Request):
         log.warning("task %s ended after its broker connection was lost; not %s", self.id, what)
         self.acknowledged = True
         return True
+
+
+class StageConsumer(Consumer):
+    """Celery's consumer, able to let go of a lost broker connection.
+
+    On a connection loss Celery first collects the connection (which drops its transport's
+    link to it) and then closes it; closing the Redis channel hands its unacknowledged messages
+    back, which needs a new client, built from the link just dropped: ``AttributeError:
+    'NoneType' object has no attribute 'hostname'``. That is not a connection error, so it
+    escaped the reconnect and stopped the worker ("Unrecoverable error"). Here a close that
+    fails so is logged and the reconnect goes on; the messages it could not hand back stay in
+    Redis's unacknowledged set, restored after the visibility timeout (and, when the restart
+    lost them, the sweeper resends the stages from the database).
+    """
+
+    def on_connection_error_after_connected(self, exc: Exception) -> None:
+        if self.connection is not None:
+            self.connection.close = _close_ignoring_a_dropped_transport(self.connection.close)
+        super().on_connection_error_after_connected(exc)
+
+
+def _close_ignoring_a_dropped_transport(close):
+    def close_lost_connection() -> None:
+        try:
+            close()
+        except AttributeError as exc:
+            log.warning("the lost broker connection could not hand its unacknowledged messages back "
+                        "(%r); reconnecting", exc)
+
+    return close_lost_connection
 
 
 def create_app() -> Celery:
@@ -143,6 +178,19 @@ def _fresh_connections_in_child(**_) -> None:
             pass
     except Exception:  # the database may be down at start; tasks retry on their own
         pass
+    _warm_up_stages()
+
+
+def _warm_up_stages() -> None:
+    """Let this process's stage runner pay its one-off costs (the sentence model, OpenGL) now,
+    so the first job is as fast as the next; a stand-in runner without `warm_up` skips it."""
+    from worker import execution
+
+    warm_up = getattr(execution.process_stages(), "warm_up", None)
+    if warm_up is not None:
+        seconds = warm_up()
+        logging.getLogger(__name__).info("stages warmed up: %s",
+                                         ", ".join(f"{k} {v:.2f} s" for k, v in seconds.items()))
 
 
 def warm_up_producer() -> None:

@@ -14,6 +14,7 @@ from pathlib import Path
 import click
 from tqdm import tqdm
 
+from pipeline.clips import parse_clips
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
 from pipeline.io.inputs import check_prompt, load_motion, motion_frames, upload_kind
@@ -33,6 +34,25 @@ def build_options(options_file: Path | None, **overrides) -> AnimateOptions:
     if iterations is not None:
         data.setdefault("optimize", {})["iterations"] = iterations
     return AnimateOptions.parse(data)
+
+
+def clips_from_args(prompt: str | None, clip_args: tuple[str, ...], in_options: bool = False):
+    """``--clip NAME=PROMPT`` flags → validated clips (None: a one-clip job of ``--prompt``, or
+    the clips of the ``--options`` file when ``in_options``)."""
+    given = sum((prompt is not None, bool(clip_args), in_options))
+    if given == 0:
+        raise click.UsageError("give --prompt TEXT or at least one --clip NAME=PROMPT")
+    if given > 1:
+        raise click.UsageError("give one of --prompt, --clip or clips in --options, not both")
+    if not clip_args:
+        return None
+    raw = []
+    for arg in clip_args:
+        name, eq, text = arg.partition("=")
+        if not eq:
+            raise click.UsageError(f"--clip takes NAME=PROMPT, got {arg!r}")
+        raw.append({"name": name, "prompt": text})
+    return parse_clips(raw)
 
 
 class _Bar:
@@ -62,7 +82,11 @@ def _sets_frames(options_file: Path | None) -> bool:
 @click.argument("input_path", metavar="[INPUT]", required=False,
                 type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--prompt", help='what the character does, e.g. "a dog running happily" '
-              "(optional with --motion)")
+              "(one clip; optional with --motion)")
+@click.option("--clip", "clip_args", multiple=True, metavar="NAME=PROMPT",
+              help='a named clip, repeatable (up to 10): --clip idle="stands still" --clip walk="walks"')
+@click.option("--root-motion", type=click.Choice(["travel", "in_place"]),
+              help="travel (default) or in_place: the root stays over the origin")
 @click.option("--rig", "rig_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="animate this rigged GLB (an earlier job's rig.glb) without rigging again")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
@@ -85,11 +109,12 @@ def _sets_frames(options_file: Path | None) -> bool:
 @click.option("--no-physics", is_flag=True, help="ablation: no physics regularisation")
 @click.option("--no-secondary", is_flag=True, help="ablation: no secondary motion")
 @click.option("--quiet", is_flag=True, help="no progress bars")
-def command(input_path: Path | None, prompt: str | None, out_dir: Path, mask: Path | None,
-            motion: Path | None, options_file: Path | None, rig_path: Path | None, quiet: bool,
-            **flags) -> None:
-    """Turn a drawing or a mesh (INPUT) and a prompt (or a BVH clip) into animation.glb,
-    preview.mp4 and a report; with --rig instead of INPUT, animate an earlier rig again."""
+def command(input_path: Path | None, prompt: str | None, clip_args: tuple[str, ...], out_dir: Path,
+            mask: Path | None, motion: Path | None, options_file: Path | None, rig_path: Path | None,
+            quiet: bool, **flags) -> None:
+    """Turn a drawing or a mesh (INPUT) and a prompt (or named clips, or a BVH clip) into
+    animation.glb, preview.mp4 and a report; with --rig instead of INPUT, animate an earlier rig
+    again."""
     if (input_path is None) == (rig_path is None):
         raise click.UsageError("give a drawing or mesh (INPUT) or --rig RIG.glb, not both")
     if rig_path is not None and mask is not None:
@@ -97,13 +122,19 @@ def command(input_path: Path | None, prompt: str | None, out_dir: Path, mask: Pa
     try:
         options = build_options(options_file, **flags)
         if motion is not None:
-            clip = load_motion(motion)
+            if clip_args or options.clips is not None:
+                raise click.UsageError("--motion makes a one-clip job: give it without --clip")
+            bvh = load_motion(motion)
             if flags.get("frames") is None and not _sets_frames(options_file):
                 options = AnimateOptions.parse({**options.model_dump(mode="json"),
-                                                "frames": motion_frames(clip.duration, options.fps)})
+                                                "frames": motion_frames(bvh.duration, options.fps)})
             prompt = check_prompt(prompt) if prompt and prompt.strip() else ""
+            clips = None
         else:
-            prompt = check_prompt(prompt)
+            clips = clips_from_args(prompt, clip_args, in_options=options.clips is not None)
+            if clips is not None:   # the job's clips travel in its options
+                options = options.with_updates(clips=[c.model_dump() for c in clips])
+            prompt = "" if prompt is None else check_prompt(prompt)
         if rig_path is not None:
             source = rig_path.parent if (rig_path.parent / "job.json").exists() else None
             if source is not None and source.resolve() == out_dir.resolve():
@@ -128,5 +159,9 @@ def command(input_path: Path | None, prompt: str | None, out_dir: Path, mask: Pa
     click.echo(f"{report['morphology']} ({report['morphology_confidence']:.2f}) · "
                f"{report['action']} ({report['confidence']:.2f}) · {report['frames']} frames at "
                f"{report['fps']} fps · {time.perf_counter() - t0:.1f} s")
+    if len(report["clips"]) > 1:
+        for clip in report["clips"]:
+            click.echo(f"  clip {clip['name']}: {clip['action']} · {clip['frames']} frames · "
+                       f"{clip['root_motion']}")
     for name in ("animation.glb", "preview.mp4", "report.html"):
         click.echo(f"  {out_dir / name}")

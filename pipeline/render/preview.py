@@ -2,15 +2,18 @@
 
 `write_preview` renders every frame (supersampled for anti-aliasing), streams the frames into an
 H.264 MP4, and keeps a thumbnail (the frame with the most extended pose) and a contact sheet
-(a grid of evenly spaced frames) for the report. The floor is drawn analytically per pixel (ray ∩
-y = 0); the shadow is a blurred top-down coverage map of the character, darker where the body is
-close to the ground.
+(a grid of evenly spaced frames) for the report. Several clips of one rig play one after another
+under one camera (so the character keeps its size across clips), each captioned with its name.
+The same pass feeds the GIF, sprite sheet and WebM (`pipeline.render.formats`). The floor is
+drawn analytically per pixel (ray ∩ y = 0); the shadow is a blurred top-down coverage map of the
+character, darker where the body is close to the ground.
 """
 
 from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,11 +26,13 @@ from PIL import Image, ImageDraw
 from pipeline.config import RenderOptions
 from pipeline.io.video import write_mp4
 from pipeline.kinematics import RigTensors
+from pipeline.memory import release_freed_memory
 from pipeline.progress import ProgressFn, null_progress
-from pipeline.render.camera import Cameras, frame_cameras, pixel_rays
+from pipeline.render.camera import Cameras, frame_cameras, pixel_rays, project
+from pipeline.render.formats import ClipRange, FormatWriter, webm_available
 from pipeline.render.frames import render_layers
 from pipeline.render.raster import rasterize
-from pipeline.render.shading import Lighting, Material, weld
+from pipeline.render.shading import Lighting, Material, vertex_normals, weld
 from pipeline.rigging.facing import drawing_normal
 from pipeline.types import Animation
 
@@ -152,6 +157,25 @@ def _grid_lines(xz: torch.Tensor, spacing: float, width: float) -> torch.Tensor:
     return cover
 
 
+def shadow_grid(region) -> tuple[float, int, int]:
+    """(cell size, columns G' along x, rows G along z) of the contact-shadow map over ``region``."""
+    x0, z0, x1, z1 = region
+    cell = max(x1 - x0, z1 - z0) / SHADOW_CELLS
+    return cell, max(8, math.ceil((x1 - x0) / cell)), max(8, math.ceil((z1 - z0) / cell))
+
+
+# Shadow = 0.55 · blur(core) + 0.45 · blur(wide) of the weighted coverage; σ in character heights.
+SHADOW_BLURS = ((0.55, 0.03), (0.45, 0.10))
+
+
+def gaussian_kernel(sigma: float) -> torch.Tensor:
+    """Normalised 1-D Gaussian taps (2r + 1,), r = max(1, ⌊3σ⌋); σ in cells."""
+    radius = max(1, int(3 * sigma))
+    x = torch.arange(-radius, radius + 1, dtype=torch.float32)
+    k = torch.exp(-0.5 * (x / max(sigma, 1e-3)) ** 2)
+    return k / k.sum()
+
+
 def shadow_maps(vertices: torch.Tensor, faces: torch.Tensor, region, height: float) -> torch.Tensor:
     """Soft contact shadow per frame. vertices: (T, V, 3) → (T, 1, G, G') in [0, 1].
 
@@ -159,8 +183,7 @@ def shadow_maps(vertices: torch.Tensor, faces: torch.Tensor, region, height: flo
     weighted by how close that lowest point is to the ground, then blurred twice (a tight
     contact core plus a wide penumbra)."""
     x0, z0, x1, z1 = region
-    cell = max(x1 - x0, z1 - z0) / SHADOW_CELLS
-    gw, gh = max(8, math.ceil((x1 - x0) / cell)), max(8, math.ceil((z1 - z0) / cell))
+    cell, gw, gh = shadow_grid(region)
     ymin = float(vertices[..., 1].min())
     screen = torch.stack([(vertices[..., 0] - x0) / cell, (vertices[..., 2] - z0) / cell,
                           vertices[..., 1] - ymin + 1.0], -1)
@@ -168,93 +191,316 @@ def shadow_maps(vertices: torch.Tensor, faces: torch.Tensor, region, height: flo
     lowest = torch.where(r.covered, 1.0 / r.inv_depth.clamp(min=1e-6) - 1.0 + ymin, torch.zeros(()))
     weight = r.covered.float() * torch.exp(-lowest.clamp(min=0) / (0.25 * height))
     w = weight[:, None]
-    core = _blur(w, 0.03 * height / cell)
-    wide = _blur(w, 0.10 * height / cell)
-    return (0.55 * core + 0.45 * wide).clamp(0, 1)
+    out = sum(share * _blur(w, sigma * height / cell) for share, sigma in SHADOW_BLURS)
+    return torch.as_tensor(out).clamp(0, 1)
 
 
 def _blur(img: torch.Tensor, sigma: float) -> torch.Tensor:
-    """Separable Gaussian blur of (N, 1, H, W)."""
-    radius = max(1, int(3 * sigma))
-    x = torch.arange(-radius, radius + 1, dtype=img.dtype)
-    k = torch.exp(-0.5 * (x / max(sigma, 1e-3)) ** 2)
-    k = k / k.sum()
+    """Separable Gaussian blur of (N, 1, H, W), edges replicated."""
+    k = gaussian_kernel(sigma).to(img.dtype)
+    radius = len(k) // 2
     img = Fn.conv2d(Fn.pad(img, (radius, radius, 0, 0), mode="replicate"), k.view(1, 1, 1, -1))
     return Fn.conv2d(Fn.pad(img, (0, 0, radius, radius), mode="replicate"), k.view(1, 1, -1, 1))
 
 
-def render_preview_frames(animation: Animation, options: RenderOptions, *, chunk: int = 8,
-                          device: str | torch.device = "cpu", progress: ProgressFn = null_progress):
-    """Yield (frame index, (H, W, 3) uint8 RGB, character alpha (H, W) float) for every frame."""
-    size = options.size + options.size % 2                              # yuv420p needs even sizes
-    verts = posed_vertices(animation, device)
-    T = verts.shape[0]
-    faces = torch.from_numpy(animation.rig.mesh.faces).to(device)
-    stage = build_stage(verts.cpu(), size, options, facing=drawing_normal(animation.rig))
-    material = Material.from_mesh(animation.rig.mesh, device)
-    cull = is_closed_and_oriented(animation.rig.mesh.faces, animation.rig.mesh.vertices)
-    height = character_size(verts)
-    shadows = shadow_maps(verts.cpu(), faces.cpu(), stage.region, height)
-    fixed_floor = stage.floor(0, 1) if stage.num_views == 1 else None
-    for t0 in range(0, T, chunk):
-        t1 = min(T, t0 + chunk)
-        cams = stage.cameras
+@dataclass
+class Timeline:
+    """Which clip frame each preview frame shows: clips one after another at one frame rate.
+
+    fps: the preview's rate (the fastest clip's); frames: (clip index, clip frame) per preview
+    frame; starts: first preview frame of each clip.
+    """
+
+    fps: float
+    frames: list[tuple[int, int]]
+    starts: list[int]
+
+    @classmethod
+    def of(cls, animations: Sequence[Animation]) -> "Timeline":
+        fps = max(a.fps for a in animations)
+        frames: list[tuple[int, int]] = []
+        starts = []
+        for c, anim in enumerate(animations):
+            starts.append(len(frames))
+            # A slower clip repeats frames (nearest key), so every clip keeps its duration.
+            count = anim.num_frames if anim.fps == fps else int(round(anim.duration * fps)) + 1
+            frames += [(c, min(anim.num_frames - 1, int(round(k * anim.fps / fps)))) for k in range(count)]
+        return cls(float(fps), frames, starts)
+
+    def clip_at(self, t: int) -> int:
+        return self.frames[t][0]
+
+
+def _as_list(animation: Animation | Sequence[Animation]) -> list[Animation]:
+    return [animation] if isinstance(animation, Animation) else list(animation)
+
+
+def timeline_vertices(animations: Sequence[Animation], timeline: Timeline,
+                      device: str | torch.device = "cpu") -> torch.Tensor:
+    """Posed vertices of every preview frame, (T_preview, V, 3)."""
+    per_clip = [posed_vertices(a, device) for a in animations]
+    if len(per_clip) == 1:
+        return per_clip[0]
+    return torch.stack([per_clip[c][f] for c, f in timeline.frames])
+
+
+def preview_renderer(requested: str = "auto") -> tuple[str, str | None]:
+    """Which renderer draws the preview: ("opengl" | "torch", why not OpenGL or None).
+
+    "auto" and "opengl" use OpenGL when this process can open a headless context
+    (`pipeline.render.gl`), the torch rasterizer otherwise; "torch" always uses torch."""
+    if requested == "torch":
+        return "torch", None
+    from pipeline.render.gl import gl_unavailable_reason  # noqa: PLC0415 (OpenGL is optional)
+
+    reason = gl_unavailable_reason()
+    return ("torch", f"OpenGL unavailable: {reason}") if reason else ("opengl", None)
+
+
+@dataclass
+class PreviewScene:
+    """What every frame of one preview shares. vertices: (T, V, 3) posed, world space;
+    faces: (F, 3) int64; size: output side in pixels (even)."""
+
+    vertices: torch.Tensor
+    faces: torch.Tensor
+    stage: Stage
+    material: Material
+    cull: bool
+    size: int
+    supersample: int
+
+    @classmethod
+    def build(cls, animation: Animation | Sequence[Animation], options: RenderOptions,
+              device: str | torch.device = "cpu") -> "PreviewScene":
+        """One animation, or several clips of one rig one after another (`Timeline`)."""
+        animations = _as_list(animation)
+        rig = animations[0].rig
+        size = options.size + options.size % 2                          # yuv420p needs even sizes
+        verts = timeline_vertices(animations, Timeline.of(animations), device)
+        stage = build_stage(verts.cpu(), size, options, facing=drawing_normal(rig))
+        return cls(verts, torch.from_numpy(rig.mesh.faces).to(device), stage,
+                   Material.from_mesh(rig.mesh, device),
+                   is_closed_and_oriented(rig.mesh.faces, rig.mesh.vertices), size, int(options.supersample))
+
+    def screen_points(self, limit: int = 4000) -> np.ndarray:
+        """Pixel positions (N, 2) of up to ``limit`` vertices per frame, every frame, in its view."""
+        step = max(1, self.vertices.shape[1] // limit)
+        points = self.vertices[:, ::step].cpu()
+        w2v = self.stage.cameras.world_to_view
+        w2v = w2v.expand(points.shape[0], -1, -1, -1) if w2v.shape[0] == 1 else w2v
+        with torch.no_grad():
+            pix = project(points, w2v[:, :1], self.stage.cameras, self.size, self.size)[:, 0]
+        return pix[..., :2].reshape(-1, 2).numpy()
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.vertices.shape[0])
+
+    def cameras(self, t0: int, t1: int) -> Cameras:
+        """The views of frames t0..t1−1: the single fixed view, or one per frame."""
+        cams = self.stage.cameras
+        if self.stage.num_views == 1:
+            return cams
+        return Cameras(cams.world_to_view[t0:t1], cams.eye[t0:t1], cams.fov_y, cams.aspect)
+
+    def shadows(self, t0: int, t1: int) -> torch.Tensor:
+        """(n, 1, G, G') contact shadows of frames t0..t1−1."""
+        return shadow_maps(self.vertices[t0:t1].cpu(), self.faces.cpu(), self.stage.region, self.stage.height)
+
+
+def _torch_chunks(scene: PreviewScene, chunk: int, device):
+    """Yield (t0, frames (n, H, W, 3) uint8, alpha (n, H, W) float, the character's colour
+    premultiplied by alpha (n, H, W, 3) float) with the torch rasterizer."""
+    fixed_floor = scene.stage.floor(0, 1) if scene.stage.num_views == 1 else None
+    for t0 in range(0, scene.num_frames, chunk):
+        t1 = min(scene.num_frames, t0 + chunk)
         if fixed_floor is None:                                         # orbit, follow: per-frame views
-            cams = Cameras(cams.world_to_view[t0:t1], cams.eye[t0:t1], cams.fov_y, cams.aspect)
-            floor, grid = stage.floor(t0, t1)
+            floor, grid = scene.stage.floor(t0, t1)
         else:
             floor, grid = (x.expand(t1 - t0, -1, -1, -1) for x in fixed_floor)
         with torch.no_grad():
-            layers = render_layers(verts[t0:t1], faces, cams, size, material=material,
-                                   lighting=PREVIEW_LIGHTING, supersample=options.supersample,
-                                   soft_edges=False, cull_backfaces=cull, keep_faces=False,
-                                   device=device, max_pixels=PREVIEW_SAMPLES_PER_PASS)
+            layers = render_layers(scene.vertices[t0:t1], scene.faces, scene.cameras(t0, t1), scene.size,
+                                   material=scene.material, lighting=PREVIEW_LIGHTING,
+                                   supersample=scene.supersample, soft_edges=False, cull_backfaces=scene.cull,
+                                   keep_faces=False, device=device, max_pixels=PREVIEW_SAMPLES_PER_PASS)
         rgb, alpha = layers.rgb[:, 0].cpu(), layers.alpha[:, 0].cpu()
-        shade = Fn.grid_sample(shadows[t0:t1], grid, mode="bilinear", padding_mode="zeros",
+        shade = Fn.grid_sample(scene.shadows(t0, t1), grid, mode="bilinear", padding_mode="zeros",
                                align_corners=False)[:, 0]
         ground = floor * (1 - 0.5 * shade[..., None])
         out = rgb + (1 - alpha[..., None]) * ground
-        frames = (out.clamp(0, 1) * 255 + 0.5).to(torch.uint8).numpy()
-        for i in range(t1 - t0):
-            yield t0 + i, frames[i], alpha[i].numpy()
+        yield t0, (out.clamp(0, 1) * 255 + 0.5).to(torch.uint8).numpy(), alpha.numpy(), rgb.numpy()
+
+
+def _gl_chunks(scene: PreviewScene, chunk: int, options: RenderOptions):
+    """Yield (t0, frames (n, H, W, 3) uint8, alpha (n, H, W) float, None) with OpenGL, which
+    composites over the floor itself (`_unfloored` estimates the character's own colour)."""
+    from pipeline.render.gl import GLFrameSource, gl_context  # noqa: PLC0415
+
+    faces = scene.faces.cpu()
+    source = GLFrameSource(gl_context(), faces, scene.material, scene.vertices.shape[1], scene.size,
+                           scene.supersample, PREVIEW_LIGHTING, options.background, scene.cull)
+    try:
+        source.set_stage(scene.stage.region, scene.stage.height, _nice_spacing(scene.stage.height / 2))
+        for t0 in range(0, scene.num_frames, chunk):
+            t1 = min(scene.num_frames, t0 + chunk)
+            verts = scene.vertices[t0:t1].cpu()
+            with torch.no_grad():
+                normals = vertex_normals(verts, faces)
+            frames, alpha = source.render(verts, normals, scene.cameras(t0, t1))
+            yield t0, frames, alpha, None
+    finally:
+        source.release()
+
+
+def _unfloored(frames: np.ndarray, alpha: np.ndarray, background) -> np.ndarray:
+    """The character's colour premultiplied by alpha, (n, H, W, 3) float, from frames composited
+    over the floor: the floor's plain colour (the background, 6 % darker) is taken out of each
+    pixel's uncovered part. Exact where coverage is 0 or 1; at the edge the grid lines and the
+    shadow under it leave a slight tint."""
+    floor = np.asarray(background, np.float32) * 0.94
+    out = frames.astype(np.float32) / 255 - (1 - alpha[..., None]) * floor
+    return np.clip(out, 0.0, alpha[..., None])
+
+
+def render_preview_layers(animation: Animation | Sequence[Animation], options: RenderOptions, *,
+                          chunk: int = 8, device: str | torch.device = "cpu",
+                          progress: ProgressFn = null_progress, renderer: str = "torch", on_scene=None):
+    """Yield, for every preview frame (one animation, or clips one after another: `Timeline`):
+    (frame index, (H, W, 3) uint8 RGB over the floor, character alpha (H, W) float, character
+    colour premultiplied by alpha (H, W, 3) float), drawn by ``renderer`` ("opengl" or "torch";
+    see `preview_renderer`), ``chunk`` frames at a time: only one chunk's images exist at once.
+    ``on_scene(scene)``, when given, first sees the `PreviewScene`."""
+    scene = PreviewScene.build(animation, options, device)
+    if on_scene is not None:
+        on_scene(scene)
+    T = scene.num_frames
+    chunks = _gl_chunks(scene, chunk, options) if renderer == "opengl" else _torch_chunks(scene, chunk, device)
+    for t0, frames, alpha, colour in chunks:
+        colour = _unfloored(frames, alpha, options.background) if colour is None else colour
+        for i in range(len(frames)):
+            yield t0 + i, frames[i], alpha[i], colour[i]
+        t1 = t0 + len(frames)
         progress(0.9 * t1 / T, f"rendered frame {t1}/{T}")
 
 
-def write_preview(animation: Animation, out_dir: Path | str, options: RenderOptions | None = None,
-                  progress: ProgressFn = null_progress, *, device: str | torch.device = "cpu"
-                  ) -> dict[str, Path]:
-    """Write preview.mp4, thumbnail.png and contact_sheet.png into ``out_dir``.
+def render_preview_frames(animation: Animation | Sequence[Animation], options: RenderOptions, *,
+                          chunk: int = 8, device: str | torch.device = "cpu",
+                          progress: ProgressFn = null_progress, renderer: str = "torch"):
+    """Yield (frame index, (H, W, 3) uint8 RGB, character alpha (H, W) float) for every frame
+    (`render_preview_layers` without the character's own colour)."""
+    for t, frame, alpha, _ in render_preview_layers(animation, options, chunk=chunk, device=device,
+                                                    progress=progress, renderer=renderer):
+        yield t, frame, alpha
 
-    The MP4 is H.264/yuv420p/+faststart at the animation's fps with exactly T frames; frame size
-    is ``options.size`` (rounded up to even). Returns {artifact name: path}.
+
+def write_preview(animation: Animation | Sequence[Animation], out_dir: Path | str,
+                  options: RenderOptions | None = None, progress: ProgressFn = null_progress, *,
+                  device: str | torch.device = "cpu", renderer: str | None = None) -> dict[str, Path]:
+    """Write preview.mp4, thumbnail.png, contact_sheet.png, preview.gif, sprites.png,
+    sprites.json and (when PyAV has libvpx) preview.webm into ``out_dir``.
+
+    The MP4 is H.264/yuv420p/+faststart at the animation's fps with exactly T frames (several
+    clips: their frames one after another at the fastest clip's fps, each frame captioned with
+    its clip's name); frame size is ``options.size`` (rounded up to even). Frames go to the
+    encoders as they are drawn. The renderer is ``renderer`` ("opengl" | "torch"), or the one
+    `preview_renderer` picks for ``options.renderer``. Returns {artifact name: path}.
     """
     options = options or RenderOptions()
+    renderer = renderer or preview_renderer(options.renderer)[0]
+    animations = _as_list(animation)
+    timeline = Timeline.of(animations)
+    names = [a.name for a in animations] if len(animations) > 1 else None
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    T = animation.num_frames
-    # Evenly spaced over [0, T): the last frame of a loop repeats the first, so it is left out.
-    n = min(SHEET_FRAMES, T)
-    sheet_ids = [i * T // n for i in range(n)]
+    sheet_ids = _sheet_frames(timeline)
     kept: dict[int, np.ndarray] = {}
     best: dict[str, Any] = {"score": -1.0, "frame": None}
+    formats = format_writer(animations, timeline, options)
+    formats.open_webm(out_dir / "preview.webm")
 
     def frames():
-        for t, frame, alpha in render_preview_frames(animation, options, device=device, progress=progress):
+        for t, frame, alpha, colour in render_preview_layers(
+                animations, options, device=device, progress=progress, renderer=renderer,
+                on_scene=lambda scene: formats.set_crop(scene.screen_points(), scene.size)):
+            frame = frame if names is None else caption(frame, names[timeline.clip_at(t)])
+            formats.add(t, frame, alpha, colour)
+            # Copies: a frame is a view of its whole chunk, which must not outlive the chunk.
             if t in sheet_ids:
-                kept[t] = frame
+                kept[t] = frame.copy()
             score = _extent(alpha)
             if score > best["score"]:
-                best.update(score=score, frame=frame)
+                best.update(score=score, frame=frame.copy())
             yield frame
 
-    paths = {"preview.mp4": write_mp4(frames(), out_dir / "preview.mp4", animation.fps)}
+    try:
+        paths = {"preview.mp4": write_mp4(frames(), out_dir / "preview.mp4", timeline.fps)}
+        progress(0.93, "writing the GIF, sprite sheet and WebM")
+        paths.update(formats.write(out_dir))
+    except BaseException:
+        formats.abort()
+        raise
     progress(0.95, "writing thumbnail and contact sheet")
     paths["thumbnail.png"] = _save_png(best["frame"], out_dir / "thumbnail.png")
-    sheet = contact_sheet([kept[t] for t in sheet_ids], [t / animation.fps for t in sheet_ids],
-                          options.background)
+    labels = [_sheet_label(timeline, t, names) for t in sheet_ids]
+    sheet = contact_sheet([kept[t] for t in sheet_ids], labels, options.background)
     paths["contact_sheet.png"] = _save_png(sheet, out_dir / "contact_sheet.png")
+    release_freed_memory()               # the encoder's and renderer's buffers, before the report
     progress(1.0, "preview written")
     return paths
+
+
+def format_writer(animations: Sequence[Animation], timeline: Timeline, options: RenderOptions) -> FormatWriter:
+    """The GIF / sprite sheet / WebM writer for this preview's clips."""
+    ends = timeline.starts[1:] + [len(timeline.frames)]
+    clips = [ClipRange(a.name, s, e - s) for a, s, e in zip(animations, timeline.starts, ends)]
+    size = options.size + options.size % 2
+    return FormatWriter(clips, timeline.fps, options.gif_size, options.sprite_size, options.transparent,
+                        webm_size=size if options.webm and webm_available() else 0)
+
+
+def _sheet_frames(timeline: Timeline) -> list[int]:
+    """Preview frames for the contact sheet: evenly spaced over [0, T) (the last frame of a loop
+    repeats the first, so it is left out); with several clips, one row of `SHEET_COLUMNS`
+    frames per clip."""
+    T = len(timeline.frames)
+    clips = len(timeline.starts)
+    if clips == 1:
+        n = min(SHEET_FRAMES, T)
+        return [i * T // n for i in range(n)]
+    ids = []
+    for c, start in enumerate(timeline.starts):
+        end = timeline.starts[c + 1] if c + 1 < clips else T
+        ids += [start + i * (end - start) // SHEET_COLUMNS for i in range(SHEET_COLUMNS)]
+    return ids
+
+
+def _sheet_label(timeline: Timeline, t: int, names: list[str] | None) -> str:
+    clip, frame = timeline.frames[t]
+    seconds = frame / timeline.fps if names is None else (t - timeline.starts[clip]) / timeline.fps
+    return f"t = {seconds:.2f} s" if names is None else f"{names[clip]} · {seconds:.2f} s"
+
+
+def caption(frame: np.ndarray, text: str) -> np.ndarray:
+    """``frame`` (H, W, 3) uint8 with ``text`` in a dark band at its top left."""
+    image = Image.fromarray(frame)
+    draw = ImageDraw.Draw(image)
+    scale = max(1, frame.shape[0] // 256)
+    font = _caption_font(12 * scale)
+    box = draw.textbbox((0, 0), text, font=font)
+    pad = 4 * scale
+    draw.rectangle((0, 0, box[2] + 2 * pad, box[3] + 2 * pad), fill=(40, 42, 48))
+    draw.text((pad, pad), text, fill=(245, 245, 245), font=font)
+    return np.asarray(image)
+
+
+def _caption_font(size: int):
+    from PIL import ImageFont  # noqa: PLC0415
+
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:  # Pillow < 10.1 has one bitmap size
+        return ImageFont.load_default()
 
 
 def _extent(alpha: np.ndarray) -> float:
@@ -265,21 +511,22 @@ def _extent(alpha: np.ndarray) -> float:
     return float((xs.max() - xs.min() + 1) * (ys.max() - ys.min() + 1))
 
 
-def contact_sheet(frames: list[np.ndarray], times: list[float],
+def contact_sheet(frames: list[np.ndarray], labels: list[str],
                   background: tuple[float, float, float]) -> np.ndarray:
-    """A grid of frames, each labelled with its time. frames: (H, W, 3) uint8 → (H', W', 3)."""
+    """A grid of frames, each labelled (its time, and its clip). frames: (H, W, 3) uint8 →
+    (H', W', 3)."""
     cols = min(SHEET_COLUMNS, len(frames))
     rows = math.ceil(len(frames) / cols)
     gap = 6
     bg = tuple(int(c * 255 * 0.85) for c in background)
     sheet = Image.new("RGB", (cols * SHEET_TILE + (cols + 1) * gap, rows * SHEET_TILE + (rows + 1) * gap), bg)
     draw = ImageDraw.Draw(sheet)
-    for i, (frame, t) in enumerate(zip(frames, times)):
+    for i, (frame, label) in enumerate(zip(frames, labels)):
         r, c = divmod(i, cols)
         x, y = gap + c * (SHEET_TILE + gap), gap + r * (SHEET_TILE + gap)
         tile = Image.fromarray(frame).resize((SHEET_TILE, SHEET_TILE), Image.Resampling.LANCZOS)
         sheet.paste(tile, (x, y))
-        draw.text((x + 6, y + 4), f"t = {t:.2f} s", fill=(60, 60, 70))
+        draw.text((x + 6, y + 4), label, fill=(60, 60, 70))
     return np.asarray(sheet)
 
 
