@@ -255,7 +255,8 @@ CREATE_JOB_BODY = {
                 "motion": {"type": "string", "format": "binary",
                            "description": "optional BVH motion capture clip retargeted onto the rig "
                                           "instead of motion from the prompt (frames default to "
-                                          "the clip's length)"},
+                                          "the clip's length); with `clips`, the motion of the "
+                                          "clip whose source is \"bvh\""},
                 "prompt": {"type": "string", "minLength": 1, "maxLength": 500,
                            "description": "the motion, e.g. 'a dog running happily' (optional "
                                           "with `motion`)"},

@@ -166,9 +166,6 @@ def clips_and_prompt(form: JobForm, options: AnimateOptions, limits: InputLimits
         if with_motion and not (text or "").strip():
             return options, ""
         return options, inputs.check_prompt(text, limits)
-    if with_motion:
-        raise ApiError(422, "invalid_request", "a `motion` upload makes a one-clip job; send it "
-                       "without `clips`", field="clips")
     if form.texts.get("prompt") is not None:
         raise ApiError(422, "invalid_request", "send either a `prompt` or `clips`, not both",
                        field="prompt")
@@ -180,12 +177,35 @@ def clips_and_prompt(form: JobForm, options: AnimateOptions, limits: InputLimits
                              field="clips") from None
     else:
         raw = [c.model_dump(exclude_defaults=True) for c in options.clips or []]
-    clips = parse_clips(raw, limits)           # the prompts under this service's limits
-    if any(c.source != "prompt" for c in clips):
-        raise InputError("invalid_clip", "a clip's source must be \"prompt\" here",
-                         field="clips")
+    clips = _with_upload_motion(parse_clips(raw, limits), with_motion)
     options = options.with_updates(clips=[c.model_dump() for c in clips])
     return options, clips[0].prompt
+
+
+UPLOADED_MOTION = "input/motion.bvh"   # where `pipeline.stages.prepare_job_dir` puts the upload
+
+
+def _with_upload_motion(clips: list, with_motion: bool) -> list:
+    """Clips are made from prompts, and one of them (``"source": "bvh"``) may be made from the
+    `motion` upload; a client never names a file of the job folder itself."""
+    for i, clip in enumerate(clips):
+        if clip.source not in ("prompt", "bvh"):
+            raise InputError("invalid_clip", f"clip sources are \"prompt\" and \"bvh\", got "
+                             f"{clip.source!r}", field=f"clips[{i}].source")
+        if clip.motion is not None:
+            raise InputError("invalid_clip", "a clip's `motion` is the uploaded file: send the "
+                             "BVH as `motion` and give its clip \"source\": \"bvh\"",
+                             field=f"clips[{i}].motion")
+    bvh = [i for i, c in enumerate(clips) if c.source == "bvh"]
+    if len(bvh) > 1 or (bvh and not with_motion):
+        raise InputError("invalid_clip", "one clip may be made from the `motion` upload (\"source\": "
+                         f"\"bvh\"); {len(bvh)} ask for it and {'one was' if with_motion else 'none was'} sent",
+                         field=f"clips[{bvh[-1]}].source")
+    if with_motion and not bvh:
+        raise ApiError(422, "invalid_request", "a `motion` upload with `clips` needs the clip it "
+                       "animates: give that clip \"source\": \"bvh\"", field="clips")
+    return [c.model_copy(update={"motion": UPLOADED_MOTION}) if c.source == "bvh" else c
+            for c in clips]
 
 
 def check_contents(checked: CheckedUpload) -> None:
@@ -217,10 +237,14 @@ def _frames_from_motion(checked: CheckedUpload) -> None:
     """Read the BVH clip; without ``frames`` in the options the job plays the clip's length."""
     assert checked.motion is not None
     clip = inputs.load_motion(checked.motion.path, checked.limits)
-    if "frames" not in checked.options_json:
-        frames = inputs.motion_frames(clip.duration, checked.options.fps)
-        checked.options = AnimateOptions.parse({**checked.options.model_dump(mode="json"),
-                                                "frames": frames})
+    options = checked.options
+    if options.clips:             # the clip made from it plays its length unless told otherwise
+        clips = [c.model_copy(update={"frames": inputs.motion_frames(clip.duration, c.fps or options.fps)})
+                 if c.source == "bvh" and c.frames is None else c for c in options.clips]
+        checked.options = options.with_updates(clips=[c.model_dump() for c in clips])
+    elif "frames" not in checked.options_json:
+        frames = inputs.motion_frames(clip.duration, options.fps)
+        checked.options = AnimateOptions.parse({**options.model_dump(mode="json"), "frames": frames})
 
 
 def _conflict(key: str) -> ApiError:

@@ -54,7 +54,9 @@ def test_a_single_prompt_is_one_clip(client, key):
     ({"clips": json.dumps([{"name": "a", "prompt": "walks", "frames": 5}])}, "invalid_clip", "clips[0].frames"),
     ({"clips": json.dumps([{"name": "a", "prompt": "walks", "fps": 500}])}, "invalid_clip", "clips[0].fps"),
     ({"clips": json.dumps([{"name": "a", "prompt": ""}])}, "prompt_empty", "clips[0].prompt"),
-    ({"clips": json.dumps([{"name": "a", "prompt": "walks", "source": "bvh"}])}, "invalid_clip", "clips"),
+    # a motion capture clip needs the `motion` upload (tests/api/test_motion_upload.py)
+    ({"clips": json.dumps([{"name": "a", "prompt": "walks", "source": "bvh"}])}, "invalid_clip",
+     "clips[0].source"),
     ({"clips": "not json"}, "invalid_clip", "clips"),
     ({"clips": json.dumps([{"name": "a", "prompt": "walks"}]), "prompt": "runs"}, "invalid_request", "prompt"),
     ({"clips": json.dumps([{"name": "a", "prompt": "walks"}]),

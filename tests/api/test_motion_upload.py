@@ -75,3 +75,34 @@ def test_an_unexpected_reader_failure_is_a_422_on_the_motion_field(tmp_path, mon
         check_contents(CheckedUpload("sketch", upload, None, "", AnimateOptions(), {}, InputLimits(),
                                      motion=motion))
     assert (err.value.code, err.value.field) == ("invalid_motion", "motion")
+
+
+def _post_clips(client, key, clips, motion: bytes | None):
+    files = {"sketch": ("drawing.png", drawing_png(), "image/png")}
+    if motion is not None:
+        files["motion"] = ("walk.bvh", motion, "application/octet-stream")
+    data = {"options": json.dumps(SMALL), "clips": json.dumps(clips)}
+    return client.post("/v1/jobs", files=files, data=data, headers=key.headers)
+
+
+def test_a_clip_may_be_made_from_the_motion_upload(client, key, settings):
+    response = _post_clips(client, key, [{"name": "idle", "prompt": "standing still"},
+                                         {"name": "walk", "source": "bvh"}], mixamo_walk().encode())
+    assert response.status_code == 202, response.text
+    job = json.loads((settings.artifact_root / response.json()["id"] / "job.json").read_text())
+    assert [(c["name"], c["source"], c["motion"], c["frames"]) for c in job["clips"]] == [
+        ("idle", "prompt", None, None), ("walk", "bvh", "input/motion.bvh", 49)]
+    assert job["clip_motion_sha256"]["input/motion.bvh"] == job["motion_sha256"]
+
+
+@pytest.mark.parametrize("clips, motion, field", [
+    ([{"name": "walk", "source": "bvh"}], False, "clips[0].source"),
+    ([{"name": "a", "source": "bvh"}, {"name": "b", "source": "bvh"}], True, "clips[1].source"),
+    ([{"name": "walk", "source": "bvh", "motion": "../../etc/passwd"}], True, "clips[0].motion"),
+    ([{"name": "walk", "source": "video"}], True, "clips[0].source"),
+    ([{"name": "idle", "prompt": "standing still"}], True, "clips"),
+])
+def test_clip_sources_are_checked(client, key, clips, motion, field):
+    response = _post_clips(client, key, clips, mixamo_walk().encode() if motion else None)
+    assert response.status_code == 422, response.text
+    assert response.json()["field"] == field
