@@ -167,7 +167,7 @@ def live_service(tmp_path_factory) -> LiveService:
 # ----------------------------------------------------------------------------- clip jobs
 
 CLIP_FLAGS = ("idle=standing idle, breathing", "walk=walks forward", "jump=jumps up")
-CLIP_OPTIONS = {"frames": 12, "optimize": {"iterations": 8}, "render": {"size": 128, "supersample": 1}}
+CLIP_OPTIONS = {"frames": 12, "optimize": {"iterations": 8}, "render": {"size": 96, "supersample": 1}}
 
 
 @pytest.fixture(scope="session")

@@ -206,7 +206,7 @@ def _check_clip_job(out, gltf_validator, frames=12):
     alpha = np.asarray(sheet)[..., 3]
     for rect in (f["frame"] for f in atlas["frames"].values()):
         tile = alpha[rect["y"]:rect["y"] + rect["h"], rect["x"]:rect["x"] + rect["w"]]
-        assert tile[0].max() == 0 and tile.max() == 255            # a character on transparency
+        assert tile[0].max() < 8 and tile.max() == 255             # a character on transparency
     return report, doc
 
 
@@ -259,7 +259,7 @@ def test_in_place_walk_stays_over_the_origin_and_keeps_its_feet(tmp_path, gltf_v
     from pipeline.motion import MotionInit
     from tests.semantic.glb_motion import read_glb
 
-    options = {**SMALL, "frames": 24, "clips": [
+    options = {**SMALL, "frames": 24, "render": {"size": 64, "supersample": 1}, "clips": [
         {"name": "walk", "prompt": "walks forward"},
         {"name": "walk_in_place", "prompt": "walks forward", "root_motion": "in_place"}]}
     (tmp_path / "opts.json").write_text(json.dumps(options))

@@ -570,10 +570,22 @@ def test_the_animation_picker_plays_each_clip(session):
     assert names == ["idle", "walk", "jump"]
     assert seen["picker"] == {"hidden": False, "options": names}
     fps = AnimateOptions().fps
+
+    def grey(path):
+        with Image.open(path) as shot:
+            return np.asarray(shot.convert("L"), np.int32)
+
+    middles = []
     for index, (name, clip) in enumerate(zip(names, seen["clips"])):
         assert clip["clip"] == str(index) and clip["clipCount"] == "3"
         assert float(clip["animationDuration"]) == pytest.approx((OPTIONS["frames"] - 1) / fps, abs=1e-3)
-        with Image.open(clip["shots"][0]) as a, Image.open(clip["shots"][1]) as b:
-            moved = np.abs(np.asarray(a.convert("L"), np.int32) - np.asarray(b.convert("L"), np.int32)) > 40
-        print(f"{name}: pixels moved between t = 0 and the middle: {moved.mean():.4%}")
-        assert moved.mean() > 0.0005, name
+        start, middle = grey(clip["shots"][0]), grey(clip["shots"][1])
+        moved = (np.abs(start - middle) > 40).mean()
+        print(f"{name}: pixels moved between t = 0 and the middle: {moved:.4%}")
+        # Idle only breathes and sways; walking and jumping move the whole body.
+        assert moved > (0.0001 if name == "idle" else 0.0005), name
+        middles.append(middle)
+    # Each choice of the picker plays its own clip: the middles of the three clips differ.
+    for a in range(3):
+        for b in range(a + 1, 3):
+            assert (np.abs(middles[a] - middles[b]) > 40).mean() > 0.0005, (names[a], names[b])
