@@ -49,9 +49,6 @@ def worker_command(queues: str, concurrency: int, hostname: str | None, loglevel
     run = functools.partial(_run_node, settings, names, node, concurrency, loglevel, sweep)
     if not supervise:
         sys.exit(run())
-    # Load the stage code (and torch) once here, so a restarted child does not import it again.
-    import worker.tasks  # noqa: F401
-
     dispose_engines()  # no pooled connection may cross the fork
     sys.exit(run_supervised(run))
 
