@@ -577,3 +577,14 @@ def test_the_animation_picker_plays_each_clip(session):
             moved = np.abs(np.asarray(a.convert("L"), np.int32) - np.asarray(b.convert("L"), np.int32)) > 40
         print(f"{name}: pixels moved between t = 0 and the middle: {moved.mean():.4%}")
         assert moved.mean() > 0.0005, name
+
+
+def test_each_clip_says_what_its_prompt_became(session):
+    seen = session["observed"].get("clipJob")
+    assert seen is not None and seen["status"] == "succeeded", seen
+    with session["client"]() as client:
+        report = client.get(f"/v1/jobs/{seen['id']}/artifacts/report.json").json()
+    facts = seen["interpretation"]["facts"]
+    for clip, sent in zip(report["clips"], CLIPS, strict=True):
+        assert clip["name"] == sent["name"]
+        assert facts[f"Clip “{sent['name']}”"] == f"“{sent['prompt']}” → {clip['interpretation']['text']}"

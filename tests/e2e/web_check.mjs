@@ -127,8 +127,12 @@ async function checkUploads(page) {
   const files = {
     pdf: { name: 'drawing.pdf', mimeType: 'application/pdf', buffer: Buffer.from('%PDF-1.4\n%fake\n') },
     text: { name: 'notes.txt', mimeType: 'text/plain', buffer: Buffer.from('a dog running') },
-    large: { name: 'huge.png', mimeType: 'image/png', buffer: Buffer.alloc(config.maxUploadBytes + 1024 * 1024, 7) },
+    large: path.join(workDir, 'huge.png'),
   };
+  // A file on disk (sparse: no bytes to write), which the browser reads in place: a buffer this
+  // large would have to travel through the DevTools protocol.
+  fs.closeSync(fs.openSync(files.large, 'w'));
+  fs.truncateSync(files.large, config.maxUploadBytes + 1024 * 1024);
   await page.fill('#prompt', 'a dog running');
   for (const [name, file] of Object.entries(files)) {
     await page.setInputFiles('#upload', file);
@@ -687,6 +691,8 @@ async function clipSession(page) {
     const viewer = document.querySelector('#viewer').dataset;
     return viewer.jobId === id && viewer.state === 'ready';
   }, job.id, { timeout: 30000 });
+  await page.waitForFunction(() => document.querySelector('#report-summary').children.length > 0, null, { timeout: 10000 }).catch(() => {});
+  seen.interpretation = await readInterpretation(page);
   seen.picker = await page.evaluate(() => ({
     hidden: document.querySelector('#clip-field').hidden,
     options: [...document.querySelector('#clip-select').options].map((o) => o.textContent),
