@@ -423,11 +423,12 @@ def write_preview(animation: Animation | Sequence[Animation], out_dir: Path | st
         for t, frame, alpha, colour in render_preview_layers(
                 animations, options, device=device, progress=progress, renderer=renderer,
                 on_scene=lambda scene: formats.set_crop(scene.screen_points(), scene.size)):
-            frame = frame if names is None else caption(frame, names[timeline.clip_at(t)])
-            formats.add(t, frame, alpha, colour)
             # Copies: a frame is a view of its whole chunk, which must not outlive the chunk.
+            # The contact sheet takes the frame before its caption: its own label names the clip.
             if t in sheet_ids:
                 kept[t] = frame.copy()
+            frame = frame if names is None else caption(frame, names[timeline.clip_at(t)])
+            formats.add(t, frame, alpha, colour)
             score = _extent(alpha)
             if score > best["score"]:
                 best.update(score=score, frame=frame.copy())

@@ -59,7 +59,10 @@ def _operation_id(operation) -> str:
 
 OPERATIONS = ["POST /v1/jobs", "GET /v1/jobs", "GET /v1/jobs/{job_id}", "DELETE /v1/jobs/{job_id}",
               "GET /v1/jobs/{job_id}/events", "GET /v1/jobs/{job_id}/artifacts/{name}",
-              "GET /healthz", "GET /readyz", "GET /metrics"]
+              "GET /healthz", "GET /readyz", "GET /metrics", "GET /limits",
+              "GET /v1/jobs/{job_id}/input", "GET /v1/jobs/{job_id}/input/mask",
+              # Last: its real-job case removes the finished job the other real-job cases read.
+              "DELETE /v1/jobs/{job_id}/record"]
 
 
 def test_the_schema_lists_every_operation(fuzz_app):
