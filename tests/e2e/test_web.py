@@ -589,3 +589,14 @@ def test_the_animation_picker_plays_each_clip(session):
     for a in range(3):
         for b in range(a + 1, 3):
             assert (np.abs(middles[a] - middles[b]) > 40).mean() > 0.0005, (names[a], names[b])
+
+
+def test_each_clip_says_what_its_prompt_became(session):
+    seen = session["observed"].get("clipJob")
+    assert seen is not None and seen["status"] == "succeeded", seen
+    with session["client"]() as client:
+        report = client.get(f"/v1/jobs/{seen['id']}/artifacts/report.json").json()
+    facts = seen["interpretation"]["facts"]
+    for clip, sent in zip(report["clips"], CLIPS, strict=True):
+        assert clip["name"] == sent["name"]
+        assert facts[f"Clip “{sent['name']}”"] == f"“{sent['prompt']}” → {clip['interpretation']['text']}"
