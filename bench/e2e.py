@@ -37,16 +37,19 @@ from common import OUT, machine, print_table  # noqa: E402
 STAGES = ("init", "optimize", "secondary", "render")
 
 
-def child(drawing: Path, prompt: str, frames: int, iterations: int | None) -> None:
-    """Run one job in this process and print its numbers as JSON (the parent parses it)."""
+def child(drawing: Path, prompt: str, frames: int, iterations: int | None, extra: dict | None = None) -> None:
+    """Run one job in this process and print its numbers as JSON (the parent parses it).
+    ``extra``: more options, merged into the job's (nested dicts merge)."""
     from common import peak_rss_mb  # noqa: PLC0415
 
     from pipeline.config import AnimateOptions  # noqa: PLC0415
     from pipeline.stages import prepare_job_dir, run_stage  # noqa: PLC0415
 
-    data = {"frames": frames}
+    data: dict = {"frames": frames}
     if iterations is not None:
         data["optimize"] = {"iterations": iterations}
+    for key, value in (extra or {}).items():
+        data[key] = {**data.get(key, {}), **value} if isinstance(value, dict) else value
     options = AnimateOptions.parse(data)
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
@@ -96,11 +99,15 @@ def plot(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def run_child(code: Path, drawing: Path, prompt: str, frames: int, iterations: int | None) -> dict | None:
-    """One job in a fresh process of ``code``'s own interpreter; its numbers, or None on failure."""
+def run_child(code: Path, drawing: Path, prompt: str, frames: int, iterations: int | None,
+              extra: str | None = None) -> dict | None:
+    """One job in a fresh process of ``code``'s own interpreter; its numbers, or None on failure.
+    ``extra``: JSON of more job options."""
     python = code / ".venv" / "bin" / "python"
     cmd = [str(python if python.exists() else sys.executable), __file__, "--frames", str(frames),
            "--child", str(drawing), prompt]
+    if extra:
+        cmd[2:2] = ["--options", extra]
     if iterations is not None:
         cmd[2:2] = ["--iterations", str(iterations)]
     # As `sketch2motion` and the worker set it: idle OpenMP threads sleep rather than spin.
@@ -129,7 +136,8 @@ def compare(args) -> None:
         runs: dict[str, list[dict]] = {"before": [], "after": []}
         for _ in range(args.repeat):
             for label, code in (("before", before), ("after", after)):
-                r = run_child(code, drawing, prompt, args.frames, args.iterations)
+                r = run_child(code, drawing, prompt, args.frames, args.iterations,
+                              args.after_options if label == "after" else None)
                 if r is not None:
                     runs[label].append(r)
         if not runs["before"] or not runs["after"]:
@@ -153,11 +161,13 @@ def compare(args) -> None:
                   statistics.median(m["after"]["wall"] for _, m in rows), statistics.median(ratios),
                   max(m["before"]["peak"] for _, m in rows), max(m["after"]["peak"] for _, m in rows),
                   *["" for _ in STAGES]])
-    text = print_table(header, table, f"End to end before / after, {args.frames} frames, median of "
+    options_note = f", after with options {args.after_options}" if args.after_options else ""
+    text = print_table(header, table, f"End to end before / after{options_note}, {args.frames} frames, median of "
                                       f"{args.repeat} fresh processes each, interleaved; peak RSS: max "
                                       f"in the last row — machine: {machine()}, load average "
                                       f"{' '.join(f'{x:.1f}' for x in os.getloadavg())} at the end")
-    (OUT / f"e2e_compare_{args.frames}.md").write_text(text + "\n")
+    suffix = "_after_options" if args.after_options else ""
+    (OUT / f"e2e_compare_{args.frames}{suffix}.md").write_text(text + "\n")
 
 
 def main() -> None:
@@ -170,10 +180,14 @@ def main() -> None:
     parser.add_argument("--prompt", default="a person walking", help="the prompt of --drawing")
     parser.add_argument("--before", type=Path, help="checkout of the code to compare with")
     parser.add_argument("--repeat", type=int, default=1, help="fresh processes per drawing (with --before)")
+    parser.add_argument("--after-options", help="JSON of job options for this checkout's runs only "
+                                                 '(with --before), e.g. \'{"render": {"webm": false}}\'')
+    parser.add_argument("--options", help=argparse.SUPPRESS)
     parser.add_argument("--child", nargs=2, metavar=("DRAWING", "PROMPT"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        child(Path(args.child[0]), args.child[1], args.frames, args.iterations)
+        child(Path(args.child[0]), args.child[1], args.frames, args.iterations,
+              json.loads(args.options) if args.options else None)
         return
     OUT.mkdir(parents=True, exist_ok=True)
     if args.before:
