@@ -365,6 +365,7 @@ class GLFrameSource:
         # 8 bits, as the video: the ground is rounded once before the character's edges are blended
         # over it (≤ 1 level at partly covered pixels), and reading the frame back is a copy.
         self.frame_fbo = self._keep(ctx.framebuffer([self._keep(ctx.renderbuffer((S, S), 4, dtype="f1"))]))
+        self.colour_fbo = self._keep(ctx.framebuffer([self._keep(ctx.renderbuffer((S, S), 4, dtype="f1"))]))
         light = np.asarray(lighting.direction, np.float64)
         _uniforms(self.character, albedo_map=0, mode=mode,
                   base_color=tuple(float(c) for c in material.base_color),
@@ -443,14 +444,16 @@ class GLFrameSource:
         _uniforms(self.ground, shadow_uv=(0.5 * gw / (gw + 2), 0.5 * gh / (gh + 2),
                                              (0.5 * gw + 1) / (gw + 2), (0.5 * gh + 1) / (gh + 2)))
 
-    def render(self, vertices: torch.Tensor, normals: torch.Tensor, cameras: Cameras
-               ) -> tuple[np.ndarray, np.ndarray]:
+    def render(self, vertices: torch.Tensor, normals: torch.Tensor, cameras: Cameras, *,
+               with_colour: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """One chunk of n frames. vertices, normals: (n, V, 3) world space; cameras: one view
         (1, 1) or one per frame (n, 1). Call `set_stage` first.
-        Returns (frames (n, H, W, 3) uint8 RGB, top row first; alpha (n, H, W) float32)."""
+        Returns (frames (n, H, W, 3) uint8 RGB, top row first; alpha (n, H, W) float32; with
+        ``with_colour`` the character alone, premultiplied by alpha, (n, H, W, 3) float32)."""
         n, S = vertices.shape[0], self.size
         frames = np.empty((n, S, S, 3), np.uint8)
         alpha = np.empty((n, S, S), np.float32)
+        colour = np.zeros((n, S, S, 3), np.float32) if with_colour else None
         positions = vertices.float().cpu().numpy()
         normal_data = normals.float().cpu().numpy()
         for i in range(n):
@@ -466,12 +469,31 @@ class GLFrameSource:
             self._draw_ground()
             if box is not None:
                 self._draw_character(view_proj, M, box)
+                if colour is not None:
+                    colour[i] = self._character_colour(box)
                 self._resolve(box)
             # GL's rows run bottom up: flip, then drop alpha into the frame (OpenCV: one pass each).
             rgba = cv2.flip(np.frombuffer(self.frame_fbo.read(components=4, dtype="f1"), np.uint8).reshape(S, S, 4), 0)
             cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB, dst=frames[i])
             alpha[i] = rgba[..., 3] * (1.0 / 255.0)
-        return frames, alpha
+        return frames, alpha, colour
+
+    def _character_colour(self, box: tuple[int, int, int, int]) -> np.ndarray:
+        """The resolved character alone (premultiplied rgb, 8 bits) inside ``box``, zero outside.
+        Returns (H, W, 3) float32, top row first."""
+        import moderngl  # noqa: PLC0415
+
+        S = self.size
+        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
+        self.samples.use(1)
+        self.colour_fbo.scissor = None
+        self.colour_fbo.clear(0.0, 0.0, 0.0, 0.0)
+        self.colour_fbo.scissor = box
+        self.colour_fbo.use()
+        self.quads["resolve"].render(moderngl.TRIANGLES)
+        self.colour_fbo.scissor = None
+        rgba = cv2.flip(np.frombuffer(self.colour_fbo.read(components=4, dtype="f1"), np.uint8).reshape(S, S, 4), 0)
+        return cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB).astype(np.float32) * (1.0 / 255.0)
 
     def _draw_shadow(self, positions: np.ndarray) -> None:
         """This frame's contact shadow into ``self.shadow``. positions: (V, 3), already uploaded."""

@@ -332,9 +332,9 @@ def _torch_chunks(scene: PreviewScene, chunk: int, device):
         yield t0, (out.clamp(0, 1) * 255 + 0.5).to(torch.uint8).numpy(), alpha.numpy(), rgb.numpy()
 
 
-def _gl_chunks(scene: PreviewScene, chunk: int, options: RenderOptions):
-    """Yield (t0, frames (n, H, W, 3) uint8, alpha (n, H, W) float, None) with OpenGL, which
-    composites over the floor itself (`_unfloored` estimates the character's own colour)."""
+def _gl_chunks(scene: PreviewScene, chunk: int, options: RenderOptions, with_colour: bool = True):
+    """Yield (t0, frames (n, H, W, 3) uint8, alpha (n, H, W) float, the character's premultiplied
+    colour (n, H, W, 3) float or None without ``with_colour``) with OpenGL."""
     from pipeline.render.gl import GLFrameSource, gl_context  # noqa: PLC0415
 
     faces = scene.faces.cpu()
@@ -347,8 +347,7 @@ def _gl_chunks(scene: PreviewScene, chunk: int, options: RenderOptions):
             verts = scene.vertices[t0:t1].cpu()
             with torch.no_grad():
                 normals = vertex_normals(verts, faces)
-            frames, alpha = source.render(verts, normals, scene.cameras(t0, t1))
-            yield t0, frames, alpha, None
+            yield t0, *source.render(verts, normals, scene.cameras(t0, t1), with_colour=with_colour)
     finally:
         source.release()
 
@@ -377,7 +376,8 @@ def render_preview_layers(animation: Animation | Sequence[Animation], options: R
     if on_scene is not None:
         on_scene(scene)
     T = scene.num_frames
-    chunks = _gl_chunks(scene, chunk, options) if renderer == "opengl" else _torch_chunks(scene, chunk, device)
+    chunks = (_gl_chunks(scene, chunk, options, with_colour) if renderer == "opengl"
+              else _torch_chunks(scene, chunk, device))
     for t0, frames, alpha, colour in chunks:
         if colour is None and with_colour:
             colour = _unfloored(frames, alpha, options.background)

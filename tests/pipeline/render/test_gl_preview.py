@@ -173,3 +173,19 @@ def test_a_second_preview_in_the_process_reuses_the_compiled_programs():
         sources.append((source.character, source.ground, source.quads["blur_x"].program))
         source.release()
     assert all(a is b for a, b in zip(*sources))
+
+
+def test_the_opengl_character_colour_matches_the_torch_layers():
+    """The character alone (premultiplied colour, for the GIF, sprites and WebM) from OpenGL's
+    resolved samples against the torch renderer's layer."""
+    from pipeline.render.preview import render_preview_layers
+
+    rig = _textured(make_rig("biped"))
+    anim = Animation(rig, _walk(rig, 4, 0.0), fps=24)
+    options = RenderOptions(size=96, supersample=2, view="front")
+    ref = [c for _, _, _, c in render_preview_layers(anim, options, renderer="torch")]
+    new = [c for _, _, _, c in render_preview_layers(anim, options, renderer="opengl")]
+    for a, b in zip(ref, new):
+        assert b.shape == a.shape == (96, 96, 3) and b.dtype == np.float32
+        assert a.max() > 0.3                                   # the character is there
+        assert np.abs(a - b).mean() < 0.6 / 255 * 3 and np.abs(a - b).max() < 0.6
