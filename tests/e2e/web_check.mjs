@@ -497,7 +497,8 @@ async function queueCancelRetryRemove(page) {
     const card = (id) => document.querySelector(`#jobs .job[data-job-id="${id}"]`);
     const rect = card(b).getBoundingClientRect();
     return {
-      first: { status: card(a).dataset.status, badge: card(a).querySelector('.badge').textContent },
+      first: { status: card(a).dataset.status, badge: card(a).querySelector('.badge').textContent,
+               message: card(a).querySelector('.job-message').textContent },
       second: { status: card(b).dataset.status, badge: card(b).querySelector('.badge').textContent,
                 message: card(b).querySelector('.job-message').textContent },
       inView: rect.top >= 0 && rect.bottom <= window.innerHeight,
