@@ -226,7 +226,7 @@ def test_a_canceled_job_is_retried_with_its_input_and_removed(session):
     assert upload == session["drawing"].read_bytes()
     assert again["prompt"] == PROMPT and again["input_kind"] == "sketch"
     assert again["options"]["frames"] == OPTIONS["frames"]
-    assert again["options"]["optimize"]["iterations"] == OPTIONS["optimize"]["iterations"]
+    assert again["options"]["optimize"]["iterations"] == retried["iterations"]  # the flow's own
     assert retried["from"] in removed
     assert set(removed).isdisjoint(observed["afterRemove"]) and retried["id"] in observed["afterRemove"]
 

@@ -483,6 +483,9 @@ async function phoneSession(page, jobId, glbPath) {
   await queueCancelRetryRemove(page);
 }
 
+// The cancel flow's jobs optimise this long, so that none ends before it is canceled.
+const CANCEL_FLOW_ITERATIONS = 3000;
+
 /** Two jobs at once on a phone: the new card comes into view, the second waits (queued); both
  * are canceled; a canceled job is retried (same input and prompt), then removed. */
 async function queueCancelRetryRemove(page) {
@@ -490,6 +493,10 @@ async function queueCancelRetryRemove(page) {
   await page.evaluate(() => window.scrollTo(0, 0));
   await page.setInputFiles('#upload', config.drawing);
   await page.fill('#prompt', config.prompt);
+  // Long optimisations keep both jobs (and the retry) unfinished until they are canceled: a
+  // default job can end in a few seconds, before its Cancel button is clicked.
+  if (!await page.evaluate(() => document.querySelector('#advanced').open)) await page.click('#advanced summary');
+  await page.fill('#opt-iterations', String(CANCEL_FLOW_ITERATIONS));
   const first = await submitJob(page);
   const second = await submitJob(page);
   await page.waitForTimeout(600);   // the smooth scroll
@@ -526,7 +533,7 @@ async function queueCancelRetryRemove(page) {
   }, before, { timeout: 30000 })).jsonValue();
   await page.click(`#jobs .job[data-job-id="${retried}"] .job-cancel`);
   await page.waitForSelector(`#jobs .job[data-job-id="${retried}"][data-status="canceled"]`, { timeout: 30000 });
-  result.retried = { from: first, id: retried };
+  result.retried = { from: first, id: retried, iterations: CANCEL_FLOW_ITERATIONS };
   for (const id of [second, first]) {
     await page.click(`#jobs .job[data-job-id="${id}"] .job-remove`);
     await page.waitForSelector(`#jobs .job[data-job-id="${id}"]`, { state: 'detached', timeout: 10000 });
