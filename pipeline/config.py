@@ -121,7 +121,8 @@ class RenderOptions(_Options):
                                                  "instead of the floor")
     gif_size: int = Field(256, ge=32, le=1080, description="preview.gif's side in pixels")
     sprite_size: int = Field(192, ge=16, le=1024, description="side of one sprites.png tile")
-    webm: bool = Field(True, description="write preview.webm (VP9 with alpha) when the encoder exists")
+    webm: bool = Field(False, description="also write preview.webm (VP9 with alpha) when the encoder "
+                       "exists: on request, as it costs about as much as the MP4")
 
 
 class AnimateOptions(_Options):

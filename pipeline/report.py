@@ -215,7 +215,7 @@ def _title(report: dict) -> str:
 def write_report_html(workdir: Path, report: dict) -> Path:
     """report.html beside the artifacts; every picture and the video are relative links, so the
     folder can be moved or served as it is."""
-    from pipeline.io.gltf_export import write_atomic  # noqa: PLC0415
+    from pipeline.io.files import write_atomic  # noqa: PLC0415
 
     workdir = Path(workdir)
     files = report["files"]

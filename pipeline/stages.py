@@ -34,7 +34,8 @@ from pipeline.clips import ClipSpec, apply_root_motion, clip_file, clip_motion_i
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
 from pipeline.io.bvh import animation_bvh
-from pipeline.io.gltf_export import export_glb, write_atomic
+from pipeline.io.files import write_atomic
+from pipeline.io.gltf_export import export_glb
 from pipeline.io.jsonio import dumps_document
 from pipeline.io.limits import InputLimits
 from pipeline.memory import release_freed_memory
@@ -335,13 +336,9 @@ def _load_rig(workdir: Path, job: dict):
 
 
 def _save_png(path: Path, image: np.ndarray) -> None:
-    import io as _io  # noqa: PLC0415
+    from pipeline.io.png import write_png  # noqa: PLC0415
 
-    from PIL import Image  # noqa: PLC0415
-
-    buf = _io.BytesIO()
-    Image.fromarray(np.asarray(image, dtype=np.uint8)).save(buf, format="PNG")
-    write_atomic(path, buf.getvalue())
+    write_png(path, image)
 
 
 INPUT_PREVIEW_SIDE = 1024  # input.png's long side at most (the review canvas, thumbnails)

@@ -15,7 +15,7 @@ import click
 from tqdm import tqdm
 
 from pipeline.clips import parse_clips
-from pipeline.io.gltf_export import write_atomic
+from pipeline.io.files import write_atomic
 from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
 from pipeline.io.inputs import check_prompt, load_motion, motion_frames, upload_kind

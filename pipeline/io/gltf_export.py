@@ -18,19 +18,17 @@ Writing is deterministic: the same inputs give the same bytes.
 
 from __future__ import annotations
 
-import io
 import json
-import os
 import struct
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-from PIL import Image
 
 from pipeline.errors import ExportError
+from pipeline.io.files import write_atomic
+from pipeline.io.png import SHIPPED_TEXTURE_LEVEL, png_bytes
 from pipeline.kinematics import axis_angle_to_quaternion
 from pipeline.types import Animation, Rig, SecondaryMotion
 
@@ -143,9 +141,7 @@ class _GltfBuilder:
 
 
 def _png_bytes(image: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    Image.fromarray(image).save(buf, format="PNG", optimize=False, compress_level=6)
-    return buf.getvalue()
+    return png_bytes(image, SHIPPED_TEXTURE_LEVEL)
 
 
 def _continuous_quaternions(rot: np.ndarray) -> np.ndarray:
@@ -326,20 +322,6 @@ def _target_extras(anims: list[Animation], morphs: list[MorphCompression | None]
     if len(anims) > 1:
         extras["clipTargets"] = blocks
     return extras
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write bytes to ``path`` through a temporary file in the same folder and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def export_glb(obj: Animation | list[Animation] | Rig, path: str | Path, morph_targets: int = 8

@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+from pipeline.io.png import write_png
+
 # matplotlib's default cycle, so the chart looks as it used to.
 COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
           (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
@@ -58,8 +60,7 @@ def log_curves_png(curves: dict[str, list[float]], path: Path, size: tuple[int, 
         lx, ly = left + 8 + (c % 3) * 150, top + 6 + (c // 3) * 12           # legend in three columns
         draw.line([(lx, ly + 5), (lx + 16, ly + 5)], fill=color, width=2)
         draw.text((lx + 20, ly), name, fill=(40, 40, 40), font=font)
-    img.save(path, format="PNG")
-    return path
+    return write_png(path, img)
 
 
 def _ticks(n: int) -> list[int]:

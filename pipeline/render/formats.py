@@ -31,7 +31,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from pipeline.io.gltf_export import write_atomic
+from pipeline.io.files import write_atomic
+from pipeline.io.png import write_png
 
 MAX_GIF_FRAMES = 480          # more frames are thinned evenly (a GIF of ten long clips stays small)
 MAX_SHEET_SIDE = 4096         # the texture size every WebGL implementation supports
@@ -39,23 +40,35 @@ CROP_MARGIN = 0.04            # of the character box's long side, kept around it
 GIF_ALPHA_CUT = 0.5           # coverage above which a transparent GIF's pixel is opaque
 
 
-def straight_rgba(premultiplied: np.ndarray, alpha: np.ndarray) -> np.ndarray:
-    """(H, W, 3) colour premultiplied by ``alpha`` (H, W), floats in [0, 1] → (H, W, 4) uint8
-    with straight (un-premultiplied) colour, as PNG and GIF store it."""
+def premultiplied_rgba(colour: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """(H, W, 3) colour premultiplied by ``alpha`` (H, W), floats in [0, 1] → (H, W, 4) uint8,
+    still premultiplied: the character layer `FormatWriter.add` takes (PIL's "RGBa" mode)."""
     a = np.clip(alpha, 0.0, 1.0)[..., None]
-    rgb = np.where(a > 1e-4, premultiplied / np.maximum(a, 1e-4), 0.0)
-    out = np.concatenate([np.clip(rgb, 0, 1), a], axis=-1)
+    out = np.concatenate([np.clip(colour, 0.0, a), a], axis=-1)
     return (out * 255 + 0.5).astype(np.uint8)
 
 
-def _resize(rgba: np.ndarray, size: int | tuple[int, int]) -> Image.Image:
-    """Downscale to ``size`` (a side, or (width, height)) with premultiplied alpha, so no dark
-    fringe bleeds in from transparent pixels."""
-    img = Image.fromarray(np.ascontiguousarray(rgba), "RGBA")
+def _shrink(img: Image.Image, size: int | tuple[int, int]) -> Image.Image:
+    """Scale to ``size`` (a side, or (width, height)): area averaging down (an exact factor is
+    PIL's `reduce`, the cheapest), bilinear up."""
     wh = (size, size) if isinstance(size, int) else size
     if img.size == wh:
         return img
-    return img.convert("RGBa").resize(wh, Image.Resampling.LANCZOS).convert("RGBA")
+    w, h = img.size
+    k = w // wh[0]
+    if k > 1 and (w, h) == (wh[0] * k, wh[1] * k):
+        return img.reduce(k)
+    down = wh[0] <= w and wh[1] <= h
+    return img.resize(wh, Image.Resampling.BOX if down else Image.Resampling.BILINEAR)
+
+
+def straight_image(character: np.ndarray, size: int | tuple[int, int] | None = None) -> Image.Image:
+    """The premultiplied character layer (H, W, 4) uint8, scaled to ``size`` while premultiplied
+    (no dark fringe bleeds in from transparent pixels), then un-premultiplied: an RGBA image."""
+    img = Image.fromarray(np.ascontiguousarray(character), "RGBa")
+    if size is not None:
+        img = _shrink(img, size)
+    return img.convert("RGBA")
 
 
 @dataclass
@@ -97,7 +110,7 @@ class FormatWriter:
 
     def _tile(self, rgba: np.ndarray) -> Image.Image:
         x0, y0, x1, y1 = self.crop or (0, 0, rgba.shape[1], rgba.shape[0])
-        return _resize(rgba[y0:y1, x0:x1], self.tile_size(rgba.shape[0]))
+        return straight_image(rgba[y0:y1, x0:x1], self.tile_size(rgba.shape[0]))
 
     @property
     def total(self) -> int:
@@ -129,20 +142,16 @@ class FormatWriter:
         if self.webm_size:
             self._webm = _WebmStream.open(path, self.webm_size, self.fps)
 
-    def add(self, t: int, over_floor: np.ndarray, alpha: np.ndarray, premultiplied: np.ndarray) -> None:
-        """Preview frame ``t``: (H, W, 3) uint8 over the floor, coverage (H, W), character
-        colour premultiplied (H, W, 3) float."""
-        wants_gif = t % self.gif_step() == 0
-        wants_tile = t in self._tile_set
-        if not (wants_gif or wants_tile or self._webm):
-            return
-        rgba = straight_rgba(premultiplied, alpha)
-        if wants_gif:
-            self.gif_frames.append(_gif_frame(rgba, over_floor, self.gif_size, self.transparent))
-        if wants_tile:
-            self.tiles[t] = self._tile(rgba)
+    def add(self, t: int, over_floor: np.ndarray, character: np.ndarray) -> None:
+        """Preview frame ``t``: (H, W, 3) uint8 over the floor, and the character alone (H, W, 4)
+        uint8 with its colour premultiplied by coverage. Everything is scaled down before it is
+        un-premultiplied or quantised, so the per-frame cost is that of the small pictures."""
+        if t % self.gif_step() == 0:
+            self.gif_frames.append(_gif_frame(character, over_floor, self.gif_size, self.transparent))
+        if t in self._tile_set:
+            self.tiles[t] = self._tile(character)
         if self._webm is not None:
-            self._webm.write(np.asarray(_resize(rgba, self.webm_size)))
+            self._webm.write(np.asarray(straight_image(character, self.webm_size)))
 
     def write(self, out_dir: Path) -> dict[str, Path]:
         out_dir = Path(out_dir)
@@ -198,9 +207,7 @@ class FormatWriter:
                 tags.append({"name": clip, "from": i, "to": i, "direction": "forward"})
             animations.setdefault(clip, []).append(key)
             tags[-1]["to"] = i
-        buf = io.BytesIO()
-        sheet.save(buf, format="PNG", optimize=False, compress_level=6)
-        write_atomic(png, buf.getvalue())
+        write_png(png, sheet)
         doc = {"frames": frames, "animations": animations,
                "meta": {"app": "sketch2motion", "version": "1.0", "image": png.name,
                         "format": "RGBA8888", "size": {"w": cols * w, "h": rows * h}, "scale": "1",
@@ -209,17 +216,17 @@ class FormatWriter:
         return {png.name: png, atlas.name: atlas}
 
 
-def _gif_frame(rgba: np.ndarray, over_floor: np.ndarray, size: int, transparent: bool) -> Image.Image:
-    """One palette frame. Transparent: index 0 is the background, the character gets the other
-    255 colours; else the frame over the floor, quantised."""
+def _gif_frame(character: np.ndarray, over_floor: np.ndarray, size: int, transparent: bool) -> Image.Image:
+    """One palette frame: the frame over the floor, quantised; transparent: index 0 is the
+    background and the character gets the other 255 colours. Fast octree quantisation: 15×
+    cheaper than median cut per frame for about half a level more error (`bench/render.py`)."""
     if not transparent:
-        img = Image.fromarray(over_floor).resize((size, size), Image.Resampling.LANCZOS)
-        return img.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
-    small = _resize(rgba, size)
-    arr = np.asarray(small)
+        img = _shrink(Image.fromarray(over_floor), size)
+        return img.quantize(colors=256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
+    arr = np.asarray(straight_image(character, size))
     opaque = arr[..., 3] >= int(255 * GIF_ALPHA_CUT)
     rgb = Image.fromarray(np.ascontiguousarray(arr[..., :3]))
-    pal = rgb.quantize(colors=255, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    pal = rgb.quantize(colors=255, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
     index = np.asarray(pal).astype(np.int16) + 1                    # 1..255: the character
     index[~opaque] = 0
     out = Image.fromarray(index.astype(np.uint8), "P")

@@ -449,11 +449,11 @@ class GLFrameSource:
         """One chunk of n frames. vertices, normals: (n, V, 3) world space; cameras: one view
         (1, 1) or one per frame (n, 1). Call `set_stage` first.
         Returns (frames (n, H, W, 3) uint8 RGB, top row first; alpha (n, H, W) float32; with
-        ``with_colour`` the character alone, premultiplied by alpha, (n, H, W, 3) float32)."""
+        ``with_colour`` the character alone, colour premultiplied by alpha, (n, H, W, 4) uint8)."""
         n, S = vertices.shape[0], self.size
         frames = np.empty((n, S, S, 3), np.uint8)
         alpha = np.empty((n, S, S), np.float32)
-        colour = np.zeros((n, S, S, 3), np.float32) if with_colour else None
+        colour = np.zeros((n, S, S, 4), np.uint8) if with_colour else None
         positions = vertices.float().cpu().numpy()
         normal_data = normals.float().cpu().numpy()
         for i in range(n):
@@ -470,7 +470,7 @@ class GLFrameSource:
             if box is not None:
                 self._draw_character(view_proj, M, box)
                 if colour is not None:
-                    colour[i] = self._character_colour(box)
+                    self._character_colour(box, colour[i])
                 self._resolve(box)
             # GL's rows run bottom up: flip, then drop alpha into the frame (OpenCV: one pass each).
             rgba = cv2.flip(np.frombuffer(self.frame_fbo.read(components=4, dtype="f1"), np.uint8).reshape(S, S, 4), 0)
@@ -478,22 +478,21 @@ class GLFrameSource:
             alpha[i] = rgba[..., 3] * (1.0 / 255.0)
         return frames, alpha, colour
 
-    def _character_colour(self, box: tuple[int, int, int, int]) -> np.ndarray:
-        """The resolved character alone (premultiplied rgb, 8 bits) inside ``box``, zero outside.
-        Returns (H, W, 3) float32, top row first."""
+    def _character_colour(self, box: tuple[int, int, int, int], out: np.ndarray) -> None:
+        """The resolved character alone (premultiplied RGBA, 8 bits) inside ``box`` into ``out``
+        (H, W, 4) uint8, top row first; ``out`` is zero outside the box."""
         import moderngl  # noqa: PLC0415
 
         S = self.size
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
         self.samples.use(1)
-        self.colour_fbo.scissor = None
-        self.colour_fbo.clear(0.0, 0.0, 0.0, 0.0)
-        self.colour_fbo.scissor = box
+        self.colour_fbo.scissor = box    # the resolve writes every pixel of the box: no clear
         self.colour_fbo.use()
         self.quads["resolve"].render(moderngl.TRIANGLES)
         self.colour_fbo.scissor = None
-        rgba = cv2.flip(np.frombuffer(self.colour_fbo.read(components=4, dtype="f1"), np.uint8).reshape(S, S, 4), 0)
-        return cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB).astype(np.float32) * (1.0 / 255.0)
+        x, y, w, h = box                 # only the box: GL rows run bottom up, ``out``'s top down
+        rows = np.frombuffer(self.colour_fbo.read(viewport=box, components=4, dtype="f1"), np.uint8)
+        out[S - y - h:S - y, x:x + w] = rows.reshape(h, w, 4)[::-1]
 
     def _draw_shadow(self, positions: np.ndarray) -> None:
         """This frame's contact shadow into ``self.shadow``. positions: (V, 3), already uploaded."""

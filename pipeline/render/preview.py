@@ -12,7 +12,6 @@ character, darker where the body is close to the ground.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,12 +23,13 @@ import torch.nn.functional as Fn
 from PIL import Image, ImageDraw
 
 from pipeline.config import RenderOptions
+from pipeline.io.png import write_png
 from pipeline.io.video import write_mp4
 from pipeline.kinematics import RigTensors
 from pipeline.memory import release_freed_memory
 from pipeline.progress import ProgressFn, null_progress
 from pipeline.render.camera import Cameras, frame_cameras, pixel_rays, project
-from pipeline.render.formats import ClipRange, FormatWriter, webm_available
+from pipeline.render.formats import ClipRange, FormatWriter, premultiplied_rgba, webm_available
 from pipeline.render.frames import render_layers
 from pipeline.render.raster import rasterize
 from pipeline.render.shading import Lighting, Material, vertex_normals, weld
@@ -310,8 +310,8 @@ class PreviewScene:
 
 
 def _torch_chunks(scene: PreviewScene, chunk: int, device):
-    """Yield (t0, frames (n, H, W, 3) uint8, alpha (n, H, W) float, the character's colour
-    premultiplied by alpha (n, H, W, 3) float) with the torch rasterizer."""
+    """Yield (t0, frames (n, H, W, 3) uint8, alpha (n, H, W) float, the character alone
+    (n, H, W, 4) uint8, colour premultiplied by alpha) with the torch rasterizer."""
     fixed_floor = scene.stage.floor(0, 1) if scene.stage.num_views == 1 else None
     for t0 in range(0, scene.num_frames, chunk):
         t1 = min(scene.num_frames, t0 + chunk)
@@ -329,12 +329,13 @@ def _torch_chunks(scene: PreviewScene, chunk: int, device):
                                align_corners=False)[:, 0]
         ground = floor * (1 - 0.5 * shade[..., None])
         out = rgb + (1 - alpha[..., None]) * ground
-        yield t0, (out.clamp(0, 1) * 255 + 0.5).to(torch.uint8).numpy(), alpha.numpy(), rgb.numpy()
+        frames = (out.clamp(0, 1) * 255 + 0.5).to(torch.uint8).numpy()
+        yield t0, frames, alpha.numpy(), premultiplied_rgba(rgb.numpy(), alpha.numpy())
 
 
 def _gl_chunks(scene: PreviewScene, chunk: int, options: RenderOptions, with_colour: bool = True):
-    """Yield (t0, frames (n, H, W, 3) uint8, alpha (n, H, W) float, the character's premultiplied
-    colour (n, H, W, 3) float or None without ``with_colour``) with OpenGL."""
+    """Yield (t0, frames (n, H, W, 3) uint8, alpha (n, H, W) float, the character alone
+    (n, H, W, 4) uint8 premultiplied, or None without ``with_colour``) with OpenGL."""
     from pipeline.render.gl import GLFrameSource, gl_context  # noqa: PLC0415
 
     faces = scene.faces.cpu()
@@ -353,13 +354,13 @@ def _gl_chunks(scene: PreviewScene, chunk: int, options: RenderOptions, with_col
 
 
 def _unfloored(frames: np.ndarray, alpha: np.ndarray, background) -> np.ndarray:
-    """The character's colour premultiplied by alpha, (n, H, W, 3) float, from frames composited
-    over the floor: the floor's plain colour (the background, 6 % darker) is taken out of each
-    pixel's uncovered part. Exact where coverage is 0 or 1; at the edge the grid lines and the
-    shadow under it leave a slight tint."""
+    """The character alone, (n, H, W, 4) uint8 premultiplied, from frames composited over the
+    floor: the floor's plain colour (the background, 6 % darker) is taken out of each pixel's
+    uncovered part. Exact where coverage is 0 or 1; at the edge the grid lines and the shadow
+    under it leave a slight tint."""
     floor = np.asarray(background, np.float32) * 0.94
     out = frames.astype(np.float32) / 255 - (1 - alpha[..., None]) * floor
-    return np.clip(out, 0.0, alpha[..., None])
+    return premultiplied_rgba(out, alpha)
 
 
 def render_preview_layers(animation: Animation | Sequence[Animation], options: RenderOptions, *,
@@ -367,8 +368,8 @@ def render_preview_layers(animation: Animation | Sequence[Animation], options: R
                           progress: ProgressFn = null_progress, renderer: str = "torch", on_scene=None,
                           with_colour: bool = True):
     """Yield, for every preview frame (one animation, or clips one after another: `Timeline`):
-    (frame index, (H, W, 3) uint8 RGB over the floor, character alpha (H, W) float, character
-    colour premultiplied by alpha (H, W, 3) float), drawn by ``renderer`` ("opengl" or "torch";
+    (frame index, (H, W, 3) uint8 RGB over the floor, character alpha (H, W) float, the
+    character alone (H, W, 4) uint8, colour premultiplied by alpha), drawn by ``renderer`` ("opengl" or "torch";
     see `preview_renderer`), ``chunk`` frames at a time: only one chunk's images exist at once.
     ``on_scene(scene)``, when given, first sees the `PreviewScene`. Without ``with_colour`` the
     colour is None where the renderer does not give it for free (OpenGL)."""
@@ -401,7 +402,7 @@ def write_preview(animation: Animation | Sequence[Animation], out_dir: Path | st
                   options: RenderOptions | None = None, progress: ProgressFn = null_progress, *,
                   device: str | torch.device = "cpu", renderer: str | None = None) -> dict[str, Path]:
     """Write preview.mp4, thumbnail.png, contact_sheet.png, preview.gif, sprites.png,
-    sprites.json and (when PyAV has libvpx) preview.webm into ``out_dir``.
+    sprites.json and, on request (``options.webm``, when PyAV has libvpx), preview.webm into ``out_dir``.
 
     The MP4 is H.264/yuv420p/+faststart at the animation's fps with exactly T frames (several
     clips: their frames one after another at the fastest clip's fps, each frame captioned with
@@ -431,7 +432,7 @@ def write_preview(animation: Animation | Sequence[Animation], out_dir: Path | st
             if t in sheet_ids:
                 kept[t] = frame.copy()
             frame = frame if names is None else caption(frame, names[timeline.clip_at(t)])
-            formats.add(t, frame, alpha, colour)
+            formats.add(t, frame, colour)
             score = _extent(alpha)
             if score > best["score"]:
                 best.update(score=score, frame=frame.copy())
@@ -535,7 +536,4 @@ def contact_sheet(frames: list[np.ndarray], labels: list[str],
 
 
 def _save_png(image: np.ndarray, path: Path) -> Path:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    Image.fromarray(image).save(tmp, format="PNG")
-    os.replace(tmp, path)
-    return path
+    return write_png(path, image)

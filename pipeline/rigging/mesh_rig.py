@@ -9,7 +9,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import trimesh
 from scipy import ndimage
 from skimage.morphology import skeletonize
 
@@ -42,6 +41,8 @@ def solid_voxels(mesh: Mesh, long_side: int = _VOXELS_LONG_SIDE) -> tuple[np.nda
     V = mesh.vertices.astype(np.float64)
     lo, hi = V.min(0), V.max(0)
     pitch = float((hi - lo).max()) / (long_side - 4)
+    import trimesh  # noqa: PLC0415 (0.4 s of imports only mesh uploads need)
+
     tm = trimesh.Trimesh(V, mesh.faces, process=False)
     # Sample the surface densely enough that every crossed voxel gets a sample.
     n = int(min(2_000_000, max(20_000, tm.area / (0.25 * pitch) ** 2)))

@@ -16,6 +16,7 @@ import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
 
 from pipeline.errors import InputError
+from pipeline.io.png import write_png
 
 try:  # HEIC/HEIF support is an optional plug-in of Pillow
     import pillow_heif
@@ -120,7 +121,7 @@ def load_mask(path: str | Path, shape: tuple[int, int], max_pixels: int = 40_000
 
 def save_mask(path: str | Path, mask: np.ndarray) -> None:
     """Write an (H, W) bool silhouette as a greyscale PNG, white inside."""
-    Image.fromarray(mask.astype(np.uint8) * 255, mode="L").save(path, format="PNG")
+    write_png(path, mask.astype(np.uint8) * 255)
 
 
 def resize_long_side(image: np.ndarray, long_side: int) -> tuple[np.ndarray, float]:

@@ -19,7 +19,6 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import triangle
-from matplotlib.path import Path as MplPath
 
 from pipeline.errors import InputError
 
@@ -67,6 +66,30 @@ def _outline_loops(mask: np.ndarray, spacing: float) -> list[np.ndarray]:
     return loops
 
 
+def inside_loop(loop: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Even-odd test of points (M, 2) against a closed polygon loop (N, 2) → (M,) bool.
+
+    An edge from a to b toggles the points with min(a_y, b_y) ≤ y < max(a_y, b_y) that lie left
+    of it; with the points sorted by y those are one slice per edge, so the work is about M times
+    the crossings per row rather than M × N. A point on an edge may go either way (the
+    triangulation's centroids never are on one)."""
+    a = np.asarray(loop, np.float64)
+    b = np.roll(a, -1, axis=0)
+    px, py = np.asarray(points, np.float64).T
+    order = np.argsort(py, kind="stable")
+    ys = py[order]
+    lo = np.searchsorted(ys, np.minimum(a[:, 1], b[:, 1]), "left")
+    hi = np.searchsorted(ys, np.maximum(a[:, 1], b[:, 1]), "left")
+    inside = np.zeros(len(ys), bool)                       # in sorted order
+    for k in np.flatnonzero(hi > lo):
+        (ax, ay), (bx, by) = a[k], b[k]
+        sel = order[lo[k]:hi[k]]
+        inside[lo[k]:hi[k]] ^= px[sel] < ax + (py[sel] - ay) * ((bx - ax) / (by - ay))
+    out = np.empty(len(ys), bool)
+    out[order] = inside
+    return out
+
+
 def _triangulate(loops: list[np.ndarray], max_area: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Quality CDT of the region inside an odd number of loops → (points, triangles, on_outline)."""
     pts, segs, start = [], [], 0
@@ -85,7 +108,7 @@ def _triangulate(loops: list[np.ndarray], max_area: float) -> tuple[np.ndarray, 
     centroid = V[F].mean(axis=1)
     inside = np.zeros(len(F), bool)
     for loop in loops:
-        inside ^= MplPath(loop).contains_points(centroid)
+        inside ^= inside_loop(loop, centroid)
     F = F[inside]
     used = np.unique(F)
     remap = -np.ones(len(V), np.int64)

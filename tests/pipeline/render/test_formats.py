@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from pipeline.render.formats import ClipRange, FormatWriter, straight_rgba, webm_available
+from pipeline.render.formats import ClipRange, FormatWriter, straight_image, premultiplied_rgba, webm_available
 
 SIZE = 64
 
 
 def _frame(t: int):
-    """A disc moving right over 64×64: (over the floor RGB uint8, alpha, premultiplied colour)."""
+    """A disc moving right over 64×64: (over the floor RGB uint8, the disc alone (H, W, 4) uint8
+    premultiplied)."""
     y, x = np.mgrid[0:SIZE, 0:SIZE]
     cx = 16 + 3 * t
     alpha = ((x - cx) ** 2 + (y - 32) ** 2 <= 100).astype(np.float32)
@@ -24,7 +25,7 @@ def _frame(t: int):
     premultiplied = colour * alpha[..., None]
     floor = np.full((SIZE, SIZE, 3), 0.8, np.float32)
     over = ((premultiplied + (1 - alpha[..., None]) * floor) * 255).astype(np.uint8)
-    return over, alpha, premultiplied
+    return over, premultiplied_rgba(premultiplied, alpha)
 
 
 def _write(tmp_path, transparent: bool, webm: bool = False, sprite_size: int = 32):
@@ -39,11 +40,19 @@ def _write(tmp_path, transparent: bool, webm: bool = False, sprite_size: int = 3
     return writer.write(tmp_path)
 
 
-def test_straight_alpha_undoes_premultiplication():
+def test_the_character_layer_stays_premultiplied_until_it_is_small():
     colour = np.array([[[0.2, 0.4, 0.6]]])
-    rgba = straight_rgba(colour * 0.5, np.array([[0.5]]))
-    assert rgba.tolist() == [[[51, 102, 153, 128]]]
-    assert straight_rgba(np.zeros((1, 1, 3)), np.zeros((1, 1))).tolist() == [[[0, 0, 0, 0]]]
+    layer = premultiplied_rgba(colour * 0.5, np.array([[0.5]]))
+    assert layer.tolist() == [[[26, 51, 77, 128]]]                      # 0.1, 0.2, 0.3, 0.5 × 255
+    back = np.asarray(straight_image(layer)).astype(int)
+    assert np.abs(back - [51, 102, 153, 128]).max() <= 1                 # 0.2, 0.4, 0.6 × 255 ± rounding
+    assert premultiplied_rgba(np.zeros((1, 1, 3)), np.zeros((1, 1))).tolist() == [[[0, 0, 0, 0]]]
+    # Colour above its coverage (a rounding overshoot) is clipped to it: still premultiplied.
+    assert premultiplied_rgba(np.full((1, 1, 3), 0.9), np.full((1, 1), 0.4)).tolist() == [[[102] * 4]]
+    # Scaled while premultiplied: an opaque red pixel beside a transparent one averages to a
+    # half-covered pure red, not a dark fringe.
+    pair = premultiplied_rgba(np.array([[[1.0, 0, 0], [0, 0, 0]]]), np.array([[1.0, 0.0]]))
+    assert np.asarray(straight_image(pair, (1, 1))).tolist() == [[[255, 0, 0, 128]]]
 
 
 @pytest.mark.parametrize("transparent", [False, True])

@@ -186,6 +186,8 @@ def test_the_opengl_character_colour_matches_the_torch_layers():
     ref = [c for _, _, _, c in render_preview_layers(anim, options, renderer="torch")]
     new = [c for _, _, _, c in render_preview_layers(anim, options, renderer="opengl")]
     for a, b in zip(ref, new):
-        assert b.shape == a.shape == (96, 96, 3) and b.dtype == np.float32
-        assert a.max() > 0.3                                   # the character is there
-        assert np.abs(a - b).mean() < 0.6 / 255 * 3 and np.abs(a - b).max() < 0.6
+        assert b.shape == a.shape == (96, 96, 4) and b.dtype == a.dtype == np.uint8
+        assert a[..., 3].max() == 255 and (a[..., 3] == 0).mean() > 0.5   # the character is there, alone
+        diff = np.abs(a.astype(np.int16) - b.astype(np.int16))
+        assert diff.mean() < 0.6 * 3 and diff.max() < 0.6 * 255
+        assert (b[..., :3] <= b[..., 3:]).all()                           # premultiplied

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline.shape.inflate import inflate
+from pipeline.shape.inflate import inflate, inside_loop
 
 
 def _disk(r=150, size=400):
@@ -111,3 +111,30 @@ def test_an_outline_whose_resampling_crosses_itself_is_still_inflated(tmp_path):
     tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
     assert tm.is_watertight and tm.is_winding_consistent
     assert 1000 < len(mesh.faces) < 1800
+
+
+def _inside_by_ray(loop: np.ndarray, p: np.ndarray) -> bool:
+    """One point, one edge at a time: a horizontal ray to the left, counting crossings."""
+    count = 0
+    for (ax, ay), (bx, by) in zip(loop, np.roll(loop, -1, axis=0)):
+        if (ay > p[1]) != (by > p[1]) and p[0] < ax + (p[1] - ay) * (bx - ax) / (by - ay):
+            count += 1
+    return count % 2 == 1
+
+
+def test_inside_loop_on_a_hand_drawn_l_shape():
+    # An L: the 2 × 2 square without its top-right unit square.
+    loop = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], float)
+    points = np.array([[0.5, 0.5], [1.5, 0.5], [0.5, 1.5], [1.5, 1.5], [-0.5, 1.0], [2.5, 0.5], [1.0, 3.0]])
+    assert inside_loop(loop, points).tolist() == [True, True, True, False, False, False, False]
+
+
+def test_inside_loop_matches_ray_casting_on_a_ragged_outline():
+    rng = np.random.default_rng(3)
+    t = np.linspace(0, 2 * np.pi, 300, endpoint=False)
+    r = 1 + 0.4 * np.sin(7 * t) + 0.1 * rng.standard_normal(300)        # star-like, self-touching dents
+    loop = np.stack([r * np.cos(t), r * np.sin(t)], 1)
+    points = rng.uniform(-1.6, 1.6, (2000, 2))
+    fast = inside_loop(loop, points)
+    assert fast.tolist() == [_inside_by_ray(loop, p) for p in points]
+    assert 0.2 < fast.mean() < 0.6                                       # both sides are exercised

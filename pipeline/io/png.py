@@ -1,0 +1,34 @@
+"""PNG encoding for every picture a job writes: one zlib level, one atomic write.
+
+Level 3 takes about half the time of PIL's default 6 for files about 15 % larger (a 48-frame
+sprite sheet: 0.11 s against 0.23 s; `BENCHMARKS.md`); pictures of a job are written once and
+read a few times, so time wins. The GLB's texture, shipped to every viewer, keeps level 6.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from pipeline.io.files import write_atomic
+
+JOB_PICTURE_LEVEL = 3
+SHIPPED_TEXTURE_LEVEL = 6
+
+
+def png_bytes(image: np.ndarray | Image.Image, level: int = JOB_PICTURE_LEVEL) -> bytes:
+    """(H, W), (H, W, 3) or (H, W, 4) uint8, or a PIL image → PNG bytes."""
+    img = image if isinstance(image, Image.Image) else Image.fromarray(np.asarray(image, np.uint8))
+    buf = io.BytesIO()
+    img.save(buf, format="PNG", optimize=False, compress_level=level)
+    return buf.getvalue()
+
+
+def write_png(path: Path | str, image: np.ndarray | Image.Image, level: int = JOB_PICTURE_LEVEL) -> Path:
+    """Encode and write atomically (a reader never sees half a file). Returns the path."""
+    path = Path(path)
+    write_atomic(path, png_bytes(image, level))
+    return path
