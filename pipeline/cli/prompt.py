@@ -14,7 +14,8 @@ from pipeline.io.jsonio import dumps
 def _record(text: str, program) -> dict:
     """The single-action class's fields at the top (as before programs existed), the program
     beside them."""
-    return {"prompt": text, **program.main.to_dict(), "interpretation": program.describe(),
+    return {"prompt": text, **program.main.to_dict(), "main_verb": program.main_verb,
+            "interpretation": program.describe(),
             "unused_words": program.unused, "program": program.to_dict()}
 
 
@@ -58,8 +59,8 @@ def command(text: str, as_json: bool, no_model: bool) -> None:
         click.echo(dumps(_record(text.strip(), program)))
         return
     spec = program.main
-    click.echo(f"{spec.action} (confidence {spec.confidence:.2f}): speed ×{spec.speed:.2f}, "
-               f"intensity ×{spec.intensity:.2f}, direction {spec.direction}")
+    click.echo(f"{program.main_verb} (single-action class {spec.action}, confidence {spec.confidence:.2f}): "
+               f"speed ×{spec.speed:.2f}, intensity ×{spec.intensity:.2f}, direction {spec.direction}")
     click.echo(f"program: {program.describe()}")
     if program.unused:
         click.echo(f"unused words: {', '.join(program.unused)}")

@@ -66,7 +66,7 @@ def init_motion(rig: Rig, prompt: str, options: AnimateOptions) -> MotionInit:
     seconds = [(sp.end - sp.start) / fps for sp in spans]
     performed_program = MotionProgram([Segment(sp.spec, sp.layers, seg.weight) for sp, seg in
                                        zip(spans, program.segments)], program.main, program.unused,
-                                      program.negated)
+                                      program.negated, program.main_verb)
     return MotionInit(performed, nurbs, ContactSchedule(body.contact_joints, design.planted),
                       design.cyclic, notes, T, fps, morphology, spec.action, program=program.to_dict(),
                       spans=[sp.to_dict() for sp in spans], interpretation=performed_program.describe(seconds),

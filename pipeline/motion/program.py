@@ -10,8 +10,11 @@ Clauses are split at connectives ("then", "and then", "after that", "before", "a
 the library (`VERB_OF_WORD`, `VERB_OF_PHRASE`, `VERB_WITH_PART`), and its body part, side
 (the character's own left and right), count, tempo, amplitude and path are read. "while" — and
 "and" between a gesture of one part and a base motion — layers the gesture on the base; the
-other connectives make a sequence. The program's main action (`MotionProgram.main`) is the
-single-action classification of the whole prompt, so the old label stays reported.
+other connectives make a sequence. `MotionProgram.main` is the single-action classification of
+the whole prompt, so the old label stays reported; `MotionProgram.main_verb` is the verb the
+program performs for the mention that classification goes by ("sits down": class idle, verb sit).
+Body-part words (a knee, a heel, a fist: the leg, foot, hand of the side named) are read from
+the one table `prompt.PART_WORDS`.
 """
 
 from __future__ import annotations
@@ -24,11 +27,6 @@ from pipeline.motion import styles
 from pipeline.motion.library import REGISTRY
 from pipeline.motion.spec import ActionSpec
 
-PARTS = {"hand": "hand", "fist": "hand", "arm": "arm", "paw": "paw", "leg": "leg", "foot": "foot",
-         "head": "head", "neck": "neck", "tail": "tail", "wing": "wing", "fin": "fin", "flipper": "fin",
-         "ear": "ear"}
-PLURAL_PARTS = {"hands": "hand", "arms": "arm", "paws": "paw", "legs": "leg", "feet": "foot",
-                "wings": "wing", "fins": "fin", "flippers": "fin", "ears": "ear", "fists": "hand"}
 NUMBERS = {"one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7, "eight": 8,
            "nine": 9, "ten": 10, "a": 1, "couple": 2, "few": 3, "several": 3}
 COUNT_WORDS = {"once": 1, "twice": 2, "thrice": 3, "repeatedly": 3}
@@ -68,22 +66,28 @@ class Segment:
 @dataclass
 class MotionProgram:
     """What a prompt asks for: segments in order; main: the single-action classification of the
-    whole prompt (its ``action`` is one of `ACTIONS`); unused: words of the prompt no rule read;
-    negated: verbs the prompt rules out ("without jumping")."""
+    whole prompt (its ``action`` is one of `ACTIONS`); main_verb: the program's main action, the
+    library verb of the mention that classification goes by ("sits down" is the class ``idle``
+    and the verb ``sit``); unused: words of the prompt no rule read; negated: verbs the prompt
+    rules out ("without jumping")."""
 
     segments: list[Segment]
     main: ActionSpec
     unused: list[str] = field(default_factory=list)
     negated: list[str] = field(default_factory=list)
+    main_verb: str = ""
+
+    def __post_init__(self) -> None:
+        self.main_verb = self.main_verb or self.segments[0].spec.action
 
     def to_dict(self) -> dict:
         return {"segments": [s.to_dict() for s in self.segments], "main": self.main.to_dict(),
-                "unused": list(self.unused), "negated": list(self.negated)}
+                "main_verb": self.main_verb, "unused": list(self.unused), "negated": list(self.negated)}
 
     @classmethod
     def from_dict(cls, d: dict) -> "MotionProgram":
         return cls([Segment.from_dict(s) for s in d["segments"]], ActionSpec.from_dict(d["main"]),
-                   list(d.get("unused", [])), list(d.get("negated", [])))
+                   list(d.get("unused", [])), list(d.get("negated", [])), str(d.get("main_verb", "")))
 
     @classmethod
     def single(cls, spec: ActionSpec) -> "MotionProgram":
@@ -154,6 +158,7 @@ class _Clause:
     start: int                      # index of its first token in the prompt
     spec: ActionSpec | None = None
     position: int = 0               # prompt index of the verb
+    tier: int = P.IDLE              # how the verb was read (`prompt.EXACT` … `prompt.IDLE`)
     used: set[int] = field(default_factory=set)
 
 
@@ -199,27 +204,31 @@ def _split(tokens: list[str]) -> list[_Clause]:
 
 
 def _lemmas(tokens: list[str]) -> list[str]:
-    vocab = set(P.LEXICON) | {w for p in P.PHRASES for w in p[0]} | {w for w, _ in P.VERB_WITH_PART} | set(PARTS)
+    vocab = set(P.LEXICON) | {w for p in P.PHRASES for w in p[0]} | {key[0] for key in P.VERB_WITH_PART}
     return [P.lemma(t, vocab) for t in tokens]
 
 
 def _find_part(tokens: list[str], lemmas: list[str], used: set[int]) -> tuple[str | None, str | None]:
-    """(part, side) named in a clause: "her left hand" → ("hand", "left"); plural parts without
-    a side → "both"."""
-    for i, (t, l) in enumerate(zip(tokens, lemmas)):
-        part = PARTS.get(t) or PLURAL_PARTS.get(t) or PARTS.get(l)
-        if part is None:
+    """(part, side) named in a clause (`prompt.PART_WORDS`): "her left hand" → ("hand", "left"),
+    "raises the right knee" → ("leg", "right"), "its left front hoof" → ("paw", "left"); plural
+    parts without a side → "both"."""
+    for i, t in enumerate(tokens):
+        word = P.PART_WORDS.get(t)
+        if word is None:
             continue
-        used.add(i)
-        side = None
-        for k in range(max(0, i - 3), i):
-            if tokens[k] in ("left", "right"):
-                side = tokens[k]
-                used.add(k)
-            elif tokens[k] in ("both", "two", "each"):
-                side = "both"
-                used.add(k)
-        if side is None and t in PLURAL_PARTS:
+        if tokens[i + 1:i + 2] == ["of"] and any(t2 in P.PART_WORDS for t2 in tokens[i + 2:i + 5]):
+            used.add(i)                 # "the fingers of her left hand": the hand, with its side
+            continue
+        side, side_at = _side_before(tokens, i)
+        if word.sided and side is None:
+            continue                    # "swinging its hips": the pelvis, not a leg
+        used |= {i, *side_at}
+        part = word.part
+        before = range(max(0, i - 2), i)
+        if part in ("leg", "foot") and any(tokens[k] in P.FRONT_WORDS for k in before):
+            part = "paw"
+        used |= {k for k in before if tokens[k] in P.FRONT_WORDS | P.HIND_WORDS}
+        if side is None and word.plural:
             side = "both"
         return part, side
     for i, t in enumerate(tokens):     # "kick with the left", "on his right side"
@@ -227,6 +236,19 @@ def _find_part(tokens: list[str], lemmas: list[str], used: set[int]) -> tuple[st
             used.add(i)
             return None, t
     return None, None
+
+
+def _side_before(tokens: list[str], i: int) -> tuple[str | None, list[int]]:
+    """The side named in the three words before a part ("her left front paw"), and where."""
+    side, at = None, []
+    for k in range(max(0, i - 3), i):
+        if tokens[k] in ("left", "right"):
+            side = tokens[k]
+            at.append(k)
+        elif tokens[k] in ("both", "two", "each"):
+            side = "both"
+            at.append(k)
+    return side, at
 
 
 def _find_count(tokens: list[str], used: set[int]) -> int:
@@ -280,7 +302,7 @@ def _modifier_words(tokens: list[str], used: set[int]) -> tuple[float, float, st
     return speed, intensity, direction
 
 
-def _verb_for(mention, tokens: list[str], lemmas: list[str], part: str | None, subject: str | None,
+def _verb_for(mention, tokens: list[str], lemmas: list[str], part: str | None, side: str | None,
               flight: bool) -> tuple[str, set[int]]:
     """The library verb for a rule mention (tier, position, label, ...), and the tokens it used."""
     _, i, label, _, _, _ = mention
@@ -288,13 +310,13 @@ def _verb_for(mention, tokens: list[str], lemmas: list[str], part: str | None, s
         n = len(phrase)
         if tuple(lemmas[i:i + n]) == phrase:
             verb = P.VERB_OF_PHRASE.get(phrase, label)
-            verb = P.VERB_WITH_PART.get((lemmas[i], part or ""), verb)
+            verb = P.verb_with_part(lemmas[i], part, side) or verb
             return verb, set(range(i, i + n))
     lem = lemmas[i]
     verb = label
     if lem in P.LEXICON and P.LEXICON[lem][0] == label:
         verb = P.VERB_OF_WORD.get(lem, label)
-    verb = P.VERB_WITH_PART.get((lem, part or ""), verb)
+    verb = P.verb_with_part(lem, part, side) or verb
     if verb == "flap" and flight:
         verb = "fly"                   # "flapping its wings as it flies": flight, not a flap on the spot
     if verb == "look_around" and not any(w in tokens for w in ("around", "left", "right", "about", "round")):
@@ -325,7 +347,7 @@ def _parse_clause(clause: _Clause, subject: str | None, flight: bool, negated: l
             direction = direction if direction in ("left", "right") else "left"
             clause.spec = ActionSpec("turn", speed, intensity, direction, 0.9, [f"'{toks[turn]}' → turn"],
                                      path="around" if around else None)
-            clause.position = clause.start + turn
+            clause.position, clause.tier = clause.start + turn, P.EXACT
             clause.used = {clause.start + k for k in used | span}
             return
     stop = next((i for i, t in enumerate(toks) if t in STOP_WORDS), None)
@@ -342,7 +364,7 @@ def _parse_clause(clause: _Clause, subject: str | None, flight: bool, negated: l
             mentions = [(P.IDLE, stop, "idle", None, None, 0.8)]
             used.add(stop)
     mention = mentions[0]
-    verb, span = _verb_for(mention, toks, lemmas, part, subject, flight)
+    verb, span = _verb_for(mention, toks, lemmas, part, side, flight)
     refined, style = styles.refine(verb, toks, part)
     verb = refined or verb
     if style is not None or verb in styles.STYLED_VERBS:
@@ -369,7 +391,7 @@ def _parse_clause(clause: _Clause, subject: str | None, flight: bool, negated: l
     clause.spec = ActionSpec(verb, P._clip(speed, 0.4, 2.0), P._clip(intensity, 0.5, 1.6), direction, conf,
                              [f"'{' '.join(toks[k] for k in sorted(span))}' → {verb}"], stroke,
                              side=side, part=part, count=count, path=path, style=style)
-    clause.position = clause.start + pos
+    clause.position, clause.tier = clause.start + pos, mention[0]
     clause.used = {clause.start + k for k in used}
 
 
@@ -434,7 +456,10 @@ def _program(text: str, main: ActionSpec) -> MotionProgram:
                     prev.spec = replace(prev.spec, part=part, side=side or prev.spec.side)
                     used |= {c.start + e for e in extra}
     segments = _arrange(with_verb)
-    program = MotionProgram(segments, main, negated=sorted(set(negated)))
+    # The main verb is found as the single-action class is: the earliest mention of the best tier.
+    first = min(with_verb, key=lambda c: (c.tier, c.position))
+    assert first.spec is not None
+    program = MotionProgram(segments, main, negated=sorted(set(negated)), main_verb=first.spec.action)
     program.unused = _unused(tokens, used, subject)
     return program
 

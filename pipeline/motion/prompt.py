@@ -14,6 +14,7 @@ from __future__ import annotations
 import difflib
 import os
 import re
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -35,7 +36,7 @@ def _words(action: str, words: str, speed: float | None = None, intensity: float
 
 
 LEXICON: _W = {
-    **_words("walk", "walk step march wander pace saunter hike strut waddle limp patrol roam stomp "
+    **_words("walk", "walk step march wander pace saunter hike strut waddle limp patrol roam stomp stamp "
              "promenade wade trek toddle lumber stride scuttle"),
     **_words("walk", "stroll amble plod trudge shuffle mosey", speed=0.75),
     **_words("walk", "tiptoe", speed=0.6, intensity=0.7),
@@ -62,7 +63,7 @@ LEXICON: _W = {
     **_words("idle", "idle stand rest wait breathe sit stay relax pose sleep chill look watch "
              "stare think blink listen"),
     # verbs of the motion program, reported as the single-action class of the same meaning
-    **_words("idle", "squat crouch lie nap stretch scratch glance peer"),
+    **_words("idle", "squat crouch lie nap stretch scratch glance peer tap"),
     **_words("nod", "peck graze forage"),
     **_words("wave", "clap applaud reach raise lift"),
     **_words("punch", "throw toss hurl"),
@@ -78,16 +79,66 @@ VERB_OF_WORD = {
     "reach": "reach", "raise": "reach", "lift": "reach", "throw": "throw", "toss": "throw", "hurl": "throw",
     "shiver": "shiver", "tremble": "shiver", "shudder": "shiver", "quiver": "shiver", "flap": "flap",
 }
-# (lemma, part) → verb: the part named with a verb changes what the verb does.
-VERB_WITH_PART = {
+
+@dataclass(frozen=True)
+class PartWord:
+    """What a body-part word names. part: the part a verb moves (`library.base.PART_KINDS`);
+    plural: a pair named together ("her hands": both sides); sided: a limb only when a side is
+    named ("her left hip" is the leg, "swinging its hips" the pelvis; "a palm tree", "a calf")."""
+
+    part: str
+    plural: bool = False
+    sided: bool = False
+
+
+def _part_words(part: str, words: str, plural: bool = False, sided: bool = False) -> dict[str, PartWord]:
+    return {w: PartWord(part, plural, sided) for w in words.split()}
+
+
+# Every word of the prompt that names a body part, mapped to the limb it belongs to: the joints of
+# a knee, a heel or a fist are the leg, the foot, the hand of the side named with it.
+PART_WORDS: dict[str, PartWord] = {
+    **_part_words("leg", "leg thigh knee shin"), **_part_words("leg", "calf hip", sided=True),
+    **_part_words("leg", "legs thighs knees shins calves", plural=True),
+    **_part_words("leg", "hips", plural=True, sided=True),
+    **_part_words("foot", "foot heel ankle toe toes hoof"),
+    **_part_words("foot", "feet heels ankles hooves hoofs", plural=True),
+    **_part_words("arm", "arm elbow forearm"), **_part_words("arm", "shoulder", sided=True),
+    **_part_words("arm", "arms elbows forearms", plural=True),
+    **_part_words("arm", "shoulders", plural=True, sided=True),
+    **_part_words("hand", "hand fist wrist finger fingers"), **_part_words("hand", "palm", sided=True),
+    **_part_words("hand", "hands fists wrists palms", plural=True),
+    **_part_words("paw", "paw forepaw foreleg"), **_part_words("paw", "paws forepaws forelegs", plural=True),
+    **_part_words("head", "head beak"), **_part_words("neck", "neck"), **_part_words("tail", "tail tails"),
+    **_part_words("wing", "wing"), **_part_words("wing", "wings", plural=True),
+    **_part_words("fin", "fin flipper"), **_part_words("fin", "fins flippers", plural=True),
+    **_part_words("ear", "ear"), **_part_words("ear", "ears", plural=True),
+}
+# A leg or foot named "front" ("her right front leg", "its fore foot") is a front paw; a hind one
+# is the leg a quadruped kicks with anyway.
+FRONT_WORDS = {"front", "fore"}
+HIND_WORDS = {"hind", "rear", "back"}
+
+# (lemma, part[, side]) → verb: the part named with a verb changes what the verb does; a key with
+# a side wins over the one without ("bends its knees" crouches, "bends the left knee" lifts it).
+VERB_WITH_PART: dict[tuple[str, ...], str] = {
     ("shake", "head"): "shake_head", ("turn", "head"): "look_around", ("move", "head"): "look_around",
     ("nod", "head"): "nod", ("bob", "head"): "nod", ("wave", "tail"): "wag", ("shake", "tail"): "wag",
     ("swing", "arm"): "swing", ("swing", "hand"): "swing", ("swing", "paw"): "swing",
     ("raise", "hand"): "reach", ("raise", "arm"): "reach", ("raise", "paw"): "wave",
     ("lift", "hand"): "reach", ("lift", "arm"): "reach", ("lift", "paw"): "wave", ("lift", "leg"): "kick",
     ("raise", "leg"): "kick", ("flap", "arm"): "flap", ("flap", "wing"): "flap", ("wave", "wing"): "flap",
-    ("shake", "hand"): "wave",
+    ("shake", "hand"): "wave", ("lift", "foot"): "kick", ("raise", "foot"): "kick",
+    **{(verb, part): "kick" for verb in ("bend", "stomp", "stamp", "tap") for part in ("leg", "foot")},
+    ("bend", "leg", "both"): "crouch", ("bend", "foot", "both"): "crouch",
+    **{(verb, "paw"): "wave" for verb in ("bend", "stomp", "stamp", "tap")},
+    ("bend", "arm"): "wave", ("bend", "hand"): "wave", ("shake", "arm"): "wave",
 }
+
+
+def verb_with_part(lem: str, part: str | None, side: str | None) -> str | None:
+    """The verb ``lem`` becomes when it moves ``part`` (None: the part does not change it)."""
+    return VERB_WITH_PART.get((lem, part or "", side or "")) or VERB_WITH_PART.get((lem, part or ""))
 
 # Phrases on lemmatised tokens; matched before single words.
 PHRASES: list[tuple[tuple[str, ...], str, float | None, float | None]] = [
@@ -171,8 +222,8 @@ IRREGULAR = {"ran": "run", "swam": "swim", "swum": "swim", "flew": "fly", "flown
              "flies": "fly", "leapt": "leap", "sprang": "spring", "sprung": "spring", "hit": "hit",
              "struck": "strike", "fought": "fight", "stood": "stand", "sat": "sit", "slept": "sleep",
              "crept": "creep", "swung": "swing", "shook": "shake", "shaken": "shake",
-             "rode": "ride", "bent": "bend", "dove": "dive", "knelt": "kneel", "feet": "foot",
-             "fours": "four", "arts": "art", "hands": "hand", "tails": "tail", "backwards": "backward",
+             "rode": "ride", "bent": "bend", "dove": "dive", "knelt": "kneel",
+             "fours": "four", "arts": "art", "backwards": "backward",
              "lying": "lie", "lain": "lie", "lies": "lie", "laid": "lay", "threw": "throw", "thrown": "throw",
              "clapped": "clap", "clapping": "clap"}
 _COMMON = set("the a an and or but with its his her their my your our to of in on at by for from "
@@ -184,6 +235,8 @@ def lemma(word: str, vocabulary: set[str]) -> str:
     """Base form of ``word`` if one of its candidate lemmas is in ``vocabulary``, else ``word``."""
     if word in IRREGULAR:
         return IRREGULAR[word]
+    if word in PART_WORDS and not PART_WORDS[word].sided:
+        return PART_WORDS[word].part                 # "knees" → leg, "fists" → hand
     if word in vocabulary:
         return word
     cands = []
@@ -258,7 +311,7 @@ def _match_actions(tokens: list[str], lemmas: list[str], subject: str | None, ev
         if lem in LEXICON and tok.endswith(("er", "ers")) and not lem.endswith("er"):
             conf, tier = 0.75, AGENT                   # "a dancer", "the swimmer": weaker than a verb
         if (lem not in LEXICON and len(tok) >= 5 and tok not in _COMMON and tok not in _SUBJECT_OF
-                and tok not in NEGATIONS):
+                and tok not in NEGATIONS and tok not in PART_WORDS):      # "knees" is no typo of "kneels"
             close = difflib.get_close_matches(tok, list(typos), n=1, cutoff=0.86)
             if close and close[0][0] == tok[0]:     # typos rarely hit the first letter
                 evidence.append(f"'{tok}' read as '{close[0]}'")

@@ -84,6 +84,72 @@ def test_unused_words_and_description():
     assert text == "walk forward (1.2 s), then jump ×2 (0.8 s) + left hand: wave"
 
 
+# (prompt, verb, part, side) of the first segment: joints of a limb name the limb of their side.
+BODY_PART_PHRASINGS = [
+    ("lifts its right knee", "kick", "leg", "right"), ("raises the left thigh", "kick", "leg", "left"),
+    ("he raises his left knee up high", "kick", "leg", "left"), ("kicks with the right shin", "kick", "leg", "right"),
+    ("bends the left knee", "kick", "leg", "left"), ("a boy bending his right knee", "kick", "leg", "right"),
+    ("stomps its right heel", "kick", "foot", "right"), ("she stamps her left foot", "kick", "foot", "left"),
+    ("taps the left toes", "kick", "foot", "left"), ("tapping his right toe", "kick", "foot", "right"),
+    ("the girl lifts her left ankle", "kick", "foot", "left"), ("kicking with the left heel", "kick", "foot", "left"),
+    ("a man raises his right hip", "kick", "leg", "right"), ("bends its knees", "crouch", "leg", "both"),
+    ("shakes its right fist", "wave", "hand", "right"), ("raises her left fist", "reach", "hand", "left"),
+    ("punches with the left fist", "punch", "hand", "left"), ("bends the left elbow", "wave", "arm", "left"),
+    ("waves the right wrist", "wave", "hand", "right"), ("waving the fingers of her left hand", "wave", "hand", "left"),
+    ("lifts the right forearm", "reach", "arm", "right"), ("raises his left shoulder", "reach", "arm", "left"),
+    ("claps its palms together", "clap", "hand", "both"), ("swings the left elbow round", "swing", "arm", "left"),
+    ("a cat raises its right front leg", "wave", "paw", "right"), ("a horse stamps its left front hoof", "wave", "paw", "left"),
+    ("the dog lifts its left hind leg", "kick", "leg", "left"), ("a horse kicks with its right hind hoof", "kick", "foot", "right"),
+]
+
+
+@pytest.mark.parametrize("text, verb, part, side", BODY_PART_PHRASINGS)
+def test_body_part_words_name_the_limb_of_their_side(text, verb, part, side):
+    p = _read(text)
+    spec = p.segments[0].spec
+    assert (spec.action, spec.part, spec.side) == (verb, part, side)
+    assert p.main_verb == verb and not {"knee", "heel", "hind", "front", "fist", "elbow"} & set(p.unused)
+
+
+def test_body_parts_mixed_with_other_gestures():
+    p = _read("raises the left knee up high and waves with its right hand")
+    assert p.describe() == "kick (left leg) strongly, then wave (right hand)"
+    walk = _read("a man walks forward while shaking his left fist")
+    assert _verbs(walk) == ["walk"] and (walk.segments[0].layers[0].action, walk.segments[0].layers[0].side) == \
+        ("wave", "left")
+    lean = _read("she bends her right knee, then waves with her left wrist")
+    assert [(s.spec.action, s.spec.part, s.spec.side) for s in lean.segments] == \
+        [("kick", "leg", "right"), ("wave", "hand", "left")]
+
+
+def test_words_that_are_limbs_only_with_a_side():
+    assert (_read("swinging its hips").segments[0].spec.part, _read("a palm tree swaying").segments[0].spec.part) \
+        == (None, None)
+    assert _read("a girl tap dancing").segments[0].spec.action == "dance"
+    assert _read("the dinosaur stomps forward").segments[0].spec.action == "walk"
+    knees = _read("his knees hurt while he walks")                 # "knees" is no typo of "kneels"
+    assert _verbs(knees) == ["walk"] and "kneel" not in [l.action for l in knees.segments[0].layers]
+
+
+def test_every_part_word_names_a_part_the_library_reads():
+    from pipeline.motion.library.base import PART_KINDS
+    from pipeline.motion.prompt import PART_WORDS, VERB_WITH_PART
+
+    parts = {w.part for w in PART_WORDS.values()}
+    assert parts <= set(PART_KINDS) | {"head", "neck"}
+    assert {key[1] for key in VERB_WITH_PART} <= parts
+    assert {w for w, pw in PART_WORDS.items() if pw.part == "leg"} >= {"knee", "thigh", "shin", "hip", "calves"}
+    assert {w for w, pw in PART_WORDS.items() if pw.part == "foot"} >= {"heel", "toes", "ankle", "hoof"}
+
+
+def test_main_verb_is_the_program_verb_and_the_class_stays():
+    for text, verb, label in [("sits down slowly", "sit", "idle"), ("a man waving while walking", "wave", "wave"),
+                              ("runs, stops and looks around", "run", "run"), ("lifts its right knee", "kick", "wave")]:
+        p = _read(text)
+        assert (p.main_verb, p.main.action) == (verb, label), text
+    assert MotionProgram.from_dict(_read("sits down").to_dict()).main_verb == "sit"
+
+
 def test_frame_bounds_share_boundaries_and_respect_weights():
     assert frame_bounds([2, 1], 49) == [(0, 32), (32, 48)]
     b = frame_bounds([1, 100, 1], 48)
@@ -146,6 +212,9 @@ def test_parse_prompt_json_prints_the_program():
     assert out.exit_code == 0, out.output
     rec = json.loads(out.output)
     assert rec["action"] == "walk"                        # the single-action class, as before
+    assert rec["main_verb"] == "walk" and rec["program"]["main_verb"] == "walk"
+    text = CliRunner().invoke(command, ["--no-model", "sits down slowly"]).output
+    assert text.startswith("sit (single-action class idle, confidence 0.95)")
     assert rec["interpretation"] == "walk forward, then sit + tail: wag"
     segs = rec["program"]["segments"]
     assert [s["spec"]["action"] for s in segs] == ["walk", "sit"]
