@@ -98,8 +98,10 @@ BODY_PART_PHRASINGS = [
     ("waves the right wrist", "wave", "hand", "right"), ("waving the fingers of her left hand", "wave", "hand", "left"),
     ("lifts the right forearm", "reach", "arm", "right"), ("raises his left shoulder", "reach", "arm", "left"),
     ("claps its palms together", "clap", "hand", "both"), ("swings the left elbow round", "swing", "arm", "left"),
-    ("a cat raises its right front leg", "wave", "paw", "right"), ("a horse stamps its left front hoof", "wave", "paw", "left"),
-    ("the dog lifts its left hind leg", "kick", "leg", "left"), ("a horse kicks with its right hind hoof", "kick", "foot", "right"),
+    ("a cat raises its right front leg", "wave", "paw", "right"),
+    ("a horse stamps its left front hoof", "wave", "paw", "left"),
+    ("the dog lifts its left hind leg", "kick", "leg", "left"),
+    ("a horse kicks with its right hind hoof", "kick", "foot", "right"),
 ]
 
 
