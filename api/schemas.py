@@ -146,6 +146,8 @@ class Interpretation(BaseModel):
     text: str = Field(description="the motion program read from the prompt, e.g. "
                                   "'walk forward, then jump + left hand: wave'")
     main_action: str = Field(description="the prompt's single-action class")
+    main_verb: str = Field("", description="the program's main action, the library verb of the mention "
+                                           "the single-action class goes by (class 'idle', verb 'sit')")
     unused_words: list[str] = Field(default_factory=list, description="words no rule read")
     understood: bool = Field(description="false when the word rules read no motion (the sentence "
                                          "model then picks the action when the job runs)")

@@ -107,7 +107,7 @@ def prompt_interpretation(prompt: str | None) -> Interpretation | None:
         return None
     understood = program.main.confidence >= 0.35
     return Interpretation(text=program.describe() if understood else "", main_action=program.main.action,
-                          unused_words=program.unused, understood=understood)
+                          main_verb=program.main_verb, unused_words=program.unused, understood=understood)
 
 
 def _listed(code: str) -> ErrorCode:

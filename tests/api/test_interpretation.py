@@ -1,5 +1,5 @@
 """The job body says what the prompt was read as: the motion program in words, the prompt's
-single-action class and the words no rule read."""
+single-action class, the program's main verb and the words no rule read."""
 
 from __future__ import annotations
 
@@ -19,10 +19,15 @@ def test_job_body_carries_the_interpretation(client, key):
     for b in (body, got):
         it = b["interpretation"]
         assert it["text"] == "walk forward, then jump + left hand: wave"
-        assert it["main_action"] == "walk" and it["understood"] is True
+        assert it["main_action"] == "walk" and it["main_verb"] == "walk" and it["understood"] is True
         assert it["unused_words"] == ["door"]
     listed = client.get("/v1/jobs", headers=key.headers).json()["data"]
     assert any(j["id"] == body["id"] and j["interpretation"]["main_action"] == "walk" for j in listed)
+
+
+def test_the_main_verb_is_the_programs_and_the_class_stays(client, key):
+    it = _post(client, key, "the kid sits down slowly")["interpretation"]
+    assert (it["text"], it["main_action"], it["main_verb"]) == ("sit slowly", "idle", "sit")
 
 
 def test_a_prompt_the_rules_cannot_read_says_so(client, key):
