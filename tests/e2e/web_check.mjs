@@ -368,12 +368,15 @@ async function inspectResult(page) {
     return null;
   }
   step('video');
-  try {
-    await page.waitForFunction(() => document.querySelector('#preview-video').readyState >= 2, null, { timeout: 20000 });
-  } catch {
-    // Reported through readyState below.
-  }
-  result.video = await page.evaluate(() => {
+  // The state is read in the same look that finds a decoded frame: readyState can fall back to
+  // HAVE_METADATA after it (the short clip loops, and each loop seeks to its start), so a second
+  // look may not see the frame the first one found.
+  const found = await page.waitForFunction(() => {
+    const v = document.querySelector('#preview-video');
+    return v.readyState >= 2 && { readyState: v.readyState, duration: v.duration, width: v.videoWidth,
+                                  height: v.videoHeight, error: v.error && v.error.message };
+  }, null, { timeout: 20000 }).catch(() => null);
+  result.video = found ? await found.jsonValue() : await page.evaluate(() => {
     const v = document.querySelector('#preview-video');
     return { readyState: v.readyState, duration: v.duration, width: v.videoWidth, height: v.videoHeight, error: v.error && v.error.message };
   });
@@ -387,7 +390,10 @@ async function inspectResult(page) {
   await page.waitForTimeout(400);
   paused.b = await clock();
   await page.keyboard.press('Enter');   // focus is still on the button: keyboard resumes play
-  await page.waitForTimeout(400);
+  // Wait for the clock to move, looking at every frame: after a fixed pause it may read the same
+  // again, when the short clip has looped round once (or a loaded machine drew no frame yet).
+  await page.waitForFunction((stood) => document.querySelector('#clock').textContent !== stood,
+    paused.b, { timeout: 5000, polling: 'raf' }).catch(() => {});
   result.playPause = { ...paused, resumedPressed: await page.getAttribute('#play-toggle', 'aria-pressed'), c: await clock() };
 
   step('scrub');
