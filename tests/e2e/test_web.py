@@ -5,7 +5,8 @@ looks at the first visit (the example results), tries a wrong key, files the pag
 text, too large) and the API refuses, then animates a drawing made here with PIL, follows the job
 to the end, plays the result with the viewer's controls, downloads it, animates a prompt nobody
 can read, reopens the job's URL after a reload at phone width, uploads the result's GLB (a jump),
-queues, cancels, retries and removes jobs. The tests below each check one part of what it
+queues, cancels, retries and removes jobs, plays the clips of a 3-clip job, then of a 3-clip job
+made from an uploaded rigged GLB of a dog. The tests below each check one part of what it
 observed. Screenshots and the observations land in test-artifacts/web/.
 """
 
@@ -22,7 +23,9 @@ import pytest
 from PIL import Image, ImageChops, ImageDraw, ImageFilter
 
 from pipeline.config import AnimateOptions
+from pipeline.io.gltf_export import export_glb
 from tests.e2e.conftest import ARTIFACTS, ROOT
+from tools.synthetic import make_rig
 
 pytestmark = [pytest.mark.browser, pytest.mark.services, pytest.mark.slow]
 
@@ -33,9 +36,10 @@ SLUG = "person-dancing-happily"        # the downloads' names
 BAD_FRAMES = 500   # AnimateOptions allows 8..240
 JOB_TIMEOUT_S = 120   # each of the three jobs; about 15 s on an idle 2-core machine
 VIEWER_BACKGROUND = (0xEE, 0xF0, 0xF4)   # viewer.js BACKGROUND
-BROWSER_TIMEOUT_S = 4 * JOB_TIMEOUT_S + 150
+BROWSER_TIMEOUT_S = 5 * JOB_TIMEOUT_S + 150
 CLIPS = [{"name": "idle", "prompt": "standing idle"}, {"name": "walk", "prompt": "walks forward"},
-         {"name": "jump", "prompt": "jumps up"}]   # one more job, sent through the API at the end
+         {"name": "jump", "prompt": "jumps up"}]   # a job of a drawing sent through the API, then one
+                                                   # of the rigged dog uploaded on the page
 
 
 def make_drawing(path: Path) -> Path:
@@ -82,6 +86,8 @@ def session(live_service, web_toolchain, tmp_path_factory) -> dict:
     drawing = make_drawing(work / "person.png")
     invalid = work / "not-a-drawing.png"
     invalid.write_text("this is a text file with a picture's name\n")
+    dog = work / "rigged-dog.glb"
+    export_glb(make_rig("quadruped"), dog)
 
     # What the API itself answers for the invalid upload: the page must show exactly this.
     with live_service.client() as client:
@@ -103,7 +109,7 @@ def session(live_service, web_toolchain, tmp_path_factory) -> dict:
                     "renderSize": OPTIONS["render"]["size"],
                     "supersample": OPTIONS["render"]["supersample"]},
         "badFrames": BAD_FRAMES, "outDir": str(ARTIFACTS), "jobTimeoutMs": JOB_TIMEOUT_S * 1000,
-        "chromium": str(web_toolchain), "clips": CLIPS,
+        "chromium": str(web_toolchain), "clips": CLIPS, "meshClips": {"glb": str(dog), "clips": CLIPS},
     }
     for old in ARTIFACTS.glob("*.png"):
         old.unlink()
@@ -128,10 +134,14 @@ def session(live_service, web_toolchain, tmp_path_factory) -> dict:
             if job["status"] == "succeeded":
                 artifacts = {name: client.get(f"/v1/jobs/{job['id']}/artifacts/{name}").content
                              for name in ("animation.glb", "preview.mp4", "report.json")}
-    mesh_job = misread_job = review_job = clip_glb = None
+    mesh_job = misread_job = review_job = clip_glb = mesh_clip_job = mesh_clip_glb = None
     with live_service.client() as client:
         if observed.get("clipJob", {}).get("status") == "succeeded":
             clip_glb = client.get(f"/v1/jobs/{observed['clipJob']['id']}/artifacts/animation.glb").content
+        if observed.get("meshClipJob"):
+            mesh_clip_job = client.get(f"/v1/jobs/{observed['meshClipJob']['id']}").json()
+            if mesh_clip_job["status"] == "succeeded":
+                mesh_clip_glb = client.get(f"/v1/jobs/{mesh_clip_job['id']}/artifacts/animation.glb").content
         if observed.get("meshJob"):
             mesh_job = client.get(f"/v1/jobs/{observed['meshJob']['id']}").json()
         if observed.get("misreadJob"):
@@ -139,6 +149,7 @@ def session(live_service, web_toolchain, tmp_path_factory) -> dict:
         if observed.get("review", {}).get("job"):
             review_job = client.get(f"/v1/jobs/{observed['review']['job']['id']}").json()
     return {"observed": observed, "expected_error": expected_error, "mesh_job": mesh_job, "clip_glb": clip_glb,
+            "mesh_clip_job": mesh_clip_job, "mesh_clip_glb": mesh_clip_glb,
             "misread_job": misread_job, "review_job": review_job, "limits": limits, "drawing": drawing,
             "expected_option_error": out_of_range.json(),
             "rejected_status": rejected.status_code, "job": job, "artifacts": artifacts,
@@ -607,3 +618,76 @@ def test_each_clip_says_what_its_prompt_became(session):
     for clip, sent in zip(report["clips"], CLIPS, strict=True):
         assert clip["name"] == sent["name"]
         assert facts[f"Clip “{sent['name']}”"] == f"“{sent['prompt']}” → {clip['interpretation']['text']}"
+
+
+def animation_durations(gltf: dict) -> dict[str, float]:
+    """Each animation's length as the GLB states it: the latest key time of its samplers' inputs."""
+    return {animation["name"]: max(gltf["accessors"][sampler["input"]]["max"][0]
+                                   for sampler in animation["samplers"])
+            for animation in gltf["animations"]}
+
+
+def _mesh_clip_job(session: dict) -> tuple[dict, dict]:
+    seen = session["observed"].get("meshClipJob")
+    assert seen is not None, session["observed"].get("fatal")
+    assert seen["ended"] == "ready", f"{seen}\n{session['diagnostics']()}"
+    job = session["mesh_clip_job"]
+    assert job["status"] == "succeeded" and job["input_kind"] == "mesh", job
+    return seen, job
+
+
+def test_the_animation_picker_plays_each_clip_of_an_uploaded_rigged_glb(session):
+    """The rigged dog uploaded on the page with three clips: the picker lists them, each choice
+    makes three.js's mixer run that clip (the GLB's name and length), and the bones move while
+    it plays."""
+    seen, job = _mesh_clip_job(session)
+    assert seen["upload"] == "rigged-dog.glb"
+    gltf = glb_json(session["mesh_clip_glb"])
+    durations = animation_durations(gltf)
+    names = [clip["name"] for clip in CLIPS]
+    assert list(durations) == names
+    fps = AnimateOptions.parse(job["options"]).fps
+    for length in durations.values():   # 12 frames: 11 frame steps
+        assert length == pytest.approx((OPTIONS["frames"] - 1) / fps, abs=1e-4)
+    assert seen["picker"] == {"hidden": False, "options": names}
+    assert seen["viewer"]["clipCount"] == "3"
+    # The mixer the viewer made drives the GLB's skeleton: one bone per skin joint.
+    loaded = seen["loaded"]
+    assert len(loaded["bones"]) == len(gltf["skins"][0]["joints"]) == int(seen["viewer"]["jointCount"])
+    assert [r["name"] for r in loaded["running"]] == ["idle"]   # the first clip plays on opening
+
+    assert [s["index"] for s in seen["selections"]] == [1, 2, 0]
+    for selection in seen["selections"]:
+        name = names[selection["index"]]
+        first, second = selection["first"], selection["second"]
+        # The picker moved the mixer off the clip it was running, onto this one alone.
+        assert selection["before"] != [name] and len(selection["before"]) == 1
+        for look in (first, second):
+            assert [r["name"] for r in look["running"]] == [name]
+            assert look["running"][0]["duration"] == pytest.approx(durations[name], abs=1e-6)
+        assert selection["picked"] == {"clip": str(selection["index"]), "playing": "true"}
+        # It plays: the clip's clock moved on a quarter of the clip, and the pose with it.
+        assert selection["advanced"] >= durations[name] / 4, selection["advanced"]
+        shift = _largest_pose_change(first["bones"], second["bones"])
+        print(f"{name}: clock moved {selection['advanced']:.3f} s, largest bone move off the pelvis {shift:.4f} m")
+        # The dog is about 1 m long: 1 cm is far above rounding, and well below the least seen
+        # (idle's swinging tail, 5 to 7 cm in this quarter of the clip).
+        assert shift > 0.01, name
+
+
+def _largest_pose_change(first: list[dict], second: list[dict]) -> float:
+    """How far (metres) the bone that moved most went between two looks, less the move of the
+    root bone (the pelvis, listed first): a change of pose, not the character travelling."""
+    assert [b["name"] for b in first] == [b["name"] for b in second] and first[0]["name"] == "pelvis"
+    moved = np.array([b["position"] for b in second]) - np.array([b["position"] for b in first])
+    return float(np.linalg.norm(moved - moved[0], axis=1).max())
+
+
+def test_the_rigged_glb_clips_job_logs_no_console_errors_and_fits_phone_and_desktop(session):
+    seen, _ = _mesh_clip_job(session)
+    assert seen["pageErrors"] == []
+    assert [m for m in seen["console"] if m["type"] == "error"] == []
+    assert seen["phone"]["scrollWidth"] <= seen["phone"]["clientWidth"]   # no sideways scroll
+    for name, width in (("mesh-clips-desktop.png", 1280), ("mesh-clips-phone.png", 390)):
+        with Image.open(ARTIFACTS / name) as shot:
+            assert shot.width == width

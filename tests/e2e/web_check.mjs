@@ -4,7 +4,8 @@
 //
 // Config (JSON in $WEB_CHECK_CONFIG): baseUrl, apiKey, drawing, invalidUpload, prompt,
 // misreadPrompt, options {frames, fps, iterations, renderSize, supersample}, maxUploadBytes,
-// outDir, jobTimeoutMs, chromium, clips (a list of {name, prompt} submitted through the API last).
+// outDir, jobTimeoutMs, chromium, clips (a list of {name, prompt} submitted through the API),
+// meshClips {glb, clips} (a rigged GLB uploaded with those clips, last).
 
 import fs from 'node:fs';
 import os from 'node:os';
@@ -729,6 +730,150 @@ async function clipSession(page) {
   }
 }
 
+// What the test reads of three.js itself, from inside the page. The probe wraps
+// AnimationMixer#clipAction of the page's own three.js (the module its import map names), so
+// every mixer the viewer makes and every action it asks for is on record; `state()` says which
+// clips the newest mixer is running and where each bone is. Neither changes what the page does.
+async function installMixerProbe(page) {
+  await page.evaluate(async () => {
+    const THREE = await import('three');
+    const proto = THREE.AnimationMixer.prototype;
+    const probe = { mixers: [], actions: new Map() };
+    probe.state = () => {
+      const mixer = probe.mixers[probe.mixers.length - 1];
+      if (!mixer) return { mixers: 0, running: [], bones: [] };
+      const running = [...probe.actions.get(mixer)].filter((action) => action.isRunning());
+      const bones = [];
+      mixer.getRoot().traverse((node) => {
+        if (node.isBone) bones.push({ name: node.name, position: node.getWorldPosition(new THREE.Vector3()).toArray() });
+      });
+      return {
+        mixers: probe.mixers.length,
+        running: running.map((action) => ({ name: action.getClip().name, duration: action.getClip().duration,
+                                            time: action.time })),
+        bones,
+      };
+    };
+    window.mixerProbe = probe;
+    if (proto.clipAction.probed) return;
+    const clipAction = proto.clipAction;
+    proto.clipAction = function probedClipAction(...args) {
+      const action = clipAction.apply(this, args);
+      const current = window.mixerProbe;
+      if (!current.actions.has(this)) {
+        current.mixers.push(this);
+        current.actions.set(this, new Set());
+      }
+      current.actions.get(this).add(action);
+      return action;
+    };
+    proto.clipAction.probed = true;
+  });
+}
+
+/** In the page, while the clip plays: two looks at the mixer, the second once the clip's clock
+ * has moved on by a quarter of the clip (counted round the loop), each taken in an animation
+ * frame so that the clock and the pose belong together. */
+function sampleWhilePlaying(timeoutMs) {
+  const { state } = window.mixerProbe;
+  return new Promise((resolve) => {
+    const first = state();
+    if (first.running.length !== 1) {
+      resolve({ first, second: first, advanced: 0 });
+      return;
+    }
+    const duration = first.running[0].duration;
+    const started = performance.now();
+    const look = () => {
+      const now = state();
+      const clock = now.running.length === 1 ? now.running[0].time : first.running[0].time;
+      const advanced = (clock - first.running[0].time + duration) % duration;
+      if (advanced >= duration / 4 || performance.now() - started > timeoutMs) resolve({ first, second: now, advanced });
+      else requestAnimationFrame(look);
+    };
+    requestAnimationFrame(look);
+  });
+}
+
+/** A 3-clip job made from an uploaded rigged GLB: the page's upload field takes the GLB (the form
+ * sends one prompt, so the request with the clips goes from the page with the file it holds),
+ * the job's link opens it and the page follows it to the end; then the animation picker plays
+ * each clip, and the test reads three.js's mixer and bones at each step. */
+async function meshClipSession(page) {
+  step('clips job from an uploaded rigged GLB');
+  const consoleFrom = result.console.length;
+  const pageErrorsFrom = result.pageErrors.length;
+  await page.setViewportSize(DESKTOP);
+  await installMixerProbe(page);
+  await page.setInputFiles('#upload', config.meshClips.glb);
+  await page.waitForFunction(() => !document.querySelector('#preview-mesh').hidden
+    && document.querySelector('#upload-name').textContent.includes('mesh'), null, { timeout: 15000 });
+  const options = {
+    frames: config.options.frames, optimize: { iterations: config.options.iterations },
+    render: { size: config.options.renderSize, supersample: config.options.supersample },
+  };
+  const created = await page.evaluate(async ([clips, jobOptions]) => {
+    const file = document.querySelector('#upload').files[0];
+    const body = new FormData();
+    body.append('mesh', file, file.name);
+    body.append('clips', JSON.stringify(clips));
+    body.append('options', JSON.stringify(jobOptions));
+    const response = await fetch('/v1/jobs', {
+      method: 'POST', body, headers: { Authorization: `Bearer ${localStorage.getItem('sketch2motion.apiKey')}` },
+    });
+    return { status: response.status, body: await response.json(), file: file.name };
+  }, [config.meshClips.clips, options]);
+  if (created.status !== 202) throw new Error(`rigged GLB clips job refused: ${created.status} ${JSON.stringify(created.body)}`);
+  const jobId = String(created.body.id);
+  step(`rigged GLB clips job ${jobId} created`);
+  // The job's link: the page follows the job (its card, its events) and opens it when it ends.
+  await page.evaluate((id) => { window.location.hash = `#/jobs/${id}`; }, jobId);
+  const ended = await page.waitForFunction((id) => {
+    const viewer = document.querySelector('#viewer').dataset;
+    const card = document.querySelector(`#jobs .job[data-job-id="${id}"]`);
+    if (viewer.jobId === id && ['ready', 'error'].includes(viewer.state)) return viewer.state;
+    if (card && ['failed', 'canceled'].includes(card.dataset.status)) return card.dataset.status;
+    return null;
+  }, jobId, { timeout: config.jobTimeoutMs, polling: 150 });
+  const seen = { id: jobId, upload: created.file, ended: await ended.jsonValue(), selections: [] };
+  result.meshClipJob = seen;
+  step(`rigged GLB clips job ended: ${seen.ended}`);
+  if (seen.ended !== 'ready') return;
+  await page.waitForFunction(() => document.querySelector('#report-summary').children.length > 0, null, { timeout: 10000 }).catch(() => {});
+  seen.viewer = await page.evaluate(() => ({ ...document.querySelector('#viewer').dataset }));
+  seen.picker = await page.evaluate(() => ({
+    hidden: document.querySelector('#clip-field').hidden,
+    options: [...document.querySelector('#clip-select').options].map((o) => o.textContent),
+  }));
+  seen.loaded = await page.evaluate(() => window.mixerProbe.state());
+  await page.locator('#result').scrollIntoViewIfNeeded();
+  // Each choice moves the mixer off the clip before it: walk, jump, then back to idle.
+  for (const index of [1, 2, 0]) {
+    const before = await page.evaluate(() => window.mixerProbe.state());
+    await page.selectOption('#clip-select', String(index));
+    const pose = await page.evaluate(sampleWhilePlaying, 10000);
+    const name = seen.picker.options[index];
+    await page.locator('#viewer').screenshot({ path: path.join(config.outDir, `mesh-clip-${name}.png`) });
+    seen.selections.push({
+      index, before: before.running.map((r) => r.name),
+      picked: await page.evaluate(() => ({ clip: document.querySelector('#viewer').dataset.clip,
+                                           playing: document.querySelector('#play-toggle').getAttribute('aria-pressed') })),
+      ...pose,
+    });
+  }
+  await page.evaluate(() => window.scrollTo(0, 0));
+  await page.screenshot({ path: path.join(config.outDir, 'mesh-clips-desktop.png'), fullPage: true });
+  await page.setViewportSize(PHONE);
+  await page.waitForTimeout(400);   // the layout settles on the new width
+  await page.screenshot({ path: path.join(config.outDir, 'mesh-clips-phone.png'), fullPage: true });
+  await page.locator('#result').screenshot({ path: path.join(config.outDir, 'mesh-clips-phone-result.png') });
+  seen.phone = await page.evaluate(() => ({ scrollWidth: document.documentElement.scrollWidth,
+                                            clientWidth: document.documentElement.clientWidth }));
+  await page.setViewportSize(DESKTOP);
+  seen.console = result.console.slice(consoleFrom);
+  seen.pageErrors = result.pageErrors.slice(pageErrorsFrom);
+}
+
 async function main() {
   fs.mkdirSync(config.outDir, { recursive: true });
   const { context, userDataDir } = await launch();
@@ -755,6 +900,7 @@ async function main() {
       await remixMisread(page);
       await phoneSession(page, jobId, glbPath);
       if (config.clips) await clipSession(page);
+      if (config.meshClips) await meshClipSession(page);
     }
   } catch (error) {
     result.fatal = String(error.stack || error);
