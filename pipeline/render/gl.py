@@ -3,13 +3,17 @@ GPU's driver where there is one).
 
 The preview needs no gradients, so it does not need the differentiable torch rasterizer; this
 draws the same picture as `pipeline.render.preview`'s torch path (same cameras, lighting, floor,
-grid, fade and contact shadow) in two passes per frame:
+grid, fade and contact shadow). Per frame:
 
-1. the character at ``supersample`` × the output size (a regular grid of samples per pixel, as
-   the torch path takes), premultiplied RGB with coverage in alpha, depth-tested;
-2. a full-screen pass at the output size that averages each pixel's samples, evaluates the
-   floor (ray ∩ y = 0, grid lines, fade) and the contact shadow at the pixel centre, and
-   composites the character over it.
+1. the contact shadow: the character seen from below into a small map, blurred twice, only
+   around its footprint;
+2. the ground: floor and shadow in one full-frame pass for a view seen once (a following
+   camera); for a view that holds, its floor is kept and only the part of the frame that the
+   last frame's character or shadow, or this frame's shadow, covers is redrawn;
+3. the character at ``supersample`` × the output size (a regular grid of samples per pixel, as
+   the torch path takes), premultiplied RGB with coverage in alpha, depth-tested, inside its
+   screen box;
+4. a pass over that box that averages each pixel's samples and composites them over the ground.
 
 One context per process (`gl_context`), created on first use: a forked worker child opens its own.
 When no context can be opened (no libEGL, no driver) `gl_unavailable_reason` says why and the
@@ -117,7 +121,7 @@ void main() {
 
 # The floor a view sees, as `preview.Stage.floor` computes it: colour (grid lines, fade) and the
 # shadow-map coordinates of each pixel (9 where the ray misses the floor).
-_FLOOR_FS = """
+_FLOOR_COMMON = """
 #version 330
 uniform sampler2D rays;         // (W, H) from _FLOOR_RAYS_FS
 uniform vec2 eye_xz;
@@ -128,8 +132,6 @@ uniform vec4 region;            // x0, z0, x1, z1 of the shadow map
 uniform vec2 centre;            // region centre (x, z)
 uniform float reach;
 uniform float fade_length;
-layout(location = 0) out vec4 floor_color;
-layout(location = 1) out vec4 shadow_coord;
 
 float grid_line(float u, float foot) {
     float d = abs(u / spacing - round(u / spacing)) * spacing;
@@ -137,33 +139,63 @@ float grid_line(float u, float foot) {
     return line * min(line_width / foot, 1.0);   // thinner than a pixel far away: fade, not alias
 }
 
-void main() {
-    vec4 hit = texelFetch(rays, ivec2(gl_FragCoord.xy), 0);
+// This pixel's floor colour; its shadow-map uv in [−1, 1] (9 where the ray misses the floor).
+vec3 floor_at(ivec2 pixel, out vec2 shadow_uv_out) {
+    vec4 hit = texelFetch(rays, pixel, 0);
     bool down = hit.z > 0.0;
     vec2 xz = eye_xz + hit.xy;
     float lines = max(grid_line(xz.x, abs(hit.z)), grid_line(xz.y, abs(hit.w)));
     vec3 rgb = background * 0.94 * (1.0 - 0.10 * lines);
     float fade = clamp((length(xz - centre) - reach) / fade_length, 0.0, 1.0);
     fade = down ? fade * fade * (3.0 - 2.0 * fade) : 1.0;
-    floor_color = vec4(rgb * (1.0 - fade) + background * fade, 1.0);
     vec2 uv = vec2((xz.x - region.x) / (region.z - region.x), (xz.y - region.y) / (region.w - region.y)) * 2.0 - 1.0;
-    shadow_coord = vec4(down ? uv : vec2(9.0), 0.0, 1.0);
+    shadow_uv_out = down ? uv : vec2(9.0);
+    return rgb * (1.0 - fade) + background * fade;
 }
 """
 
-# The shadowed floor of the whole frame (alpha 0: no character yet).
+# The floor kept for a fixed view, read by every frame's `_GROUND_FS`.
+_FLOOR_FS = _FLOOR_COMMON + """
+layout(location = 0) out vec4 floor_color;
+layout(location = 1) out vec4 shadow_coord;
+void main() {
+    vec2 uv;
+    floor_color = vec4(floor_at(ivec2(gl_FragCoord.xy), uv), 1.0);
+    shadow_coord = vec4(uv, 0.0, 1.0);
+}
+"""
+
+# Darkening by the contact shadow (alpha 0: no character yet), shared by the two ground passes.
+_SHADE = """
+uniform sampler2D shadow;       // contact shadow of this frame, one zero texel of border
+uniform vec4 shadow_uv;         // texcoord = uv·xy + zw
+vec4 shaded(vec3 floor_rgb, vec2 uv) {
+    float shade = uv.x < 8.0 ? texture(shadow, uv * shadow_uv.xy + shadow_uv.zw).r : 0.0;
+    return vec4(floor_rgb * (1.0 - 0.5 * shade), 0.0);
+}
+"""
+
+# The shadowed floor of a fixed view, from the kept floor.
 _GROUND_FS = """
 #version 330
 uniform sampler2D floor_color;  // (W, H)
 uniform sampler2D shadow_coord; // (W, H) uv in [−1, 1] over the shadow map
-uniform sampler2D shadow;       // contact shadow of this frame, one zero texel of border
-uniform vec4 shadow_uv;         // texcoord = uv·xy + zw
+""" + _SHADE + """
 out vec4 color;
 void main() {
     ivec2 pixel = ivec2(gl_FragCoord.xy);
-    vec2 uv = texelFetch(shadow_coord, pixel, 0).xy;
-    float shade = uv.x < 8.0 ? texture(shadow, uv * shadow_uv.xy + shadow_uv.zw).r : 0.0;
-    color = vec4(texelFetch(floor_color, pixel, 0).rgb * (1.0 - 0.5 * shade), 0.0);
+    color = shaded(texelFetch(floor_color, pixel, 0).rgb, texelFetch(shadow_coord, pixel, 0).xy);
+}
+"""
+
+# The shadowed floor of a view seen for one frame only (a following camera): floor and shadow in
+# one pass, with nothing kept.
+_FLOOR_GROUND_FS = _FLOOR_COMMON + _SHADE + """
+out vec4 color;
+void main() {
+    vec2 uv;
+    vec3 rgb = floor_at(ivec2(gl_FragCoord.xy), uv);
+    color = shaded(rgb, uv);
 }
 """
 
@@ -334,6 +366,7 @@ class GLFrameSource:
         self.floor_rays = _program(ctx, _QUAD_VS, _FLOOR_RAYS_FS)
         self.floor = _program(ctx, _QUAD_VS, _FLOOR_FS)
         self.ground = _program(ctx, _QUAD_VS, _GROUND_FS)
+        self.floor_ground = _program(ctx, _QUAD_VS, _FLOOR_GROUND_FS)
         resolve_fs = _RESOLVE_FS.replace("#version 330\n", f"#version 330\n#define SS {s}\n", 1)
         self.resolve = _program(ctx, _QUAD_VS, resolve_fs)
         self.shadow_program = _program(ctx, _SHADOW_VS, _SHADOW_FS)
@@ -352,7 +385,7 @@ class GLFrameSource:
         self.corners = corners
         self.quads = {name: self._keep(ctx.vertex_array(program, [(corners, "2f", "corner")]))
                       for name, program in (("floor_rays", self.floor_rays), ("floor", self.floor),
-                                            ("ground", self.ground),
+                                            ("ground", self.ground), ("floor_ground", self.floor_ground),
                                             ("resolve", self.resolve))}
         # Render targets: samples at s × the output size, the floor (colour, shadow-map uv), the frame.
         self.samples = self._texture((S * s, S * s), 4, "f1")
@@ -372,11 +405,16 @@ class GLFrameSource:
                   light=tuple(float(x) for x in light / np.linalg.norm(light)),
                   ambient=float(lighting.ambient), diffuse=float(lighting.diffuse), sky=float(lighting.sky))
         _uniforms(self.floor_rays, size=(float(S), float(S)))
-        _uniforms(self.floor, rays=7, background=tuple(float(c) for c in background))
-        _uniforms(self.ground, floor_color=2, shadow_coord=3, shadow=4)
+        for program in (self.floor, self.floor_ground):
+            _uniforms(program, rays=7, background=tuple(float(c) for c in background))
+        for program in (self.ground, self.floor_ground):
+            _uniforms(program, floor_color=2, shadow_coord=3, shadow=4)
         _uniforms(self.resolve, character=1)
-        self._floor_view: tuple | None = None
+        self._view: tuple | None = None            # the last frame's view
+        self._floor_view: tuple | None = None      # the view whose floor `floor_fbo` holds
         self._rays_view: tuple | None = None
+        self._shadow_box: tuple[int, int, int, int] | None = None
+        self._stale: tuple[int, int, int, int] | None = None   # where the last frame drew over the ground
 
     def _keep(self, obj):
         self._objects.append(obj)
@@ -414,9 +452,10 @@ class GLFrameSource:
         import moderngl  # noqa: PLC0415
 
         x0, z0, x1, z1 = (float(v) for v in region)
-        _uniforms(self.floor, region=(x0, z0, x1, z1), centre=(0.5 * (x0 + x1), 0.5 * (z0 + z1)),
-                  reach=0.5 * math.hypot(x1 - x0, z1 - z0), fade_length=2.5 * height,
-                  spacing=float(spacing), line_width=0.012 * height)
+        for program in (self.floor, self.floor_ground):
+            _uniforms(program, region=(x0, z0, x1, z1), centre=(0.5 * (x0 + x1), 0.5 * (z0 + z1)),
+                      reach=0.5 * math.hypot(x1 - x0, z1 - z0), fade_length=2.5 * height,
+                      spacing=float(spacing), line_width=0.012 * height)
         # Shadow map: cell (i, j) covers x0 + [j, j+1)·cell, z0 + [i, i+1)·cell, as in the torch path.
         cell, gw, gh = shadow_grid(region)
         self.weights = self._texture((gw, gh), 1, "f4")
@@ -435,13 +474,17 @@ class GLFrameSource:
         _uniforms(self.shadow_program, falloff=0.25 * height,
                   to_cells=(2 / (cell * gw), -2 * x0 / (cell * gw) - 1, 2 / (cell * gh), -2 * z0 / (cell * gh) - 1))
         kernels = [gaussian_kernel(sigma * height / cell).numpy() for _, sigma in SHADOW_BLURS]
+        # (x0, z0, cell, columns, rows, reach): a frame's blurs only change the cells within
+        # `reach` (the widest kernel's radius, +1 for the paired bilinear taps) of its footprint.
+        self.shadow_cells = (x0, z0, cell, gw, gh, max(len(k) // 2 for k in kernels) + 1)
         blur_x, blur_y = blur_shaders(kernels, [share for share, _ in SHADOW_BLURS])
         for name, source, unit in (("blur_x", blur_x, 5), ("blur_y", blur_y, 6)):
             program = _program(self.ctx, _QUAD_VS, source)
             _uniforms(program, weights=unit, blurred=unit)
             self.quads[name] = self._keep(self.ctx.vertex_array(program, [(self.corners, "2f", "corner")]))
         # uv ∈ [−1, 1] over gw × gh texels → texcoord in the map padded by one texel per side.
-        _uniforms(self.ground, shadow_uv=(0.5 * gw / (gw + 2), 0.5 * gh / (gh + 2),
+        for program in (self.ground, self.floor_ground):
+            _uniforms(program, shadow_uv=(0.5 * gw / (gw + 2), 0.5 * gh / (gh + 2),
                                              (0.5 * gw + 1) / (gw + 2), (0.5 * gh + 1) / (gh + 2)))
 
     def render(self, vertices: torch.Tensor, normals: torch.Tensor, cameras: Cameras, *,
@@ -462,11 +505,11 @@ class GLFrameSource:
             eye = cameras.eye[view, 0].double().cpu().numpy()
             self.positions.write(np.ascontiguousarray(positions[i]).tobytes())
             self.normals.write(np.ascontiguousarray(normal_data[i]).tobytes())
-            self._draw_shadow(positions[i])
-            self._draw_floor(M, eye, cameras.focal)
+            shadow_cells = self._draw_shadow(positions[i])
             view_proj = _projection(cameras.focal, M, positions[i]) @ M
             box = _screen_box(view_proj, positions[i], S)
-            self._draw_ground()
+            self._draw_ground(M, eye, cameras.focal, self._shadow_screen_box(view_proj, shadow_cells))
+            self._stale = _union(self._shadow_box, box)
             if box is not None:
                 self._draw_character(view_proj, M, box)
                 if colour is not None:
@@ -494,8 +537,9 @@ class GLFrameSource:
         rows = np.frombuffer(self.colour_fbo.read(viewport=box, components=4, dtype="f1"), np.uint8)
         out[S - y - h:S - y, x:x + w] = rows.reshape(h, w, 4)[::-1]
 
-    def _draw_shadow(self, positions: np.ndarray) -> None:
-        """This frame's contact shadow into ``self.shadow``. positions: (V, 3), already uploaded."""
+    def _draw_shadow(self, positions: np.ndarray) -> tuple[int, int, int, int]:
+        """This frame's contact shadow into ``self.shadow``. positions: (V, 3), already uploaded.
+        Returns the cells (c0, r0, c1, r1) outside which the shadow is zero."""
         import moderngl  # noqa: PLC0415
 
         ctx = self.ctx
@@ -504,25 +548,84 @@ class GLFrameSource:
         self.weight_fbo.use()
         ctx.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         ctx.enable(moderngl.DEPTH_TEST)
-        ctx.disable(moderngl.CULL_FACE)
+        if self.cull:        # a closed mesh's lowest surface faces down: the rest can be culled
+            ctx.enable(moderngl.CULL_FACE)
+            ctx.front_face, ctx.cull_face = "ccw", "back"
+        else:
+            ctx.disable(moderngl.CULL_FACE)
         self.underside.render(moderngl.TRIANGLES)
-        ctx.disable(moderngl.DEPTH_TEST)
+        ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        # Outside the footprint's reach both blurs are zero: clear the maps, blur only the box.
+        (c0, c1), (r0, r1) = self._footprint_cells(positions)
+        reach, gw, gh = self.shadow_cells[5], self.shadow_cells[3], self.shadow_cells[4]
+        x_box = _clamped_box(c0 - reach, r0 - 1, c1 + reach, r1 + 1, gw, gh)
+        y_box = _clamped_box(c0 - reach + 1, r0 - reach + 1, c1 + reach + 1, r1 + reach + 1, gw + 2, gh + 2)
         self.weights.use(5)
-        self.blur_fbo.use()
-        self.quads["blur_x"].render(moderngl.TRIANGLES)
+        self._blur_into(self.blur_fbo, "blur_x", x_box)
         self.blurred.use(6)
-        self.shadow_fbo.use()
-        self.quads["blur_y"].render(moderngl.TRIANGLES)
+        self._blur_into(self.shadow_fbo, "blur_y", y_box)
+        return (c0 - reach - 1, r0 - reach - 1, c1 + reach + 1, r1 + reach + 1)
 
-    def _draw_floor(self, M: np.ndarray, eye: np.ndarray, focal: tuple[float, float]) -> None:
-        """The floor of this view, unless it is the view drawn last (a fixed camera: once)."""
+    def _shadow_screen_box(self, view_proj: np.ndarray, cells: tuple[int, int, int, int]
+                           ) -> tuple[int, int, int, int] | None:
+        """(x, y, w, h) output pixels that cover the floor of shadow cells [c0, c1) × [r0, r1),
+        with margin for bilinear lookups; the whole frame when a corner is behind the eye."""
+        x0, z0, cell = self.shadow_cells[:3]
+        c0, r0, c1, r1 = cells
+        xs, zs = np.array([c0, c1, c0, c1]) * cell + x0, np.array([r0, r0, r1, r1]) * cell + z0
+        corners = np.stack([xs, np.zeros(4), zs], 1).astype(np.float32)
+        w = corners @ view_proj[3, :3].astype(np.float32) + np.float32(view_proj[3, 3])
+        if (w <= 1e-6).any():
+            return (0, 0, self.size, self.size)
+        return _screen_box(view_proj, corners, self.size, margin=2)
+
+    def _footprint_cells(self, positions: np.ndarray) -> tuple[tuple[int, int], tuple[int, int]]:
+        """(columns [c0, c1), rows [r0, r1)) of the shadow-map cells under positions (V, 3)."""
+        x0, z0, cell = self.shadow_cells[:3]
+        lo, hi = positions[:, [0, 2]].min(0), positions[:, [0, 2]].max(0)
+        c0, r0 = math.floor((lo[0] - x0) / cell), math.floor((lo[1] - z0) / cell)
+        c1, r1 = math.ceil((hi[0] - x0) / cell) + 1, math.ceil((hi[1] - z0) / cell) + 1
+        return (c0, c1), (r0, r1)
+
+    def _blur_into(self, fbo, quad: str, box: tuple[int, int, int, int] | None) -> None:
+        """One blur pass into ``fbo``: zero everywhere, the blur inside ``box`` (x, y, w, h)."""
         import moderngl  # noqa: PLC0415
 
-        key = (M.tobytes(), eye.tobytes(), focal)
-        if key == self._floor_view:
+        fbo.scissor = None
+        fbo.clear(0.0, 0.0, 0.0, 0.0)
+        if box is None:
             return
-        self._floor_view = key
-        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        fbo.scissor = box
+        fbo.use()
+        self.quads[quad].render(moderngl.TRIANGLES)
+        fbo.scissor = None
+
+    def _draw_ground(self, M: np.ndarray, eye: np.ndarray, focal: tuple[float, float],
+                     shadow_box: tuple[int, int, int, int] | None) -> None:
+        """The floor darkened by this frame's shadow (alpha 0) into the frame buffer.
+
+        A new view (a following camera: every frame) draws floor and shadow in one full-frame
+        pass. A view that holds keeps its floor (`_draw_floor`, once) and, as the frame buffer
+        still holds the last frame, redraws only where the last frame's character or shadow was
+        or this frame's shadow (``shadow_box``, pixels) is."""
+        key = (M.tobytes(), eye.tobytes(), focal)
+        self._shadow_box = shadow_box
+        if key != self._view:
+            self._view = key
+            self._draw_rays(M, eye, focal)
+            self._ground_pass("floor_ground", None)
+            return
+        if key != self._floor_view:
+            self._floor_view = key
+            self._draw_floor(eye)
+        self._ground_pass("ground", _union(self._stale, shadow_box))
+
+    def _draw_rays(self, M: np.ndarray, eye: np.ndarray, focal: tuple[float, float]) -> None:
+        """Each pixel's ray to the floor (`_FLOOR_RAYS_FS`), unless rotation and eye height are
+        those of the last view; and the eye's position for the floor passes."""
+        import moderngl  # noqa: PLC0415
+
+        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
         rays_key = (M[:3, :3].tobytes(), float(eye[1]), focal)
         if rays_key != self._rays_view:                 # a new rotation or eye height
             self._rays_view = rays_key
@@ -530,22 +633,31 @@ class GLFrameSource:
                       focal=(float(focal[0]), float(focal[1])))
             self.rays_fbo.use()
             self.quads["floor_rays"].render(moderngl.TRIANGLES)
-        _uniforms(self.floor, eye_xz=(float(eye[0]), float(eye[2])))
+        for program in (self.floor, self.floor_ground):
+            _uniforms(program, eye_xz=(float(eye[0]), float(eye[2])))
+
+    def _draw_floor(self, eye: np.ndarray) -> None:
+        """The floor of the current view, kept (colour, shadow-map uv) for its next frames."""
+        import moderngl  # noqa: PLC0415
+
+        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
         self.rays.use(7)
         self.floor_fbo.use()
         self.quads["floor"].render(moderngl.TRIANGLES)
 
-    def _draw_ground(self) -> None:
-        """The floor darkened by this frame's shadow, over the whole frame."""
+    def _ground_pass(self, quad: str, box: tuple[int, int, int, int] | None) -> None:
+        """``quad`` ("ground" or "floor_ground") into the frame inside ``box`` (None: all)."""
         import moderngl  # noqa: PLC0415
 
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
+        self.rays.use(7)
         self.floor_color.use(2)
         self.shadow_coord.use(3)
         self.shadow.use(4)
-        self.frame_fbo.scissor = None
+        self.frame_fbo.scissor = box
         self.frame_fbo.use()
-        self.quads["ground"].render(moderngl.TRIANGLES)
+        self.quads[quad].render(moderngl.TRIANGLES)
+        self.frame_fbo.scissor = None
 
     def _draw_character(self, view_proj: np.ndarray, M: np.ndarray, box: tuple[int, int, int, int]) -> None:
         """The character's samples inside ``box`` (x, y, w, h in output pixels, GL's origin at the
@@ -600,19 +712,34 @@ def _uniforms(program, **values) -> None:
             program[name].value = value
 
 
+def _clamped_box(x0: int, y0: int, x1: int, y1: int, width: int, height: int) -> tuple[int, int, int, int] | None:
+    """[x0, x1) × [y0, y1) clamped to a width × height target as (x, y, w, h); None if empty."""
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, width), min(y1, height)
+    return (x0, y0, x1 - x0, y1 - y0) if x1 > x0 and y1 > y0 else None
+
+
 def _column_major(m: np.ndarray) -> bytes:
     return np.ascontiguousarray(m.T, np.float32).tobytes()
 
 
-def _screen_box(view_proj: np.ndarray, positions: np.ndarray, size: int
+def _union(a: tuple[int, int, int, int] | None, b: tuple[int, int, int, int] | None
+           ) -> tuple[int, int, int, int] | None:
+    """The smallest (x, y, w, h) box holding both (None is empty)."""
+    if a is None or b is None:
+        return a or b
+    x0, y0 = min(a[0], b[0]), min(a[1], b[1])
+    return x0, y0, max(a[0] + a[2], b[0] + b[2]) - x0, max(a[1] + a[3], b[1] + b[3]) - y0
+
+
+def _screen_box(view_proj: np.ndarray, positions: np.ndarray, size: int, margin: int = 1
                 ) -> tuple[int, int, int, int] | None:
-    """(x, y, w, h) in output pixels (GL's origin, bottom left) of the frame's character, one
-    pixel of margin; None when it is entirely off screen. positions: (V, 3)."""
+    """(x, y, w, h) in output pixels (GL's origin, bottom left) of points (V, 3) in front of the
+    eye, ``margin`` pixels around them; None when they are entirely off screen."""
     clip = positions @ view_proj[:3, :3].T.astype(np.float32) + view_proj[:3, 3].astype(np.float32)
     w = positions @ view_proj[3, :3].astype(np.float32) + np.float32(view_proj[3, 3])
     ndc = clip[:, :2] / np.maximum(w, 1e-9)[:, None]
-    lo = np.floor((ndc.min(0) + 1) * 0.5 * size) - 1
-    hi = np.ceil((ndc.max(0) + 1) * 0.5 * size) + 1
+    lo = np.floor((ndc.min(0) + 1) * 0.5 * size) - margin
+    hi = np.ceil((ndc.max(0) + 1) * 0.5 * size) + margin
     x0, y0 = (int(np.clip(v, 0, size)) for v in lo)
     x1, y1 = (int(np.clip(v, 0, size)) for v in hi)
     if x1 <= x0 or y1 <= y0:

@@ -191,3 +191,16 @@ def test_the_opengl_character_colour_matches_the_torch_layers():
         diff = np.abs(a.astype(np.int16) - b.astype(np.int16))
         assert diff.mean() < 0.6 * 3 and diff.max() < 0.6 * 255
         assert (b[..., :3] <= b[..., 3:]).all()                           # premultiplied
+
+
+def test_redrawing_only_the_changed_ground_gives_the_same_frames(monkeypatch):
+    """A fixed camera redraws the ground only where the last frame's character or shadow was or
+    this frame's shadow is; that must give byte for byte the frames of a full redraw."""
+    rig = _textured(make_rig("biped"))
+    anim = Animation(rig, _walk(rig, 6, 0.6), fps=24)                    # walks across a fixed view
+    options = RenderOptions(size=128, supersample=2, view="three_quarter")
+    partial, partial_alpha = _frames(anim, options, "opengl")
+    monkeypatch.setattr(gl.GLFrameSource, "_shadow_screen_box", lambda self, view_proj, cells: (0, 0, 128, 128))
+    full, full_alpha = _frames(anim, options, "opengl")
+    assert np.array_equal(partial, full) and np.array_equal(partial_alpha, full_alpha)
+    assert np.abs(full[-1].astype(int) - full[0].astype(int)).max() > 50   # the character moved
