@@ -344,18 +344,6 @@ def _save_png(path: Path, image: np.ndarray) -> None:
     write_atomic(path, buf.getvalue())
 
 
-INPUT_PREVIEW_SIDE = 1024  # input.png's long side at most (the review canvas, thumbnails)
-
-
-def _preview_image(image: np.ndarray) -> np.ndarray:
-    """(H, W, 3) uint8 upright drawing → at most `INPUT_PREVIEW_SIDE` px on its long side."""
-    from pipeline.shape.image_io import resize_long_side  # noqa: PLC0415
-
-    if max(image.shape[:2]) <= INPUT_PREVIEW_SIDE:
-        return image
-    return resize_long_side(image, INPUT_PREVIEW_SIDE)[0]
-
-
 def _run_init(workdir: Path, progress: Progress) -> list[str]:
     """Rig the upload (or take the rig a remix reuses), then give every clip its initial motion
     (its prompt read into a motion program, or its BVH retargeted)."""
@@ -458,7 +446,11 @@ def _corrected_joints(workdir: Path, job: dict, options: AnimateOptions, mask: P
 
 def _write_review_files(workdir: Path, rig, review: _Review) -> None:
     """overlay.png; for a drawing also mask.png (the silhouette used, resubmittable as `mask`),
-    joints.json (the joints in the drawing's pixels, resubmittable as `joints`) and input.png."""
+    joints.json (the joints in the drawing's pixels, resubmittable as `joints`) and input.png.
+
+    All four are in one frame: the whole upload's displayed pixels (upright, at its own size,
+    the crop not cut out), the frame corrections are read in. input.png is not made smaller: a
+    client that moves a joint over it must be able to send the pixel it sees."""
     from pipeline.rigging.joint_file import joints_document  # noqa: PLC0415
 
     for name, source in review.copies.items():
@@ -468,7 +460,7 @@ def _write_review_files(workdir: Path, rig, review: _Review) -> None:
     if review.mask is not None:
         _save_png(workdir / "mask.png", review.mask.astype(np.uint8) * 255)
     if review.image is not None:
-        _save_png(workdir / "input.png", _preview_image(review.image))
+        _save_png(workdir / "input.png", review.image)
     if review.joint_pixels is not None and review.image_size is not None:
         _write_json(workdir / "joints.json",
                     joints_document(rig, review.joint_pixels, review.image_size, review.photo))

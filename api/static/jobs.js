@@ -196,7 +196,7 @@ export class JobList {
     this.showThumbnail(card, job);
   }
 
-  /** The drawing the job was made from (whatever became of the job): its upright, small copy
+  /** The drawing the job was made from (whatever became of the job): its upright copy
    * (`input.png`) once the job has one, else the upload itself; a mesh job shows its rendered
    * thumbnail once it has one. */
   async showThumbnail(card, job) {
