@@ -1,7 +1,10 @@
 """Corrections of a drawing's rig by a person: a corrected silhouette and/or corrected joints.
 
 The joints come back as the job's joints.json (`pipeline.rigging.joint_file`) with moved
-``pixel`` positions and, optionally, changed ``label``, ``side`` or ``parent_index``. They are
+``pixel`` positions and, optionally, changed ``label``, ``side`` or ``parent_index``. Pixels and
+masks are in the frame the job's review files show: the whole upload's displayed pixels (upright,
+at its own size), the frame of input.png, mask.png and overlay.png. A crop does not move that
+frame (it is not cut out of input.png); a joint must lie inside it. They are
 read against the source job's own joints.json — the same joints (count and indices), a tree
 rooted at joint 0 with every parent listed before its child, known labels and sides, every
 joint on the silhouette — and every refusal is an `InputError` naming the joint
@@ -27,6 +30,7 @@ from pipeline.config import AnimateOptions
 from pipeline.errors import InputError
 from pipeline.io.limits import InputLimits
 from pipeline.shape.image_io import displayed_size, load_mask
+from pipeline.shape.photo import check_crop, keep_inside_crop
 from pipeline.shape.silhouette import check_mask_area
 from pipeline.types import JOINT_LABELS, SIDES
 
@@ -140,17 +144,20 @@ def check_on_silhouette(layout: JointLayout, mask: np.ndarray, names: list[str],
         u, v = int(round(x)), int(round(y))
         if not (0 <= u < w and 0 <= v < h):
             raise _refuse(f"{where} is outside the {w}×{h} drawing")
-        if outside[v, u] > INSIDE_TOLERANCE_PX:
-            raise _refuse(f"{where} is outside the silhouette ({outside[v, u]:.0f} px from it)")
+        # The crop first: outside it the silhouette is empty, and the crop is the real reason.
         if crop is not None:
             cx, cy, cw, ch = crop
             if not (cx <= x < cx + cw and cy <= y < cy + ch):
-                raise _refuse(f"{where} is outside the crop {list(crop)}")
+                raise _refuse(f"{where} is outside the crop {list(crop)} (x, y, width, height)")
+        if outside[v, u] > INSIDE_TOLERANCE_PX:
+            raise _refuse(f"{where} is outside the silhouette ({outside[v, u]:.0f} px from it)")
 
 
-def read_corrected_mask(path: Path, image_size: tuple[int, int], limits: InputLimits) -> np.ndarray:
+def read_corrected_mask(path: Path, image_size: tuple[int, int], limits: InputLimits,
+                        crop: tuple[int, int, int, int] | None = None) -> np.ndarray:
     """(H, W) bool silhouette from a corrected mask that must be the drawing's displayed
-    ``image_size`` (W, H) exactly (a mask of another size would move every joint)."""
+    ``image_size`` (W, H) exactly (a mask of another size would move every joint); only its
+    part inside the (checked) ``crop`` counts, as in the rig."""
     try:
         with Image.open(path) as img:
             size = displayed_size(img)
@@ -162,6 +169,8 @@ def read_corrected_mask(path: Path, image_size: tuple[int, int], limits: InputLi
                          f"is {image_size[0]}×{image_size[1]} (send a mask of the same size, "
                          "e.g. the job's mask.png, edited)", field="mask")
     mask = load_mask(path, (image_size[1], image_size[0]), limits.max_image_pixels)
+    if crop is not None:
+        mask = keep_inside_crop(mask, crop)
     try:
         check_mask_area(mask)
     except InputError as exc:
@@ -189,17 +198,19 @@ def parse_joints_file(path: Path) -> object:
 def check_correction_files(source_dir: Path, *, mask: Path | None, joints: Path | None,
                            options: AnimateOptions, limits: InputLimits) -> JointLayout | None:
     """Everything a correction of the job in ``source_dir`` is checked for, before it is
-    stored: the mask's size and shape, the joints against the rig and the silhouette (the
-    corrected one, else the one the source used). Returns the joints, if any."""
+    stored: the crop against the drawing, the mask's size and shape, the joints against the rig
+    and the silhouette (the corrected one, else the one the source used). Returns the joints,
+    if any."""
     source = source_joints(source_dir)
     image = source.get("image") or {}
     size = (int(image.get("width", 0)), int(image.get("height", 0)))
-    silhouette = read_corrected_mask(mask, size, limits) if mask is not None else None
+    crop = None if options.crop is None else check_crop(options.crop, (size[1], size[0]))
+    silhouette = read_corrected_mask(mask, size, limits, crop) if mask is not None else None
     if joints is None:
         return None
     layout = read_joint_layout(parse_joints_file(joints), source)
     if silhouette is None:
         silhouette = load_mask(Path(source_dir) / "mask.png", (size[1], size[0]), limits.max_image_pixels)
     names = [str(j.get("name")) for j in source["joints"]]
-    check_on_silhouette(layout, silhouette, names, options.crop)
+    check_on_silhouette(layout, silhouette, names, crop)
     return layout

@@ -20,7 +20,7 @@ from pipeline.rigging.mesh_rig import rig_mesh
 from pipeline.rigging.morphology import classify_morphology
 from pipeline.rigging.overlay import draw_photo_frame, draw_skeleton, mask_tint, render_mesh
 from pipeline.shape.image_io import load_image, load_mask
-from pipeline.shape.photo import PhotoFrame
+from pipeline.shape.photo import PhotoFrame, keep_inside_crop
 from pipeline.types import Rig, Skeleton, joint_radius_from_mesh
 
 
@@ -70,6 +70,8 @@ def _rig_image(path: Path, options: AnimateOptions, mask_path: Path | None, prog
     load_s = time.perf_counter() - t
     dr = rig_drawing(image, options, mask, sub_progress(progress, 0.0, 1.0), joints=joints)
     full_mask = mask if mask is not None else dr.frame.mask_to_displayed(dr.mask)
+    if mask is not None and dr.frame.crop is not None:  # mask.png says what was used
+        full_mask = keep_inside_crop(mask, dr.frame.crop)
     left_out = [_box_to_displayed(dr.frame, box) for box in dr.left_out]
     return RigResult(dr.rig, image[..., :3].copy(), full_mask, dr.input_joint_pixels(),
                      {"load": load_s, **dr.timings}, dr.frame, left_out)

@@ -114,6 +114,15 @@ def check_crop(crop: Crop, shape: tuple[int, int]) -> Crop:
     return x0, y0, x1 - x0, y1 - y0
 
 
+def keep_inside_crop(mask: np.ndarray, crop: Crop) -> np.ndarray:
+    """(H, W) bool displayed mask with everything outside the (checked) ``crop`` cleared: the
+    part of a given mask the rig can use."""
+    x, y, w, h = crop
+    kept = np.zeros_like(mask)
+    kept[y:y + h, x:x + w] = mask[y:y + h, x:x + w]
+    return kept
+
+
 def prepare_photo(image: np.ndarray, working_size: int, crop: Crop | None = None,
                   find_sheet: bool = True) -> tuple[np.ndarray, PhotoFrame]:
     """(H, W, C) uint8 displayed image → ((h, w, C) uint8 working image, `PhotoFrame`).
