@@ -1,6 +1,6 @@
 """Jobs made from another job of the same key (`from_job`): a *remix* animates its rig again with
 a new prompt (no rigging), a *correction* rigs its drawing again from a corrected `mask` and/or
-corrected `joints` (its joints.json, edited).
+corrected `joints` (its joints.json, edited) and/or another `options.crop`.
 
 The source must be the caller's (another key's job answers 404, exactly like a missing one) and
 must have succeeded (409 ``conflict`` otherwise: its rig and review files are complete only
@@ -45,10 +45,12 @@ class CheckedDerived:
     mask: UploadedFile | None
     joints: UploadedFile | None
     limits: InputLimits
+    recrop: bool = False               # another crop than the source's: set by `check_source`
 
     @property
     def mode(self) -> str:
-        return "correction" if self.mask is not None or self.joints is not None else "remix"
+        corrected = self.mask is not None or self.joints is not None or self.recrop
+        return "correction" if corrected else "remix"
 
     def fingerprint(self) -> str:
         """Hash of what defines the job (the source, the prompt, the options as parsed, the files)."""
@@ -114,9 +116,12 @@ def check_source(session: Session, owner: ApiKey, checked: CheckedDerived) -> No
         field = "joints" if checked.joints is not None else "mask"
         raise ApiError(422, "invalid_request", "corrections re-rig a drawing; this job's input "
                        "is a mesh", field=field)
+    source_options = AnimateOptions.model_validate(source.options or {})
     if not checked.options_given:   # the source's options, with this request's clips (or none)
-        checked.options = AnimateOptions.model_validate(source.options or {}).with_updates(
+        checked.options = source_options.with_updates(
             clips=None if checked.options.clips is None else [c.model_dump() for c in checked.options.clips])
+    # A new crop changes the silhouette: the drawing is rigged again, not only re-animated.
+    checked.recrop = source.input_kind == "sketch" and checked.options.crop != source_options.crop
 
 
 def check_corrections(checked: CheckedDerived, settings: ApiSettings) -> None:

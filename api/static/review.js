@@ -4,7 +4,9 @@
 // and `options.crop`), which rigs the drawing again from what they fixed.
 //
 // Coordinates: everything is kept in the drawing's displayed pixels (joints.json `image`, the
-// frame the service reads: EXIF-upright), origin top-left; the screen shows it scaled.
+// frame the service reads: EXIF-upright), origin top-left; the screen shows it scaled. It is
+// the whole upload, also for a cropped job (input.png and mask.png have its size), so a new
+// crop box is drawn and sent in the same pixels; a crop alone rigs the drawing again.
 
 import { $, apiJson, artifactUrl, fetchBlob, jobId, newIdempotencyKey } from './api.js';
 
