@@ -141,11 +141,12 @@ def clip_report(workdir: Path, job: dict, options: AnimateOptions, index: int, a
 
 
 def interpretation(init_info: dict) -> dict:
-    """What was understood and performed: readable text, the words no rule read, the verbs the
-    prompt ruled out."""
+    """What was understood and performed: readable text, the program's main verb (which the
+    single-action class can differ from: "sits down slowly" is class idle, verb sit), the words
+    no rule read, the verbs the prompt ruled out."""
     program = init_info.get("program") or {}
-    return {"text": init_info.get("interpretation", ""), "unused_words": program.get("unused", []),
-            "negated": program.get("negated", [])}
+    return {"text": init_info.get("interpretation", ""), "main_verb": program.get("main_verb", ""),
+            "unused_words": program.get("unused", []), "negated": program.get("negated", [])}
 
 
 def segment_metrics(anim: Animation, init, clip_metrics: dict) -> list[dict]:

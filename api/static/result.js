@@ -102,8 +102,13 @@ export function interpretationRows(read, report) {
   const text = (performed && performed.text) || (read && read.text);
   if (text) rows.push(['Read as', text]);
   if (report && report.action) {
-    const confidence = report.confidence != null ? ` (confidence ${percent(report.confidence)})` : '';
-    rows.push(['Action', `${report.action}${confidence}`]);
+    const confidence = report.confidence != null ? `confidence ${percent(report.confidence)}` : '';
+    // The program's own verb first when the single-action class differs ("sits down slowly":
+    // verb sit, class idle), so the row says what the character does.
+    const verb = performed && performed.main_verb;
+    rows.push(['Action', verb && verb !== report.action
+      ? `${verb} (single-action class ${report.action}${confidence ? `, ${confidence}` : ''})`
+      : `${report.action}${confidence ? ` (${confidence})` : ''}`]);
   } else if (read && read.main_action) {
     rows.push(['Action', read.main_action]);
   }

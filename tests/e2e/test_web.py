@@ -407,7 +407,11 @@ def test_the_interpretation_is_shown(session):
         report = client.get(f"/v1/jobs/{job['id']}/artifacts/report.json").json()
     assert seen["misreadHidden"] is True
     assert seen["facts"]["Read as"] == report["interpretation"]["text"] != ""
-    assert seen["facts"]["Action"] == f"{report['action']} (confidence {round(report['confidence'] * 100)}%)"
+    confidence = f"confidence {round(report['confidence'] * 100)}%"
+    verb = report["interpretation"]["main_verb"]
+    assert verb != ""
+    assert seen["facts"]["Action"] == (f"{report['action']} ({confidence})" if verb == report["action"]
+                                       else f"{verb} (single-action class {report['action']}, {confidence})")
     assert seen["facts"]["Words not used"] == (", ".join(report["interpretation"]["unused_words"]) or "none")
 
 
