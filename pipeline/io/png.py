@@ -1,8 +1,8 @@
 """PNG encoding for every picture a job writes: one zlib level, one atomic write.
 
-Level 3 takes about half the time of PIL's default 6 for files about 15 % larger (a 48-frame
-sprite sheet: 0.11 s against 0.23 s; `BENCHMARKS.md`); pictures of a job are written once and
-read a few times, so time wins. The GLB's texture, shipped to every viewer, keeps level 6.
+Level 3 takes about half the time of PIL's default 6 for files about 15 % larger (a sprite sheet
+of 48 tiles: 0.11 s against 0.23 s); pictures of a job are written once and read a few times, so
+time wins. The GLB's texture, shipped to every viewer, keeps level 6.
 """
 
 from __future__ import annotations

@@ -219,7 +219,8 @@ class FormatWriter:
 def _gif_frame(character: np.ndarray, over_floor: np.ndarray, size: int, transparent: bool) -> Image.Image:
     """One palette frame: the frame over the floor, quantised; transparent: index 0 is the
     background and the character gets the other 255 colours. Fast octree quantisation: 15×
-    cheaper than median cut per frame for about half a level more error (`bench/render.py`)."""
+    cheaper than median cut per frame for about half a level more error
+    (measured on 48 preview frames at 256²: 0.8 against 12 ms, mean error 1.45 against 1.01 levels)."""
     if not transparent:
         img = _shrink(Image.fromarray(over_floor), size)
         return img.quantize(colors=256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
