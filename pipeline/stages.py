@@ -24,6 +24,7 @@ import json
 import logging
 import shutil
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -452,12 +453,14 @@ def _write_review_files(workdir: Path, rig, review: _Review) -> None:
 
     for name, source in review.copies.items():
         write_atomic(workdir / name, source.read_bytes())
-    if review.overlay is not None:
-        _save_png(workdir / "overlay.png", review.overlay)
-    if review.mask is not None:
-        _save_png(workdir / "mask.png", review.mask.astype(np.uint8) * 255)
-    if review.image is not None:
-        _save_png(workdir / "input.png", review.image)
+    pictures = {"overlay.png": review.overlay, "input.png": review.image,
+                "mask.png": None if review.mask is None else review.mask.astype(np.uint8) * 255}
+    # zlib releases the GIL: the pictures encode side by side (a 12-megapixel photo's overlay
+    # and input.png take about 1.5 s each at level 3).
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        for done in [pool.submit(_save_png, workdir / name, image)
+                     for name, image in pictures.items() if image is not None]:
+            done.result()
     if review.joint_pixels is not None and review.image_size is not None:
         _write_json(workdir / "joints.json",
                     joints_document(rig, review.joint_pixels, review.image_size, review.photo))

@@ -124,6 +124,15 @@ def client(app):
         yield test_client
 
 
+def module_client(settings):
+    """One client on one app for a whole module whose tests build on each other's jobs; use as
+    ``client = pytest.fixture(scope="module", name="client")(module_client)``."""
+    from fastapi.testclient import TestClient
+
+    with TestClient(make_app(settings), raise_server_exceptions=False) as test_client:
+        yield test_client
+
+
 @dataclass
 class Key:
     id: uuid.UUID

@@ -16,12 +16,11 @@ import json
 import cv2
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
 from PIL import Image, ImageOps
 
 from pipeline.io.inputs import load_asset
 from store.artifacts import store_from_settings
-from tests.api.conftest import SMALL_OPTIONS, job_files, key_maker, make_app
+from tests.api.conftest import SMALL_OPTIONS, job_files, key_maker, module_client
 from tests.api.test_remix import artifact, derive, joints_of, run_job
 from tests.pipeline.shape import photos
 
@@ -47,10 +46,7 @@ def crop(photo) -> list[int]:
             int(np.ptp(xs)) + 2 * MARGIN, int(np.ptp(ys)) + 2 * MARGIN]
 
 
-@pytest.fixture(scope="module")
-def client(settings):
-    with TestClient(make_app(settings), raise_server_exceptions=False) as test_client:
-        yield test_client
+client = pytest.fixture(scope="module", name="client")(module_client)
 
 
 @pytest.fixture(scope="module")

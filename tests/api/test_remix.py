@@ -12,7 +12,6 @@ import uuid
 
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
 from PIL import Image
 
 from pipeline.io.inputs import load_asset
@@ -21,7 +20,7 @@ from pipeline.stages import STAGES
 from store import repository
 from store.artifacts import store_from_settings
 from store.db import session_scope
-from tests.api.conftest import SMALL_OPTIONS, drawing_png, job_files, key_maker, make_app
+from tests.api.conftest import SMALL_OPTIONS, drawing_png, job_files, key_maker, module_client
 from worker.execution import Outcome, StageContext, run_stage_delivery
 
 pytestmark = pytest.mark.slow  # every test here needs a finished job (about 10 s to make)
@@ -42,10 +41,7 @@ def run_job(settings, job_id: str) -> dict[str, float]:
     return seconds
 
 
-@pytest.fixture(scope="module")
-def client(settings):
-    with TestClient(make_app(settings), raise_server_exceptions=False) as test_client:
-        yield test_client
+client = pytest.fixture(scope="module", name="client")(module_client)
 
 
 @pytest.fixture(scope="module")
