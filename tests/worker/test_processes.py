@@ -110,6 +110,9 @@ def _assert_whole_artifacts(settings, job_id, artifacts, kind="sketch"):
     expected = {name for stage in STAGES for name in STAGE_OUTPUTS[stage]}
     if kind == "mesh":
         expected -= {"mask.png", "joints.json", "input.png"}  # a drawing's silhouette, joints and preview
+    options = AnimateOptions.parse(json.loads((workdir / "job.json").read_text())["options"])
+    if not options.render.webm:
+        expected -= {"preview.webm"}                          # written on request only
     assert set(artifacts) == expected
     for name, (size, checksum, _) in artifacts.items():
         assert (workdir / name).stat().st_size == size and sha256_file(workdir / name) == checksum, name
@@ -122,7 +125,6 @@ def _assert_whole_artifacts(settings, job_id, artifacts, kind="sketch"):
         assert error_messages(validate_glb(workdir / "animation.glb")) == []
     with av.open(str(workdir / "preview.mp4")) as video:
         frames = [frame.to_ndarray(format="rgb24") for frame in video.decode(video=0)]
-    options = AnimateOptions.parse(json.loads((workdir / "job.json").read_text())["options"])
     assert len(frames) == options.frames and frames[0].shape[:2] == (options.render.size,) * 2
     report = json.loads((workdir / "report.json").read_text())
     assert isinstance(report, dict) and report

@@ -114,3 +114,23 @@ def test_webm_carries_an_alpha_plane(tmp_path):
     rgba = frames[0].to_ndarray(format="rgba")
     assert frames[0].format.name == "yuva420p" and rgba.shape == (SIZE, SIZE, 4)
     assert rgba[32, 16, 3] > 240 and rgba[2, 2, 3] < 16               # the disc, transparency around
+
+
+@pytest.mark.skipif(not webm_available(), reason="PyAV's ffmpeg has no libvpx-vp9")
+def test_a_preview_writes_the_webm_only_on_request(tmp_path):
+    from pipeline.config import RenderOptions
+    from pipeline.render.preview import write_preview
+    from pipeline.types import Animation, MotionParams
+    from tools.synthetic import make_rig
+
+    rig = make_rig("biped")
+    J = rig.skeleton.num_joints
+    still = np.zeros((4, J, 3), np.float32)
+    motion = MotionParams(still, np.zeros((4, 3), np.float32), still.copy())
+    anim = Animation(rig, motion, fps=24)
+    default = write_preview(anim, tmp_path / "default", RenderOptions(size=64, supersample=1))
+    asked = write_preview(anim, tmp_path / "asked", RenderOptions(size=64, supersample=1, webm=True))
+    assert "preview.webm" not in default and not (tmp_path / "default" / "preview.webm").exists()
+    assert {"preview.gif", "sprites.png", "sprites.json"} <= set(default)
+    with av.open(str(asked["preview.webm"])) as box:
+        assert sum(1 for _ in box.decode(video=0)) == 4
