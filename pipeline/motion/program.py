@@ -370,6 +370,10 @@ def _parse_clause(clause: _Clause, subject: str | None, flight: bool, negated: l
     if style is not None or verb in styles.STYLED_VERBS:
         span |= styles.matched_tokens(toks)
     used |= span
+    for other in mentions[1:]:          # words that name the same verb again: "standing idle"
+        other_verb, other_span = _verb_for(other, toks, lemmas, part, side, flight)
+        if other_verb == verb:
+            used |= other_span
     _, pos, label, sp, it, conf = mention
     if sp is not None and verb == label:
         speed *= sp

@@ -221,3 +221,9 @@ def test_parse_prompt_json_prints_the_program():
     segs = rec["program"]["segments"]
     assert [s["spec"]["action"] for s in segs] == ["walk", "sit"]
     assert segs[1]["layers"][0]["action"] == "wag" and segs[1]["layers"][0]["part"] == "tail"
+
+
+@pytest.mark.parametrize("text", ["standing idle", "an idle pose", "the dog stands idle"])
+def test_a_word_that_restates_the_verb_is_read_not_left_over(text):
+    program = parse_program(text, use_model=False)
+    assert [s.spec.action for s in program.segments] == ["idle"] and program.unused == []
