@@ -201,7 +201,10 @@ _SUBJECT_OF = {w: m for m, ws in SUBJECTS.items() for w in ws.split()}
 
 SPEED_WORDS = {**dict.fromkeys("slowly slow leisurely lazily sluggishly unhurriedly calmly".split(), 0.6),
                **dict.fromkeys("quickly fast rapidly swiftly hurriedly briskly speedily quick "
-                               "rapid hastily".split(), 1.5)}
+                               "rapid hastily".split(), 1.5),
+               # comparatives: "then walks faster" reads as a brisker (slower) walk than the default
+               **dict.fromkeys("faster quicker speedier".split(), 1.3),
+               **dict.fromkeys("slower".split(), 0.75)}
 INTENSITY_WORDS = {
     **dict.fromkeys("excitedly happily joyfully energetically wildly vigorously enthusiastically "
                     "excited happy joyful energetic wild vigorous enthusiastic eager eagerly "

@@ -227,3 +227,10 @@ def test_parse_prompt_json_prints_the_program():
 def test_a_word_that_restates_the_verb_is_read_not_left_over(text):
     program = parse_program(text, use_model=False)
     assert [s.spec.action for s in program.segments] == ["idle"] and program.unused == []
+
+
+@pytest.mark.parametrize("text, factor", [("walks faster", 1.3), ("a dog running faster", 1.3), ("walks slower", 0.75)])
+def test_comparative_speed_words_change_the_speed(text, factor):
+    plain = parse_program(text.replace(" faster", "").replace(" slower", ""), use_model=False).segments[0].spec
+    spec = parse_program(text, use_model=False)
+    assert spec.unused == [] and spec.segments[0].spec.speed == pytest.approx(plain.speed * factor)
