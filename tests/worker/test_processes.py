@@ -210,6 +210,9 @@ def test_cancel_mid_optimize_ends_canceled_and_frees_the_worker(services, rigged
         return [o for s, o, _ in _row(settings, job.id)[1] if s == "optimize"] == ["canceled"]
     _wait(attempt_closed, 30, 0.05, "the optimize attempt to stop")
     stop_seconds = time.monotonic() - canceled_at
+    # The attempt is closed first, then the work folder is let go and the lease released (its
+    # own transaction, in the delivery's `finally`): wait for that last step, do not race it.
+    _wait(lambda: _row(settings, job.id)[0].lease_token is None, 10, 0.05, "the lease to be released")
     final, history, artifacts = _row(settings, job.id)
     assert final.status == "canceled" and final.lease_token is None
     assert "motion.npz" not in artifacts and not (Path(settings.artifact_root) / str(job.id) / "motion.npz").exists()
