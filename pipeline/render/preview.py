@@ -353,26 +353,16 @@ def _gl_chunks(scene: PreviewScene, chunk: int, options: RenderOptions, with_col
         source.release()
 
 
-def _unfloored(frames: np.ndarray, alpha: np.ndarray, background) -> np.ndarray:
-    """The character alone, (n, H, W, 4) uint8 premultiplied, from frames composited over the
-    floor: the floor's plain colour (the background, 6 % darker) is taken out of each pixel's
-    uncovered part. Exact where coverage is 0 or 1; at the edge the grid lines and the shadow
-    under it leave a slight tint."""
-    floor = np.asarray(background, np.float32) * 0.94
-    out = frames.astype(np.float32) / 255 - (1 - alpha[..., None]) * floor
-    return premultiplied_rgba(out, alpha)
-
-
 def render_preview_layers(animation: Animation | Sequence[Animation], options: RenderOptions, *,
                           chunk: int = 8, device: str | torch.device = "cpu",
                           progress: ProgressFn = null_progress, renderer: str = "torch", on_scene=None,
                           with_colour: bool = True):
     """Yield, for every preview frame (one animation, or clips one after another: `Timeline`):
     (frame index, (H, W, 3) uint8 RGB over the floor, character alpha (H, W) float, the
-    character alone (H, W, 4) uint8, colour premultiplied by alpha), drawn by ``renderer`` ("opengl" or "torch";
-    see `preview_renderer`), ``chunk`` frames at a time: only one chunk's images exist at once.
-    ``on_scene(scene)``, when given, first sees the `PreviewScene`. Without ``with_colour`` the
-    colour is None where the renderer does not give it for free (OpenGL)."""
+    character alone (H, W, 4) uint8, colour premultiplied by alpha), drawn by ``renderer``
+    ("opengl" or "torch"; see `preview_renderer`), ``chunk`` frames at a time: only one chunk's
+    images exist at once. ``on_scene(scene)``, when given, first sees the `PreviewScene`. Without
+    ``with_colour`` the layer is None where the renderer does not give it for free (OpenGL)."""
     scene = PreviewScene.build(animation, options, device)
     if on_scene is not None:
         on_scene(scene)
@@ -380,8 +370,6 @@ def render_preview_layers(animation: Animation | Sequence[Animation], options: R
     chunks = (_gl_chunks(scene, chunk, options, with_colour) if renderer == "opengl"
               else _torch_chunks(scene, chunk, device))
     for t0, frames, alpha, colour in chunks:
-        if colour is None and with_colour:
-            colour = _unfloored(frames, alpha, options.background)
         for i in range(len(frames)):
             yield t0 + i, frames[i], alpha[i], None if colour is None else colour[i]
         t1 = t0 + len(frames)
