@@ -656,12 +656,14 @@ def _run_render(workdir: Path, progress: Progress) -> list[str]:
     t0 = time.perf_counter()
     job, options = load_job(workdir)
     anims = load_animations(workdir)
-    progress(0.02, "writing the GLB")
-    export = export_glb(anims, workdir / "animation.glb", morph_targets=options.secondary.morph_targets)
-    for i, anim in enumerate(anims):
-        write_atomic(workdir / clip_file("animation.bvh", i), animation_bvh(anim).encode())
     renderer, why_not_gl = preview_renderer(options.render.renderer)
-    write_preview(anims, workdir, options.render, progress=sub_progress(progress, 0.05, 0.85), renderer=renderer)
+    # The GLB and BVH files are written in a second thread while the preview is drawn (their
+    # texture compression releases the GIL).
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        exported = pool.submit(_write_animation_files, workdir, anims, options)
+        write_preview(anims, workdir, options.render, progress=sub_progress(progress, 0.02, 0.85),
+                      renderer=renderer)
+        export = exported.result()
     progress(0.9, "measuring")
     report = build_report(workdir, job, options, anims, export,
                           render_seconds=time.perf_counter() - t0)
@@ -669,6 +671,14 @@ def _run_render(workdir: Path, progress: Progress) -> list[str]:
     _write_json(workdir / "report.json", report)
     write_report_html(workdir, report)
     return [n for n in stage_outputs("render", len(anims)) if (workdir / n).exists()]
+
+
+def _write_animation_files(workdir: Path, anims: list, options: AnimateOptions):
+    """animation.glb (every clip) and each clip's BVH; returns the GLB export's facts."""
+    export = export_glb(anims, workdir / "animation.glb", morph_targets=options.secondary.morph_targets)
+    for i, anim in enumerate(anims):
+        write_atomic(workdir / clip_file("animation.bvh", i), animation_bvh(anim).encode())
+    return export
 
 
 _RUNNERS = {"init": _run_init, "optimize": _run_optimize, "secondary": _run_secondary,

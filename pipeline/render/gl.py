@@ -13,7 +13,8 @@ grid, fade and contact shadow). Per frame:
 3. the character at ``supersample`` × the output size (a regular grid of samples per pixel, as
    the torch path takes), premultiplied RGB with coverage in alpha, depth-tested, inside its
    screen box;
-4. a pass over that box that averages each pixel's samples and composites them over the ground.
+4. a pass over that box that averages each pixel's samples and composites them over the ground
+   (and, when the caller wants the character alone, writes them to a second target too).
 
 One context per process (`gl_context`), created on first use: a forked worker child opens its own.
 When no context can be opened (no libEGL, no driver) `gl_unavailable_reason` says why and the
@@ -201,11 +202,13 @@ void main() {
 
 # The mean of each pixel's s × s character samples, blended over the ground as premultiplied
 # colour (ONE, ONE_MINUS_SRC_ALPHA): rgb + (1 − alpha) · ground, alpha = coverage. Drawn only
-# inside the character's box on screen.
+# inside the character's box on screen. The same mean goes to a second target, cleared to zero,
+# where the blend leaves it as it is: the character alone.
 _RESOLVE_FS = """
 #version 330
 uniform sampler2D character;    // (s·W, s·H): premultiplied rgb, coverage in a
-out vec4 color;
+layout(location = 0) out vec4 color;
+layout(location = 1) out vec4 character_alone;
 void main() {
     ivec2 base = ivec2(gl_FragCoord.xy) * SS;
     vec4 acc = vec4(0.0);
@@ -213,6 +216,7 @@ void main() {
         for (int j = 0; j < SS; ++j)
             acc += texelFetch(character, base + ivec2(j, i), 0);
     color = acc / float(SS * SS);
+    character_alone = color;
 }
 """
 
@@ -397,8 +401,10 @@ class GLFrameSource:
         self.rays_fbo = self._keep(ctx.framebuffer([self.rays]))
         # 8 bits, as the video: the ground is rounded once before the character's edges are blended
         # over it (≤ 1 level at partly covered pixels), and reading the frame back is a copy.
-        self.frame_fbo = self._keep(ctx.framebuffer([self._keep(ctx.renderbuffer((S, S), 4, dtype="f1"))]))
-        self.colour_fbo = self._keep(ctx.framebuffer([self._keep(ctx.renderbuffer((S, S), 4, dtype="f1"))]))
+        frame, alone = (self._keep(ctx.renderbuffer((S, S), 4, dtype="f1")) for _ in range(2))
+        self.frame_fbo = self._keep(ctx.framebuffer([frame]))
+        self.colour_fbo = self._keep(ctx.framebuffer([alone]))
+        self.frame_and_colour_fbo = self._keep(ctx.framebuffer([frame, alone]))
         light = np.asarray(lighting.direction, np.float64)
         _uniforms(self.character, albedo_map=0, mode=mode,
                   base_color=tuple(float(c) for c in material.base_color),
@@ -512,27 +518,19 @@ class GLFrameSource:
             self._stale = _union(self._shadow_box, box)
             if box is not None:
                 self._draw_character(view_proj, M, box)
+                self._resolve(box, with_colour=colour is not None)
                 if colour is not None:
-                    self._character_colour(box, colour[i])
-                self._resolve(box)
+                    self._read_character_colour(box, colour[i])
             # GL's rows run bottom up: flip, then drop alpha into the frame (OpenCV: one pass each).
             rgba = cv2.flip(np.frombuffer(self.frame_fbo.read(components=4, dtype="f1"), np.uint8).reshape(S, S, 4), 0)
             cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB, dst=frames[i])
             alpha[i] = rgba[..., 3] * (1.0 / 255.0)
         return frames, alpha, colour
 
-    def _character_colour(self, box: tuple[int, int, int, int], out: np.ndarray) -> None:
+    def _read_character_colour(self, box: tuple[int, int, int, int], out: np.ndarray) -> None:
         """The resolved character alone (premultiplied RGBA, 8 bits) inside ``box`` into ``out``
         (H, W, 4) uint8, top row first; ``out`` is zero outside the box."""
-        import moderngl  # noqa: PLC0415
-
         S = self.size
-        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
-        self.samples.use(1)
-        self.colour_fbo.scissor = box    # the resolve writes every pixel of the box: no clear
-        self.colour_fbo.use()
-        self.quads["resolve"].render(moderngl.TRIANGLES)
-        self.colour_fbo.scissor = None
         x, y, w, h = box                 # only the box: GL rows run bottom up, ``out``'s top down
         rows = np.frombuffer(self.colour_fbo.read(viewport=box, components=4, dtype="f1"), np.uint8)
         out[S - y - h:S - y, x:x + w] = rows.reshape(h, w, 4)[::-1]
@@ -680,20 +678,24 @@ class GLFrameSource:
             self.albedo.use(0)
         self.mesh.render(moderngl.TRIANGLES)
 
-    def _resolve(self, box: tuple[int, int, int, int]) -> None:
-        """Average the samples of each pixel in ``box`` and blend them over the ground."""
+    def _resolve(self, box: tuple[int, int, int, int], with_colour: bool) -> None:
+        """Average the samples of each pixel in ``box`` and blend them over the ground; with
+        ``with_colour`` also into `colour_fbo`, cleared there first, which keeps the character alone."""
         import moderngl  # noqa: PLC0415
 
         ctx = self.ctx
         ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        if with_colour:
+            self.colour_fbo.clear(0.0, 0.0, 0.0, 0.0, viewport=box)
         ctx.enable(moderngl.BLEND)
         ctx.blend_func = moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA
         self.samples.use(1)
-        self.frame_fbo.scissor = box
-        self.frame_fbo.use()
+        target = self.frame_and_colour_fbo if with_colour else self.frame_fbo
+        target.scissor = box
+        target.use()
         self.quads["resolve"].render(moderngl.TRIANGLES)
         ctx.disable(moderngl.BLEND)
-        self.frame_fbo.scissor = None
+        target.scissor = None
 
     def release(self) -> None:
         for obj in reversed(self._objects):

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,7 @@ from pipeline.progress import ProgressFn, null_progress
 from pipeline.render.camera import Cameras, frame_cameras, pixel_rays, project
 from pipeline.render.formats import ClipRange, FormatWriter, premultiplied_rgba, webm_available
 from pipeline.render.frames import render_layers
+from pipeline.render.pipelined import run_pipelined
 from pipeline.render.raster import rasterize
 from pipeline.render.shading import Lighting, Material, vertex_normals, weld
 from pipeline.rigging.facing import drawing_normal
@@ -411,10 +413,9 @@ def write_preview(animation: Animation | Sequence[Animation], out_dir: Path | st
     formats = format_writer(animations, timeline, options)
     formats.open_webm(out_dir / "preview.webm")
 
-    def frames():
-        for t, frame, alpha, colour in render_preview_layers(
-                animations, options, device=device, progress=progress, renderer=renderer,
-                on_scene=lambda scene: formats.set_crop(scene.screen_points(), scene.size)):
+    def encoded(layers):
+        """The frames for the MP4, every other format fed on the way (in the encoding thread)."""
+        for t, frame, alpha, colour in layers:
             # Copies: a frame is a view of its whole chunk, which must not outlive the chunk.
             # The contact sheet takes the frame before its caption: its own label names the clip.
             if t in sheet_ids:
@@ -426,18 +427,24 @@ def write_preview(animation: Animation | Sequence[Animation], out_dir: Path | st
                 best.update(score=score, frame=frame.copy())
             yield frame
 
+    layers = render_preview_layers(animations, options, device=device, progress=progress, renderer=renderer,
+                                   on_scene=lambda scene: formats.set_crop(scene.screen_points(), scene.size))
     try:
-        paths = {"preview.mp4": write_mp4(frames(), out_dir / "preview.mp4", timeline.fps)}
-        progress(0.93, "writing the GIF, sprite sheet and WebM")
-        paths.update(formats.write(out_dir))
+        # Drawn here (where the OpenGL context is), encoded in a second thread meanwhile.
+        paths = {"preview.mp4": run_pipelined(
+            layers, lambda frames: write_mp4(encoded(frames), out_dir / "preview.mp4", timeline.fps))}
+        progress(0.93, "writing the GIF, sprite sheet, thumbnail and contact sheet")
+        # The GIF and sprite encoders (C, GIL released) run beside the two pictures.
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            written = pool.submit(formats.write, out_dir)
+            paths["thumbnail.png"] = _save_png(best["frame"], out_dir / "thumbnail.png")
+            labels = [_sheet_label(timeline, t, names) for t in sheet_ids]
+            sheet = contact_sheet([kept[t] for t in sheet_ids], labels, options.background)
+            paths["contact_sheet.png"] = _save_png(sheet, out_dir / "contact_sheet.png")
+            paths.update(written.result())
     except BaseException:
         formats.abort()
         raise
-    progress(0.95, "writing thumbnail and contact sheet")
-    paths["thumbnail.png"] = _save_png(best["frame"], out_dir / "thumbnail.png")
-    labels = [_sheet_label(timeline, t, names) for t in sheet_ids]
-    sheet = contact_sheet([kept[t] for t in sheet_ids], labels, options.background)
-    paths["contact_sheet.png"] = _save_png(sheet, out_dir / "contact_sheet.png")
     release_freed_memory()               # the encoder's and renderer's buffers, before the report
     progress(1.0, "preview written")
     return paths
@@ -498,10 +505,11 @@ def _caption_font(size: int):
 
 def _extent(alpha: np.ndarray) -> float:
     """Area of the silhouette's bounding box: large for open, extended poses."""
-    ys, xs = np.nonzero(alpha > 0.5)
-    if len(xs) == 0:
+    inside = alpha > 0.5
+    rows, cols = np.flatnonzero(inside.any(1)), np.flatnonzero(inside.any(0))   # cheaper than nonzero
+    if len(rows) == 0:
         return 0.0
-    return float((xs.max() - xs.min() + 1) * (ys.max() - ys.min() + 1))
+    return float((cols[-1] - cols[0] + 1) * (rows[-1] - rows[0] + 1))
 
 
 def contact_sheet(frames: list[np.ndarray], labels: list[str],
