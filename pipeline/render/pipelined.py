@@ -65,6 +65,10 @@ def run_pipelined(items: Iterable[Item], consume: Callable[[Iterator[Item]], Res
         _hand_over(handoff, _ProducerFailed(repr(exc)), consumer_done)
         worker.join()
         raise
+    finally:
+        close = getattr(items, "close", None)           # a generator frees what it holds now
+        if close is not None:
+            close()
     worker.join()
     if "error" in outcome:
         raise outcome["error"]  # type: ignore[misc]
