@@ -99,7 +99,8 @@ def stage_fraction(stage: str, job_progress: float) -> float:
 
 # Files of the job as a whole, and files each clip has (named by `pipeline.clips.clip_file`).
 _SHARED_OUTPUTS: dict[str, tuple[str, ...]] = {
-    "init": ("rig.glb", "init.json", "overlay.png", "mask.png", "joints.json", "input.png"),
+    "init": ("rig.glb", "init.json", "overlay.png", "mask.png", "joints.json", "input.png",
+             "input_thumbnail.png"),
     "optimize": (),
     "secondary": (),
     "render": ("animation.glb", "preview.mp4", "thumbnail.png", "contact_sheet.png", "preview.gif",
@@ -444,7 +445,8 @@ def _corrected_joints(workdir: Path, job: dict, options: AnimateOptions, mask: P
 
 def _write_review_files(workdir: Path, rig, review: _Review) -> None:
     """overlay.png; for a drawing also mask.png (the silhouette used, resubmittable as `mask`),
-    joints.json (the joints in the drawing's pixels, resubmittable as `joints`) and input.png.
+    joints.json (the joints in the drawing's pixels, resubmittable as `joints`), input.png and
+    input_thumbnail.png (input.png at most `INPUT_THUMBNAIL_SIDE` px: what a list of jobs shows).
 
     All four are in one frame: the whole upload's displayed pixels (upright, at its own size,
     the crop not cut out), the frame corrections are read in. input.png is not made smaller: a
@@ -454,6 +456,7 @@ def _write_review_files(workdir: Path, rig, review: _Review) -> None:
     for name, source in review.copies.items():
         write_atomic(workdir / name, source.read_bytes())
     pictures = {"overlay.png": review.overlay, "input.png": review.image,
+                "input_thumbnail.png": None if review.image is None else _thumbnail(review.image),
                 "mask.png": None if review.mask is None else review.mask.astype(np.uint8) * 255}
     # zlib releases the GIL: the pictures encode side by side (a 12-megapixel photo's overlay
     # and input.png take about 1.5 s each at level 3).
@@ -466,12 +469,26 @@ def _write_review_files(workdir: Path, rig, review: _Review) -> None:
                     joints_document(rig, review.joint_pixels, review.image_size, review.photo))
 
 
+# A phone photo's input.png is tens of megabytes; a job card shows it 48 px wide.
+INPUT_THUMBNAIL_SIDE = 160
+
+
+def _thumbnail(image: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 scaled so its long side is at most `INPUT_THUMBNAIL_SIDE`, aspect kept."""
+    from PIL import Image  # noqa: PLC0415
+
+    picture = Image.fromarray(image)
+    picture.thumbnail((INPUT_THUMBNAIL_SIDE, INPUT_THUMBNAIL_SIDE), Image.Resampling.BOX)
+    return np.asarray(picture)
+
+
 # ----------------------------------------------------------------------------- remix
 
 
 # A remix's copies of its source's rig, rig facts and review files: input/source_<name> (flat:
 # a stage attempt's directory links the job folder's files one level deep).
-REUSED_FILES = ("rig.glb", "init.json", "joints.json", "overlay.png", "mask.png", "input.png")
+REUSED_FILES = ("rig.glb", "init.json", "joints.json", "overlay.png", "mask.png", "input.png",
+                "input_thumbnail.png")
 
 
 def _reused(workdir: Path, name: str) -> Path:
@@ -547,7 +564,8 @@ def _reuse_rig(workdir: Path, job: dict):
         raise InputError("invalid_rig", "the remix's rig.glb has no skin", field="from_job")
     facts_file = _reused(workdir, "init.json")
     facts = json.loads(facts_file.read_text()) if facts_file.exists() else {}
-    review = _Review(copies={n: _reused(workdir, n) for n in ("overlay.png", "mask.png", "input.png")
+    review = _Review(copies={n: _reused(workdir, n) for n in ("overlay.png", "mask.png", "input.png",
+                                                          "input_thumbnail.png")
                              if _reused(workdir, n).exists()})
     if "overlay.png" not in review.copies:
         review.overlay = skeleton_overlay(RigResult(rig))

@@ -196,14 +196,16 @@ export class JobList {
     this.showThumbnail(card, job);
   }
 
-  /** The drawing the job was made from (whatever became of the job): its upright copy
-   * (`input.png`) once the job has one, else the upload itself; a mesh job shows its rendered
+  /** The drawing the job was made from (whatever became of the job): its small upright copy
+   * (`input_thumbnail.png`, else the full-size `input.png` of a job made before there were
+   * thumbnails) once the job has one, else the upload itself; a mesh job shows its rendered
    * thumbnail once it has one. */
   async showThumbnail(card, job) {
     const img = $('.job-thumb', card);
     const names = new Set((job.artifacts || []).map((a) => a.name));
     let source = null;
     if (job.input_kind === 'mesh') source = names.has('thumbnail.png') ? artifactUrl(job, 'thumbnail.png') : null;
+    else if (names.has('input_thumbnail.png')) source = artifactUrl(job, 'input_thumbnail.png');
     else source = names.has('input.png') ? artifactUrl(job, 'input.png') : `/v1/jobs/${encodeURIComponent(jobId(job))}/input`;
     if (!source || img.dataset.source === source) return;
     img.dataset.source = source;

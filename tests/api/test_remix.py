@@ -104,7 +104,7 @@ def test_a_remix_runs_only_the_motion_stages(client, owner, settings, source, mo
     assert init["rig_timings"] == {} and init["rig_from"]["job"] == source["id"]
     assert init["action"] == "jump"
     # The same rig and review files as the source's; a new motion.
-    for name in ("rig.glb", "mask.png", "joints.json", "input.png", "overlay.png"):
+    for name in ("rig.glb", "mask.png", "joints.json", "input.png", "input_thumbnail.png", "overlay.png"):
         assert artifact(client, owner, remix["id"], name) == artifact(client, owner, source["id"], name), name
     assert artifact(client, owner, remix["id"], "motion.npz") != artifact(client, owner, source["id"], "motion.npz")
     gltf_validator(store_from_settings(settings).path(remix["id"], "animation.glb"))

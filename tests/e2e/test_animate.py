@@ -171,7 +171,7 @@ def test_animate_rig_remixes_without_rigging(tmp_path, gltf_validator, monkeypat
     init = json.loads((out / "init.json").read_text())
     assert init["rig_timings"] == {} and init["rig_from"]["job"] is None
     # The rig and the drawing's review files are the source's, byte for byte.
-    for name in ("rig.glb", "joints.json", "mask.png", "overlay.png", "input.png"):
+    for name in ("rig.glb", "joints.json", "mask.png", "overlay.png", "input.png", "input_thumbnail.png"):
         assert (out / name).read_bytes() == (source / name).read_bytes(), name
     # A bare GLB (no job folder beside it) is a mesh remix: no drawing to carry over.
     bare = tmp_path / "bare" / "dog.glb"

@@ -329,10 +329,9 @@ def test_the_job_url_reopens_the_result_after_a_reload(session):
 def test_job_cards_keep_thumbnails_and_stage_times_after_a_reload(session):
     job = _succeeded(session)
     reload = session["observed"]["afterReload"]
-    assert reload["thumb"]["hidden"] is False and reload["thumb"]["width"] == 384   # the drawing itself
-    small_copy = any(a["name"] == "input.png" for a in job["artifacts"])
-    assert reload["thumb"]["source"] == (f"/v1/jobs/{job['id']}/artifacts/input.png" if small_copy
-                                         else f"/v1/jobs/{job['id']}/input")
+    # The drawing itself, as its small copy (a 384 px drawing: its long side made 160 px).
+    assert reload["thumb"]["hidden"] is False and reload["thumb"]["width"] == 160
+    assert reload["thumb"]["source"] == f"/v1/jobs/{job['id']}/artifacts/input_thumbnail.png"
     import re
 
     times = dict(reload["stageTimes"])

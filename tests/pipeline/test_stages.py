@@ -111,3 +111,19 @@ def test_the_stages_read_the_upload_under_the_limits_in_job_json(tmp_path):
     assert job_limits(job).max_vertices == vertices
     del job["limits"]  # a job folder written before the limits were carried: the defaults
     assert job_limits(job) == InputLimits()
+
+
+def test_the_input_thumbnail_is_the_drawing_scaled_down_with_its_aspect_kept():
+    import numpy as np
+
+    from pipeline.stages import INPUT_THUMBNAIL_SIDE, _thumbnail
+
+    # 800 × 400: four 200-px columns of flat colours; scaled 1/5 they stay flat, 40 px wide.
+    colours = np.array([[250, 10, 10], [10, 250, 10], [10, 10, 250], [200, 200, 40]], np.uint8)
+    image = np.repeat(np.repeat(colours[None], 400, 0), 200, 1)                  # (400, 800, 3)
+    small = _thumbnail(image)
+    assert small.shape == (INPUT_THUMBNAIL_SIDE // 2, INPUT_THUMBNAIL_SIDE, 3) == (80, 160, 3)
+    for k, colour in enumerate(colours):
+        np.testing.assert_array_equal(small[:, 40 * k:40 * k + 40], np.broadcast_to(colour, (80, 40, 3)))
+    tiny = np.zeros((50, 30, 3), np.uint8)
+    assert _thumbnail(tiny).shape == (50, 30, 3)                                  # never made larger
