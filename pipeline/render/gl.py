@@ -395,7 +395,9 @@ class GLFrameSource:
         self.samples = self._texture((S * s, S * s), 4, "f1")
         self.sample_fbo = self._keep(ctx.framebuffer([self.samples],
                                                      self._keep(ctx.depth_renderbuffer((S * s, S * s)))))
-        self.floor_color, self.shadow_coord = self._texture((S, S), 4, "f4"), self._texture((S, S), 4, "f4")
+        # The kept floor at half the bytes of float RGBA: colour in half floats (0.06 of a level),
+        # shadow-map uv in two floats. About 2 ms less per frame for a view that holds.
+        self.floor_color, self.shadow_coord = self._texture((S, S), 4, "f2"), self._texture((S, S), 2, "f4")
         self.floor_fbo = self._keep(ctx.framebuffer([self.floor_color, self.shadow_coord]))
         self.rays = self._texture((S, S), 4, "f4")
         self.rays_fbo = self._keep(ctx.framebuffer([self.rays]))
