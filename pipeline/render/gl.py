@@ -5,8 +5,8 @@ The preview needs no gradients, so it does not need the differentiable torch ras
 draws the same picture as `pipeline.render.preview`'s torch path (same cameras, lighting, floor,
 grid, fade and contact shadow). Per frame:
 
-1. the contact shadow: the character seen from below into a small map, blurred twice, only
-   around its footprint;
+1. the contact shadow: the character seen from below into a small map, read back and blurred
+   twice with OpenCV;
 2. the ground: floor and shadow in one full-frame pass for a view seen once (a following
    camera); for a view that holds, its floor is kept and only the part of the frame that the
    last frame's character or shadow, or this frame's shadow, covers is redrawn;
@@ -222,7 +222,8 @@ void main() {
 
 # The contact shadow, as `preview.shadow_maps` computes it: the character seen from below
 # (orthographic, the lowest surface wins the depth test), each cell weighted by how close that
-# surface is to the ground; then two separable Gaussian blurs (a contact core and a penumbra).
+# surface is to the ground; then two separable Gaussian blurs (a contact core and a penumbra),
+# done on the CPU (`GLFrameSource._blur_shadow`).
 _SHADOW_VS = """
 #version 330
 uniform vec4 to_cells;          // clip x = x·a + b, clip y = z·c + d (rows along z)
@@ -243,54 +244,6 @@ in float height;
 out vec4 weight;
 void main() { weight = vec4(exp(-max(height, 0.0) / falloff), 0.0, 0.0, 1.0); }
 """
-
-# The two blur passes are generated per stage with their taps written out as constants: llvmpipe
-# runs unrolled constant code several times faster than loops over uniform arrays.
-_BLUR_X_HEAD = """
-#version 330
-uniform sampler2D weights;       // linear filtering, clamped to the edge (= replicated)
-out vec4 blurred;
-float at(ivec2 p, float dx, vec2 texel) { return texture(weights, (vec2(p) + vec2(0.5 + dx, 0.5)) * texel).r; }
-void main() {
-    ivec2 p = ivec2(gl_FragCoord.xy);
-    vec2 texel = 1.0 / vec2(textureSize(weights, 0));
-"""
-
-# Vertical pass into a map one texel larger on every side, whose border stays zero (so bilinear
-# lookups fade to zero past the edge, like the torch path's zero-padded grid_sample).
-_BLUR_Y_HEAD = """
-#version 330
-uniform sampler2D blurred;       // linear filtering, clamped to the edge (= replicated)
-out vec4 shadow;
-vec2 at(ivec2 p, float dy, vec2 texel) { return texture(blurred, (vec2(p) + vec2(0.5, 0.5 + dy)) * texel).rg; }
-void main() {
-    ivec2 size = textureSize(blurred, 0);
-    ivec2 p = ivec2(gl_FragCoord.xy) - 1;
-    if (p.x < 0 || p.y < 0 || p.x >= size.x || p.y >= size.y) { shadow = vec4(0.0); return; }
-    vec2 texel = 1.0 / vec2(size);
-"""
-
-
-def blur_shaders(kernels: list[np.ndarray], shares: list[float]) -> tuple[str, str]:
-    """Fragment shaders of the horizontal and vertical passes of two separable blurs.
-    kernels: two (2r + 1,) normalised tap arrays; the result is Σ shares[b] · blur_b, clamped.
-
-    Two neighbouring taps (weights a, b at offsets i, i + 1) are one bilinear lookup at
-    i + b / (a + b) weighted a + b, so a pass reads about half as many texels."""
-    x_lines, y_lines = [], []
-    for b, k in enumerate(kernels):
-        r = len(k) // 2
-        taps = []
-        for i in range(-r, r + 1, 2):
-            wa, wb = float(k[i + r]), float(k[i + r + 1]) if i + 1 <= r else 0.0
-            taps.append((wa + wb, i + wb / (wa + wb)))
-        terms = " + ".join(f"{w:.9g} * at(p, {o:.9g}, texel)" for w, o in taps)
-        x_lines.append(f"    float b{b} = {terms};")
-        y_lines.append(f"    vec2 b{b} = {terms};")
-    mix = f"clamp({shares[0]:.9g} * b0.x + {shares[1]:.9g} * b1.y, 0.0, 1.0)"
-    x_source = _BLUR_X_HEAD + "\n".join(x_lines) + "\n    blurred = vec4(b0, b1, 0.0, 1.0);\n}\n"
-    y_source = _BLUR_Y_HEAD + "\n".join(y_lines) + f"\n    shadow = vec4({mix}, 0.0, 0.0, 1.0);\n}}\n"
-    return x_source, y_source
 
 
 
@@ -323,8 +276,8 @@ def gl_unavailable_reason() -> str | None:
 
 
 # Compiled programs stay with the context for the process's next previews (a worker's next job):
-# compiling and JIT-translating them is a per-process cost, not a per-job one. The blur passes
-# differ per stage, so only the most recent few are kept.
+# compiling and JIT-translating them is a per-process cost, not a per-job one. The resolve pass
+# differs per supersampling factor; only the most recent few programs are kept.
 MAX_CACHED_PROGRAMS = 24
 
 
@@ -467,29 +420,20 @@ class GLFrameSource:
         # Shadow map: cell (i, j) covers x0 + [j, j+1)·cell, z0 + [i, i+1)·cell, as in the torch path.
         cell, gw, gh = shadow_grid(region)
         self.weights = self._texture((gw, gh), 1, "f4")
-        self.weights.filter = (moderngl.LINEAR, moderngl.LINEAR)
-        self.weights.repeat_x = self.weights.repeat_y = False
         self.weight_fbo = self._keep(self.ctx.framebuffer([self.weights], self._keep(
             self.ctx.depth_renderbuffer((gw, gh)))))
-        self.blurred = self._texture((gw, gh), 2, "f4")
-        self.blurred.filter = (moderngl.LINEAR, moderngl.LINEAR)
-        self.blurred.repeat_x = self.blurred.repeat_y = False
-        self.blur_fbo = self._keep(self.ctx.framebuffer([self.blurred]))
+        # One zero texel of border: bilinear lookups fade to zero past the edge, like the torch
+        # path's zero-padded grid_sample.
         self.shadow = self._texture((gw + 2, gh + 2), 1, "f4")
+        self.shadow.write(np.zeros((gh + 2, gw + 2), np.float32).tobytes())
         self.shadow.filter = (moderngl.LINEAR, moderngl.LINEAR)
         self.shadow.repeat_x = self.shadow.repeat_y = False
-        self.shadow_fbo = self._keep(self.ctx.framebuffer([self.shadow]))
         _uniforms(self.shadow_program, falloff=0.25 * height,
                   to_cells=(2 / (cell * gw), -2 * x0 / (cell * gw) - 1, 2 / (cell * gh), -2 * z0 / (cell * gh) - 1))
-        kernels = [gaussian_kernel(sigma * height / cell).numpy() for _, sigma in SHADOW_BLURS]
+        self.shadow_blurs = [(share, gaussian_kernel(sigma * height / cell).numpy()) for share, sigma in SHADOW_BLURS]
         # (x0, z0, cell, columns, rows, reach): a frame's blurs only change the cells within
-        # `reach` (the widest kernel's radius, +1 for the paired bilinear taps) of its footprint.
-        self.shadow_cells = (x0, z0, cell, gw, gh, max(len(k) // 2 for k in kernels) + 1)
-        blur_x, blur_y = blur_shaders(kernels, [share for share, _ in SHADOW_BLURS])
-        for name, source, unit in (("blur_x", blur_x, 5), ("blur_y", blur_y, 6)):
-            program = _program(self.ctx, _QUAD_VS, source)
-            _uniforms(program, weights=unit, blurred=unit)
-            self.quads[name] = self._keep(self.ctx.vertex_array(program, [(self.corners, "2f", "corner")]))
+        # `reach` (the widest kernel's radius) of its footprint.
+        self.shadow_cells = (x0, z0, cell, gw, gh, max(len(k) // 2 for _, k in self.shadow_blurs))
         # uv ∈ [−1, 1] over gw × gh texels → texcoord in the map padded by one texel per side.
         for program in (self.ground, self.floor_ground):
             _uniforms(program, shadow_uv=(0.5 * gw / (gw + 2), 0.5 * gh / (gh + 2),
@@ -555,16 +499,23 @@ class GLFrameSource:
             ctx.disable(moderngl.CULL_FACE)
         self.underside.render(moderngl.TRIANGLES)
         ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
-        # Outside the footprint's reach both blurs are zero: clear the maps, blur only the box.
+        self._blur_shadow()
         (c0, c1), (r0, r1) = self._footprint_cells(positions)
-        reach, gw, gh = self.shadow_cells[5], self.shadow_cells[3], self.shadow_cells[4]
-        x_box = _clamped_box(c0 - reach, r0 - 1, c1 + reach, r1 + 1, gw, gh)
-        y_box = _clamped_box(c0 - reach + 1, r0 - reach + 1, c1 + reach + 1, r1 + reach + 1, gw + 2, gh + 2)
-        self.weights.use(5)
-        self._blur_into(self.blur_fbo, "blur_x", x_box)
-        self.blurred.use(6)
-        self._blur_into(self.shadow_fbo, "blur_y", y_box)
-        return (c0 - reach - 1, r0 - reach - 1, c1 + reach + 1, r1 + reach + 1)
+        reach = self.shadow_cells[5] + 1            # + 1: a bilinear lookup reaches half a cell on
+        return (c0 - reach, r0 - reach, c1 + reach, r1 + reach)
+
+    def _blur_shadow(self) -> None:
+        """The weights map read back, blurred twice (edges replicated, as `preview._blur`) and
+        mixed, into the inside of ``self.shadow``. Two separable blurs of this small map cost
+        llvmpipe about 2 ms of texture reads per frame and OpenCV a fraction of one; the read
+        waits only for the underside pass, the first of the frame."""
+        gw, gh = self.shadow_cells[3], self.shadow_cells[4]
+        weights = np.frombuffer(self.weight_fbo.read(components=1, dtype="f4"), np.float32).reshape(gh, gw)
+        shadow = np.zeros((gh, gw), np.float32)
+        for share, taps in self.shadow_blurs:
+            shadow += share * cv2.sepFilter2D(weights, cv2.CV_32F, taps, taps, borderType=cv2.BORDER_REPLICATE)
+        np.clip(shadow, 0.0, 1.0, out=shadow)
+        self.shadow.write(shadow.tobytes(), viewport=(1, 1, gw, gh))
 
     def _shadow_screen_box(self, view_proj: np.ndarray, cells: tuple[int, int, int, int]
                            ) -> tuple[int, int, int, int] | None:
@@ -586,19 +537,6 @@ class GLFrameSource:
         c0, r0 = math.floor((lo[0] - x0) / cell), math.floor((lo[1] - z0) / cell)
         c1, r1 = math.ceil((hi[0] - x0) / cell) + 1, math.ceil((hi[1] - z0) / cell) + 1
         return (c0, c1), (r0, r1)
-
-    def _blur_into(self, fbo, quad: str, box: tuple[int, int, int, int] | None) -> None:
-        """One blur pass into ``fbo``: zero everywhere, the blur inside ``box`` (x, y, w, h)."""
-        import moderngl  # noqa: PLC0415
-
-        fbo.scissor = None
-        fbo.clear(0.0, 0.0, 0.0, 0.0)
-        if box is None:
-            return
-        fbo.scissor = box
-        fbo.use()
-        self.quads[quad].render(moderngl.TRIANGLES)
-        fbo.scissor = None
 
     def _draw_ground(self, M: np.ndarray, eye: np.ndarray, focal: tuple[float, float],
                      shadow_box: tuple[int, int, int, int] | None) -> None:
@@ -714,12 +652,6 @@ def _uniforms(program, **values) -> None:
             program[name].write(value)
         else:
             program[name].value = value
-
-
-def _clamped_box(x0: int, y0: int, x1: int, y1: int, width: int, height: int) -> tuple[int, int, int, int] | None:
-    """[x0, x1) × [y0, y1) clamped to a width × height target as (x, y, w, h); None if empty."""
-    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, width), min(y1, height)
-    return (x0, y0, x1 - x0, y1 - y0) if x1 > x0 and y1 > y0 else None
 
 
 def _column_major(m: np.ndarray) -> bytes:

@@ -170,7 +170,7 @@ def test_a_second_preview_in_the_process_reuses_the_compiled_programs():
         source = gl.GLFrameSource(gl.gl_context(), scene.faces, scene.material, scene.vertices.shape[1], 64, 2,
                                   PREVIEW_LIGHTING, (0.9, 0.9, 0.9), scene.cull)
         source.set_stage(scene.stage.region, scene.stage.height, _nice_spacing(scene.stage.height / 2))
-        sources.append((source.character, source.ground, source.quads["blur_x"].program))
+        sources.append((source.character, source.ground, source.resolve, source.shadow_program))
         source.release()
     assert all(a is b for a, b in zip(*sources))
 
