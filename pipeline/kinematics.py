@@ -25,11 +25,48 @@ from pipeline.types import Rig
 _SMALL_ANGLE_SQ = 1e-6
 
 
-def skew(v: torch.Tensor) -> torch.Tensor:
-    """(..., 3) vectors → (..., 3, 3) cross-product matrices [v]ₓ."""
-    x, y, z = v.unbind(-1)
-    o = torch.zeros_like(x)
-    return torch.stack([o, -z, y, z, o, -x, -y, x, o], dim=-1).reshape(*v.shape, 3)
+# Taylor coefficients of a = sin θ/θ and b = (1 − cos θ)/θ² in powers of θ²: (2, 3) rows a, b.
+_SERIES = ((1.0, -1 / 6, 1 / 120), (0.5, -1 / 24, 1 / 720))
+
+
+def _rodrigues_features(rot: torch.Tensor) -> torch.Tensor:
+    """(3, ...) axis-angle r, component first → (12, ...) u = [a·r, b·r rᵀ] (r rᵀ row-major), whose
+    fixed linear map `_local_map` plus the identity gives R = I + a[r]ₓ + b[r]ₓ², because
+    [r]ₓ² = r rᵀ − (r·r) I is itself linear in r rᵀ.
+
+    a = sin θ / θ and b = (1 − cos θ) / θ², with Taylor series near θ = 0 so that neither they nor
+    their gradients are ever evaluated at θ = 0."""
+    theta_sq = (rot * rot).sum(0)
+    small = theta_sq < _SMALL_ANGLE_SQ
+    safe_sq = torch.where(small, 1.0, theta_sq)
+    theta = safe_sq.sqrt()
+    coef = torch.stack([torch.sin(theta) / theta, (1 - torch.cos(theta)) / safe_sq])    # (2, ...) a, b
+    if bool(small.any()):          # (all false: where would pick the closed forms, gradients too)
+        c = torch.tensor(_SERIES, dtype=rot.dtype, device=rot.device).reshape(2, 3, *([1] * theta_sq.ndim))
+        series = c[:, 0] + theta_sq * (c[:, 1] + theta_sq * c[:, 2])
+        coef = torch.where(small, series, coef)
+    scaled = coef[:, None] * rot                                            # (2, 3, ...) a·r, b·r
+    outer = (rot[:, None] * scaled[1][None]).reshape(9, *rot.shape[1:])     # b r_i r_k
+    return torch.cat([scaled[0], outer])
+
+
+@lru_cache(maxsize=16)
+def _local_map(dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """(16, 15) constant: [u (12) | t (3)] of one joint → its local transform less the identity,
+    [R − I | t] flattened row-major as a 4 × 4 with a zero bottom row (u from `_rodrigues_features`)."""
+    M = torch.zeros(16, 15, dtype=dtype, device=device)
+    cross = {(0, 1): (2, -1.0), (0, 2): (1, 1.0), (1, 0): (2, 1.0), (1, 2): (0, -1.0), (2, 0): (1, -1.0),
+             (2, 1): (0, 1.0)}                                              # [r]ₓ[i, j] = sign · r_k
+    for i in range(3):
+        for j in range(3):
+            if (i, j) in cross:
+                k, sign = cross[(i, j)]
+                M[4 * i + j, k] = sign                                      # a [r]ₓ
+            M[4 * i + j, 3 + 3 * i + j] += 1.0                              # b r rᵀ
+            if i == j:
+                M[4 * i + j, [3, 7, 11]] -= 1.0                             # − b (r·r) I
+        M[4 * i + 3, 12 + i] = 1.0
+    return M
 
 
 def axis_angle_to_matrix(rot: torch.Tensor) -> torch.Tensor:
@@ -39,15 +76,11 @@ def axis_angle_to_matrix(rot: torch.Tensor) -> torch.Tensor:
     """
     if rot.shape[-1] != 3:
         raise ShapeError(f"rot: expected (..., 3), got {tuple(rot.shape)}")
-    theta_sq = (rot * rot).sum(-1)
-    small = theta_sq < _SMALL_ANGLE_SQ
-    safe_sq = torch.where(small, torch.ones_like(theta_sq), theta_sq)
-    theta = safe_sq.sqrt()
-    a = torch.where(small, 1 - theta_sq / 6 + theta_sq**2 / 120, torch.sin(theta) / theta)
-    b = torch.where(small, 0.5 - theta_sq / 24 + theta_sq**2 / 720, (1 - torch.cos(theta)) / safe_sq)
-    K = skew(rot)
-    eye = torch.eye(3, dtype=rot.dtype, device=rot.device).expand(K.shape)
-    return eye + a[..., None, None] * K + b[..., None, None] * (K @ K)
+    batch = rot.shape[:-1]
+    u = _rodrigues_features(rot.movedim(-1, 0)).reshape(12, -1)
+    rows = _local_map(rot.dtype, rot.device)[[0, 1, 2, 4, 5, 6, 8, 9, 10], :12]     # the R − I entries
+    eye = torch.eye(3, dtype=rot.dtype, device=rot.device).reshape(9, 1)
+    return (rows @ u + eye).movedim(0, -1).reshape(*batch, 3, 3)
 
 
 def matrix_to_axis_angle(R: torch.Tensor) -> torch.Tensor:
@@ -98,27 +131,34 @@ def matrix_to_quaternion(R: torch.Tensor) -> torch.Tensor:
     return q / q.norm(dim=-1, keepdim=True)
 
 
-@lru_cache(maxsize=64)
-def _levels(parents: tuple[int, ...]) -> tuple[tuple[tuple[int, ...], tuple[int, ...]], ...]:
-    """Joints grouped by depth: ((joints, their parents' positions in the previous level), ...)
-    for depth 1, 2, ... (the root alone is level 0)."""
-    depth = [0] * len(parents)
-    for j in range(1, len(parents)):
-        depth[j] = depth[parents[j]] + 1
-    out = []
-    previous: tuple[int, ...] = (0,)
-    for d in range(1, max(depth, default=0) + 1):
-        js = tuple(j for j in range(len(parents)) if depth[j] == d)
-        out.append((js, tuple(previous.index(parents[j]) for j in js)))
-        previous = js
-    return tuple(out)
+@dataclass(frozen=True)
+class _FKPlan:
+    """Pointer-jumping schedule of one kinematic tree (built once per tree, device and dtype).
+
+    Node J is an extra identity transform that stands for "above the root". Step k composes
+    every node with its ancestor 2^k levels up (``ancestors[k]``, J once past the root), so after
+    ⌊log₂ depth⌋ + 1 steps every node holds its global transform: a handful of batched products
+    for the whole tree instead of one pair per tree level.
+
+    ancestors: per step a (J + 1,) int64 index; homogeneous: (4, 4, J + 1, 1) identities, added to
+    the padded local [R − I | t] of the joints and to the zero node J.
+    """
+
+    ancestors: tuple[torch.Tensor, ...]
+    homogeneous: torch.Tensor
+    root: torch.Tensor             # (1,) index of the root joint, where the root translation goes
 
 
 @lru_cache(maxsize=64)
-def _level_order(parents: tuple[int, ...]) -> tuple[int, ...]:
-    """Position of every joint in the depth-by-depth order `forward_kinematics` computes them in."""
-    order = [0] + [j for joints, _ in _levels(parents) for j in joints]
-    return tuple(order.index(j) for j in range(len(parents)))
+def _fk_plan(parents: tuple[int, ...], device: torch.device, dtype: torch.dtype) -> _FKPlan:
+    J = len(parents)
+    up = [J] + list(parents[1:]) + [J]                 # each node's parent; the root's is node J
+    ancestors = []
+    while any(a != J for a in up):
+        ancestors.append(torch.tensor(up, dtype=torch.int64, device=device))
+        up = [up[a] for a in up]                       # 2^k levels up → 2^(k+1) levels up
+    homogeneous = torch.eye(4, dtype=dtype, device=device)[:, :, None, None].expand(4, 4, J + 1, 1).contiguous()
+    return _FKPlan(tuple(ancestors), homogeneous, torch.zeros(1, dtype=torch.int64, device=device))
 
 
 def _check_parents(parents: tuple[int, ...]) -> None:
@@ -126,14 +166,20 @@ def _check_parents(parents: tuple[int, ...]) -> None:
         raise ShapeError("parents must be topological: parents[0] == -1 and 0 <= parents[j] < j")
 
 
+def _compose(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
+    """(4, 4, ...) · (4, 4, ...) → (4, 4, ...) matrix products, batch last. On a CPU a broadcast
+    multiply and sum over thousands of 4 × 4 products is several times faster than `bmm`."""
+    return (A[:, :, None] * B[None]).sum(1)
+
+
 def forward_kinematics(rot: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
                        rest_offsets: torch.Tensor, parents) -> torch.Tensor:
     """Global joint transforms G.
 
     rot: (T, J, 3) axis-angle; root: (T, 3); offsets: (T, J, 3) δ; rest_offsets: (J, 3) o;
-    parents: J ints, topological. Returns (T, J, 4, 4).
-    Joints of one depth are composed in one batched matmul, so the Python loop runs over tree
-    depth, not over joints.
+    parents: J ints, topological. Returns (T, J, 4, 4) (a view of a batch-last (4, 4, J, T) tensor).
+    The chains are composed by pointer jumping (`_FKPlan`): the Python loop runs ⌊log₂ depth⌋ + 1
+    times, one gather and one batched product each, whatever the number of joints.
     """
     parents = tuple(int(p) for p in parents)
     _check_parents(parents)
@@ -144,23 +190,16 @@ def forward_kinematics(rot: torch.Tensor, root: torch.Tensor, offsets: torch.Ten
     check_shape("rest_offsets", rest_offsets.shape, (J, 3))
     if len(parents) != J:
         raise ShapeError(f"{len(parents)} parents for {J} joints")
-    R_local = axis_angle_to_matrix(rot)                        # (T, J, 3, 3)
-    t_local = rest_offsets[None] + offsets                     # (T, J, 3)
-    # Level by level: every parent is in the level before, so one gather per level finds them.
-    R_prev, t_prev = R_local[:, :1], t_local[:, :1] + root[:, None]
-    Rs, ts = [R_prev], [t_prev]
-    for joints, parent_pos in _levels(parents):
-        index = torch.tensor(joints, device=rot.device)
-        pos = torch.tensor(parent_pos, device=rot.device)
-        Rp, tp = R_prev.index_select(1, pos), t_prev.index_select(1, pos)   # (T, n, 3, 3), (T, n, 3)
-        R_prev = Rp @ R_local.index_select(1, index)
-        t_prev = (Rp @ t_local.index_select(1, index)[..., None])[..., 0] + tp
-        Rs.append(R_prev); ts.append(t_prev)
-    order = torch.tensor(_level_order(parents), device=rot.device)
-    R = torch.cat(Rs, 1).index_select(1, order)                # (T, J, 3, 3) in joint order
-    t = torch.cat(ts, 1).index_select(1, order)                # (T, J, 3)
-    bottom = torch.tensor([0, 0, 0, 1], dtype=rot.dtype, device=rot.device).expand(T, J, 1, 4)
-    return torch.cat([torch.cat([R, t[..., None]], -1), bottom], -2)
+    plan = _fk_plan(parents, rot.device, rot.dtype)
+    # batch last: (3, J, T) components first, frames innermost
+    t_local = (rest_offsets.T[:, :, None] + offsets.permute(2, 1, 0)).index_add(1, plan.root, root.T[:, None])
+    u = torch.cat([_rodrigues_features(rot.permute(2, 1, 0)), t_local])                   # (15, J, T)
+    local = (_local_map(rot.dtype, rot.device) @ u.reshape(15, J * T)).reshape(4, 4, J, T)
+    # [R − I | t] over a zero bottom row, and a zero node J: the identities complete both
+    G = torch.nn.functional.pad(local, (0, 0, 0, 1)) + plan.homogeneous                   # (4, 4, J + 1, T)
+    for ancestor in plan.ancestors:
+        G = _compose(G.index_select(2, ancestor), G)
+    return G[:, :, :J].permute(3, 2, 0, 1)
 
 
 def skinning_transforms(G: torch.Tensor, inverse_bind: torch.Tensor) -> torch.Tensor:
@@ -181,16 +220,24 @@ def dense_skin_weights(indices: torch.Tensor, weights: torch.Tensor, num_joints:
 SPARSE_SKINNING_JOINTS = 64
 
 
-def skinning_matrix(rest_vertices: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+def skinning_matrix(rest_vertices: torch.Tensor, weights: torch.Tensor,
+                    inverse_bind: torch.Tensor | None = None) -> torch.Tensor:
     """X (V, 4J) with X[i, 4j + c] = w_ij · (v_i, 1)_c, so that skinned vertices are one product
-    X · A (see `blend_vertices`). rest_vertices: (V, 3); weights: (V, J) dense, top-4 per row.
+    X · A with A = G·B (see `blend_vertices`). rest_vertices: (V, 3); weights: (V, J) dense, top-4
+    per row. With ``inverse_bind`` (J, 4, 4) the bind is folded in, X[i, 4j + c] = w_ij · (B_j (v_i, 1))_c,
+    so that X · G skins with the global transforms themselves (no G·B product per frame).
 
     Sparse CSR when J > `SPARSE_SKINNING_JOINTS` (a row has ≤ 16 nonzeros), dense otherwise."""
     V, J = weights.shape
     check_shape("rest_vertices", rest_vertices.shape, (V, 3))
     ones = torch.ones(V, 1, dtype=rest_vertices.dtype, device=rest_vertices.device)
     vh = torch.cat([rest_vertices, ones], 1)                   # (V, 4)
-    X = (weights[:, :, None] * vh[:, None, :]).reshape(V, J * 4)
+    if inverse_bind is None:
+        bound = vh[:, None, :]                                 # (V, 1, 4)
+    else:
+        check_shape("inverse_bind", inverse_bind.shape, (J, 4, 4))
+        bound = torch.einsum("jcd,vd->vjc", inverse_bind, vh)  # (V, J, 4) B_j (v_i, 1)
+    X = (weights[:, :, None] * bound).reshape(V, J * 4)
     if J <= SPARSE_SKINNING_JOINTS:
         return X
     with warnings.catch_warnings():          # torch calls its CSR support "beta" on every use
@@ -199,7 +246,8 @@ def skinning_matrix(rest_vertices: torch.Tensor, weights: torch.Tensor) -> torch
 
 
 def blend_vertices(X: torch.Tensor, transforms: torch.Tensor) -> torch.Tensor:
-    """Skinned vertices from a `skinning_matrix` X (V, 4J) and transforms (T, J, 4, 4), A = G·B.
+    """Skinned vertices from a `skinning_matrix` X (V, 4J) and transforms (T, J, 4, 4): A = G·B,
+    or G itself when X has the inverse bind folded in.
 
     v_{t,i} = Σ_j Σ_c X[i, 4j + c] · A_{t,j}[:3, c]: a single (V, 4J) × (4J, 3T) product for every
     frame at once, whose backward is one more product (no (V, T, 3, 4) intermediate).
@@ -209,6 +257,16 @@ def blend_vertices(X: torch.Tensor, transforms: torch.Tensor) -> torch.Tensor:
         raise ShapeError(f"skinning matrix for {X.shape[1] // 4} joints, transforms for {J}")
     A = transforms[:, :, :3, :].permute(1, 3, 0, 2).reshape(J * 4, T * 3)     # [(j, c), (t, r)]
     return (X @ A).view(-1, T, 3).transpose(0, 1)
+
+
+def blend_heights(X: torch.Tensor, transforms: torch.Tensor) -> torch.Tensor:
+    """Only the heights y of `blend_vertices`: (T, V), a (V, 4J) × (4J, T) product (a third of
+    the full one) for callers that read nothing else, such as the ground terms."""
+    T, J = transforms.shape[:2]
+    if X.shape[1] != 4 * J:
+        raise ShapeError(f"skinning matrix for {X.shape[1] // 4} joints, transforms for {J}")
+    A_y = transforms[:, :, 1, :].reshape(T, J * 4)                              # [t, (j, c)]
+    return (X @ A_y.T).T
 
 
 def linear_blend_skinning(rest_vertices: torch.Tensor, weights: torch.Tensor,
@@ -240,9 +298,10 @@ class RigTensors:
 
     @property
     def skin(self) -> torch.Tensor:
-        """The `skinning_matrix` of the rest vertices and weights (built on first use)."""
+        """The `skinning_matrix` of the rest vertices and weights with the inverse bind folded
+        in (built on first use): ``blend_vertices(skin, G)`` skins with global transforms G."""
         if self._skin is None:
-            self._skin = skinning_matrix(self.vertices, self.weights)
+            self._skin = skinning_matrix(self.vertices, self.weights, self.inverse_bind)
         return self._skin
 
     @classmethod
@@ -264,8 +323,7 @@ class RigTensors:
              ) -> tuple[torch.Tensor, torch.Tensor]:
         """Motion → (skinned vertices (T, V, 3), global joint transforms (T, J, 4, 4))."""
         G = forward_kinematics(rot, root, offsets, self.rest_offsets, self.parents)
-        verts = blend_vertices(self.skin, skinning_transforms(G, self.inverse_bind))
-        return verts, G
+        return blend_vertices(self.skin, G), G
 
 
 def pose_numpy(rig: Rig, rot: np.ndarray, root: np.ndarray, offsets: np.ndarray,

@@ -31,6 +31,7 @@ from pipeline.kinematics import RigTensors
 from pipeline.motion.nurbs import evaluate_nurbs, sample_times
 from pipeline.motion.types import MotionInit
 from pipeline.physics import losses as L
+from pipeline.physics.objective import MotionProblem, PhysicsObjective
 from pipeline.physics.secondary import torch_threads
 from pipeline.progress import Progress, null_progress
 from pipeline.types import MotionParams, Rig
@@ -48,9 +49,6 @@ GROUND_VERTEX_BUDGET = 1024
 FLOOR_WEIGHT_KEY = "ground"
 LR_WARMUP = 10
 SNAP_CLEARANCE = 1e-6
-# Extra stiffness of the horizontal root path against acceleration: fixing skating by making the
-# root stop and start trades one artefact for another (jitter of every joint).
-TRAVEL_SMOOTHING = 4.0
 # Learning-rate multiplier of physics-only refinement (guidance `none`).
 REFINE_LR_SCALE = 0.2
 LR_FLOOR = 0.1
@@ -135,8 +133,8 @@ class _Problem:
 
     rt_ground: RigTensors            # rig restricted to the ground-candidate vertices
     rt_full: RigTensors
-    rot_basis: torch.Tensor          # (J, T, N) rational basis per joint
-    root_basis: torch.Tensor         # (T, N)
+    rot_basis: torch.Tensor          # (J, N, T) rational basis per joint, frames last (see `_dense_motion`)
+    root_basis: torch.Tensor         # (N, T)
     rot_ctrl0: torch.Tensor          # (J, N, 3)
     root_ctrl0: torch.Tensor         # (N, 3)
     phi_init: torch.Tensor           # (T, 3J + 3) the initial motion, dense
@@ -160,6 +158,16 @@ def _bases(init: MotionInit, frames: int) -> tuple[torch.Tensor, torch.Tensor]:
         rot_b = evaluate_nurbs(eye.expand(J, N, N), nurbs.rot_weights.float(), nurbs.knots, s, nurbs.degree)
         root_b = evaluate_nurbs(eye, nurbs.root_weights.float(), nurbs.knots, s, nurbs.degree)
     return rot_b.contiguous(), root_b.contiguous()                       # (J, T, N), (T, N)
+
+
+def _dense_motion(pb: _Problem, rot_ctrl: torch.Tensor, root_ctrl: torch.Tensor
+                  ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Control points (J, N, 3), (N, 3) → dense rot (T, J, 3), root (T, 3), as views of frames-last
+    (J, 3, T) and (3, T) products: with only 3 columns a (T, N) × (N, 3) product per joint is several
+    times slower on a CPU than its transpose, and frames-last is the layout FK computes in."""
+    rot = torch.bmm(rot_ctrl.transpose(1, 2), pb.rot_basis).permute(2, 0, 1)
+    root = (root_ctrl.T @ pb.root_basis).T
+    return rot, root
 
 
 def _lowest_per_frame(rt: RigTensors, rot, root, offsets) -> torch.Tensor:
@@ -203,7 +211,8 @@ def _build_problem(rig: Rig, init: MotionInit, options: AnimateOptions) -> _Prob
     if not stands_on_ground(rig, options):
         grounded = torch.zeros(T, dtype=torch.bool)
     return _Problem(
-        rt_ground=rt_ground, rt_full=rt_full, rot_basis=rot_b, root_basis=root_b,
+        rt_ground=rt_ground, rt_full=rt_full, rot_basis=rot_b.transpose(1, 2).contiguous(),
+        root_basis=root_b.T.contiguous(),
         rot_ctrl0=rot_c0, root_ctrl0=root_c0, phi_init=L.motion_features(rot0, root0).detach(),
         limits=torch.from_numpy(init.rom_limits(skel)), pairs=skel.symmetric_pairs(), feet=feet,
         contact_h=contact_h, foot_rest_y=torch.from_numpy(skel.rest_positions[feet, 1]) if feet else torch.zeros(0),
@@ -224,48 +233,13 @@ def _term_weights(options: AnimateOptions, guided: bool) -> dict[str, float]:
     return base
 
 
-def _physics_terms(pb: _Problem, rot, root, offsets, options: AnimateOptions, weights: dict[str, float]
-                   ) -> dict[str, torch.Tensor]:
-    """Unweighted loss terms that have a non-zero weight (length terms in character heights)."""
-    w = options.optimize.weights
-    phi = L.motion_features(rot, root / pb.height)
-    out: dict[str, torch.Tensor] = {}
-    if weights["smooth"]:
-        # Φ = rotations and root height take velocity and acceleration penalties; the horizontal
-        # root path only the acceleration one (steady travel is not jitter) and √J-fold, because a
-        # root that stops and starts shakes every joint at once.
-        T = rot.shape[0]
-        pose = torch.cat([rot.reshape(T, -1), root[:, 1:2] / pb.height], 1)
-        travel = root[:, [0, 2]] * (TRAVEL_SMOOTHING * math.sqrt(rot.shape[1]) / pb.height)
-        out["smooth"] = L.smooth_loss(pose, w.vel, w.acc) + L.smooth_loss(travel, 0.0, w.acc)
-    if weights["rom"]:
-        out["rom"] = L.rom_loss(rot, pb.limits)
-    if weights["sym"] and pb.pairs:
-        out["sym"] = L.sym_loss(rot, pb.pairs)
-    if weights["cyclic"] and pb.cyclic:
-        out["cyclic"] = L.cyclic_loss(torch.cat([rot.reshape(len(rot), -1), phi[:, -2:-1]], 1))
-    need_pose = weights["ground"] or weights["floor"] or weights["contact"]
-    if need_pose:
-        verts, G = pb.rt_ground.pose(rot, root, offsets)
-        verts = verts / pb.height
-        if weights["ground"]:
-            out["ground"] = L.ground_loss(verts)
-        if weights["floor"] and pb.grounded.any():
-            out["floor"] = L.floor_loss(verts, pb.grounded)
-        if weights["contact"] and pb.feet:
-            foot = G[:, pb.feet, :3, 3] / pb.height                          # (T, F, 3)
-            h = pb.contact_h
-            if h is None:
-                h = L.contact_indicator(foot - torch.stack([torch.zeros_like(pb.foot_rest_y), pb.foot_rest_y,
-                                                            torch.zeros_like(pb.foot_rest_y)], -1) / pb.height,
-                                        options.optimize.contact_threshold)
-            # velocities in heights per second, so the weight does not depend on the frame rate
-            out["contact"] = L.contact_loss(foot * options.fps, h)
-    if weights["offset"]:
-        out["offset"] = L.offset_loss(offsets / pb.height, w.offset_temporal)
-    if weights["prior"]:
-        out["prior"] = L.prior_loss(phi, torch.cat([pb.phi_init[:, :-3], pb.phi_init[:, -3:] / pb.height], 1))
-    return out
+def _objective(pb: _Problem, options: AnimateOptions, base: dict[str, float]) -> PhysicsObjective:
+    """The physics terms of this run (those with a non-zero base weight), batched."""
+    terms = MotionProblem(
+        rig=pb.rt_ground, phi_init=pb.phi_init, limits=pb.limits, pairs=pb.pairs, feet=pb.feet,
+        contact_h=pb.contact_h, foot_rest_y=pb.foot_rest_y, grounded=pb.grounded, cyclic=pb.cyclic,
+        height=pb.height, fps=float(options.fps), contact_threshold=options.optimize.contact_threshold)
+    return PhysicsObjective(terms, options.optimize.weights, {k for k, v in base.items() if v})
 
 
 def guidance_frame_indices(frames: int, count: int) -> torch.Tensor:
@@ -387,19 +361,22 @@ def _optimize(rig: Rig, init: MotionInit, options: AnimateOptions, progress: Pro
     T, J = options.frames, rig.skeleton.num_joints
     rot_ctrl = pb.rot_ctrl0.clone().requires_grad_(True)
     root_ctrl = pb.root_ctrl0.clone().requires_grad_(True)
-    offsets = torch.zeros(T, J, 3, requires_grad=True)
+    # δ is stored frames last, (J, 3, T), like the dense rotations (see `_dense_motion`)
+    offsets_jdt = torch.zeros(J, 3, T, requires_grad=True)
+    offsets = offsets_jdt.permute(2, 0, 1)                                  # (T, J, 3) view
     # Adam steps ~lr whatever the gradient's size: fine against MoSDS's noisy pull, too coarse for
     # polishing an initial motion that is already near its optimum
     lr_scale = 1.0 if guided else REFINE_LR_SCALE
     adam = AdamW([
         {"params": [rot_ctrl], "lr": opt.lr_rot * lr_scale},
         {"params": [root_ctrl], "lr": opt.lr_root * lr_scale},
-        {"params": [offsets], "lr": opt.lr_offset * lr_scale},
+        {"params": [offsets_jdt], "lr": opt.lr_offset * lr_scale},
     ], weight_decay=opt.weight_decay)
     base = _term_weights(options, guided)
     history: dict[str, list[float]] = {"total": []}
     plateau = _Plateau(opt.plateau_patience, opt.plateau_tolerance)
     render = _ClipRenderer.build(rig, pb, guidance) if guided and base["mosds"] else None
+    physics = _objective(pb, options, base)
     iterations = 0
     peak_lr = [g["lr"] for g in adam.param_groups]
     min_iterations = int(MIN_ITERATION_FRACTION * opt.iterations)
@@ -408,34 +385,41 @@ def _optimize(rig: Rig, init: MotionInit, options: AnimateOptions, progress: Pro
         for group, lr in zip(adam.param_groups, peak_lr):
             group["lr"] = lr * lr_factor(it, opt.iterations)
         weights = {k: v * ramp(opt.schedule, k, u) for k, v in base.items()}
-        rot = torch.einsum("jtn,jnd->tjd", pb.rot_basis, rot_ctrl)
-        root = pb.root_basis @ root_ctrl
-        terms = _physics_terms(pb, rot, root, offsets, options, weights)
+        rot, root = _dense_motion(pb, rot_ctrl, root_ctrl)                  # (T, J, 3), (T, 3)
+        lam = torch.tensor([weights[k] for k in physics.names])
+        values = physics(rot, root, offsets)                                # (K,) unweighted
+        total = values @ lam
+        names, loss_values = list(physics.names), values.detach()
         if render is not None and weights["mosds"]:
             g = guidance(render(rot, root, offsets), prompt, gen, u)
-            terms["mosds"] = g.loss
+            total = total + weights["mosds"] * g.loss
+            names.append("mosds")
+            lam = torch.cat([lam, torch.tensor([weights["mosds"]])])
+            loss_values = torch.cat([loss_values, g.loss.detach().reshape(1).to(loss_values)])
             for k, value in g.stats.items():
                 history.setdefault(f"mosds_{k}", []).append(value)
-        total = sum((weights[k] * v for k, v in terms.items()), torch.zeros(()))
-        if not torch.isfinite(total):
+        total_value = float(total.detach())
+        if not math.isfinite(total_value):
             raise SimulationDivergedError(f"optimisation diverged at iteration {it}")
         adam.zero_grad(set_to_none=True)
         if total.requires_grad:
             total.backward()
             adam.step()
-        history["total"].append(float(total.detach()))
+        history["total"].append(total_value)
+        # terms whose scheduled weight is zero this iteration take no part, as if not evaluated
+        live = [i for i, k in enumerate(names) if weights[k]]
+        raw, weighted = loss_values.tolist(), (loss_values * lam).tolist()
         # plateau test on the unscheduled objective: λ(u) ramps would otherwise read as progress or regress
-        objective = sum(base[k] * float(v.detach()) for k, v in terms.items())
-        for k, v in terms.items():
-            history.setdefault(k, []).append(float(weights[k] * v.detach()))
+        objective = sum(base[names[i]] * raw[i] for i in live)
+        for i in live:
+            history.setdefault(names[i], []).append(weighted[i])
         iterations = it + 1
         progress(iterations / max(opt.iterations, 1), f"iteration {iterations}/{opt.iterations}")
         if plateau.update(objective) and iterations >= min_iterations:
             break
     with torch.no_grad():
-        rot = torch.einsum("jtn,jnd->tjd", pb.rot_basis, rot_ctrl)
-        root = pb.root_basis @ root_ctrl
-        delta = offsets.detach()
+        rot, root = _dense_motion(pb, rot_ctrl, root_ctrl)
+        rot, root, delta = rot.contiguous(), root.contiguous(), offsets.detach().contiguous()
         notes = []
         if pb.cyclic and not options.no_physics:
             rot = close_loop(rot.reshape(T, -1)).reshape(T, J, 3)

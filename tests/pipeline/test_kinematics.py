@@ -9,9 +9,9 @@ from scipy.spatial.transform import Rotation
 
 from pipeline.errors import ShapeError
 from pipeline.kinematics import (
-    RigTensors, axis_angle_to_matrix, axis_angle_to_quaternion, dense_skin_weights,
-    forward_kinematics, linear_blend_skinning, matrix_to_axis_angle, quaternion_to_axis_angle,
-    skinning_transforms,
+    RigTensors, axis_angle_to_matrix, axis_angle_to_quaternion, blend_heights, blend_vertices,
+    dense_skin_weights, forward_kinematics, linear_blend_skinning, matrix_to_axis_angle,
+    quaternion_to_axis_angle, skinning_matrix, skinning_transforms,
 )
 from tools.synthetic import random_rig
 
@@ -157,7 +157,7 @@ def test_dense_weights_match_sparse():
 def test_skinning_matrix_product_matches_the_per_joint_sum_and_its_gradient(J):
     """Dense (few joints) and sparse CSR (many) skinning matrices against an explicit
     Σ_j w_ij A_j v_i, values and gradients w.r.t. the transforms."""
-    from pipeline.kinematics import SPARSE_SKINNING_JOINTS, blend_vertices, skinning_matrix
+    from pipeline.kinematics import SPARSE_SKINNING_JOINTS
 
     g = torch.Generator().manual_seed(J)
     V, T = 50, 3
@@ -177,3 +177,100 @@ def test_skinning_matrix_product_matches_the_per_joint_sum_and_its_gradient(J):
     (gr,) = torch.autograd.grad((ref * seed).sum(), A)
     torch.testing.assert_close(ga, gr, atol=1e-4, rtol=1e-5)
     assert torch.all(ga[:, :, 3] == 0)                                 # the bottom row is never read
+
+
+
+def matrix_product_rotation(rot):
+    """R = I + a[r]ₓ + b[r]ₓ² with [r]ₓ² as an explicit matrix product (the textbook form)."""
+    theta_sq = (rot * rot).sum(-1)
+    small = theta_sq < 1e-6
+    safe_sq = torch.where(small, torch.ones_like(theta_sq), theta_sq)
+    theta = safe_sq.sqrt()
+    a = torch.where(small, 1 - theta_sq / 6 + theta_sq**2 / 120, torch.sin(theta) / theta)
+    b = torch.where(small, 0.5 - theta_sq / 24 + theta_sq**2 / 720, (1 - torch.cos(theta)) / safe_sq)
+    x, y, z = rot.unbind(-1)
+    o = torch.zeros_like(x)
+    K = torch.stack([o, -z, y, z, o, -x, -y, x, o], -1).reshape(*rot.shape, 3)
+    return torch.eye(3, dtype=rot.dtype) + a[..., None, None] * K + b[..., None, None] * (K @ K)
+
+
+def level_by_level_fk(rot, root, offsets, rest_offsets, parents):
+    """The straightforward FK: one tree depth after the other, G_j = G_p(j) · [R_j | o_j + δ_j].
+    Returns (T, J, 4, 4)."""
+    R = matrix_product_rotation(rot)
+    t = rest_offsets[None] + offsets
+    T, J = rot.shape[:2]
+    depth = [0] * J
+    for j in range(1, J):
+        depth[j] = depth[parents[j]] + 1
+    Rg: list = [None] * J
+    tg: list = [None] * J
+    for d in range(max(depth) + 1):
+        for j in (j for j in range(J) if depth[j] == d):
+            if d == 0:
+                Rg[j], tg[j] = R[:, j], t[:, j] + root
+            else:
+                p = parents[j]
+                Rg[j], tg[j] = Rg[p] @ R[:, j], (Rg[p] @ t[:, j, :, None])[..., 0] + tg[p]
+    top = torch.cat([torch.stack(Rg, 1), torch.stack(tg, 1)[..., None]], -1)
+    bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=rot.dtype).expand(T, J, 1, 4)
+    return torch.cat([top, bottom], -2)
+
+
+@pytest.mark.parametrize("shape", ["random", "chain", "star", "single"])
+def test_pointer_jumping_fk_matches_level_by_level_values_and_gradients(shape):
+    """The pointer-jumping FK against the per-level reference on trees of every kind (a deep
+    chain takes the most steps), float64: values and the gradients of a random read-out."""
+    g = torch.Generator().manual_seed(11)
+    J = {"random": 23, "chain": 13, "star": 9, "single": 1}[shape]
+    if shape == "random":
+        parents = [-1] + [int(torch.randint(0, j, (1,), generator=g)) for j in range(1, J)]
+    else:
+        parents = [-1] + [j - 1 if shape == "chain" else 0 for j in range(1, J)]
+    T = 4
+    rot = torch.randn(T, J, 3, dtype=torch.float64, generator=g)
+    rot[0, : J // 2 + 1] = 0.0                                   # rest joints: the Taylor series
+    rot[1, : J // 2 + 1] *= 1e-4
+    rot.requires_grad_(True)
+    root = torch.randn(T, 3, dtype=torch.float64, generator=g, requires_grad=True)
+    off = (0.1 * torch.randn(T, J, 3, dtype=torch.float64, generator=g)).requires_grad_(True)
+    rest = torch.randn(J, 3, dtype=torch.float64, generator=g, requires_grad=True)
+    seed = torch.randn(T, J, 4, 4, dtype=torch.float64, generator=g)
+    ours = forward_kinematics(rot, root, off, rest, parents)
+    ref = level_by_level_fk(rot, root, off, rest, parents)
+    torch.testing.assert_close(ours, ref, atol=1e-12, rtol=1e-12)
+    grads = torch.autograd.grad((ours * seed).sum(), (rot, root, off, rest))
+    ref_grads = torch.autograd.grad((ref * seed).sum(), (rot, root, off, rest))
+    for ours_g, ref_g in zip(grads, ref_grads):
+        torch.testing.assert_close(ours_g, ref_g, atol=1e-11, rtol=1e-11)
+
+
+@pytest.mark.parametrize("dtype, tol", [(torch.float32, 1e-6), (torch.float64, 1e-14)])
+def test_rotation_matrix_matches_the_matrix_product_form(dtype, tol):
+    """R through r rᵀ against [r]ₓ @ [r]ₓ at zero, tiny and large angles, values and gradients."""
+    g = torch.Generator().manual_seed(12)
+    r = (torch.randn(64, 3, generator=g, dtype=torch.float64) * torch.logspace(-5, 0.5, 64)[:, None]).to(dtype)
+    r[:4] = 0.0
+    r.requires_grad_(True)
+    seed = torch.randn(64, 3, 3, generator=g, dtype=torch.float64).to(dtype)
+    ours, ref = axis_angle_to_matrix(r), matrix_product_rotation(r)
+    torch.testing.assert_close(ours, ref, atol=tol, rtol=0)
+    (ga,) = torch.autograd.grad((ours * seed).sum(), r)
+    (gr,) = torch.autograd.grad((ref * seed).sum(), r)
+    torch.testing.assert_close(ga, gr, atol=10 * tol, rtol=0)
+
+
+@pytest.mark.parametrize("J", [9, 70])
+def test_bound_skinning_matrix_and_heights_match_the_transform_product(J):
+    """X with the inverse bind folded in (dense, or sparse for many joints), times G, equals X
+    times G·B; heights are its y."""
+    rig = random_rig(num_joints=J, num_vertices=60, seed=13)
+    rt = RigTensors.from_rig(rig, dtype=torch.float64)
+    g = torch.Generator().manual_seed(13)
+    G = forward_kinematics(torch.randn(3, J, 3, dtype=torch.float64, generator=g),
+                           torch.randn(3, 3, dtype=torch.float64, generator=g),
+                           torch.zeros(3, J, 3, dtype=torch.float64), rt.rest_offsets, rt.parents)
+    plain = blend_vertices(skinning_matrix(rt.vertices, rt.weights), skinning_transforms(G, rt.inverse_bind))
+    bound = skinning_matrix(rt.vertices, rt.weights, rt.inverse_bind)
+    torch.testing.assert_close(blend_vertices(bound, G), plain, atol=1e-12, rtol=0)
+    torch.testing.assert_close(blend_heights(bound, G), plain[..., 1], atol=1e-12, rtol=0)
