@@ -135,30 +135,47 @@ def matrix_to_quaternion(R: torch.Tensor) -> torch.Tensor:
 class _FKPlan:
     """Pointer-jumping schedule of one kinematic tree (built once per tree, device and dtype).
 
-    Node J is an extra identity transform that stands for "above the root". Step k composes
-    every node with its ancestor 2^k levels up (``ancestors[k]``, J once past the root), so after
+    Transforms are kept in "positions": 0 is an identity that stands for "above the root", then
+    the joints sorted by depth. Step k composes every node with its ancestor 2^k levels up, so after
     ⌊log₂ depth⌋ + 1 steps every node holds its global transform: a handful of batched products
-    for the whole tree instead of one pair per tree level.
+    for the whole tree instead of one pair per tree level. A node shallower than 2^k has the
+    identity there and keeps its transform, so step k only touches the suffix of positions from
+    the first node of depth ≥ 2^k on.
 
-    ancestors: per step a (J + 1,) int64 index; homogeneous: (4, 4, J + 1, 1) identities, added to
-    the padded local [R − I | t] of the joints and to the zero node J.
+    order: (J,) the joints in position order (positions 1..J); steps: per step, the suffix's first
+    position and (n,) the positions of its nodes' ancestors; joint_positions: (J,) position of every
+    joint; identity: (3, 4, J + 1, 1) the top rows of identities, added to [R − I | t] of the joints
+    and to the zero position 0.
     """
 
-    ancestors: tuple[torch.Tensor, ...]
-    homogeneous: torch.Tensor
+    order: torch.Tensor
+    steps: tuple[tuple[int, torch.Tensor], ...]
+    joint_positions: torch.Tensor
+    identity: torch.Tensor
     root: torch.Tensor             # (1,) index of the root joint, where the root translation goes
 
 
 @lru_cache(maxsize=64)
 def _fk_plan(parents: tuple[int, ...], device: torch.device, dtype: torch.dtype) -> _FKPlan:
     J = len(parents)
-    up = [J] + list(parents[1:]) + [J]                 # each node's parent; the root's is node J
-    ancestors = []
-    while any(a != J for a in up):
-        ancestors.append(torch.tensor(up, dtype=torch.int64, device=device))
-        up = [up[a] for a in up]                       # 2^k levels up → 2^(k+1) levels up
-    homogeneous = torch.eye(4, dtype=dtype, device=device)[:, :, None, None].expand(4, 4, J + 1, 1).contiguous()
-    return _FKPlan(tuple(ancestors), homogeneous, torch.zeros(1, dtype=torch.int64, device=device))
+    depth = [0] * J
+    for j in range(1, J):
+        depth[j] = depth[parents[j]] + 1
+    order = sorted(range(J), key=lambda j: depth[j])
+    position = {j: 1 + i for i, j in enumerate(order)}
+    up = [0] + [0 if parents[j] < 0 else position[parents[j]] for j in order]   # parent's position
+    depths = [-1] + [depth[j] for j in order]
+    steps = []
+    reach = 1                                          # ancestors in `up` are `reach` levels up
+    while reach <= max(depths):
+        start = next(i for i, d in enumerate(depths) if d >= reach)
+        steps.append((start, torch.tensor(up[start:], dtype=torch.int64, device=device)))
+        up = [up[a] for a in up]
+        reach *= 2
+    long = dict(dtype=torch.int64, device=device)
+    identity = torch.eye(4, dtype=dtype, device=device)[:3, :, None, None].expand(3, 4, J + 1, 1).contiguous()
+    return _FKPlan(torch.tensor(order, **long), tuple(steps), torch.tensor([position[j] for j in range(J)], **long),
+                   identity, torch.zeros(1, **long))
 
 
 def _check_parents(parents: tuple[int, ...]) -> None:
@@ -167,9 +184,12 @@ def _check_parents(parents: tuple[int, ...]) -> None:
 
 
 def _compose(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
-    """(4, 4, ...) · (4, 4, ...) → (4, 4, ...) matrix products, batch last. On a CPU a broadcast
-    multiply and sum over thousands of 4 × 4 products is several times faster than `bmm`."""
-    return (A[:, :, None] * B[None]).sum(1)
+    """Products of rigid transforms given by their top rows, batch last: (3, 4, ...) · (3, 4, ...)
+    → (3, 4, ...). On a CPU a broadcast multiply and sum over thousands of small products is
+    several times faster than `bmm`."""
+    bottom = torch.zeros_like(B[:1])
+    bottom[:, 3] = 1
+    return (A[:, :, None] * torch.cat([B, bottom])[None]).sum(1)
 
 
 def forward_kinematics(rot: torch.Tensor, root: torch.Tensor, offsets: torch.Tensor,
@@ -194,12 +214,15 @@ def forward_kinematics(rot: torch.Tensor, root: torch.Tensor, offsets: torch.Ten
     # batch last: (3, J, T) components first, frames innermost
     t_local = (rest_offsets.T[:, :, None] + offsets.permute(2, 1, 0)).index_add(1, plan.root, root.T[:, None])
     u = torch.cat([_rodrigues_features(rot.permute(2, 1, 0)), t_local])                   # (15, J, T)
-    local = (_local_map(rot.dtype, rot.device) @ u.reshape(15, J * T)).reshape(4, 4, J, T)
-    # [R − I | t] over a zero bottom row, and a zero node J: the identities complete both
-    G = torch.nn.functional.pad(local, (0, 0, 0, 1)) + plan.homogeneous                   # (4, 4, J + 1, T)
-    for ancestor in plan.ancestors:
-        G = _compose(G.index_select(2, ancestor), G)
-    return G[:, :, :J].permute(3, 2, 0, 1)
+    local = (_local_map(rot.dtype, rot.device)[:12] @ u.reshape(15, J * T)).reshape(3, 4, J, T)
+    # [R − I | t] in position order after a zero position 0: the identities complete both
+    G = torch.nn.functional.pad(local.index_select(2, plan.order), (0, 0, 1, 0)) + plan.identity
+    for start, ancestors in plan.steps:                                                   # (3, 4, J + 1, T)
+        G = torch.cat([G[:, :, :start], _compose(G.index_select(2, ancestors), G[:, :, start:])], 2)
+    G = G.index_select(2, plan.joint_positions)
+    bottom = torch.zeros_like(G[:1])
+    bottom[:, 3] = 1
+    return torch.cat([G, bottom]).permute(3, 2, 0, 1)
 
 
 def skinning_transforms(G: torch.Tensor, inverse_bind: torch.Tensor) -> torch.Tensor:
