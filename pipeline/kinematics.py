@@ -165,17 +165,18 @@ def _fk_plan(parents: tuple[int, ...], device: torch.device, dtype: torch.dtype)
     position = {j: 1 + i for i, j in enumerate(order)}
     up = [0] + [0 if parents[j] < 0 else position[parents[j]] for j in order]   # parent's position
     depths = [-1] + [depth[j] for j in order]
+    def index(values: list[int]) -> torch.Tensor:
+        return torch.tensor(values, dtype=torch.int64, device=device)
+
     steps = []
     reach = 1                                          # ancestors in `up` are `reach` levels up
     while reach <= max(depths):
         start = next(i for i, d in enumerate(depths) if d >= reach)
-        steps.append((start, torch.tensor(up[start:], dtype=torch.int64, device=device)))
+        steps.append((start, index(up[start:])))
         up = [up[a] for a in up]
         reach *= 2
-    long = dict(dtype=torch.int64, device=device)
     identity = torch.eye(4, dtype=dtype, device=device)[:3, :, None, None].expand(3, 4, J + 1, 1).contiguous()
-    return _FKPlan(torch.tensor(order, **long), tuple(steps), torch.tensor([position[j] for j in range(J)], **long),
-                   identity, torch.zeros(1, **long))
+    return _FKPlan(index(order), tuple(steps), index([position[j] for j in range(J)]), identity, index([0]))
 
 
 def _check_parents(parents: tuple[int, ...]) -> None:

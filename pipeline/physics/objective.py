@@ -145,7 +145,8 @@ class PhysicsObjective:
         self._contact_weights = None if pb.contact_h is None else self._contact_row_weights(pb.contact_h)
 
     def _contact_row_weights(self, h: torch.Tensor) -> torch.Tensor:
-        """(T − 1, F, 1) weights of the squared foot displacements: h_t (fps/H)² / (Σ h + ε)."""
+        """(T − 1, F, 1) weights of the squared foot displacements: h_t (fps/H)² / (Σ h + ε), so
+        that velocities are in heights per second and the weight does not depend on the frame rate."""
         hh = h[1:].to(self.pb.phi_init.dtype)
         scale = (self.pb.fps / self.pb.height) ** 2 / (hh.sum() + CONTACT_EPS)
         return (hh * scale)[..., None]

@@ -7,7 +7,7 @@ import torch
 
 from pipeline.config import AnimateOptions
 from pipeline.guidance.registry import make_guidance
-from pipeline.optimize import _build_problem, _ClipRenderer, optimize_motion
+from pipeline.optimize import _build_problem, _ClipRenderer, _dense_motion, optimize_motion
 from tools.synthetic import make_rig
 from tests.pipeline.physics.motions import walk
 
@@ -28,8 +28,7 @@ def test_gradient_reaches_the_rotation_control_points(tiny_t2v_dir):
     pb = _build_problem(rig, init, options)
     render = _ClipRenderer.build(rig, pb, guidance)
     rot_ctrl = pb.rot_ctrl0.clone().requires_grad_(True)
-    rot = torch.einsum("jtn,jnd->tjd", pb.rot_basis, rot_ctrl)
-    root = pb.root_basis @ pb.root_ctrl0
+    rot, root = _dense_motion(pb, rot_ctrl, pb.root_ctrl0)
     frames = render(rot, root, torch.zeros(12, rig.skeleton.num_joints, 3))
     assert frames.shape == (4, 3, 32, 32)
     assert 0.0 <= float(frames.detach().min()) and float(frames.detach().max()) <= 1.0
