@@ -109,7 +109,8 @@ def _assert_whole_artifacts(settings, job_id, artifacts, kind="sketch"):
     workdir = Path(settings.artifact_root) / str(job_id)
     expected = {name for stage in STAGES for name in STAGE_OUTPUTS[stage]}
     if kind == "mesh":
-        expected -= {"mask.png", "joints.json", "input.png", "input_thumbnail.png"}  # a drawing's silhouette, joints and preview
+        # a drawing's silhouette, joints and pictures
+        expected -= {"mask.png", "joints.json", "input.png", "input_thumbnail.png"}
     options = AnimateOptions.parse(json.loads((workdir / "job.json").read_text())["options"])
     if not options.render.webm:
         expected -= {"preview.webm"}                          # written on request only
