@@ -31,7 +31,8 @@ class RigOptions(_Options):
 
 
 class LossWeights(_Options):
-    """λ of each regularisation term (pipeline.physics.losses)."""
+    """λ of each regularisation term (pipeline.physics.losses; the optimiser's batched form:
+    pipeline.physics.objective)."""
 
     smooth: float = Field(1.0, ge=0)
     vel: float = Field(0.05, ge=0)

@@ -4,6 +4,11 @@ Regularization" and L_offset of "Secondary Motion Effects").
 Every term is a pure function of tensors returning a scalar tensor, differentiable in its motion
 arguments. Shapes: T frames, J joints, V vertices, F feet, D parameters per frame. Coordinates are
 glTF's: +Y is up, so the paper's vertical z' is our y and its horizontal "xy" is our (x, z).
+
+These are the terms as the paper writes them, one function each. The optimiser evaluates them
+together, batched into a few operations (`pipeline.physics.objective`), and
+`tests/pipeline/physics/test_objective.py` holds the two equal to 1e-10 in float64: a change to a
+term here must be made there too, and that test says when it was not.
 """
 
 from __future__ import annotations
