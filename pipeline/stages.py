@@ -448,9 +448,10 @@ def _write_review_files(workdir: Path, rig, review: _Review) -> None:
     joints.json (the joints in the drawing's pixels, resubmittable as `joints`), input.png and
     input_thumbnail.png (input.png at most `INPUT_THUMBNAIL_SIDE` px: what a list of jobs shows).
 
-    All four are in one frame: the whole upload's displayed pixels (upright, at its own size,
-    the crop not cut out), the frame corrections are read in. input.png is not made smaller: a
-    client that moves a joint over it must be able to send the pixel it sees."""
+    The overlay, mask, joints and input.png are in one frame: the whole upload's displayed pixels
+    (upright, at its own size, the crop not cut out), the frame corrections are read in.
+    input.png is not made smaller: a client that moves a joint over it must be able to send the
+    pixel it sees."""
     from pipeline.rigging.joint_file import joints_document  # noqa: PLC0415
 
     for name, source in review.copies.items():
