@@ -488,8 +488,8 @@ def _thumbnail(image: np.ndarray) -> np.ndarray:
 
 # A remix's copies of its source's rig, rig facts and review files: input/source_<name> (flat:
 # a stage attempt's directory links the job folder's files one level deep).
-REUSED_FILES = ("rig.glb", "init.json", "joints.json", "overlay.png", "mask.png", "input.png",
-                "input_thumbnail.png")
+REVIEW_PICTURES = ("overlay.png", "mask.png", "input.png", "input_thumbnail.png")
+REUSED_FILES = ("rig.glb", "init.json", "joints.json", *REVIEW_PICTURES)
 
 
 def _reused(workdir: Path, name: str) -> Path:
@@ -565,9 +565,7 @@ def _reuse_rig(workdir: Path, job: dict):
         raise InputError("invalid_rig", "the remix's rig.glb has no skin", field="from_job")
     facts_file = _reused(workdir, "init.json")
     facts = json.loads(facts_file.read_text()) if facts_file.exists() else {}
-    review = _Review(copies={n: _reused(workdir, n) for n in ("overlay.png", "mask.png", "input.png",
-                                                          "input_thumbnail.png")
-                             if _reused(workdir, n).exists()})
+    review = _Review(copies={n: _reused(workdir, n) for n in REVIEW_PICTURES if _reused(workdir, n).exists()})
     if "overlay.png" not in review.copies:
         review.overlay = skeleton_overlay(RigResult(rig))
     if _reused(workdir, "joints.json").exists():
