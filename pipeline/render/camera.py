@@ -140,7 +140,8 @@ def fit_distance(points: torch.Tensor, target: torch.Tensor, dirs: torch.Tensor,
                  aspect: float = 1.0, fill: float = 0.85) -> torch.Tensor:
     """Smallest camera distance so every point projects within ``fill`` of the half-frame.
 
-    points: (P, 3); target: (3,); dirs: (..., 3) unit target→camera. Returns (...,) distances.
+    points: (..., P, 3) and target: (..., 3), batched alike (e.g. one set per frame); dirs:
+    (..., 3) unit target→camera. Returns the broadcast batch shape (...,) of distances.
     A point q (relative to the target) at lateral offsets x, y and depth offset z (along the
     viewing direction) needs |x|·f_x ≤ fill·(dist + z), i.e. dist ≥ |x|·f_x/fill − z; same for y.
     """
@@ -150,13 +151,13 @@ def fit_distance(points: torch.Tensor, target: torch.Tensor, dirs: torch.Tensor,
     up = torch.tensor([0.0, 1.0, 0.0], dtype=dirs.dtype, device=dirs.device).expand_as(fwd)
     right = torch.nn.functional.normalize(torch.linalg.cross(fwd, up, dim=-1), dim=-1)
     cam_up = torch.linalg.cross(right, fwd, dim=-1)
-    q = (points - target).to(dirs.dtype)
-    x = torch.einsum("pd,...d->...p", q, right)
-    y = torch.einsum("pd,...d->...p", q, cam_up)
-    z = torch.einsum("pd,...d->...p", q, fwd)
+    q = (points - target[..., None, :]).to(dirs.dtype)                    # (..., P, 3)
+    # One matmul for the three offsets (an einsum per axis is many times slower on a CPU).
+    xyz = q @ torch.stack([right, cam_up, fwd], -1)                       # (..., P, 3)
+    x, y, z = xyz.unbind(-1)
     need = torch.maximum(x.abs() * fx / fill - z, y.abs() * fy / fill - z).amax(-1)
     # Never closer than just in front of the nearest point.
-    clear = (-z).amax(-1) + 0.1 * q.norm(dim=-1).amax() + 1e-3
+    clear = (-z).amax(-1) + 0.1 * q.norm(dim=-1).amax(-1) + 1e-3
     return torch.maximum(need, clear)
 
 
@@ -165,10 +166,14 @@ def _framing_points(vertices: torch.Tensor, limit: int = 100_000) -> torch.Tenso
     pts = vertices.detach().reshape(-1, 3).to(torch.float64).cpu()
     if len(pts) > limit:
         pts = pts[torch.linspace(0, len(pts) - 1, limit).long()]
-    lo, hi = pts.amin(0), pts.amax(0)
-    ground = torch.tensor([[lo[0], 0.0, lo[2]], [lo[0], 0.0, hi[2]], [hi[0], 0.0, lo[2]], [hi[0], 0.0, hi[2]]],
-                          dtype=pts.dtype)
-    return torch.cat([pts, ground])
+    return torch.cat([pts, _ground_corners(pts.amin(0), pts.amax(0))])
+
+
+def _ground_corners(lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
+    """The four corners on y = 0 under boxes [lo, hi]: (..., 3) each → (..., 4, 3)."""
+    x = torch.stack([lo[..., 0], lo[..., 0], hi[..., 0], hi[..., 0]], -1)
+    z = torch.stack([lo[..., 2], hi[..., 2], lo[..., 2], hi[..., 2]], -1)
+    return torch.stack([x, torch.zeros_like(x), z], -1)
 
 
 def frame_cameras(vertices: torch.Tensor, view: str = "three_quarter", *, fov_y_deg: float = 35.0,
@@ -219,7 +224,6 @@ def follow_cameras(vertices: torch.Tensor, azimuth_deg: float, elevation_deg: fl
     the frame and the camera never zooms.
     """
     v = vertices.detach().to(torch.float64).cpu()
-    T = v.shape[0]
     c = _centres(v)
     kernel = torch.ones(1, 1, 5, dtype=torch.float64) / 5
     padded = torch.nn.functional.pad(c.T[:, None], (2, 2), mode="replicate")   # (3, 1, T+4)
@@ -231,14 +235,9 @@ def follow_cameras(vertices: torch.Tensor, azimuth_deg: float, elevation_deg: fl
                   torch.tensor(elevation_deg, dtype=torch.float64))            # (3,)
     idx = torch.linspace(0, v.shape[1] - 1, min(per_frame_points, v.shape[1])).long()
     fov = math.radians(fov_y_deg)
-    dist = torch.zeros(())
-    for t in range(T):
-        pts = v[t, idx]
-        lo, hi = v[t].amin(0), v[t].amax(0)
-        ground = torch.tensor([[lo[0], 0.0, lo[2]], [lo[0], 0.0, hi[2]], [hi[0], 0.0, lo[2]],
-                               [hi[0], 0.0, hi[2]]], dtype=torch.float64)
-        need = fit_distance(torch.cat([pts, ground]), target[t], d, fov, aspect, fill)
-        dist = torch.maximum(dist, need)
+    # Every frame's points around its own target at once: (T, P + 4, 3) → the farthest need.
+    points = torch.cat([v[:, idx], _ground_corners(v.amin(1), v.amax(1))], 1)
+    dist = fit_distance(points, target, d, fov, aspect, fill).amax()
     eye = target + d * dist                                                    # (T, 3)
     M = look_at(eye, target)                                                   # (T, 4, 4)
     dev, dt = vertices.device, vertices.dtype if vertices.dtype.is_floating_point else torch.float32
@@ -279,7 +278,7 @@ def _recentre(points: torch.Tensor, target: torch.Tensor, eye: torch.Tensor, fov
     fy = 1.0 / math.tan(fov_y / 2)
     fx = fy / aspect
     M = look_at(eye, target)                                            # (1, K, 4, 4)
-    pv = torch.einsum("nkij,pj->nkpi", M[..., :3, :3], points) + M[..., None, :3, 3]
+    pv = points @ M[..., :3, :3].transpose(-1, -2) + M[..., None, :3, 3]      # (1, K, P, 3)
     depth = (-pv[..., 2]).clamp(min=1e-6)
     nx, ny = fx * pv[..., 0] / depth, fy * pv[..., 1] / depth
     cx = (nx.amax(-1) + nx.amin(-1)) / 2

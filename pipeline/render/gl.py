@@ -7,14 +7,15 @@ grid, fade and contact shadow). Per frame:
 
 1. the contact shadow: the character seen from below into a small map, read back and blurred
    twice with OpenCV;
-2. the ground: floor and shadow in one full-frame pass for a view seen once (a following
-   camera); for a view that holds, its floor is kept and only the part of the frame that the
-   last frame's character or shadow, or this frame's shadow, covers is redrawn;
-3. the character at ``supersample`` × the output size (a regular grid of samples per pixel, as
-   the torch path takes), premultiplied RGB with coverage in alpha, depth-tested, inside its
-   screen box;
-4. a pass over that box that averages each pixel's samples and composites them over the ground
-   (and, when the caller wants the character alone, writes them to a second target too).
+2. a view seen once (a following camera): floor and shadow in one full-frame pass, then the
+   character at ``supersample`` × the output size (a regular grid of samples per pixel, as the
+   torch path takes; premultiplied RGB with coverage in alpha, depth-tested, inside its screen
+   box), then a pass over that box that averages each pixel's samples and composites them over
+   the ground (and, when the caller wants the character alone, writes them to a second target);
+3. a view that holds (a fixed camera): its floor is drawn once and kept on the CPU
+   (`HeldFloor`). Per frame only the character is drawn and averaged as above, read back inside
+   its box, and blended with OpenCV over the kept ground, which is redrawn only where this or
+   the last frame's shadow is. llvmpipe would spend most of a frame on full-frame ground passes.
 
 One context per process (`gl_context`), created on first use: a forked worker child opens its own.
 When no context can be opened (no libEGL, no driver) `gl_unavailable_reason` says why and the
@@ -50,8 +51,10 @@ out vec2 v_uv;
 out vec3 v_col;
 void main() {
     gl_Position = view_proj * vec4(pos, 1.0);
-    n_cam = view_rot * nrm;
-    n_up = nrm.y;
+    // The CPU sends area-weighted sums (`VertexNormalSums`): unit normals are interpolated.
+    vec3 n = nrm / max(length(nrm), 1e-12);
+    n_cam = view_rot * n;
+    n_up = n.y;
     v_uv = uv;
     v_col = col;
 }
@@ -173,19 +176,6 @@ uniform vec4 shadow_uv;         // texcoord = uv·xy + zw
 vec4 shaded(vec3 floor_rgb, vec2 uv) {
     float shade = uv.x < 8.0 ? texture(shadow, uv * shadow_uv.xy + shadow_uv.zw).r : 0.0;
     return vec4(floor_rgb * (1.0 - 0.5 * shade), 0.0);
-}
-"""
-
-# The shadowed floor of a fixed view, from the kept floor.
-_GROUND_FS = """
-#version 330
-uniform sampler2D floor_color;  // (W, H)
-uniform sampler2D shadow_coord; // (W, H) uv in [−1, 1] over the shadow map
-""" + _SHADE + """
-out vec4 color;
-void main() {
-    ivec2 pixel = ivec2(gl_FragCoord.xy);
-    color = shaded(texelFetch(floor_color, pixel, 0).rgb, texelFetch(shadow_coord, pixel, 0).xy);
 }
 """
 
@@ -322,7 +312,6 @@ class GLFrameSource:
         self.character = _program(ctx, _CHARACTER_VS, _CHARACTER_FS)
         self.floor_rays = _program(ctx, _QUAD_VS, _FLOOR_RAYS_FS)
         self.floor = _program(ctx, _QUAD_VS, _FLOOR_FS)
-        self.ground = _program(ctx, _QUAD_VS, _GROUND_FS)
         self.floor_ground = _program(ctx, _QUAD_VS, _FLOOR_GROUND_FS)
         resolve_fs = _RESOLVE_FS.replace("#version 330\n", f"#version 330\n#define SS {s}\n", 1)
         self.resolve = _program(ctx, _QUAD_VS, resolve_fs)
@@ -342,14 +331,14 @@ class GLFrameSource:
         self.corners = corners
         self.quads = {name: self._keep(ctx.vertex_array(program, [(corners, "2f", "corner")]))
                       for name, program in (("floor_rays", self.floor_rays), ("floor", self.floor),
-                                            ("ground", self.ground), ("floor_ground", self.floor_ground),
+                                            ("floor_ground", self.floor_ground),
                                             ("resolve", self.resolve))}
         # Render targets: samples at s × the output size, the floor (colour, shadow-map uv), the frame.
         self.samples = self._texture((S * s, S * s), 4, "f1")
         self.sample_fbo = self._keep(ctx.framebuffer([self.samples],
                                                      self._keep(ctx.depth_renderbuffer((S * s, S * s)))))
-        # The kept floor at half the bytes of float RGBA: colour in half floats (0.06 of a level),
-        # shadow-map uv in two floats. About 2 ms less per frame for a view that holds.
+        # The floor of a view that holds, drawn once and read back (`HeldFloor`): colour in half
+        # floats (0.06 of a level), shadow-map uv in two floats.
         self.floor_color, self.shadow_coord = self._texture((S, S), 4, "f2"), self._texture((S, S), 2, "f4")
         self.floor_fbo = self._keep(ctx.framebuffer([self.floor_color, self.shadow_coord]))
         self.rays = self._texture((S, S), 4, "f4")
@@ -368,14 +357,11 @@ class GLFrameSource:
         _uniforms(self.floor_rays, size=(float(S), float(S)))
         for program in (self.floor, self.floor_ground):
             _uniforms(program, rays=7, background=tuple(float(c) for c in background))
-        for program in (self.ground, self.floor_ground):
-            _uniforms(program, floor_color=2, shadow_coord=3, shadow=4)
+        _uniforms(self.floor_ground, shadow=4)
         _uniforms(self.resolve, character=1)
         self._view: tuple | None = None            # the last frame's view
-        self._floor_view: tuple | None = None      # the view whose floor `floor_fbo` holds
         self._rays_view: tuple | None = None
-        self._shadow_box: tuple[int, int, int, int] | None = None
-        self._stale: tuple[int, int, int, int] | None = None   # where the last frame drew over the ground
+        self._held: HeldFloor | None = None        # the floor of the view that holds, on the CPU
 
     def _keep(self, obj):
         self._objects.append(obj)
@@ -435,14 +421,16 @@ class GLFrameSource:
         # `reach` (the widest kernel's radius) of its footprint.
         self.shadow_cells = (x0, z0, cell, gw, gh, max(len(k) // 2 for _, k in self.shadow_blurs))
         # uv ∈ [−1, 1] over gw × gh texels → texcoord in the map padded by one texel per side.
-        for program in (self.ground, self.floor_ground):
-            _uniforms(program, shadow_uv=(0.5 * gw / (gw + 2), 0.5 * gh / (gh + 2),
-                                             (0.5 * gw + 1) / (gw + 2), (0.5 * gh + 1) / (gh + 2)))
+        _uniforms(self.floor_ground, shadow_uv=(0.5 * gw / (gw + 2), 0.5 * gh / (gh + 2),
+                                                (0.5 * gw + 1) / (gw + 2), (0.5 * gh + 1) / (gh + 2)))
+        self.shadow_padded = np.zeros((gh + 2, gw + 2), np.float32)     # the same map, for `HeldFloor`
+        self._held = None
 
     def render(self, vertices: torch.Tensor, normals: torch.Tensor, cameras: Cameras, *,
                with_colour: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """One chunk of n frames. vertices, normals: (n, V, 3) world space; cameras: one view
-        (1, 1) or one per frame (n, 1). Call `set_stage` first.
+        """One chunk of n frames. vertices, normals: (n, V, 3) world space (normals of any length:
+        the vertex shader normalises them); cameras: one view (1, 1) or one per frame (n, 1).
+        Call `set_stage` first.
         Returns (frames (n, H, W, 3) uint8 RGB, top row first; alpha (n, H, W) float32; with
         ``with_colour`` the character alone, colour premultiplied by alpha, (n, H, W, 4) uint8)."""
         n, S = vertices.shape[0], self.size
@@ -460,8 +448,15 @@ class GLFrameSource:
             shadow_cells = self._draw_shadow(positions[i])
             view_proj = _projection(cameras.focal, M, positions[i]) @ M
             box = _screen_box(view_proj, positions[i], S)
-            self._draw_ground(M, eye, cameras.focal, self._shadow_screen_box(view_proj, shadow_cells))
-            self._stale = _union(self._shadow_box, box)
+            shadow_box = self._shadow_screen_box(view_proj, shadow_cells)
+            key = (M.tobytes(), eye.tobytes(), cameras.focal)
+            if self._view_holds(key):
+                self._held_frame(key, view_proj, M, box, shadow_box, frames[i], alpha[i],
+                                 None if colour is None else colour[i])
+                continue
+            self._view = key
+            self._draw_rays(M, eye, cameras.focal)
+            self._ground_pass()
             if box is not None:
                 self._draw_character(view_proj, M, box)
                 self._resolve(box, with_colour=colour is not None)
@@ -470,8 +465,34 @@ class GLFrameSource:
             # GL's rows run bottom up: flip, then drop alpha into the frame (OpenCV: one pass each).
             rgba = cv2.flip(np.frombuffer(self.frame_fbo.read(components=4, dtype="f1"), np.uint8).reshape(S, S, 4), 0)
             cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB, dst=frames[i])
-            alpha[i] = rgba[..., 3] * (1.0 / 255.0)
+            np.multiply(cv2.extractChannel(rgba, 3), np.float32(1.0 / 255.0), out=alpha[i])
         return frames, alpha, colour
+
+    def _view_holds(self, key: tuple) -> bool:
+        """True when this frame sees the floor of the last one (a fixed camera, after its first
+        frame): it is then drawn over the kept floor (`_held_frame`)."""
+        return key == self._view
+
+    def _held_frame(self, key: tuple, view_proj: np.ndarray, M: np.ndarray,
+                    box: tuple[int, int, int, int] | None, shadow_box: tuple[int, int, int, int] | None,
+                    frame: np.ndarray, alpha: np.ndarray, colour: np.ndarray | None) -> None:
+        """A frame of a view that holds into ``frame`` (H, W, 3) uint8, ``alpha`` (H, W) and,
+        when given, ``colour`` (H, W, 4): the kept ground redrawn where the shadow changed, the
+        character's averaged samples read back inside ``box`` and blended over it."""
+        if self._held is None or self._held.view != key:
+            self._held = HeldFloor.read(self, key)
+        ground = self._held.shade(self.shadow_padded, shadow_box)
+        frame[:] = ground
+        alpha.fill(0.0)
+        if box is None:
+            return
+        self._draw_character(view_proj, M, box)
+        character = self._resolve_alone(box)                             # (h, w, 4), top row first
+        rows, cols = _rows_and_columns(box, self.size)
+        blend_premultiplied(character, ground[rows, cols], out=frame[rows, cols])
+        np.multiply(character[..., 3], np.float32(1.0 / 255.0), out=alpha[rows, cols])
+        if colour is not None:
+            colour[rows, cols] = character
 
     def _read_character_colour(self, box: tuple[int, int, int, int], out: np.ndarray) -> None:
         """The resolved character alone (premultiplied RGBA, 8 bits) inside ``box`` into ``out``
@@ -516,6 +537,7 @@ class GLFrameSource:
             shadow += share * cv2.sepFilter2D(weights, cv2.CV_32F, taps, taps, borderType=cv2.BORDER_REPLICATE)
         np.clip(shadow, 0.0, 1.0, out=shadow)
         self.shadow.write(shadow.tobytes(), viewport=(1, 1, gw, gh))
+        self.shadow_padded[1:-1, 1:-1] = shadow
 
     def _shadow_screen_box(self, view_proj: np.ndarray, cells: tuple[int, int, int, int]
                            ) -> tuple[int, int, int, int] | None:
@@ -538,26 +560,6 @@ class GLFrameSource:
         c1, r1 = math.ceil((hi[0] - x0) / cell) + 1, math.ceil((hi[1] - z0) / cell) + 1
         return (c0, c1), (r0, r1)
 
-    def _draw_ground(self, M: np.ndarray, eye: np.ndarray, focal: tuple[float, float],
-                     shadow_box: tuple[int, int, int, int] | None) -> None:
-        """The floor darkened by this frame's shadow (alpha 0) into the frame buffer.
-
-        A new view (a following camera: every frame) draws floor and shadow in one full-frame
-        pass. A view that holds keeps its floor (`_draw_floor`, once) and, as the frame buffer
-        still holds the last frame, redraws only where the last frame's character or shadow was
-        or this frame's shadow (``shadow_box``, pixels) is."""
-        key = (M.tobytes(), eye.tobytes(), focal)
-        self._shadow_box = shadow_box
-        if key != self._view:
-            self._view = key
-            self._draw_rays(M, eye, focal)
-            self._ground_pass("floor_ground", None)
-            return
-        if key != self._floor_view:
-            self._floor_view = key
-            self._draw_floor(eye)
-        self._ground_pass("ground", _union(self._stale, shadow_box))
-
     def _draw_rays(self, M: np.ndarray, eye: np.ndarray, focal: tuple[float, float]) -> None:
         """Each pixel's ray to the floor (`_FLOOR_RAYS_FS`), unless rotation and eye height are
         those of the last view; and the eye's position for the floor passes."""
@@ -574,8 +576,8 @@ class GLFrameSource:
         for program in (self.floor, self.floor_ground):
             _uniforms(program, eye_xz=(float(eye[0]), float(eye[2])))
 
-    def _draw_floor(self, eye: np.ndarray) -> None:
-        """The floor of the current view, kept (colour, shadow-map uv) for its next frames."""
+    def draw_floor(self) -> None:
+        """The current view's floor (colour, shadow-map uv) into `floor_fbo`."""
         import moderngl  # noqa: PLC0415
 
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
@@ -583,19 +585,15 @@ class GLFrameSource:
         self.floor_fbo.use()
         self.quads["floor"].render(moderngl.TRIANGLES)
 
-    def _ground_pass(self, quad: str, box: tuple[int, int, int, int] | None) -> None:
-        """``quad`` ("ground" or "floor_ground") into the frame inside ``box`` (None: all)."""
+    def _ground_pass(self) -> None:
+        """Floor and shadow of a view seen once into the whole frame (alpha 0)."""
         import moderngl  # noqa: PLC0415
 
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
         self.rays.use(7)
-        self.floor_color.use(2)
-        self.shadow_coord.use(3)
         self.shadow.use(4)
-        self.frame_fbo.scissor = box
         self.frame_fbo.use()
-        self.quads[quad].render(moderngl.TRIANGLES)
-        self.frame_fbo.scissor = None
+        self.quads["floor_ground"].render(moderngl.TRIANGLES)
 
     def _draw_character(self, view_proj: np.ndarray, M: np.ndarray, box: tuple[int, int, int, int]) -> None:
         """The character's samples inside ``box`` (x, y, w, h in output pixels, GL's origin at the
@@ -637,10 +635,84 @@ class GLFrameSource:
         ctx.disable(moderngl.BLEND)
         target.scissor = None
 
+    def _resolve_alone(self, box: tuple[int, int, int, int]) -> np.ndarray:
+        """The mean of each pixel's samples inside ``box`` (x, y, w, h, GL's origin), read back:
+        (h, w, 4) uint8 premultiplied RGBA, top row first."""
+        import moderngl  # noqa: PLC0415
+
+        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
+        self.samples.use(1)
+        self.colour_fbo.scissor = box
+        self.colour_fbo.use()
+        self.quads["resolve"].render(moderngl.TRIANGLES)
+        self.colour_fbo.scissor = None
+        x, y, w, h = box
+        rows = np.frombuffer(self.colour_fbo.read(viewport=box, components=4, dtype="f1"), np.uint8)
+        return cv2.flip(rows.reshape(h, w, 4), 0)
+
     def release(self) -> None:
         for obj in reversed(self._objects):
             obj.release()
         self._objects.clear()
+
+
+class HeldFloor:
+    """The floor of a view that holds, kept on the CPU, and its ground (the floor darkened by
+    the contact shadow) as the last frame left it. Images run top row first; S = output size.
+
+    colour: (S, S, 3) float32, floor colour × 255; map_x, map_y: (S, S) float32, where each
+    pixel looks up the padded shadow map (`cv2.remap` texel coordinates, far outside where no
+    floor is seen); ground: (S, S, 3) uint8; shadow_box: GL pixels (x, y, w, h) where the last
+    frame's shadow was (None: redraw everything).
+    """
+
+    def __init__(self, view: tuple, colour: np.ndarray, map_x: np.ndarray, map_y: np.ndarray):
+        self.view, self.colour, self.map_x, self.map_y = view, colour, map_x, map_y
+        self.ground = np.empty(colour.shape, np.uint8)
+        self.shadow_box: tuple[int, int, int, int] | None = None
+
+    @classmethod
+    def read(cls, source: "GLFrameSource", view: tuple) -> "HeldFloor":
+        """Draw the source's current view's floor and read it back."""
+        source.draw_floor()
+        S = source.size
+        colour = np.frombuffer(source.floor_color.read(), np.float16).reshape(S, S, 4)[::-1, :, :3]
+        uv = np.frombuffer(source.shadow_coord.read(), np.float32).reshape(S, S, 2)[::-1]
+        gw, gh = source.shadow_cells[3], source.shadow_cells[4]
+        # uv ∈ [−1, 1] over the gw × gh cells; one zero texel of border; texel centres at +½.
+        map_x = np.ascontiguousarray(0.5 * gw * (uv[..., 0] + 1) + 0.5, np.float32)
+        map_y = np.ascontiguousarray(0.5 * gh * (uv[..., 1] + 1) + 0.5, np.float32)
+        return cls(view, np.ascontiguousarray(colour, np.float32) * np.float32(255), map_x, map_y)
+
+    def shade(self, shadow_padded: np.ndarray, shadow_box: tuple[int, int, int, int] | None) -> np.ndarray:
+        """The ground under this frame's shadow (``shadow_padded``: (gh + 2, gw + 2), zero
+        border), redrawn inside this and the last frame's shadow boxes. Returns `ground`."""
+        S = self.ground.shape[0]
+        redraw = (0, 0, S, S) if self.shadow_box is None else _union(self.shadow_box, shadow_box)
+        self.shadow_box = shadow_box or (0, 0, 0, 0)
+        if redraw is None or redraw[2] == 0 or redraw[3] == 0:
+            return self.ground
+        rows, cols = _rows_and_columns(redraw, S)
+        # Bilinear lookups as the GL sampler makes them; no floor (uv 9) → far outside → 0.
+        shade = cv2.remap(shadow_padded, self.map_x[rows, cols], self.map_y[rows, cols], cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+        lit = 1.0 - 0.5 * shade
+        ground = self.colour[rows, cols] * lit[..., None]
+        self.ground[rows, cols] = ground + 0.5                           # rounded, as into 8 bits
+        return self.ground
+
+
+def blend_premultiplied(character: np.ndarray, ground: np.ndarray, out: np.ndarray) -> None:
+    """out = character + (1 − alpha) · ground in 8 bits, as GL's (ONE, ONE_MINUS_SRC_ALPHA)
+    blend. character: (h, w, 4) premultiplied RGBA; ground, out: (h, w, 3) uint8."""
+    rgb, inverse = character[..., :3], 255 - character[..., 3]
+    cv2.add(rgb, cv2.multiply(ground, cv2.merge([inverse] * 3), scale=1.0 / 255.0), dst=out)
+
+
+def _rows_and_columns(box: tuple[int, int, int, int], size: int) -> tuple[slice, slice]:
+    """Array slices (rows top first, columns) of a GL box (x, y, w, h; origin bottom left)."""
+    x, y, w, h = box
+    return slice(size - y - h, size - y), slice(x, x + w)
 
 
 def _uniforms(program, **values) -> None:
@@ -671,11 +743,11 @@ def _screen_box(view_proj: np.ndarray, positions: np.ndarray, size: int, margin:
                 ) -> tuple[int, int, int, int] | None:
     """(x, y, w, h) in output pixels (GL's origin, bottom left) of points (V, 3) in front of the
     eye, ``margin`` pixels around them; None when they are entirely off screen."""
-    clip = positions @ view_proj[:3, :3].T.astype(np.float32) + view_proj[:3, 3].astype(np.float32)
-    w = positions @ view_proj[3, :3].astype(np.float32) + np.float32(view_proj[3, 3])
-    ndc = clip[:, :2] / np.maximum(w, 1e-9)[:, None]
-    lo = np.floor((ndc.min(0) + 1) * 0.5 * size) - margin
-    hi = np.ceil((ndc.max(0) + 1) * 0.5 * size) + margin
+    # Rows x, y, w of the clip coordinates, (3, V): row-wise minima are cheap, column-wise are not.
+    rows = view_proj[[0, 1, 3], :3].astype(np.float32) @ positions.T + view_proj[[0, 1, 3], 3:].astype(np.float32)
+    ndc = rows[:2] / np.maximum(rows[2], 1e-9)
+    lo = np.floor((ndc.min(1) + 1) * 0.5 * size) - margin
+    hi = np.ceil((ndc.max(1) + 1) * 0.5 * size) + margin
     x0, y0 = (int(np.clip(v, 0, size)) for v in lo)
     x1, y1 = (int(np.clip(v, 0, size)) for v in hi)
     if x1 <= x0 or y1 <= y0:
@@ -687,7 +759,7 @@ def _projection(focal: tuple[float, float], world_to_view: np.ndarray, positions
     """OpenGL perspective matrix (4, 4) whose near and far planes bracket this frame's vertices
     (V, 3) (depth precision where the character is; the floor is drawn analytically)."""
     fx, fy = focal
-    depth = -(positions @ world_to_view[:3, :3].T.astype(np.float32) + world_to_view[:3, 3])[:, 2]
+    depth = -(positions @ world_to_view[2, :3].astype(np.float32) + np.float32(world_to_view[2, 3]))
     near = max(float(depth.min()) * 0.5, 1e-3)
     far = max(float(depth.max()) * 2.0, near * 4)
     return np.array([[fx, 0, 0, 0], [0, fy, 0, 0],

@@ -34,7 +34,7 @@ from pipeline.render.formats import ClipRange, FormatWriter, premultiplied_rgba,
 from pipeline.render.frames import render_layers
 from pipeline.render.pipelined import run_pipelined
 from pipeline.render.raster import rasterize
-from pipeline.render.shading import Lighting, Material, vertex_normals, weld
+from pipeline.render.shading import Lighting, Material, VertexNormalSums, weld
 from pipeline.rigging.facing import drawing_normal
 from pipeline.types import Animation
 
@@ -116,13 +116,14 @@ def is_closed_and_oriented(faces: np.ndarray, vertices: np.ndarray | None = None
     vertices (UV seams of imported meshes) are welded first."""
     if vertices is not None:
         faces = weld(torch.from_numpy(vertices), torch.from_numpy(faces)).numpy()
-    a = faces[:, [0, 1, 2]].reshape(-1)
-    b = faces[:, [1, 2, 0]].reshape(-1)
+    a = faces[:, [0, 1, 2]].reshape(-1).astype(np.int64)
+    b = faces[:, [1, 2, 0]].reshape(-1).astype(np.int64)
     n = int(faces.max()) + 1
-    directed = a.astype(np.int64) * n + b
-    if len(np.unique(directed)) != len(directed):
+    directed = np.sort(a * n + b)
+    if (directed[1:] == directed[:-1]).any():           # an edge used twice in one direction
         return False
-    return bool(np.isin(b.astype(np.int64) * n + a, directed).all())
+    # Every directed edge unique: closed and oriented ⇔ the reversed edges are the same set.
+    return bool(np.array_equal(directed, np.sort(b * n + a)))
 
 
 def build_stage(vertices: torch.Tensor, size: int, options: RenderOptions, facing=None) -> Stage:
@@ -341,6 +342,7 @@ def _gl_chunks(scene: PreviewScene, chunk: int, options: RenderOptions, with_col
     from pipeline.render.gl import GLFrameSource, gl_context  # noqa: PLC0415
 
     faces = scene.faces.cpu()
+    normal_sums = VertexNormalSums(faces, scene.vertices.shape[1])
     source = GLFrameSource(gl_context(), faces, scene.material, scene.vertices.shape[1], scene.size,
                            scene.supersample, PREVIEW_LIGHTING, options.background, scene.cull)
     try:
@@ -348,9 +350,7 @@ def _gl_chunks(scene: PreviewScene, chunk: int, options: RenderOptions, with_col
         for t0 in range(0, scene.num_frames, chunk):
             t1 = min(scene.num_frames, t0 + chunk)
             verts = scene.vertices[t0:t1].cpu()
-            with torch.no_grad():
-                normals = vertex_normals(verts, faces)
-            yield t0, *source.render(verts, normals, scene.cameras(t0, t1), with_colour=with_colour)
+            yield t0, *source.render(verts, normal_sums(verts), scene.cameras(t0, t1), with_colour=with_colour)
     finally:
         source.release()
 

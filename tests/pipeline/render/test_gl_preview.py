@@ -170,7 +170,7 @@ def test_a_second_preview_in_the_process_reuses_the_compiled_programs():
         source = gl.GLFrameSource(gl.gl_context(), scene.faces, scene.material, scene.vertices.shape[1], 64, 2,
                                   PREVIEW_LIGHTING, (0.9, 0.9, 0.9), scene.cull)
         source.set_stage(scene.stage.region, scene.stage.height, _nice_spacing(scene.stage.height / 2))
-        sources.append((source.character, source.ground, source.resolve, source.shadow_program))
+        sources.append((source.character, source.floor_ground, source.resolve, source.shadow_program))
         source.release()
     assert all(a is b for a, b in zip(*sources))
 
@@ -203,4 +203,22 @@ def test_redrawing_only_the_changed_ground_gives_the_same_frames(monkeypatch):
     monkeypatch.setattr(gl.GLFrameSource, "_shadow_screen_box", lambda self, view_proj, cells: (0, 0, 128, 128))
     full, full_alpha = _frames(anim, options, "opengl")
     assert np.array_equal(partial, full) and np.array_equal(partial_alpha, full_alpha)
+    assert np.abs(full[-1].astype(int) - full[0].astype(int)).max() > 50   # the character moved
+
+
+def test_a_held_view_blended_on_the_cpu_matches_the_full_gl_frames(monkeypatch):
+    """A fixed camera's frames after the first are the kept ground, redrawn where the shadow
+    changed, with the read-back character blended over it by OpenCV. Drawn instead the way a
+    view seen once is (floor, shadow and blend all in GL), they differ by at most a level of
+    rounding, and only at a few pixels."""
+    rig = _textured(make_rig("biped"))
+    anim = Animation(rig, _walk(rig, 6, 0.6), fps=24)
+    options = RenderOptions(size=128, supersample=2, view="three_quarter")
+    held, held_alpha = _frames(anim, options, "opengl")
+    monkeypatch.setattr(gl.GLFrameSource, "_view_holds", lambda self, key: False)
+    full, full_alpha = _frames(anim, options, "opengl")
+    diff = np.abs(held.astype(int) - full.astype(int))
+    assert diff.max() <= 1 and (diff > 0).mean() < 0.02
+    assert np.array_equal(held_alpha, full_alpha)
+    assert np.array_equal(held[0], full[0])                             # the first frame is GL's in both
     assert np.abs(full[-1].astype(int) - full[0].astype(int)).max() > 50   # the character moved
