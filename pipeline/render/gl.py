@@ -663,12 +663,13 @@ class HeldFloor:
     colour: (S, S, 3) float32, floor colour × 255; map_x, map_y: (S, S) float32, where each
     pixel looks up the padded shadow map (`cv2.remap` texel coordinates, far outside where no
     floor is seen); ground: (S, S, 3) uint8; shadow_box: GL pixels (x, y, w, h) where the last
-    frame's shadow was (None: redraw everything).
+    frame's shadow was (None: nowhere).
     """
 
     def __init__(self, view: tuple, colour: np.ndarray, map_x: np.ndarray, map_y: np.ndarray):
         self.view, self.colour, self.map_x, self.map_y = view, colour, map_x, map_y
         self.ground = np.empty(colour.shape, np.uint8)
+        self.drawn = False                      # False: the ground is still to be drawn whole
         self.shadow_box: tuple[int, int, int, int] | None = None
 
     @classmethod
@@ -687,10 +688,11 @@ class HeldFloor:
     def shade(self, shadow_padded: np.ndarray, shadow_box: tuple[int, int, int, int] | None) -> np.ndarray:
         """The ground under this frame's shadow (``shadow_padded``: (gh + 2, gw + 2), zero
         border), redrawn inside this and the last frame's shadow boxes. Returns `ground`."""
-        S = self.ground.shape[0]
-        redraw = (0, 0, S, S) if self.shadow_box is None else _union(self.shadow_box, shadow_box)
-        self.shadow_box = shadow_box or (0, 0, 0, 0)
-        if redraw is None or redraw[2] == 0 or redraw[3] == 0:
+        S = len(self.ground)
+        redraw: tuple[int, int, int, int] | None = (
+            _union(self.shadow_box, shadow_box) if self.drawn else (0, 0, S, S))
+        self.drawn, self.shadow_box = True, shadow_box
+        if redraw is None:
             return self.ground
         rows, cols = _rows_and_columns(redraw, S)
         # Bilinear lookups as the GL sampler makes them; no floor (uv 9) → far outside → 0.

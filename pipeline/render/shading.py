@@ -110,8 +110,8 @@ class VertexNormalSums:
         F = faces.shape[0]
         self.num_vertices = int(num_vertices)
         self.corners = [faces[:, k].contiguous() for k in range(3)]
-        self.incidence = csr_matrix((np.ones(3 * F, np.float32), (faces.reshape(-1).numpy(), np.repeat(np.arange(F), 3))),
-                                    shape=(self.num_vertices, F))
+        corners_of_faces = (faces.reshape(-1).numpy(), np.repeat(np.arange(F), 3))     # (vertex, face)
+        self.incidence = csr_matrix((np.ones(3 * F, np.float32), corners_of_faces), shape=(self.num_vertices, F))
 
     def __call__(self, vertices: torch.Tensor) -> torch.Tensor:
         """vertices: (T, V, 3) → (T, V, 3) float32 sums (a strided view, vertex-major in memory)."""
