@@ -698,9 +698,9 @@ class HeldFloor:
         # Bilinear lookups as the GL sampler makes them; no floor (uv 9) → far outside → 0.
         shade = cv2.remap(shadow_padded, self.map_x[rows, cols], self.map_y[rows, cols], cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
-        lit = 1.0 - 0.5 * shade
-        ground = self.colour[rows, cols] * lit[..., None]
-        self.ground[rows, cols] = ground + 0.5                           # rounded, as into 8 bits
+        lit = cv2.merge([1.0 - 0.5 * shade] * 3)
+        # One OpenCV pass: the product rounded into 8 bits, as the GL pass writes it.
+        self.ground[rows, cols] = cv2.multiply(self.colour[rows, cols], lit, dtype=cv2.CV_8U)
         return self.ground
 
 
