@@ -223,6 +223,43 @@ def _clamp_norm(x: torch.Tensor, limit: float) -> torch.Tensor:
     return x * torch.clamp(limit / n, max=1.0)
 
 
+@dataclass
+class _Springs:
+    """The parts of the force law that stay fixed over a simulation, built once: a substep then
+    costs about 40 small tensor operations instead of about 65 (the stage's time is theirs).
+
+    k_pos: (S, 1); first, second: (E,) int64 ends of each spring; rest_len, max_stretch: (E,);
+    gravity: (3,) the weight m·g as a force.
+    """
+
+    k_pos: torch.Tensor
+    first: torch.Tensor
+    second: torch.Tensor
+    rest_len: torch.Tensor
+    max_stretch: torch.Tensor
+    gravity: torch.Tensor
+    k_struct: float
+    damping: float
+
+    @classmethod
+    def build(cls, edges: torch.Tensor, rest_len: torch.Tensor, k_pos: torch.Tensor, p: SpringParams,
+              like: torch.Tensor) -> "_Springs":
+        gravity = torch.tensor([0.0, -p.gravity * p.mass, 0.0], dtype=like.dtype, device=like.device)
+        return cls(k_pos[:, None], edges[:, 0].contiguous(), edges[:, 1].contiguous(), rest_len,
+                   MAX_STRETCH * rest_len, gravity, p.k_struct, p.damping)
+
+    def forces(self, q: torch.Tensor, target: torch.Tensor, vel_rel: torch.Tensor) -> torch.Tensor:
+        """Total force on every simulated vertex: q, target, vel_rel (S, 3) → (S, 3)."""
+        f = self.gravity - self.k_pos * (q - target) - self.damping * vel_rel
+        if len(self.first):
+            d = q.index_select(0, self.second) - q.index_select(0, self.first)    # (E, 3), from i to j
+            length = (d * d).sum(-1).clamp_min(1e-20).sqrt()
+            stretch = torch.clamp(length - self.rest_len, -self.max_stretch, self.max_stretch)
+            fe = d * (self.k_struct * stretch / length)[:, None]                  # pulls i towards j when stretched
+            f = f.index_add(0, self.first, fe).index_add(0, self.second, fe, alpha=-1)
+        return f
+
+
 def spring_forces(q: torch.Tensor, target: torch.Tensor, vel_rel: torch.Tensor, edges: torch.Tensor,
                   rest_len: torch.Tensor, k_pos: torch.Tensor, p: SpringParams) -> torch.Tensor:
     """Total force on every simulated vertex.
@@ -230,16 +267,7 @@ def spring_forces(q: torch.Tensor, target: torch.Tensor, vel_rel: torch.Tensor, 
     q, target, vel_rel: (S, 3); edges: (E, 2) int64; rest_len: (E,); k_pos: (S,) per-vertex
     stiffness. Returns (S, 3).
     """
-    f = -k_pos[:, None] * (q - target) - p.damping * vel_rel
-    f = f + torch.tensor([0.0, -p.gravity * p.mass, 0.0], dtype=q.dtype, device=q.device)
-    if len(edges):
-        d = q[edges[:, 1]] - q[edges[:, 0]]                        # (E, 3), from i to j
-        length = (d * d).sum(-1).clamp_min(1e-20).sqrt()
-        stretch = torch.maximum(torch.minimum(length - rest_len, MAX_STRETCH * rest_len),
-                                -MAX_STRETCH * rest_len)
-        fe = (p.k_struct * stretch / length)[:, None] * d          # pulls i towards j when stretched
-        f = f.index_add(0, edges[:, 0], fe).index_add(0, edges[:, 1], -fe)
-    return f
+    return _Springs.build(edges, rest_len, k_pos, p, q).forces(q, target, vel_rel)
 
 
 def simulate(targets: torch.Tensor, pinned: torch.Tensor, edges: torch.Tensor, rest_len: torch.Tensor,
@@ -260,21 +288,21 @@ def simulate(targets: torch.Tensor, pinned: torch.Tensor, edges: torch.Tensor, r
     if T > 1:
         tvel[1:] = (targets[1:] - targets[:-1]) / frame_dt
         tvel[0] = tvel[1]
-    k_pos = p.k_pos * stiffness
-    free = (~pinned).to(targets.dtype)[:, None]
-    inv_mass = 1.0 / p.mass
+    springs = _Springs.build(edges, rest_len, p.k_pos * stiffness, p, targets)
+    pin = pinned[:, None]
+    step = 1.0 / p.mass * p.dt
 
     def run(q: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
         out = [q]
         for t in range(1, T):
+            before, after, target_vel = targets[t - 1], targets[t], tvel[t]
             for s in range(1, p.substeps + 1):
-                a = s / p.substeps
-                tgt = targets[t - 1] * (1 - a) + targets[t] * a
-                f = spring_forces(q, tgt, v - tvel[t], edges, rest_len, k_pos, p)
-                v = _clamp_norm(v + f * (inv_mass * p.dt), p.v_max)
-                q_new = tgt + _clamp_norm(q + v * p.dt - tgt, p.d_max)
-                q = free * q_new + (1 - free) * tgt
-                v = free * v + (1 - free) * tvel[t]
+                tgt = torch.lerp(before, after, s / p.substeps)
+                f = springs.forces(q, tgt, v - target_vel)
+                v = _clamp_norm(torch.add(v, f, alpha=step), p.v_max)
+                q_new = tgt + _clamp_norm(torch.add(q, v, alpha=p.dt) - tgt, p.d_max)
+                q = torch.where(pin, tgt, q_new)
+                v = torch.where(pin, target_vel, v)
             out.append(q)
         return q, v, out
 
