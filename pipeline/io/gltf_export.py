@@ -28,7 +28,7 @@ import torch
 
 from pipeline.errors import ExportError
 from pipeline.io.files import write_atomic
-from pipeline.io.png import SHIPPED_TEXTURE_LEVEL, png_bytes
+from pipeline.io.png import SHIPPED_TEXTURE_LEVEL, png_of
 from pipeline.kinematics import axis_angle_to_quaternion
 from pipeline.types import Animation, Rig, SecondaryMotion
 
@@ -141,7 +141,7 @@ class _GltfBuilder:
 
 
 def _png_bytes(image: np.ndarray) -> bytes:
-    return png_bytes(image, SHIPPED_TEXTURE_LEVEL)
+    return png_of(image, SHIPPED_TEXTURE_LEVEL)
 
 
 def _continuous_quaternions(rot: np.ndarray) -> np.ndarray:

@@ -28,6 +28,7 @@ from PIL import Image
 
 from pipeline.errors import InputError
 from pipeline.io.limits import InputLimits, check_mesh_budget
+from pipeline.io.png import remember_decoded_png
 from pipeline.kinematics import matrix_to_axis_angle
 from pipeline.types import MORPHOLOGIES, Mesh, MotionParams, Rig, SecondaryMotion, Skeleton
 
@@ -347,7 +348,11 @@ class _GltfReader:
                 raise InputError("image_too_large", f"the mesh's texture has {im.width}×{im.height} "
                                  f"pixels; at most {self.limits.max_texture_pixels} are allowed",
                                  field="mesh")
-            return np.asarray(im.convert("RGBA" if im.mode in ("RGBA", "LA", "P") else "RGB"))
+            mode = "RGBA" if im.mode in ("RGBA", "LA", "P") else "RGB"
+            pixels = np.asarray(im.convert(mode))
+            if im.format == "PNG" and im.mode == mode:        # these very pixels: exporting reuses the file
+                remember_decoded_png(pixels, bytes(raw))
+            return pixels
         except InputError:
             raise
         except Exception:

@@ -111,6 +111,31 @@ def test_rest_rig_export_and_textured_mesh(tmp_path, gltf_validator):
     assert np.allclose(back.mesh.vertices, rig.mesh.vertices, atol=1e-6)
 
 
+def test_a_texture_read_from_a_glb_is_written_again_without_encoding_it(tmp_path, monkeypatch):
+    """The render stage writes the texture it read from rig.glb into animation.glb: the file's
+    own PNG goes in (same pixels); a texture that was not read from a PNG is encoded."""
+    from pipeline.io import png
+
+    rig = make_rig("biped")
+    tex = np.random.default_rng(0).integers(0, 255, (24, 40, 3), dtype=np.uint8)
+    uv = np.c_[np.linspace(0, 1, len(rig.mesh.vertices)), np.full(len(rig.mesh.vertices), 0.5)]
+    rig = Rig(Mesh(rig.mesh.vertices, rig.mesh.faces, uv=uv, texture=tex), rig.skeleton,
+              rig.skin_indices, rig.skin_weights)
+    encoded = []
+    real = png.png_bytes
+    monkeypatch.setattr(png, "png_bytes", lambda image, level=3: encoded.append(level) or real(image, level))
+    export_glb(rig, tmp_path / "first.glb")
+    assert encoded == [6]                                   # a new texture is encoded once
+    back = load_asset(tmp_path / "first.glb").rig
+    assert not back.mesh.texture.flags.writeable
+    export_glb(back, tmp_path / "second.glb")
+    assert encoded == [6]                                   # the read texture's file is reused
+    again = load_asset(tmp_path / "second.glb").rig
+    assert np.array_equal(again.mesh.texture, tex)
+    copy = np.array(back.mesh.texture)                      # the same pixels, but not that file's array
+    assert png.png_of(copy, 6) == real(copy, 6) and encoded == [6, 6]
+
+
 def test_import_trimesh_written_files(tmp_path):
     box = trimesh.creation.box(extents=(1, 2, 3))
     box.visual.vertex_colors = np.tile([255, 0, 0, 255], (len(box.vertices), 1))
