@@ -54,7 +54,10 @@ def uniform_laplacian(faces: np.ndarray, num_vertices: int) -> sp.csr_matrix:
     """(V, V) sparse L = I − D⁻¹A over the unique edges of faces (F, 3); ρ = L·v."""
     f = np.asarray(faces, dtype=np.int64)
     edges = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    edges = np.sort(edges, axis=1)
+    n = max(int(num_vertices), int(f.max(initial=-1)) + 1)
+    key = np.unique(edges[:, 0] * n + edges[:, 1])          # one int64 per edge: unique(axis=0) is slow
+    edges = np.stack([key // n, key % n], 1)
     edges = edges[edges[:, 0] != edges[:, 1]]               # degenerate faces add no edge
     rows = np.concatenate([edges[:, 0], edges[:, 1]])
     cols = np.concatenate([edges[:, 1], edges[:, 0]])

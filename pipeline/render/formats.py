@@ -48,7 +48,7 @@ def premultiplied_rgba(colour: np.ndarray, alpha: np.ndarray) -> np.ndarray:
     return (out * 255 + 0.5).astype(np.uint8)
 
 
-def _shrink(img: Image.Image, size: int | tuple[int, int]) -> Image.Image:
+def shrink(img: Image.Image, size: int | tuple[int, int]) -> Image.Image:
     """Scale to ``size`` (a side, or (width, height)): area averaging down (an exact factor is
     PIL's `reduce`, the cheapest), bilinear up."""
     wh = (size, size) if isinstance(size, int) else size
@@ -67,7 +67,7 @@ def straight_image(character: np.ndarray, size: int | tuple[int, int] | None = N
     (no dark fringe bleeds in from transparent pixels), then un-premultiplied: an RGBA image."""
     img = Image.fromarray(np.ascontiguousarray(character), "RGBa")
     if size is not None:
-        img = _shrink(img, size)
+        img = shrink(img, size)
     return img.convert("RGBA")
 
 
@@ -222,7 +222,7 @@ def _gif_frame(character: np.ndarray, over_floor: np.ndarray, size: int, transpa
     cheaper than median cut per frame for about half a level more error
     (measured on 48 preview frames at 256²: 0.8 against 12 ms, mean error 1.45 against 1.01 levels)."""
     if not transparent:
-        img = _shrink(Image.fromarray(over_floor), size)
+        img = shrink(Image.fromarray(over_floor), size)
         return img.quantize(colors=256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
     arr = np.asarray(straight_image(character, size))
     opaque = arr[..., 3] >= int(255 * GIF_ALPHA_CUT)

@@ -30,7 +30,7 @@ from pipeline.kinematics import RigTensors
 from pipeline.memory import release_freed_memory
 from pipeline.progress import ProgressFn, null_progress
 from pipeline.render.camera import Cameras, frame_cameras, pixel_rays, project
-from pipeline.render.formats import ClipRange, FormatWriter, premultiplied_rgba, webm_available
+from pipeline.render.formats import ClipRange, FormatWriter, premultiplied_rgba, shrink, webm_available
 from pipeline.render.frames import render_layers
 from pipeline.render.pipelined import run_pipelined
 from pipeline.render.raster import rasterize
@@ -525,7 +525,7 @@ def contact_sheet(frames: list[np.ndarray], labels: list[str],
     for i, (frame, label) in enumerate(zip(frames, labels)):
         r, c = divmod(i, cols)
         x, y = gap + c * (SHEET_TILE + gap), gap + r * (SHEET_TILE + gap)
-        tile = Image.fromarray(frame).resize((SHEET_TILE, SHEET_TILE), Image.Resampling.LANCZOS)
+        tile = shrink(Image.fromarray(frame), SHEET_TILE)              # area averaging: 2 × is `reduce`
         sheet.paste(tile, (x, y))
         draw.text((x + 6, y + 4), label, fill=(60, 60, 70))
     return np.asarray(sheet)
