@@ -15,9 +15,9 @@ from typing import TypeVar
 Item = TypeVar("Item")
 Result = TypeVar("Result")
 
-# Items in flight between the two threads: enough to ride out one chunk of drawing (8 frames),
-# few enough that memory stays that of a couple of chunks.
-DEPTH = 12
+# Items in flight between the two threads: one chunk of drawing (8 frames) can wait while the
+# next is drawn, so at most about two chunks' images (some 22 MB each at 512²) are alive.
+DEPTH = 8
 _END = object()
 
 
