@@ -128,8 +128,9 @@ def motion_bounds(vertices: torch.Tensor, include_ground: bool = True) -> torch.
 
     With ``include_ground`` the box reaches down to y = 0 so the ground contact is framed too.
     """
-    pts = vertices.detach().reshape(-1, 3)
-    lo, hi = pts.amin(0), pts.amax(0)
+    v = vertices.detach()
+    # Per frame first: one long column-wise reduction over T·V rows is several times slower.
+    lo, hi = (v.amin(1).amin(0), v.amax(1).amax(0)) if v.dim() == 3 else (v.amin(0), v.amax(0))
     if include_ground:
         lo = lo.clone()
         lo[1] = torch.minimum(lo[1], torch.zeros((), dtype=lo.dtype, device=lo.device))
@@ -163,9 +164,10 @@ def fit_distance(points: torch.Tensor, target: torch.Tensor, dirs: torch.Tensor,
 
 def _framing_points(vertices: torch.Tensor, limit: int = 100_000) -> torch.Tensor:
     """Up to ``limit`` vertices of the whole motion plus the box's ground corners. (P, 3)."""
-    pts = vertices.detach().reshape(-1, 3).to(torch.float64).cpu()
+    pts = vertices.detach().reshape(-1, 3)
     if len(pts) > limit:
         pts = pts[torch.linspace(0, len(pts) - 1, limit).long()]
+    pts = pts.to(torch.float64).cpu()                   # after the subsample: the same values, cheaper
     return torch.cat([pts, _ground_corners(pts.amin(0), pts.amax(0))])
 
 
@@ -201,8 +203,9 @@ _FOLLOW_TRAVEL = 0.75
 
 def _centres(vertices: torch.Tensor) -> torch.Tensor:
     """(T, 3) centre of each frame's bounding box. vertices: (T, V, 3)."""
-    v = vertices.detach().to(torch.float64).cpu()
-    return 0.5 * (v.amin(1) + v.amax(1))
+    v = vertices.detach()
+    # Reduced in the vertices' own precision, then widened: the same values as widening first.
+    return 0.5 * (v.amin(1).to(torch.float64).cpu() + v.amax(1).to(torch.float64).cpu())
 
 
 def _travels(vertices: torch.Tensor) -> bool:
@@ -223,7 +226,7 @@ def follow_cameras(vertices: torch.Tensor, azimuth_deg: float, elevation_deg: fl
     vertical bob); the distance is the largest any frame needs, so the character never leaves
     the frame and the camera never zooms.
     """
-    v = vertices.detach().to(torch.float64).cpu()
+    v = vertices.detach().cpu()                 # widened to float64 only once reduced or subsampled
     c = _centres(v)
     kernel = torch.ones(1, 1, 5, dtype=torch.float64) / 5
     padded = torch.nn.functional.pad(c.T[:, None], (2, 2), mode="replicate")   # (3, 1, T+4)
@@ -236,7 +239,8 @@ def follow_cameras(vertices: torch.Tensor, azimuth_deg: float, elevation_deg: fl
     idx = torch.linspace(0, v.shape[1] - 1, min(per_frame_points, v.shape[1])).long()
     fov = math.radians(fov_y_deg)
     # Every frame's points around its own target at once: (T, P + 4, 3) → the farthest need.
-    points = torch.cat([v[:, idx], _ground_corners(v.amin(1), v.amax(1))], 1)
+    lo, hi = v.amin(1).to(torch.float64), v.amax(1).to(torch.float64)        # (T, 3)
+    points = torch.cat([v[:, idx].to(torch.float64), _ground_corners(lo, hi)], 1)
     dist = fit_distance(points, target, d, fov, aspect, fill).amax()
     eye = target + d * dist                                                    # (T, 3)
     M = look_at(eye, target)                                                   # (T, 4, 4)

@@ -443,8 +443,8 @@ class GLFrameSource:
             view = min(i, cameras.world_to_view.shape[0] - 1)
             M = cameras.world_to_view[view, 0].double().cpu().numpy()           # (4, 4) world → view
             eye = cameras.eye[view, 0].double().cpu().numpy()
-            self.positions.write(np.ascontiguousarray(positions[i]).tobytes())
-            self.normals.write(np.ascontiguousarray(normal_data[i]).tobytes())
+            self.positions.write(np.ascontiguousarray(positions[i]))
+            self.normals.write(np.ascontiguousarray(normal_data[i]))
             shadow_cells = self._draw_shadow(positions[i])
             view_proj = _projection(cameras.focal, M, positions[i]) @ M
             box = _screen_box(view_proj, positions[i], S)
@@ -536,7 +536,7 @@ class GLFrameSource:
         for share, taps in self.shadow_blurs:
             shadow += share * cv2.sepFilter2D(weights, cv2.CV_32F, taps, taps, borderType=cv2.BORDER_REPLICATE)
         np.clip(shadow, 0.0, 1.0, out=shadow)
-        self.shadow.write(shadow.tobytes(), viewport=(1, 1, gw, gh))
+        self.shadow.write(shadow, viewport=(1, 1, gw, gh))
         self.shadow_padded[1:-1, 1:-1] = shadow
 
     def _shadow_screen_box(self, view_proj: np.ndarray, cells: tuple[int, int, int, int]

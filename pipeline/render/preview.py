@@ -130,8 +130,7 @@ def build_stage(vertices: torch.Tensor, size: int, options: RenderOptions, facin
     """Cameras framed on the motion and the floor region around it. ``facing``: (3,) normal
     of the drawing's front face, for the "auto" view."""
     cams = frame_cameras(vertices, options.view, facing=facing)
-    pts = vertices.reshape(-1, 3)
-    lo, hi = pts.amin(0), pts.amax(0)
+    lo, hi = vertices.amin(1).amin(0), vertices.amax(1).amax(0)
     h = character_size(vertices)                     # sets floor grid and margins
     margin = 0.35 * h
     region = (float(lo[0]) - margin, float(lo[2]) - margin, float(hi[0]) + margin, float(hi[2]) + margin)
