@@ -196,11 +196,12 @@ void main() {
 # where the blend leaves it as it is: the character alone.
 _RESOLVE_FS = """
 #version 330
-uniform sampler2D character;    // (s·W, s·H): premultiplied rgb, coverage in a
+uniform sampler2D character;    // the box's samples from the corner: premultiplied rgb, coverage in a
+uniform ivec2 origin;           // the box's corner in output pixels
 layout(location = 0) out vec4 color;
 layout(location = 1) out vec4 character_alone;
 void main() {
-    ivec2 base = ivec2(gl_FragCoord.xy) * SS;
+    ivec2 base = (ivec2(gl_FragCoord.xy) - origin) * SS;
     vec4 acc = vec4(0.0);
     for (int i = 0; i < SS; ++i)            // SS (samples per axis) is a constant: unrolled
         for (int j = 0; j < SS; ++j)
@@ -333,10 +334,12 @@ class GLFrameSource:
                       for name, program in (("floor_rays", self.floor_rays), ("floor", self.floor),
                                             ("floor_ground", self.floor_ground),
                                             ("resolve", self.resolve))}
-        # Render targets: samples at s × the output size, the floor (colour, shadow-map uv), the frame.
-        self.samples = self._texture((S * s, S * s), 4, "f1")
-        self.sample_fbo = self._keep(ctx.framebuffer([self.samples],
-                                                     self._keep(ctx.depth_renderbuffer((S * s, S * s)))))
+        # Render targets: the character's samples (`_sample_target`, sized to its box), the floor
+        # (colour, shadow-map uv), the frame.
+        self._sample_objects: list[Any] = []
+        self.samples: Any = None
+        self.sample_fbo: Any = None
+        self._sample_size = (0, 0)
         # The floor of a view that holds, drawn once and read back (`HeldFloor`): colour in half
         # floats (0.06 of a level), shadow-map uv in two floats.
         self.floor_color, self.shadow_coord = self._texture((S, S), 4, "f2"), self._texture((S, S), 2, "f4")
@@ -601,11 +604,19 @@ class GLFrameSource:
         import moderngl  # noqa: PLC0415
 
         ctx, s = self.ctx, self.ss
-        samples_box = tuple(v * s for v in box)
-        _uniforms(self.character, view_proj=_column_major(view_proj), view_rot=_column_major(M[:3, :3]))
-        self.sample_fbo.scissor = samples_box
-        self.sample_fbo.use()
-        self.sample_fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0, viewport=samples_box)
+        x, y, w, h = box
+        fbo = self._sample_target(w * s, h * s)
+        # The box's samples fill the target from its corner: clip coordinates are mapped so the box
+        # spans the viewport (the same sample grid as the whole frame's), and the target is
+        # cleared whole, which llvmpipe does tile by tile, at about a third of a scissored clear.
+        S = self.size
+        to_box = np.array([[S / w, 0, 0, (S - 2 * x) / w - 1], [0, S / h, 0, (S - 2 * y) / h - 1],
+                           [0, 0, 1, 0], [0, 0, 0, 1]])
+        _uniforms(self.character, view_proj=_column_major(to_box @ view_proj), view_rot=_column_major(M[:3, :3]))
+        fbo.scissor = None
+        fbo.viewport = (0, 0, w * s, h * s)
+        fbo.use()
+        fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         ctx.enable(moderngl.DEPTH_TEST)
         if self.cull:
             ctx.enable(moderngl.CULL_FACE)
@@ -615,6 +626,21 @@ class GLFrameSource:
         if self.albedo is not None:
             self.albedo.use(0)
         self.mesh.render(moderngl.TRIANGLES)
+
+    def _sample_target(self, width: int, height: int):
+        """The framebuffer of the character's samples, at least ``width`` × ``height``: grown (to
+        a multiple of 64, llvmpipe's tile) when a frame's box needs more, otherwise kept."""
+        if width <= self._sample_size[0] and height <= self._sample_size[1]:
+            return self.sample_fbo
+        for obj in reversed(self._sample_objects):
+            obj.release()
+        size = (max(self._sample_size[0], -(-width // 64) * 64), max(self._sample_size[1], -(-height // 64) * 64))
+        depth = self.ctx.depth_renderbuffer(size)
+        self.samples = self.ctx.texture(size, 4, dtype="f1")
+        self.sample_fbo = self.ctx.framebuffer([self.samples], depth)
+        self._sample_objects = [self.samples, depth, self.sample_fbo]
+        self._sample_size = size
+        return self.sample_fbo
 
     def _resolve(self, box: tuple[int, int, int, int], with_colour: bool) -> None:
         """Average the samples of each pixel in ``box`` and blend them over the ground; with
@@ -628,6 +654,7 @@ class GLFrameSource:
         ctx.enable(moderngl.BLEND)
         ctx.blend_func = moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA
         self.samples.use(1)
+        _uniforms(self.resolve, origin=box[:2])
         target = self.frame_and_colour_fbo if with_colour else self.frame_fbo
         target.scissor = box
         target.use()
@@ -642,6 +669,7 @@ class GLFrameSource:
 
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
         self.samples.use(1)
+        _uniforms(self.resolve, origin=box[:2])
         self.colour_fbo.scissor = box
         self.colour_fbo.use()
         self.quads["resolve"].render(moderngl.TRIANGLES)
@@ -651,9 +679,10 @@ class GLFrameSource:
         return cv2.flip(rows.reshape(h, w, 4), 0)
 
     def release(self) -> None:
-        for obj in reversed(self._objects):
+        for obj in reversed(self._objects + self._sample_objects):
             obj.release()
         self._objects.clear()
+        self._sample_objects.clear()
 
 
 class HeldFloor:
