@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/render.py [--frames 48] [--size 512] [--supersample 2] [--device cpu]
     ../baseline/.venv/bin/python bench/render.py --no-gl     # the same cases with other code
+    .venv/bin/python bench/render.py --frames-only           # the frames alone, both cameras
 
 The preview rows run once per preview renderer this code has ("opengl", "torch"), both as
 frames alone (ms per frame, no encoding) and as the whole write_preview (render + encode).
@@ -191,6 +192,8 @@ def main() -> None:
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     ap.add_argument("--no-gl", action="store_true", help="skip the moderngl comparison")
+    ap.add_argument("--frames-only", action="store_true",
+                    help="only the preview's frames-only cases (the per-frame figure #22 compares)")
     args = ap.parse_args()
     rig = textured_biped()
     anim = Animation(rig, walk(rig, args.frames), fps=24)
@@ -209,13 +212,16 @@ def main() -> None:
         for label, clip in (("", anim), (", camera following a 3 m walk", follow)):
             rows.append((f"preview {args.size}² ×{ss * ss} spp{label}, {renderer}: frames only",
                          bench_frames(clip, args.size, ss, args.repeat, args.device, renderer), samples, None))
+            if args.frames_only:
+                continue
             rows.append((f"preview {args.size}² ×{ss * ss} spp{label}, {renderer}: render+encode",
                          bench_preview(clip, args.size, ss, args.repeat, args.device, renderer), samples,
                          6.0 if not label else None))
-    rows.append((f"differentiable fwd+bwd {args.diff_size}² × {args.diff_frames} frames",
-                 bench_differentiable(anim, args.diff_size, args.diff_frames, args.repeat, args.device),
-                 args.diff_frames * args.diff_size ** 2, 4.0))
-    if not args.no_gl:
+    if not args.frames_only:
+        rows.append((f"differentiable fwd+bwd {args.diff_size}² × {args.diff_frames} frames",
+                     bench_differentiable(anim, args.diff_size, args.diff_frames, args.repeat, args.device),
+                     args.diff_frames * args.diff_size ** 2, 4.0))
+    if not args.no_gl and not args.frames_only:
         gl = bench_moderngl(anim, args.size, ss * ss, args.repeat)
         name = f"moderngl EGL {ss * ss}×MSAA (no floor/shadow) +encode"
         rows.append((name, gl, samples, None) if not isinstance(gl, str) else (f"{name}: {gl}", None, 0, None))
