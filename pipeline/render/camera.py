@@ -238,10 +238,13 @@ def follow_cameras(vertices: torch.Tensor, azimuth_deg: float, elevation_deg: fl
                   torch.tensor(elevation_deg, dtype=torch.float64))            # (3,)
     idx = torch.linspace(0, v.shape[1] - 1, min(per_frame_points, v.shape[1])).long()
     fov = math.radians(fov_y_deg)
-    # Every frame's points around its own target at once: (T, P + 4, 3) → the farthest need.
+    # Each frame's points around its own target, 32 frames at a time ((32, P + 4, 3) in float64,
+    # whose temporaries would be some 100 MB for a whole 240-frame clip) → the farthest need.
     lo, hi = v.amin(1).to(torch.float64), v.amax(1).to(torch.float64)        # (T, 3)
-    points = torch.cat([v[:, idx].to(torch.float64), _ground_corners(lo, hi)], 1)
-    dist = fit_distance(points, target, d, fov, aspect, fill).amax()
+    dist = torch.stack([
+        fit_distance(torch.cat([v[t:t + 32, idx].to(torch.float64), _ground_corners(lo[t:t + 32], hi[t:t + 32])], 1),
+                     target[t:t + 32], d, fov, aspect, fill).amax()
+        for t in range(0, len(v), 32)]).amax()
     eye = target + d * dist                                                    # (T, 3)
     M = look_at(eye, target)                                                   # (T, 4, 4)
     dev, dt = vertices.device, vertices.dtype if vertices.dtype.is_floating_point else torch.float32

@@ -91,13 +91,19 @@ class Stage:
         return floor, torch.where(down[..., None], uv, torch.full_like(uv, 9.0))
 
 
+# Frames skinned at once by `posed_vertices`: skinning keeps per-vertex matrices of every frame
+# it poses (about 0.2 MB per frame for a 4k-vertex drawing), so a long clip goes in pieces.
+POSE_CHUNK = 48
+
+
 def posed_vertices(animation: Animation, device: str | torch.device = "cpu") -> torch.Tensor:
     """Skinned vertices plus secondary residuals. Returns (T, V, 3) float32, no gradient."""
     rt = RigTensors.from_rig(animation.rig, device=device)
     m = animation.motion
+    rot, root, offsets = (torch.from_numpy(x).to(device) for x in (m.rot, m.root, m.offsets))
     with torch.no_grad():
-        verts, _ = rt.pose(torch.from_numpy(m.rot).to(device), torch.from_numpy(m.root).to(device),
-                           torch.from_numpy(m.offsets).to(device))
+        verts = torch.cat([rt.pose(rot[t:t + POSE_CHUNK], root[t:t + POSE_CHUNK], offsets[t:t + POSE_CHUNK])[0]
+                           for t in range(0, len(rot), POSE_CHUNK)])
         sec = animation.secondary
         if sec is not None and len(sec.vertex_ids) and sec.residuals.shape[0] == verts.shape[0]:
             ids = torch.from_numpy(sec.vertex_ids).to(device)
