@@ -500,10 +500,14 @@ class GLFrameSource:
     def _read_character_colour(self, box: tuple[int, int, int, int], out: np.ndarray) -> None:
         """The resolved character alone (premultiplied RGBA, 8 bits) inside ``box`` into ``out``
         (H, W, 4) uint8, top row first; ``out`` is zero outside the box."""
-        S = self.size
-        x, y, w, h = box                 # only the box: GL rows run bottom up, ``out``'s top down
+        rows, cols = _rows_and_columns(box, self.size)
+        out[rows, cols] = self._colour_box(box)
+
+    def _colour_box(self, box: tuple[int, int, int, int]) -> np.ndarray:
+        """`colour_fbo` inside ``box`` (x, y, w, h, GL's origin): (h, w, 4) uint8, top row first."""
+        _, _, w, h = box                 # only the box; GL rows run bottom up
         rows = np.frombuffer(self.colour_fbo.read(viewport=box, components=4, dtype="f1"), np.uint8)
-        out[S - y - h:S - y, x:x + w] = rows.reshape(h, w, 4)[::-1]
+        return cv2.flip(rows.reshape(h, w, 4), 0)
 
     def _draw_shadow(self, positions: np.ndarray) -> tuple[int, int, int, int]:
         """This frame's contact shadow into ``self.shadow``. positions: (V, 3), already uploaded.
@@ -674,9 +678,7 @@ class GLFrameSource:
         self.colour_fbo.use()
         self.quads["resolve"].render(moderngl.TRIANGLES)
         self.colour_fbo.scissor = None
-        x, y, w, h = box
-        rows = np.frombuffer(self.colour_fbo.read(viewport=box, components=4, dtype="f1"), np.uint8)
-        return cv2.flip(rows.reshape(h, w, 4), 0)
+        return self._colour_box(box)
 
     def release(self) -> None:
         for obj in reversed(self._objects + self._sample_objects):
