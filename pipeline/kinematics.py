@@ -332,14 +332,15 @@ class RigTensors:
     def from_rig(cls, rig: Rig, device: str | torch.device = "cpu",
                  dtype: torch.dtype = torch.float32) -> "RigTensors":
         J = rig.skeleton.num_joints
-        idx = torch.from_numpy(rig.skin_indices).to(device)
-        w = torch.from_numpy(rig.skin_weights).to(device, dtype)
+        # copies (torch.tensor): a kept rig's arrays are read-only (`pipeline.io.rig_memo`)
+        idx = torch.tensor(rig.skin_indices, device=device)
+        w = torch.tensor(rig.skin_weights, device=device, dtype=dtype)
         return cls(
-            vertices=torch.from_numpy(rig.mesh.vertices).to(device, dtype),
-            faces=torch.from_numpy(rig.mesh.faces).to(device),
+            vertices=torch.tensor(rig.mesh.vertices, device=device, dtype=dtype),
+            faces=torch.tensor(rig.mesh.faces, device=device),
             weights=dense_skin_weights(idx, w, J),
             rest_offsets=torch.from_numpy(rig.skeleton.rest_offsets).to(device, dtype),
-            inverse_bind=torch.from_numpy(rig.inverse_bind).to(device, dtype),
+            inverse_bind=torch.tensor(rig.inverse_bind, device=device, dtype=dtype),
             parents=tuple(int(p) for p in rig.skeleton.parents),
         )
 

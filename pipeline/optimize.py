@@ -27,6 +27,7 @@ from pipeline.adamw import AdamW
 from pipeline.config import AnimateOptions
 from pipeline.errors import SimulationDivergedError
 from pipeline.guidance.base import Guidance
+from pipeline.io.rig_memo import per_rig
 from pipeline.kinematics import RigTensors
 from pipeline.motion.nurbs import evaluate_nurbs, sample_times
 from pipeline.motion.types import MotionInit
@@ -82,6 +83,7 @@ def lr_factor(iteration: int, iterations: int, warmup: int = LR_WARMUP) -> float
     return warm * (LR_FLOOR + (1 - LR_FLOOR) * 0.5 * (1 + math.cos(math.pi * u)))
 
 
+@per_rig
 def ground_vertex_subset(rig: Rig, budget: int = GROUND_VERTEX_BUDGET) -> np.ndarray:
     """Vertex ids that can become the lowest point of the mesh, at most ``budget`` of them.
 

@@ -330,11 +330,11 @@ def run_all(workdir: Path, progress_for=lambda stage: null_progress) -> dict[str
 
 
 def _load_rig(workdir: Path, job: dict):
-    from pipeline.io.inputs import load_asset  # noqa: PLC0415
+    from pipeline.io.rig_memo import load_rig_file  # noqa: PLC0415
 
-    # rig.glb holds the upload's mesh, so it is read under the same limits.
-    asset = load_asset(Path(workdir) / "rig.glb", job_limits(job))
-    return asset.rig
+    # rig.glb holds the upload's mesh, so it is read under the same limits; parsed once per
+    # process for the job's stages (read-only: see `pipeline.io.rig_memo`).
+    return load_rig_file(Path(workdir) / "rig.glb", job_limits(job))
 
 
 def _save_png(path: Path, image: np.ndarray) -> None:
@@ -556,11 +556,11 @@ def prepare_correction_dir(workdir: Path, source_dir: Path, prompt: str, options
 def _reuse_rig(workdir: Path, job: dict):
     """A remix's rig, as its source left it; returns (rig, init.json's rig facts with the
     review data: the source's files, joints.json rebuilt for the labels the prompt may change)."""
-    from pipeline.io.inputs import load_asset  # noqa: PLC0415
+    from pipeline.io.rig_memo import load_rig_file  # noqa: PLC0415
     from pipeline.rigging import skeleton_overlay  # noqa: PLC0415
     from pipeline.rigging.upload import RigResult  # noqa: PLC0415
 
-    rig = load_asset(_reused(workdir, "rig.glb"), job_limits(job)).rig
+    rig = load_rig_file(_reused(workdir, "rig.glb"), job_limits(job))
     if rig is None:
         raise InputError("invalid_rig", "the remix's rig.glb has no skin", field="from_job")
     facts_file = _reused(workdir, "init.json")

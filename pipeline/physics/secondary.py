@@ -28,6 +28,7 @@ import torch
 
 from pipeline.config import AnimateOptions, SecondaryOptions
 from pipeline.errors import SimulationDivergedError, check_shape
+from pipeline.io.rig_memo import per_rig
 from pipeline.kinematics import RigTensors
 from pipeline.progress import Progress, null_progress
 from pipeline.types import MotionParams, Rig, SecondaryMotion
@@ -161,6 +162,7 @@ def _mesh_edges(faces: np.ndarray) -> np.ndarray:
     return np.unique(e, axis=0)
 
 
+@per_rig
 def find_dynamic_regions(rig: Rig) -> DynamicRegions:
     """Classify the rig's vertices into anchors and soft regions (no manual annotation)."""
     W = rig.dense_weights()                                        # (V, J)

@@ -121,7 +121,7 @@ def is_closed_and_oriented(faces: np.ndarray, vertices: np.ndarray | None = None
     faces can never be seen and culling them is safe. With ``vertices`` (V, 3), coincident
     vertices (UV seams of imported meshes) are welded first."""
     if vertices is not None:
-        faces = weld(torch.from_numpy(vertices), torch.from_numpy(faces)).numpy()
+        faces = weld(torch.tensor(vertices), torch.tensor(faces)).numpy()      # copies: may be read-only
     a = faces[:, [0, 1, 2]].reshape(-1).astype(np.int64)
     b = faces[:, [1, 2, 0]].reshape(-1).astype(np.int64)
     n = int(faces.max()) + 1
@@ -287,7 +287,7 @@ class PreviewScene:
         size = options.size + options.size % 2                          # yuv420p needs even sizes
         verts = timeline_vertices(animations, Timeline.of(animations), device)
         stage = build_stage(verts.cpu(), size, options, facing=drawing_normal(rig))
-        return cls(verts, torch.from_numpy(rig.mesh.faces).to(device), stage,
+        return cls(verts, torch.tensor(rig.mesh.faces, device=device), stage,
                    Material.from_mesh(rig.mesh, device),
                    is_closed_and_oriented(rig.mesh.faces, rig.mesh.vertices), size, int(options.supersample))
 

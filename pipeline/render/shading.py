@@ -47,11 +47,11 @@ class Material:
                   dtype: torch.dtype = torch.float32) -> "Material":
         uv = tex = col = None
         if mesh.uv is not None and mesh.texture is not None:
-            uv = torch.from_numpy(mesh.uv).to(device, dtype)
+            uv = torch.tensor(mesh.uv, device=device, dtype=dtype)      # copies: a kept rig's are read-only
             tex = torch.from_numpy(np.ascontiguousarray(mesh.texture[..., :3].transpose(2, 0, 1)))
             tex = tex.to(device, dtype) / 255.0
         elif mesh.colors is not None:
-            col = torch.from_numpy(mesh.colors[:, :3]).to(device, dtype)
+            col = torch.tensor(mesh.colors[:, :3], device=device, dtype=dtype)
         return cls(uv, tex, col)
 
     def to(self, device: str | torch.device, dtype: torch.dtype = torch.float32) -> "Material":
