@@ -9,6 +9,8 @@ parameters at once with foreach operations), so results agree bit for bit.
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 
 
@@ -18,7 +20,7 @@ class AdamW:
 
     def __init__(self, groups: list[dict], betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
                  weight_decay: float = 1e-2):
-        self.param_groups = [dict(g, params=list(g["params"])) for g in groups]
+        self.param_groups: list[dict[str, Any]] = [dict(g, params=list(g["params"])) for g in groups]
         self.betas, self.eps, self.weight_decay = betas, eps, weight_decay
         self._state: dict[int, list] = {}          # id(param) → [steps, exp_avg, exp_avg_sq]
 

@@ -282,7 +282,8 @@ def _border_fraction(region: np.ndarray) -> float:
 
 def _hysteresis(weak: np.ndarray, strong: np.ndarray) -> np.ndarray:
     """Components of ``weak`` (H, W) bool that contain a pixel of ``strong``."""
-    n, lab = cv2.connectedComponents(weak.astype(np.uint8), connectivity=4)
+    n, labels = cv2.connectedComponents(weak.astype(np.uint8), connectivity=4)
+    lab = np.asarray(labels, np.int32)
     keep = np.zeros(n, bool)
     keep[np.unique(lab[strong & weak])] = True
     keep[0] = False
