@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import html
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -33,29 +34,58 @@ def _loss_plot(workdir: Path, history: dict[str, list[float]]) -> str | None:
     return "loss_curves.png"
 
 
+@dataclass
+class Measurements:
+    """The report's costly part, which needs only the animations (the render stage measures it
+    while the preview is drawn): per clip its physics metrics and its segments with theirs,
+    and the loss plot's file name (None without curves)."""
+
+    metrics: list[dict]
+    segments: list[list[dict]]
+    loss_plot: str | None
+
+
+def measure(workdir: Path, job: dict, anims: Animation | list[Animation]) -> Measurements:
+    """Physics metrics of every clip and its segments, and loss_curves.png."""
+    from pipeline.metrics import physics_metrics  # noqa: PLC0415
+    from pipeline.motion import MotionInit  # noqa: PLC0415
+
+    workdir = Path(workdir)
+    anims = [anims] if isinstance(anims, Animation) else list(anims)
+    metrics, segments = [], []
+    for index, anim in enumerate(anims):
+        init = MotionInit.load(workdir / clip_file("init.npz", index))
+        metrics.append(physics_metrics(anim.rig, anim.motion, anim.fps, contacts=init.contacts,
+                                       cyclic=init.cyclic, secondary=anim.secondary))
+        segments.append(segment_metrics(anim, init, metrics[-1]))
+    opt = json.loads((workdir / "optimize.json").read_text())
+    return Measurements(metrics, segments, _loss_plot(workdir, opt.get("history", {})))
+
+
 def build_report(workdir: Path, job: dict, options: AnimateOptions, anims: Animation | list[Animation],
-                 export, render_seconds: float | None = None) -> dict:
+                 export, render_seconds: float | None = None, measured: Measurements | None = None) -> dict:
     """Everything a client or a person wants to know about a finished job.
 
     The top-level fields describe the first clip (what a one-clip job always reported);
-    ``clips`` has one entry per clip, in job order.
+    ``clips`` has one entry per clip, in job order. ``measured``: `measure`'s result, when it
+    was taken already.
     """
     workdir = Path(workdir)
     anims = [anims] if isinstance(anims, Animation) else list(anims)
+    measured = measured or measure(workdir, job, anims)
     init_info = json.loads((workdir / "init.json").read_text())
     from pipeline.render.preview import Timeline  # noqa: PLC0415
 
-    clips = [clip_report(workdir, job, options, i, anim, export) for i, anim in enumerate(anims)]
+    clips = [clip_report(workdir, job, options, i, anim, export, measured) for i, anim in enumerate(anims)]
     timeline = Timeline.of(anims)
     ends = timeline.starts[1:] + [len(timeline.frames)]
     for clip, start, end in zip(clips, timeline.starts, ends):
         clip["preview"] = {"start_frame": start, "end_frame": end - 1, "fps": timeline.fps}
     first, anim = clips[0], anims[0]
-    opt = json.loads((workdir / "optimize.json").read_text())
     timings = _stage_seconds(workdir)
     if render_seconds is not None:
         timings["render"] = render_seconds
-    plot = _loss_plot(workdir, opt.get("history", {}))
+    plot = measured.loss_plot
     return {
         "prompt": job["prompt"],
         "motion": job.get("motion"),
@@ -104,20 +134,15 @@ def _format_files(workdir: Path) -> dict:
 
 
 def clip_report(workdir: Path, job: dict, options: AnimateOptions, index: int, anim: Animation,
-                export) -> dict:
+                export, measured: Measurements) -> dict:
     """One clip's entry: what it was asked and understood, its physics, root motion and morph
     targets, and where it sits in the preview."""
-    from pipeline.metrics import physics_metrics  # noqa: PLC0415
-    from pipeline.motion import MotionInit  # noqa: PLC0415
-
     clip = job_clips(job)[index]
     own = clip_options(options, clip)
-    init = MotionInit.load(workdir / clip_file("init.npz", index))
     opt = json.loads((workdir / clip_file("optimize.json", index)).read_text())
     info = json.loads((workdir / "init.json").read_text())
     clip_info = (info.get("clips") or [info])[index]
-    metrics = physics_metrics(anim.rig, anim.motion, anim.fps, contacts=init.contacts,
-                              cyclic=init.cyclic, secondary=anim.secondary)
+    metrics = measured.metrics[index]
     history = opt.get("history", {})
     root = opt.get("root_motion") or {"mode": "travel", "velocity_m_s": [0.0, 0.0, 0.0]}
     morph = export.clips[index] if getattr(export, "clips", None) else None
@@ -126,7 +151,7 @@ def clip_report(workdir: Path, job: dict, options: AnimateOptions, index: int, a
         "bvh": clip_file("animation.bvh", index),
         "action": clip_info.get("action"), "notes": clip_info.get("notes", []),
         "interpretation": interpretation(clip_info),
-        "segments": segment_metrics(anim, init, metrics),
+        "segments": measured.segments[index],
         "metrics": metrics,
         "frames": anim.num_frames, "fps": anim.fps, "duration_s": anim.duration,
         "root_motion": root["mode"], "velocity_m_s": [float(v) for v in root["velocity_m_s"]],

@@ -668,22 +668,24 @@ def load_animation(workdir: Path):
 
 def _run_render(workdir: Path, progress: Progress) -> list[str]:
     from pipeline.render.preview import preview_renderer, write_preview  # noqa: PLC0415
-    from pipeline.report import build_report, write_report_html  # noqa: PLC0415
+    from pipeline.report import build_report, measure, write_report_html  # noqa: PLC0415
 
     t0 = time.perf_counter()
     job, options = load_job(workdir)
     anims = load_animations(workdir)
     renderer, why_not_gl = preview_renderer(options.render.renderer)
-    # The GLB and BVH files are written in a second thread while the preview is drawn (their
-    # texture compression releases the GIL).
+    # The GLB and BVH files are written, and the report's metrics measured, in a second thread
+    # while the preview is drawn (the preview leaves part of the second core idle).
     with ThreadPoolExecutor(max_workers=1) as pool:
         exported = pool.submit(_write_animation_files, workdir, anims, options)
+        measured = pool.submit(measure, workdir, job, anims)
         write_preview(anims, workdir, options.render, progress=sub_progress(progress, 0.02, 0.85),
                       renderer=renderer)
         export = exported.result()
-    progress(0.9, "measuring")
-    report = build_report(workdir, job, options, anims, export,
-                          render_seconds=time.perf_counter() - t0)
+        progress(0.9, "measuring")
+        measurements = measured.result()
+    report = build_report(workdir, job, options, anims, export, render_seconds=time.perf_counter() - t0,
+                          measured=measurements)
     report["renderer"] = {"preview": renderer, "requested": options.render.renderer, "note": why_not_gl}
     _write_json(workdir / "report.json", report)
     write_report_html(workdir, report)

@@ -26,8 +26,8 @@ def pose_root_free(rt: RigTensors, rot: np.ndarray, skin_indices: np.ndarray, sk
         G = forward_kinematics(r, zeros_root, zeros_off, rt.rest_offsets, rt.parents)
         # float32 is ample for heights (µm) and halves the memory traffic of the gather
         row_y = skinning_transforms(G, rt.inverse_bind)[:, :, 1, :].float()          # (T, J, 4)
-        idx = torch.as_tensor(skin_indices, dtype=torch.int64)                        # (V, 4)
-        w = torch.as_tensor(skin_weights, dtype=torch.float32)                        # (V, 4)
+        idx = torch.as_tensor(np.array(skin_indices, np.int64))          # (V, 4) copies: may be read-only
+        w = torch.as_tensor(np.array(skin_weights, np.float32))          # (V, 4)
         vh = torch.cat([rt.vertices.float(), torch.ones(len(rt.vertices), 1)], 1)     # (V, 4)
         lowest = torch.empty(T, dtype=torch.float32)
         for t0 in range(0, T, 32):                     # frame chunks keep the temporaries small

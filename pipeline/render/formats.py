@@ -24,6 +24,7 @@ import io
 import json
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
@@ -154,12 +155,23 @@ class FormatWriter:
             self._webm.write(np.asarray(straight_image(character, self.webm_size)))
 
     def write(self, out_dir: Path) -> dict[str, Path]:
-        out_dir = Path(out_dir)
-        paths = {"preview.gif": self._write_gif(out_dir / "preview.gif")}
-        paths.update(self._write_sheet(out_dir / "sprites.png", out_dir / "sprites.json"))
-        if self._webm is not None:
-            paths["preview.webm"] = self._webm.close()
+        """Every file: the GIF, the sprite sheet and its atlas, the WebM when one was opened."""
+        paths: dict[str, Path] = {}
+        for write in self.writers(out_dir):
+            paths.update(write())
         return paths
+
+    def writers(self, out_dir: Path) -> list[Callable[[], dict[str, Path]]]:
+        """`write`'s independent parts, each returning {name: path}, to run side by side (their
+        encoders release the GIL)."""
+        out_dir = Path(out_dir)
+        parts: list[Callable[[], dict[str, Path]]] = [
+            lambda: {"preview.gif": self._write_gif(out_dir / "preview.gif")},
+            lambda: self._write_sheet(out_dir / "sprites.png", out_dir / "sprites.json")]
+        webm = self._webm
+        if webm is not None:
+            parts.append(lambda: {"preview.webm": webm.close()})
+        return parts
 
     def abort(self) -> None:
         if self._webm is not None:

@@ -439,14 +439,15 @@ def write_preview(animation: Animation | Sequence[Animation], out_dir: Path | st
         paths = {"preview.mp4": run_pipelined(
             layers, lambda frames: write_mp4(encoded(frames), out_dir / "preview.mp4", timeline.fps))}
         progress(0.93, "writing the GIF, sprite sheet, thumbnail and contact sheet")
-        # The GIF and sprite encoders (C, GIL released) run beside the two pictures.
-        with ThreadPoolExecutor(max_workers=1) as pool:
-            written = pool.submit(formats.write, out_dir)
+        # The GIF, sprite sheet and WebM encoders (C, GIL released) run beside the two pictures.
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            written = [pool.submit(write) for write in formats.writers(out_dir)]
             paths["thumbnail.png"] = _save_png(best["frame"], out_dir / "thumbnail.png")
             labels = [_sheet_label(timeline, t, names) for t in sheet_ids]
             sheet = contact_sheet([kept[t] for t in sheet_ids], labels, options.background)
             paths["contact_sheet.png"] = _save_png(sheet, out_dir / "contact_sheet.png")
-            paths.update(written.result())
+            for part in written:
+                paths.update(part.result())
     except BaseException:
         formats.abort()
         raise
