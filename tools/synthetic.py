@@ -47,6 +47,14 @@ def _biped() -> list[_Joint]:
                     ("foot", (0.10, 0.04, 0.0), "foot", 0.04)]))
 
 
+def _biped_arms_out() -> list[_Joint]:
+    """The biped with its arms held out level, as children often draw people."""
+    J = _biped()
+    level = {"left_elbow": (0.30, 0.80, 0), "left_hand": (0.44, 0.80, 0),
+             "right_elbow": (-0.30, 0.80, 0), "right_hand": (-0.44, 0.80, 0)}
+    return [(n, p, level.get(n, xyz), label, side, r) for n, p, xyz, label, side, r in J]
+
+
 def _quadruped() -> list[_Joint]:
     J: list[_Joint] = [
         ("pelvis", None, (0, 0.55, -0.35), "root", "center", 0.10),
@@ -121,11 +129,11 @@ def _bunny() -> list[_Joint]:
 
 
 LAYOUTS = {
-    "biped": _biped, "quadruped": _quadruped, "flying": _flying, "aquatic": _aquatic,
+    "biped": _biped, "biped-arms-out": _biped_arms_out, "quadruped": _quadruped, "flying": _flying, "aquatic": _aquatic,
     "non-living": _non_living, "many-limbed": _many_limbed, "bunny": _bunny,
 }
 # layouts that are a variant of a body class
-MORPHOLOGY_OF = {"bunny": "quadruped", "many-limbed": "biped"}
+MORPHOLOGY_OF = {"bunny": "quadruped", "many-limbed": "biped", "biped-arms-out": "biped"}
 
 
 def _tube(a: np.ndarray, b: np.ndarray, r: float, rings: int, segs: int

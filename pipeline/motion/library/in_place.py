@@ -17,6 +17,7 @@ from pipeline.motion.library.base import (
     register,
 )
 from pipeline.motion.library.movers import backbone
+from pipeline.motion.library.reach import elbow_joint, limb_reach, point_limb
 from pipeline.motion.spec import ActionSpec
 
 # ----------------------------------------------------------------------------- in place
@@ -46,10 +47,16 @@ def idle(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
     return b.design(cyclic=True)
 
 
+# Where a waving hand is held: (out, up, forward) from its shoulder, in arm lengths.
+WAVE_HAND = (0.55, 0.7, 0.1)
+
+
 @register("wave", parts=("arm", "hand", "paw", "wing", "fin"))
 def wave(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
     """Hand held up, forearm waving — the right hand unless the prompt names a side, both hands
-    for "both"; a quadruped waves a front paw, a bird a wing, a fish a fin."""
+    for "both"; a quadruped waves a front paw, a bird a wing, a fish a fin. The hand is raised
+    to a point above and beside the shoulder (`point_limb`), whatever direction the drawing's
+    arm rests in: an arm drawn held out is raised from there, not swung over the head."""
     b = Builder(body, spec, frames, fps)
     b.set_cycles(1.5)
     a = spec.intensity
@@ -62,12 +69,16 @@ def wave(body: Body, spec: ActionSpec, frames: int, fps: int) -> Design:
     kind, limbs = limbs_for_part(body, spec.part, "hand")
     for limb in pick_side(limbs, spec.side):
         if kind == "arm":
-            b.add(limb.joints[0], Z, limb.sign * 1.9 * up)
-            b.add(limb.joints[0], X, -0.25 * up)
-            if len(limb.joints) > 1:
-                b.add(limb.joints[1], Z, limb.sign * (0.35 * up + 0.5 * a * w))
-            if len(limb.joints) > 2:
-                b.add(limb.joints[2], Z, limb.sign * 0.3 * a * np.sin(2 * np.pi * u - 0.8))
+            S = body.rest[limb.joints[0]]
+            target = S + limb_reach(body, limb) * np.array([WAVE_HAND[0] * limb.sign, *WAVE_HAND[1:]])
+            raised_arm = point_limb(body, limb, target, np.array([limb.sign, -0.3, 0.0]))
+            for j, r in raised_arm.items():
+                b.rot[:, j] += up[:, None] * r[None]
+            if len(limb.joints) > 1:      # the forearm swings side to side about the forward axis,
+                # more outwards than in: a big-headed drawing's hand would pat its head
+                b.add(elbow_joint(body, limb), Z, limb.sign * a * (0.4 * w + 0.16 * up))
+            if len(limb.joints) > 2:      # and the hand a little after it
+                b.add(limb.end, Z, limb.sign * 0.3 * a * np.sin(2 * np.pi * u - 0.8))
             for j in body.head:
                 b.add(j, Z, limb.sign * 0.08 * up)
         elif kind == "front_leg":

@@ -25,13 +25,24 @@ def aim(v_from: np.ndarray, v_to: np.ndarray) -> np.ndarray:
     return axis / s * np.arctan2(s, c)
 
 
+def elbow_joint(body: Body, limb: Limb) -> int:
+    """The joint a limb bends at: its second joint, or in a longer chain (a drawing's arm can
+    have several joints per bone) the first joint labelled as the lower bone, else the middle."""
+    joints = limb.joints
+    if len(joints) <= 3:
+        return joints[min(1, len(joints) - 1)]
+    lower = [j for j in joints[1:-1] if body.labels[j].endswith("_lower")]
+    return lower[0] if lower else joints[len(joints) // 2]
+
+
 def limb_points(body: Body, limb: Limb) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Rest positions (shoulder, elbow, tip) of a limb's first two bones. A two-joint chain's
-    tip is extrapolated by the length of its first bone; a one-joint limb has its elbow halfway."""
+    """Rest positions (shoulder, elbow, tip) of a limb seen as two bones: the shoulder is its
+    first joint, the elbow `elbow_joint`, the tip its last joint. A two-joint chain's tip is
+    extrapolated by the length of its first bone; a one-joint limb has its elbow halfway."""
     rest = body.rest
     S = rest[limb.joints[0]]
     if len(limb.joints) >= 3:
-        return S, rest[limb.joints[1]], rest[limb.joints[2]]
+        return S, rest[elbow_joint(body, limb)], rest[limb.end]
     if len(limb.joints) == 2:
         E = rest[limb.joints[1]]
         return S, E, E + (E - S)
@@ -45,8 +56,8 @@ def limb_reach(body: Body, limb: Limb) -> float:
 
 
 def point_limb(body: Body, limb: Limb, target: np.ndarray, elbow_hint: np.ndarray) -> dict[int, np.ndarray]:
-    """Axis-angle rotations {joint: (3,)} of the limb's first two joints (in their parents'
-    frames, the rest of the body at rest) that put the tip of its second bone at ``target``
+    """Axis-angle rotations {joint: (3,)} of the limb's shoulder and elbow (`limb_points`; in
+    their parents' frames, the rest of the body at rest) that put its tip at ``target``
     (clamped to reach), the elbow bending towards ``elbow_hint``."""
     S, E, H = limb_points(body, limb)
     l1, l2 = float(np.linalg.norm(E - S)), float(np.linalg.norm(H - E))
@@ -64,9 +75,9 @@ def point_limb(body: Body, limb: Limb, target: np.ndarray, elbow_hint: np.ndarra
     r1 = aim(E - S, upper)
     M1 = Rotation.from_rotvec(r1).as_matrix()
     out = {limb.joints[0]: r1}
-    if len(limb.joints) >= 2:
+    if len(limb.joints) >= 2:   # the joints between shoulder and elbow stay at rest: M1 is the elbow's frame
         r2_world = aim(M1 @ (H - E), fore)
-        out[limb.joints[1]] = M1.T @ r2_world
+        out[elbow_joint(body, limb)] = M1.T @ r2_world
     return out
 
 

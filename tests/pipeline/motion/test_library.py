@@ -127,6 +127,31 @@ def test_feasibility_notes(rigs):
     assert np.ptp(bird_walk.motion_params().rot[:, wing, 2]) < 0.05   # folded while walking
 
 
+@pytest.mark.parametrize("kind", ["biped", "biped-arms-out"])
+def test_a_wave_holds_each_hand_up_beside_its_shoulder_however_the_arms_rest(kind):
+    """Both hands held up beside their shoulders and swung side to side, for arms drawn hanging
+    and arms drawn held out level (a fixed swing from the rest pose once carried those over the
+    head, across the body's midline)."""
+    from pipeline.motion.library.contacts import joint_positions
+    from pipeline.motion.library.reach import limb_reach
+
+    rig = make_rig(kind)
+    body = analyse_body(rig)
+    init = init_motion(rig, "waving both arms", AnimateOptions(frames=48))
+    assert init.action.action == "wave"
+    P = joint_positions(body, init.motion_params().rot)                    # (T, J, 3)
+    held = slice(12, 36)                                                   # raised from 15 % to 85 %
+    for arm in body.arms:
+        reach = limb_reach(body, arm)
+        hand, shoulder = P[held, arm.end], P[held, arm.joints[0]]
+        assert (hand[:, 1] - shoulder[:, 1]).min() > 0.5 * reach          # held up
+        out = arm.sign * hand[:, 0]                                        # towards its own side
+        assert out.min() > arm.sign * shoulder[0, 0] - 0.15 * reach > 0    # beside, never across
+        assert np.ptp(hand[:, 0]) > 0.3 * reach                            # and waving
+    for frame in (0, -1):                                                  # from and back to rest
+        assert np.abs(init.motion_params().rot[frame][[a.joints[0] for a in body.arms]]).max() < 0.05
+
+
 def test_root_travel_scales_with_the_body():
     """Travel is derived from the feet, so a character twice as tall strides twice as far."""
     small, big = make_rig("biped", height=1.0), make_rig("biped", height=2.0)
