@@ -45,7 +45,7 @@ class Measurements:
     loss_plot: str | None
 
 
-def measure(workdir: Path, job: dict, anims: Animation | list[Animation]) -> Measurements:
+def measure(workdir: Path, anims: Animation | list[Animation]) -> Measurements:
     """Physics metrics of every clip and its segments, and loss_curves.png."""
     from pipeline.metrics import physics_metrics  # noqa: PLC0415
     from pipeline.motion import MotionInit  # noqa: PLC0415
@@ -72,7 +72,7 @@ def build_report(workdir: Path, job: dict, options: AnimateOptions, anims: Anima
     """
     workdir = Path(workdir)
     anims = [anims] if isinstance(anims, Animation) else list(anims)
-    measured = measured or measure(workdir, job, anims)
+    measured = measured or measure(workdir, anims)
     init_info = json.loads((workdir / "init.json").read_text())
     from pipeline.render.preview import Timeline  # noqa: PLC0415
 

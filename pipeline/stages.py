@@ -678,7 +678,7 @@ def _run_render(workdir: Path, progress: Progress) -> list[str]:
     # while the preview is drawn (the preview leaves part of the second core idle).
     with ThreadPoolExecutor(max_workers=1) as pool:
         exported = pool.submit(_write_animation_files, workdir, anims, options)
-        measured = pool.submit(measure, workdir, job, anims)
+        measured = pool.submit(measure, workdir, anims)
         write_preview(anims, workdir, options.render, progress=sub_progress(progress, 0.02, 0.85),
                       renderer=renderer)
         export = exported.result()

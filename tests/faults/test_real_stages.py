@@ -28,10 +28,15 @@ def cluster(tmp_path_factory):
         deployment.close()
 
 
+# Small jobs, but with enough optimisation that the batch is still running when the worker is
+# killed: with SMALL_OPTIONS' 3 iterations every job could finish before the kill landed.
+LOST_HOST_OPTIONS = {**SMALL_OPTIONS, "frames": 16, "optimize": {"iterations": 400}}
+
+
 def test_a_lost_host_mid_pipeline_is_recovered_with_valid_outputs(cluster, gltf_validator):
     ids = []
     for index in range(TRIALS):
-        response = cluster.submit(drawing_png(160 + 8 * index), options=SMALL_OPTIONS)
+        response = cluster.submit(drawing_png(160 + 8 * index), options=LOST_HOST_OPTIONS)
         assert response.status_code == 202, response.text
         ids.append(response.json()["id"])
     # Kill once every job has started and the first has reached a later stage.
@@ -39,6 +44,7 @@ def test_a_lost_host_mid_pipeline_is_recovered_with_valid_outputs(cluster, gltf_
     cluster.wait(ids[:1], 240, until=lambda job: job["stage"] in ("optimize", "secondary", "render")
                  or job["status"] != "running")
     running = [i for i in ids if cluster.job(i)["status"] == "running"]
+    assert running, "every job had finished before the kill: nothing was lost, nothing is tested"
     worker = cluster.kill_worker()
     time.sleep(1)
     worker.restart()
