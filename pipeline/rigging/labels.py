@@ -50,7 +50,8 @@ class LabelResult:
     labels: list[str]
     sides: list[str]
     foot_joints: list[int]
-    chain_kind: list[str]   # per chain of `chains(parents)`: leg/arm/head/tail/ear/spine/other
+    chain_kind: list[str]   # per chain of `chains(parents)`: leg/arm/head/tail/ear/hair/spine/other,
+                            # fingers/toes (the digits a limb ends in)
     chains: list[Chain]
 
 
@@ -165,10 +166,13 @@ def label_by_geometry(positions: np.ndarray, parents: np.ndarray, radius: np.nda
         total = sum(chain_length(P, c) for c in cs)
         kinds = ["tail" if k == "arm" and c.terminal and chain_length(P, c) > 0.5 * total else k
                  for c, k in zip(cs, kinds)]
+    _join_forked_ends(P, cs, kinds, y0, H)
     feet: list[int] = []
     for c, kind in zip(cs, kinds):
         n = len(c.joints)
-        if kind == "leg":
+        if kind in ("fingers", "toes"):
+            names = ["hand" if kind == "fingers" else "foot"] * n
+        elif kind == "leg":
             names = _limb_labels(n, "leg_upper", "leg_lower", "foot")
             feet.append(c.joints[-1])
         elif kind == "arm":
@@ -185,6 +189,36 @@ def label_by_geometry(positions: np.ndarray, parents: np.ndarray, radius: np.nda
             labels[j] = lab
     sides = mirror_sides(P, parents, cs, kinds, trunk_horizontal)
     return LabelResult(labels, sides, feet, kinds, cs)
+
+
+# A hand drawn with fingers (or a foot with toes) ends its limb in a junction of short tips, which
+# makes the limb a chain between junctions, the trunk's kind. Tips at most this share of the
+# chain they end, and of the character's height, are such digits.
+DIGIT_SHARE_OF_LIMB = 0.5
+DIGIT_SHARE_OF_HEIGHT = 0.12
+
+
+def _join_forked_ends(P: np.ndarray, cs: list[Chain], kinds: list[str], y0: float, H: float) -> None:
+    """Relabel, in ``kinds``, a trunk-kind chain whose children are all short end chains (its
+    digits) as the limb they end: a leg when its farthest tip is on the ground pointing down
+    (its digits "toes"), else an arm (its digits "fingers"). Only where a head was found, so a
+    headless trunk with short arms stays a trunk."""
+    if "head" not in kinds:
+        return
+    for i, c in enumerate(cs):
+        if c.terminal or kinds[i] != "spine":
+            continue
+        tips = [k for k, d in enumerate(cs) if d.base == c.joints[-1]]
+        limit = min(DIGIT_SHARE_OF_LIMB * chain_length(P, c), DIGIT_SHARE_OF_HEIGHT * H)
+        if len(tips) < 2 or not all(cs[k].terminal and kinds[k] in ("arm", "leg", "other")
+                                    and chain_length(P, cs[k]) < limit for k in tips):
+            continue
+        far = max(tips, key=lambda k: float(np.linalg.norm(P[cs[k].joints[-1]] - P[c.base])))
+        v = P[cs[far].joints[-1]] - P[c.base]
+        leg = P[cs[far].joints[-1], 1] - y0 < 0.08 * H and v[1] < -0.45 * np.linalg.norm(v)
+        kinds[i] = "leg" if leg else "arm"
+        for k in tips:
+            kinds[k] = "toes" if leg else "fingers"
 
 
 def chain_length(P: np.ndarray, c: Chain) -> float:
@@ -313,7 +347,7 @@ def mirror_sides(P: np.ndarray, parents: np.ndarray, cs: list[Chain], kinds: lis
     sides = ["center"] * J
     size = max(float(np.ptp(P, axis=0).max()), 1e-9)
     axis_x = P[0, 0]
-    limb = [i for i, k in enumerate(kinds) if k in ("leg", "arm", "ear", "hair", "other")]
+    limb = [i for i, k in enumerate(kinds) if k in ("leg", "arm", "ear", "hair", "other", "fingers", "toes")]
     lateral = [i for i in limb if abs(P[cs[i].joints[-1], 0] - axis_x) > 0.025 * size
                or abs(P[cs[i].joints[-1], 2] - P[0, 2]) < 0.02 * size]
     flat = np.ptp(P[:, 2]) < 0.02 * size  # every joint on the drawing plane

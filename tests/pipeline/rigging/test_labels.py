@@ -161,3 +161,29 @@ def test_a_tentacle_snakes_or_curls_and_a_leg_folds_one_way(turns, wavy):
     P, chain = _polyline_chain(turns)
     assert limb_is_wavy(P, chain) is wavy
     assert limb_is_wavy(P * [-1, 1, 1], chain) is wavy          # mirrored: the same answer
+
+
+def test_a_hand_drawn_with_fingers_and_a_foot_with_toes_end_their_limbs():
+    """Two digits on the left hand and two toes on the right foot make those limbs chains between
+    junctions (the trunk's kind): they must still be an arm and a leg, their digits hand and foot."""
+    sk = make_rig("biped").skeleton
+    names, P, parents = list(sk.names), sk.rest_positions.copy(), list(sk.parents)
+    digits = {"left_hand": [(0.04, -0.05, 0.0), (0.0, -0.06, 0.01)],
+              "right_foot": [(0.0, -0.035, 0.06), (-0.025, -0.035, 0.05)]}
+    for end, offsets in digits.items():
+        for offset in offsets:
+            parents.append(names.index(end))
+            P = np.vstack([P, P[names.index(end)] + np.array(offset)])
+            names.append(f"{end}_digit{len(names)}")
+    got = label_by_geometry(P, np.array(parents))
+    by_name = dict(zip(names, zip(got.labels, got.sides)))
+    for side, sign in (("left", 1), ("right", -1)):
+        assert [by_name[f"{side}_{j}"] for j in ("shoulder", "elbow", "hand")] == [
+            ("arm_upper", side), ("arm_lower", side), ("hand", side)]
+        assert [by_name[f"{side}_{j}"] for j in ("hip", "knee", "foot")] == [
+            ("leg_upper", side), ("leg_lower", side), ("foot", side)]
+    new = names[len(sk.names):]
+    assert [by_name[n] for n in new] == [("hand", "left")] * 2 + [("foot", "right")] * 2
+    assert by_name["head"] == ("head", "center")
+    # the feet the ground contacts follow are the foot joints, not the toes
+    assert sorted(names[j] for j in got.foot_joints) == ["left_foot", "right_foot"]
