@@ -187,3 +187,20 @@ def test_a_hand_drawn_with_fingers_and_a_foot_with_toes_end_their_limbs():
     assert by_name["head"] == ("head", "center")
     # the feet the ground contacts follow are the foot joints, not the toes
     assert sorted(names[j] for j in got.foot_joints) == ["left_foot", "right_foot"]
+
+
+def test_a_tail_drawn_with_a_forked_fin_is_not_taken_for_an_arm():
+    """The synthetic fish with two short lobes on its tail: the tail is a central chain leading
+    away from the head, so it stays part of the body (not a side fin), and the side fins stay fins."""
+    rig = make_rig("aquatic")
+    sk = rig.skeleton
+    names, P, parents = list(sk.names), sk.rest_positions.copy(), list(sk.parents)
+    end = names.index("tail_fin")
+    for offset in ((0.0, 0.02, -0.02), (0.0, -0.02, -0.02)):   # short: digits by size
+        parents.append(end)
+        P = np.vstack([P, P[end] + np.array(offset)])
+        names.append(f"lobe{len(names)}")
+    radius = joint_radius_from_mesh(P, rig.mesh.vertices)
+    got = dict(zip(names, label_by_geometry(P, np.array(parents), radius, "aquatic").labels))
+    assert all(got[n] not in ("fin", "arm_upper", "arm_lower") for n in ("tail_1", "tail_2", "tail_fin"))
+    assert got["left_fin"] == got["right_fin"] == "fin" and got["head"] == "head"
