@@ -166,7 +166,7 @@ def label_by_geometry(positions: np.ndarray, parents: np.ndarray, radius: np.nda
         total = sum(chain_length(P, c) for c in cs)
         kinds = ["tail" if k == "arm" and c.terminal and chain_length(P, c) > 0.5 * total else k
                  for c, k in zip(cs, kinds)]
-    _join_forked_ends(P, cs, kinds, y0, H, head_dir, size)
+    _join_forked_ends(P, cs, kinds, y0, H)
     feet: list[int] = []
     for c, kind in zip(cs, kinds):
         n = len(c.joints)
@@ -198,20 +198,16 @@ DIGIT_SHARE_OF_LIMB = 0.5
 DIGIT_SHARE_OF_HEIGHT = 0.12
 
 
-def _join_forked_ends(P: np.ndarray, cs: list[Chain], kinds: list[str], y0: float, H: float,
-                      head_dir: np.ndarray | None, size: float) -> None:
+def _join_forked_ends(P: np.ndarray, cs: list[Chain], kinds: list[str], y0: float, H: float) -> None:
     """Relabel, in ``kinds``, a trunk-kind chain whose children are all short end chains (its
     digits) as the limb they end: a leg when its farthest tip is on the ground pointing down
     (its digits "toes"), else an arm (its digits "fingers"). Only where a head was found, so a
-    headless trunk with short arms stays a trunk; a central chain leading away from the head
-    (a tail drawn with a forked fin) stays part of the body."""
-    if "head" not in kinds or head_dir is None:
+    headless trunk with short arms stays a trunk. (A forked tail's lobes are tail chains by the
+    rules above, so a tail is never joined.)"""
+    if "head" not in kinds:
         return
     for i, c in enumerate(cs):
         if c.terminal or kinds[i] != "spine":
-            continue
-        v = P[c.joints[-1]] - P[c.base]
-        if _is_central(P, c, size) and float(np.dot(v, head_dir)) < -0.3 * np.linalg.norm(v) * np.linalg.norm(head_dir):
             continue
         tips = [k for k, d in enumerate(cs) if d.base == c.joints[-1]]
         limit = min(DIGIT_SHARE_OF_LIMB * chain_length(P, c), DIGIT_SHARE_OF_HEIGHT * H)

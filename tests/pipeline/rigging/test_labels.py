@@ -190,8 +190,8 @@ def test_a_hand_drawn_with_fingers_and_a_foot_with_toes_end_their_limbs():
 
 
 def test_a_tail_drawn_with_a_forked_fin_is_not_taken_for_an_arm():
-    """The synthetic fish with two short lobes on its tail: the tail is a central chain leading
-    away from the head, so it stays part of the body (not a side fin), and the side fins stay fins."""
+    """The synthetic fish with two short lobes on its tail: the lobes are tail tips, so the tail
+    stays part of the body (not joined into a side fin), and the side fins stay fins."""
     rig = make_rig("aquatic")
     sk = rig.skeleton
     names, P, parents = list(sk.names), sk.rest_positions.copy(), list(sk.parents)
