@@ -68,8 +68,11 @@ def ink_darkness(rgb: np.ndarray, p: SilhouetteParams = SilhouetteParams()) -> t
     h, w = gray.shape
     f = 2 if min(h, w) >= 64 else 1
     small = cv2.resize(gray, (max(1, w // f), max(1, h // f)), interpolation=cv2.INTER_AREA)
-    paper = cv2.morphologyEx(small, cv2.MORPH_CLOSE, _disk(p.background_kernel * long_side / 2 / f))
-    paper = cv2.GaussianBlur(paper, (0, 0), p.background_kernel * long_side / 3 / f)
+    closed = cv2.morphologyEx(small, cv2.MORPH_CLOSE, _disk(p.background_kernel * long_side / 2 / f))
+    # Smoothed, but never above the closing: the closing keeps a sharp step in the paper (the
+    # edge of a hard shadow, a photo on a lighter page) where it is, and a blur alone would carry
+    # the bright side's level over the dark side, where a band of paper would then read as ink.
+    paper = np.minimum(cv2.GaussianBlur(closed, (0, 0), p.background_kernel * long_side / 3 / f), closed)
     paper = cv2.resize(paper, (w, h), interpolation=cv2.INTER_LINEAR)
     paper = np.maximum(paper, gray)
     darkness = 1.0 - gray / np.maximum(paper, 1.0)  # 0 on paper, → 1 on black ink
@@ -272,13 +275,20 @@ def left_out_marks(candidates: np.ndarray, used: np.ndarray, min_area: float) ->
     return sorted(boxes, key=lambda b: -b[2] * b[3])
 
 
-def open_slits(filled: np.ndarray, ink: np.ndarray, max_width: float, min_elongation: float = 3.0) -> np.ndarray:
-    """Reopen the paper between two strokes running side by side (two legs) that closing sealed.
+def open_slits(filled: np.ndarray, ink: np.ndarray, max_width: float, min_elongation: float = 3.0,
+               max_share: float = 0.25, min_hemmed: float = 0.6) -> np.ndarray:
+    """Reopen the paper between parts of the figure (two legs) that closing or bridging sealed.
 
     Paper that only closing or bridging enclosed (the raw strokes leave it open to the outside)
-    is either the inside of a broken outline, which is wide (it holds the whole body), or a slit
-    between two finished strokes whose ends nearly touch: narrow (at most ``max_width`` pixels
-    across) and at least ``min_elongation`` times longer than wide. Slits go back to paper.
+    is either the inside of a broken outline, which holds a body, or paper between parts of the
+    figure whose strokes nearly touch. It goes back to paper when it is
+
+    - a slit: narrow (at most ``max_width`` pixels across) and at least ``min_elongation`` times
+      longer than wide, two strokes running side by side; or
+    - hemmed in (`_hemmed_in`): wider than a slit, at most ``max_share`` of the shape, and one stroke's width
+      beyond its edge lies, at least ``min_hemmed`` of the way round, ink or a part the strokes
+      enclose by themselves: the legs around the paper between them, sealed where a bridge
+      joined two feet. Beyond a broken outline's stroke lies the paper outside it.
     """
     sealed = filled & ~fill_exterior(ink) & ~ink
     if not sealed.any():
@@ -291,9 +301,40 @@ def open_slits(filled: np.ndarray, ink: np.ndarray, max_width: float, min_elonga
     width = 2 * widest
     slit = (width <= max_width) & (area >= min_elongation * np.maximum(width, 1.0) ** 2)
     slit[0] = False
-    if not slit[1:].any():
+    # Wider than a slit only: a narrow sealed piece is a bar `join_components` drew between two parts.
+    wide = (width > max_width) & (area <= max_share * filled.sum())
+    hemmed = _hemmed_in(lab, stats, ink, candidates=wide) >= min_hemmed
+    gone = slit | hemmed
+    gone[0] = False
+    if not gone[1:].any():
         return filled
-    return filled & ~slit[lab]
+    return filled & ~gone[lab]
+
+
+def _hemmed_in(lab: np.ndarray, stats: np.ndarray, ink: np.ndarray, candidates: np.ndarray) -> np.ndarray:
+    """(n,) for each candidate component of ``lab``: the share of a ring one stroke's width
+    beyond its edge that is ink or paper the raw strokes enclose (0 for the others).
+
+    The stroke width is 4 × the mean distance of ink pixels to the paper (a stroke w wide has
+    distances spread evenly over [0, w/2])."""
+    out = np.zeros(len(stats))
+    if not candidates[1:].any():
+        return out
+    stroke = 4.0 * float(cv2.distanceTransform(np.pad(ink, 1).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1][ink].mean())
+    figure = ink | (fill_exterior(ink) & ~ink)          # ink, or paper the strokes enclose alone
+    inner_r, outer_r = stroke + 1.0, stroke + 4.0
+    pad = int(np.ceil(outer_r)) + 1
+    h, w = lab.shape
+    for k in np.nonzero(candidates)[0]:
+        if k == 0:
+            continue
+        x, y, bw, bh = (int(v) for v in stats[k, :4])
+        x0, y0, x1, y1 = max(0, x - pad), max(0, y - pad), min(w, x + bw + pad), min(h, y + bh + pad)
+        comp = (lab[y0:y1, x0:x1] == k).astype(np.uint8)
+        ring = cv2.dilate(comp, _disk(outer_r)).astype(bool) & ~cv2.dilate(comp, _disk(inner_r)).astype(bool)
+        if ring.any():
+            out[k] = float(figure[y0:y1, x0:x1][ring].mean())
+    return out
 
 
 def thicken_thin_parts(mask: np.ndarray, min_width: float) -> np.ndarray:

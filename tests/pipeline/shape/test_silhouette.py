@@ -157,3 +157,77 @@ def test_a_pencil_line_broken_into_dashes_still_encloses_its_shape():
         cv2.ellipse(page, (300, 300), (200, 200), 0, a0, a0 + 9, (60, 60, 60), 3)
     mask = silhouette_from_rgba(np.dstack([page, np.full((600, 600), 255, np.uint8)]))
     assert mask.sum() == pytest.approx(np.pi * 201 ** 2, rel=0.05)
+
+
+def _legs_page(body_gap_deg: float = 0.0) -> np.ndarray:
+    """A body (its outline broken over ``body_gap_deg`` at the top left when > 0) on two legs
+    drawn as outlines, 60 px apart; the left toes and the right shoe's open end face each other
+    27 px apart, so bridging joins them and seals the paper between the legs."""
+    page = np.full((1024, 800, 3), 235, np.uint8)
+    ink = (40, 40, 50)
+    cv2.ellipse(page, (400, 330), (170, 200), 0, 180 + body_gap_deg, 540, ink, 6)
+    cv2.rectangle(page, (330, 500), (370, 840), ink, 6)
+    cv2.rectangle(page, (430, 500), (470, 840), ink, 6)
+    cv2.line(page, (370, 840), (395, 846), ink, 6)                                   # left toes →
+    cv2.polylines(page, [np.array([[470, 840], [500, 862], [414, 862]], np.int32)], False, ink, 6)  # ← right shoe
+    return np.dstack([page, np.full((1024, 800), 255, np.uint8)])
+
+
+@pytest.mark.parametrize("body_gap_deg", [0.0, 14.0])
+def test_paper_between_outlined_legs_stays_open_when_bridging_joins_the_feet(body_gap_deg):
+    mask = silhouette_from_rgba(_legs_page(body_gap_deg))
+    assert mask[600:820, 380:420].mean() < 0.02                        # the paper between the legs
+    assert mask[700, 350] and mask[700, 450]                            # both legs, filled
+    # The body's interior is filled, also where its broken outline was bridged: beyond its
+    # stroke lies the paper outside, not more of the figure.
+    assert mask[330, 400] and mask[250, 300] and mask[200, 280]
+
+
+def _drawing_on(paper: int, page: int, margin: int) -> tuple[np.ndarray, np.ndarray]:
+    """A stick figure drawn on paper of grey ``paper`` laid on a page of grey ``page`` with
+    ``margin`` px around it: (RGBA image, its true silhouette)."""
+    shape = np.zeros((700, 500), np.uint8)
+    cv2.circle(shape, (250, 140), 70, 1, -1)                                   # head
+    cv2.ellipse(shape, (250, 360), (80, 140), 0, 0, 360, 1, -1)                # body
+    for a, b in (((180, 300), (60, 200)), ((320, 300), (440, 200)), ((220, 480), (170, 660)),
+                 ((280, 480), (330, 660))):
+        cv2.line(shape, a, b, 1, 14)                                           # arms, legs
+    contours, _ = cv2.findContours(shape, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    sheet = np.full((700, 500, 3), paper, np.uint8)
+    cv2.drawContours(sheet, contours, -1, (50, 50, 60), 4)
+    img = np.full((700 + 2 * margin, 500 + 2 * margin, 3), page, np.uint8)
+    img[margin:margin + 700, margin:margin + 500] = sheet
+    truth = np.zeros(img.shape[:2], bool)
+    truth[margin:margin + 700, margin:margin + 500] = cv2.dilate(shape, np.ones((3, 3), np.uint8)) > 0
+    return np.dstack([img, np.full(img.shape[:2], 255, np.uint8)]), truth
+
+
+def test_a_drawing_on_darker_paper_laid_on_a_lighter_page_is_found_not_its_sheet():
+    # The step from the page to the paper is no ink: the paper estimate keeps sharp steps.
+    image, truth = _drawing_on(paper=175, page=235, margin=120)
+    assert mask_iou(silhouette_from_rgba(image), truth) >= 0.93
+
+
+def test_the_sharp_edge_of_a_shadow_across_the_page_is_not_ink():
+    image, truth = _drawing_on(paper=230, page=230, margin=60)
+    shaded = image.copy()
+    shaded[:, :430, :3] = (shaded[:, :430, :3] * 0.72).astype(np.uint8)   # the phone's shadow, cut sharp
+    assert mask_iou(silhouette_from_rgba(shaded), truth) >= 0.93
+
+
+@pytest.mark.parametrize("name", REAL)
+def test_real_drawing_photo_pasted_on_a_lighter_page_matches_hand_mask(name):
+    if not DRAWINGS.is_dir():
+        pytest.skip("example drawings are not available")
+    image = load_image(DRAWINGS / name / "texture.png")
+    h, w = image.shape[:2]
+    m = int(0.15 * max(h, w))
+    page = np.full((h + 2 * m, w + 2 * m, 4), 255, np.uint8)
+    page[..., :3] = 235                                   # lighter than the photographed paper
+    page[m:m + h, m:m + w] = image
+    work, s = resize_long_side(page, 1024)
+    ours = silhouette_from_rgba(work)
+    M, th, tw = (int(round(v * s)) for v in (m, h, w))
+    truth = np.zeros(work.shape[:2], bool)
+    truth[M:M + th, M:M + tw] = load_mask(DRAWINGS / name / "mask.png", (th, tw))
+    assert mask_iou(ours, truth) >= 0.88
