@@ -110,6 +110,18 @@ def test_mp4_writer_rejects_bad_frames_and_keeps_exact_frame_count(tmp_path):
     assert not list(tmp_path.glob(".*tmp"))
 
 
+def test_mp4_colours_decode_as_they_were_drawn(tmp_path):
+    """Saturated and grey patches survive the RGB → yuv420p conversion and H.264 round trip: a
+    wrong matrix or range (full instead of limited, BT.709 instead of 601) would move them by 10+
+    levels."""
+    colours = np.array([[0, 0, 0], [255, 255, 255], [255, 0, 0], [0, 255, 0], [0, 0, 255],
+                        [128, 128, 128], [240, 200, 40], [30, 90, 200]], np.uint8)
+    frame = np.repeat(np.repeat(colours.reshape(2, 4, 3), 32, 0), 32, 1)        # (64, 128, 3)
+    decoded = read_mp4(write_mp4(np.stack([frame] * 3), tmp_path / "c.mp4", 24))
+    patches = decoded[1].reshape(2, 32, 4, 32, 3)[:, 8:24, :, 8:24].mean((1, 3)).reshape(8, 3)
+    np.testing.assert_allclose(patches, colours, atol=4)
+
+
 def test_a_following_camera_gets_its_floor_per_chunk_and_the_floor_slides_under_it():
     """One view per frame (the camera follows a walk): each view's floor is computed on demand,
     the same alone as in any batch, and the grid moves past the camera as the walk goes on. A
