@@ -22,6 +22,7 @@ class SilhouetteParams:
     """Tunable fractions (of the image's long side unless noted)."""
 
     background_kernel: float = 0.06   # paper-illumination estimate; larger than any stroke width
+    paper_excess: float = 0.01        # how far the smoothed paper estimate may rise above the closing
     min_contrast: float = 0.12        # ink this much darker than the local paper always counts...
     faint_contrast: float = 0.05      # ...and on quiet paper down to this (faint pencil)
     noise_contrast: float = 6.0       # the floor is this many paper-noise levels, between the two
@@ -69,10 +70,12 @@ def ink_darkness(rgb: np.ndarray, p: SilhouetteParams = SilhouetteParams()) -> t
     f = 2 if min(h, w) >= 64 else 1
     small = cv2.resize(gray, (max(1, w // f), max(1, h // f)), interpolation=cv2.INTER_AREA)
     closed = cv2.morphologyEx(small, cv2.MORPH_CLOSE, _disk(p.background_kernel * long_side / 2 / f))
-    # Smoothed, but never above the closing: the closing keeps a sharp step in the paper (the
-    # edge of a hard shadow, a photo on a lighter page) where it is, and a blur alone would carry
-    # the bright side's level over the dark side, where a band of paper would then read as ink.
-    paper = np.minimum(cv2.GaussianBlur(closed, (0, 0), p.background_kernel * long_side / 3 / f), closed)
+    # Smoothed, but never so far above the closing that paper could read as ink (less than the
+    # faintest ink's contrast): the closing keeps a sharp step in the paper (the edge of a hard
+    # shadow, a photo on a lighter page) where it is, while a blur alone carries the bright
+    # side's level over the dark side, where a band of paper would read as a stroke.
+    paper = np.minimum(cv2.GaussianBlur(closed, (0, 0), p.background_kernel * long_side / 3 / f),
+                       closed * np.float32(1.0 + 0.02))
     paper = cv2.resize(paper, (w, h), interpolation=cv2.INTER_LINEAR)
     paper = np.maximum(paper, gray)
     darkness = 1.0 - gray / np.maximum(paper, 1.0)  # 0 on paper, → 1 on black ink
