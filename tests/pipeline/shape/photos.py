@@ -19,7 +19,7 @@ import importlib.util
 import io
 import sys
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -324,6 +324,19 @@ def photograph(d: Drawing, seed: int, size: tuple[int, int] = (1200, 1600), orie
     ends = cv2.perspectiveTransform(edges.reshape(1, -1, 2), M.astype(np.float64))[0].reshape(2, 2, 2)
     photo.height = float(np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1).mean())
     return photo
+
+
+def with_hard_shadow(photo: Photo, seed: int, depth: float = 0.3) -> Photo:
+    """The same photo with a sharp-edged shadow (a phone held over the sheet in direct light):
+    one side of a straight edge through the middle third, ``depth`` darker, 2 px of blur."""
+    rng = np.random.default_rng(seed)
+    H, W = photo.displayed.shape[:2]
+    y, x = np.mgrid[0:H, 0:W].astype(np.float32)
+    a = rng.uniform(0, np.pi)
+    side = (np.cos(a) * (x - W * rng.uniform(0.35, 0.65)) + np.sin(a) * (y - H * rng.uniform(0.35, 0.65))) > 0
+    shade = cv2.GaussianBlur(side.astype(np.float32), (0, 0), 2.0)[..., None]
+    shaded = np.clip(photo.displayed * (1 - depth * shade), 0, 255).round().astype(np.uint8)
+    return replace(photo, displayed=shaded)
 
 
 def _seed(name: str) -> int:

@@ -162,6 +162,19 @@ def test_photo_silhouette_matches_the_warped_truth(name):
     assert mask_iou(mask, _photo(name).mask) >= 0.88
 
 
+@pytest.mark.parametrize("name", ["octopus", "giraffe", "lamp", "duck", "whale"])
+def test_a_sharp_shadow_across_the_photo_leaves_the_silhouette_as_without_it(name):
+    # A phone's shadow in direct light: its edge is a step in the paper, not a stroke (before
+    # the paper estimate kept steps, these fell to IoU 0.12-0.81).
+    plain = photos.photograph(photos.example_drawing(name), photos._seed(name), (900, 1200))
+    shaded = photos.with_hard_shadow(plain, photos._seed(name))
+    assert np.abs(shaded.displayed.astype(int) - plain.displayed).max() > 40       # a real shadow
+    without, _, _ = _silhouette(plain)
+    mask, _, _ = _silhouette(shaded)
+    assert mask_iou(mask, plain.mask) >= mask_iou(without, plain.mask) - 0.03
+    assert mask_iou(mask, plain.mask) >= 0.83
+
+
 def test_faint_pencil_keeps_its_whole_body_with_adaptive_thresholds():
     # With the fixed 0.12 contrast floor of scans, the faint pencil cat lost most of its body.
     from pipeline.shape.silhouette import SilhouetteParams
