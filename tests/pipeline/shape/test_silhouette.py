@@ -229,5 +229,6 @@ def test_real_drawing_photo_pasted_on_a_lighter_page_matches_hand_mask(name):
     ours = silhouette_from_rgba(work)
     M, th, tw = (int(round(v * s)) for v in (m, h, w))
     truth = np.zeros(work.shape[:2], bool)
-    truth[M:M + th, M:M + tw] = load_mask(DRAWINGS / name / "mask.png", (th, tw))
+    inside = truth[M:M + th, M:M + tw]                 # rounded sizes may overrun by a pixel
+    inside[:] = load_mask(DRAWINGS / name / "mask.png", (th, tw))[:inside.shape[0], :inside.shape[1]]
     assert mask_iou(ours, truth) >= 0.88
