@@ -390,6 +390,8 @@ def _run_with_lease(ctx: StageContext, stages: StageRunner, stage: str, job_id: 
     except Exception as exc:
         if is_disk_full(exc) or shutil.disk_usage(workdir).free < _LOW_DISK_BYTES:
             log.warning("stage %s of job %s: the artifact disk is full", stage, job_id)
+            if scratch is not None:     # the space is free again by the time the failure is seen
+                remove_attempt_dir(workdir, run_id)
             _fail(settings, job_id, run_id, token, "storage_full",
                   f"the {stage} stage's outputs do not fit on the artifact disk", deadline)
             return Outcome.stop_chain

@@ -26,6 +26,7 @@ import pytest
 
 from tests.api.conftest import drawing_png
 from tests.faults.cluster import TERMINAL, Cluster, job_ids_in
+from worker.execution import ATTEMPTS_DIR
 
 pytestmark = [pytest.mark.services, pytest.mark.slow]
 TRIALS = 5
@@ -251,6 +252,8 @@ def test_a_full_disk_fails_submits_and_jobs_with_storage_full(cluster, upload, d
     job_id = cluster.submit(upload, prompt="big-output").json()["id"]
     job = cluster.wait([job_id], 60)[job_id]
     assert (job["status"], job["error_code"]) == ("failed", "storage_full"), job
+    # Its partial outputs are gone by the time the failure is seen: the space is free again.
+    assert not any((root / job_id / ATTEMPTS_DIR).glob("*"))
     # A disk too full for the next upload: 507, and no directory is left behind.
     filler = root / "filler"
     with open(filler, "wb") as out:
