@@ -33,7 +33,7 @@ import numpy as np
 from PIL import Image
 
 from pipeline.io.files import write_atomic
-from pipeline.io.png import write_png
+from pipeline.io.png import PngRows
 
 MAX_GIF_FRAMES = 480          # more frames are thinned evenly (a GIF of ten long clips stays small)
 MAX_SHEET_SIDE = 4096         # the texture size every WebGL implementation supports
@@ -96,12 +96,17 @@ class FormatWriter:
     # every sprite tile is this box, scaled so its long side is `sprite_size`.
     crop: tuple[int, int, int, int] | None = None
     gif_frames: list[Image.Image] = field(default_factory=list)
-    tiles: dict[int, Image.Image] = field(default_factory=dict)
+    tiles: dict[int, Image.Image] = field(default_factory=dict)      # arrived, their sheet row not yet written
     _webm: "_WebmStream | None" = None
     _tile_set: set[int] = field(default_factory=set)
+    _sheet_order: list[int] = field(default_factory=list)           # preview frame of each tile, sheet order
+    _sheet: PngRows | None = None                                    # opened at the first tile
+    _sheet_grid: tuple[int, int, int, int] = (0, 0, 0, 0)            # tile w, h; columns, rows
+    _sheet_rows_done: int = 0
 
     def __post_init__(self) -> None:
-        self._tile_set = {t for _, _, t in self.sprite_frames()}
+        self._sheet_order = [t for _, _, t in self.sprite_frames()]
+        self._tile_set = set(self._sheet_order)
 
     def tile_size(self, frame_size: int) -> tuple[int, int]:
         """(width, height) of a sprite tile: the crop box, its long side `sprite_size`."""
@@ -151,6 +156,7 @@ class FormatWriter:
             self.gif_frames.append(_gif_frame(character, over_floor, self.gif_size, self.transparent))
         if t in self._tile_set:
             self.tiles[t] = self._tile(character)
+            self._compress_finished_sheet_rows()
         if self._webm is not None:
             self._webm.write(np.asarray(straight_image(character, self.webm_size)))
 
@@ -200,17 +206,34 @@ class FormatWriter:
         cols = max(1, min(n, round(math.sqrt(n * tile[1] / tile[0]))))
         return cols, math.ceil(n / cols)
 
+    def _compress_finished_sheet_rows(self) -> None:
+        """Compress each row of the sheet whose tiles have all arrived (`PngRows`), and let those
+        tiles go: the PNG is written while the preview is drawn, not after it."""
+        if self._sheet is None:
+            w, h = next(iter(self.tiles.values())).size
+            cols, rows = self.sheet_layout((w, h))
+            self._sheet, self._sheet_grid = PngRows(cols * w, rows * h, 4), (w, h, cols, rows)
+        w, h, cols, _ = self._sheet_grid
+        while True:
+            row = self._sheet_order[self._sheet_rows_done * cols:(self._sheet_rows_done + 1) * cols]
+            if not row or any(t not in self.tiles for t in row):
+                return
+            band = np.zeros((h, cols * w, 4), np.uint8)                  # a short last row: transparent
+            for k, t in enumerate(row):
+                band[:, k * w:(k + 1) * w] = np.asarray(self.tiles.pop(t))
+            self._sheet.write(band)
+            self._sheet_rows_done += 1
+
     def _write_sheet(self, png: Path, atlas: Path) -> dict[str, Path]:
-        w, h = next(iter(self.tiles.values())).size
-        cols, rows = self.sheet_layout((w, h))
-        sheet = Image.new("RGBA", (cols * w, rows * h), (0, 0, 0, 0))
+        if self._sheet is None:
+            raise ValueError("no sprite tile was drawn")
+        w, h, cols, rows = self._sheet_grid
         frames: dict[str, dict] = {}
         animations: dict[str, list[str]] = {}
         tags = []
         duration = int(round(1000.0 * self.sprite_step() / self.fps))
-        for i, (clip, k, t) in enumerate(self.sprite_frames()):
+        for i, (clip, k, _) in enumerate(self.sprite_frames()):
             x, y = (i % cols) * w, (i // cols) * h
-            sheet.paste(self.tiles[t], (x, y))
             key = f"{clip}/{k:04d}"
             frames[key] = {"frame": {"x": x, "y": y, "w": w, "h": h}, "rotated": False,
                            "trimmed": False, "spriteSourceSize": {"x": 0, "y": 0, "w": w, "h": h},
@@ -219,7 +242,7 @@ class FormatWriter:
                 tags.append({"name": clip, "from": i, "to": i, "direction": "forward"})
             animations.setdefault(clip, []).append(key)
             tags[-1]["to"] = i
-        write_png(png, sheet)
+        write_atomic(png, self._sheet.finish())       # rows whose tiles never came stay transparent
         doc = {"frames": frames, "animations": animations,
                "meta": {"app": "sketch2motion", "version": "1.0", "image": png.name,
                         "format": "RGBA8888", "size": {"w": cols * w, "h": rows * h}, "scale": "1",

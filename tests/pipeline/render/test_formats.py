@@ -134,3 +134,29 @@ def test_a_preview_writes_the_webm_only_on_request(tmp_path):
     assert {"preview.gif", "sprites.png", "sprites.json"} <= set(default)
     with av.open(str(asked["preview.webm"])) as box:
         assert sum(1 for _ in box.decode(video=0)) == 4
+
+
+def test_the_sheet_is_compressed_row_by_row_as_its_tiles_arrive(tmp_path):
+    clips = [ClipRange("walk", 0, 8)]
+    writer = FormatWriter(clips, 24.0, gif_size=48, sprite_size=32, transparent=False)
+    writer.set_crop(np.array([[6.0, 22.0], [47.0, 42.0]]), SIZE)
+    frames = [_frame(t) for t in range(8)]
+    writer.add(0, *frames[0])
+    w, h, cols, rows = writer._sheet_grid
+    assert cols * rows >= 8 and cols < 8
+    for t in range(1, cols):
+        writer.add(t, *frames[t])
+    # The first row is in the PNG stream and its tiles are let go; the second waits for its tiles.
+    assert writer._sheet_rows_done == 1 and not writer.tiles
+    writer.add(cols, *frames[cols])
+    assert writer._sheet_rows_done == 1 and list(writer.tiles) == [cols]
+    for t in range(cols + 1, 8):
+        writer.add(t, *frames[t])
+    writer.write(tmp_path)
+    sheet = np.asarray(Image.open(tmp_path / "sprites.png"))
+    # The same pixels as pasting every tile into a transparent sheet.
+    expected = np.zeros((rows * h, cols * w, 4), np.uint8)
+    for i, (over, character) in enumerate(frames):
+        x, y = (i % cols) * w, (i // cols) * h
+        expected[y:y + h, x:x + w] = np.asarray(writer._tile(character))
+    np.testing.assert_array_equal(sheet, expected)
