@@ -22,7 +22,7 @@ class SilhouetteParams:
     """Tunable fractions (of the image's long side unless noted)."""
 
     background_kernel: float = 0.06   # paper-illumination estimate; larger than any stroke width
-    paper_excess: float = 0.01        # how far the smoothed paper estimate may rise above the closing
+    paper_excess: float = 0.02        # how far the smoothed paper estimate may rise above the closing
     min_contrast: float = 0.12        # ink this much darker than the local paper always counts...
     faint_contrast: float = 0.05      # ...and on quiet paper down to this (faint pencil)
     noise_contrast: float = 6.0       # the floor is this many paper-noise levels, between the two
@@ -70,12 +70,12 @@ def ink_darkness(rgb: np.ndarray, p: SilhouetteParams = SilhouetteParams()) -> t
     f = 2 if min(h, w) >= 64 else 1
     small = cv2.resize(gray, (max(1, w // f), max(1, h // f)), interpolation=cv2.INTER_AREA)
     closed = cv2.morphologyEx(small, cv2.MORPH_CLOSE, _disk(p.background_kernel * long_side / 2 / f))
-    # Smoothed, but never so far above the closing that paper could read as ink (less than the
-    # faintest ink's contrast): the closing keeps a sharp step in the paper (the edge of a hard
-    # shadow, a photo on a lighter page) where it is, while a blur alone carries the bright
-    # side's level over the dark side, where a band of paper would read as a stroke.
+    # Smoothed, but at most `paper_excess` above the closing: the closing keeps a sharp step in
+    # the paper (the edge of a hard shadow, a photo on a lighter page) where it is, while a blur
+    # alone carries the bright side's level over the dark side, where a band of paper would read
+    # as a stroke (or as the outline's fringe).
     paper = np.minimum(cv2.GaussianBlur(closed, (0, 0), p.background_kernel * long_side / 3 / f),
-                       closed * np.float32(1.0 + 0.02))
+                       closed * np.float32(1.0 + p.paper_excess))
     paper = cv2.resize(paper, (w, h), interpolation=cv2.INTER_LINEAR)
     paper = np.maximum(paper, gray)
     darkness = 1.0 - gray / np.maximum(paper, 1.0)  # 0 on paper, → 1 on black ink
@@ -321,7 +321,7 @@ def _hemmed_in(lab: np.ndarray, stats: np.ndarray, ink: np.ndarray, candidates: 
     The stroke width is 4 × the mean distance of ink pixels to the paper (a stroke w wide has
     distances spread evenly over [0, w/2])."""
     out = np.zeros(len(stats))
-    if not candidates[1:].any():
+    if not candidates[1:].any() or not ink.any():
         return out
     stroke = 4.0 * float(cv2.distanceTransform(np.pad(ink, 1).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1][ink].mean())
     figure = ink | (fill_exterior(ink) & ~ink)          # ink, or paper the strokes enclose alone
