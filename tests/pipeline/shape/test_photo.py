@@ -165,7 +165,7 @@ def test_photo_silhouette_matches_the_warped_truth(name):
 @pytest.mark.parametrize("name", ["octopus", "giraffe", "lamp", "duck", "whale"])
 def test_a_sharp_shadow_across_the_photo_leaves_the_silhouette_as_without_it(name):
     # A phone's shadow in direct light: its edge is a step in the paper, not a stroke (before
-    # the paper estimate kept steps, these fell to IoU 0.12-0.81).
+    # the paper estimate kept steps, these fell to IoU 0.12-0.76).
     plain = photos.photograph(photos.example_drawing(name), photos._seed(name), (900, 1200))
     shaded = photos.with_hard_shadow(plain, photos._seed(name))
     assert np.abs(shaded.displayed.astype(int) - plain.displayed).max() > 40       # a real shadow
