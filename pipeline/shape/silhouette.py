@@ -293,7 +293,8 @@ def open_slits(filled: np.ndarray, ink: np.ndarray, max_width: float, min_elonga
       enclose by themselves: the legs around the paper between them, sealed where a bridge
       joined two feet. Beyond a broken outline's stroke lies the paper outside it.
     """
-    sealed = filled & ~fill_exterior(ink) & ~ink
+    enclosed = fill_exterior(ink)                   # the strokes and the paper they enclose alone
+    sealed = filled & ~enclosed
     if not sealed.any():
         return filled
     n, lab, stats, _ = cv2.connectedComponentsWithStats(sealed.astype(np.uint8), connectivity=4)
@@ -303,20 +304,22 @@ def open_slits(filled: np.ndarray, ink: np.ndarray, max_width: float, min_elonga
     area = stats[:, cv2.CC_STAT_AREA]
     width = 2 * widest
     slit = (width <= max_width) & (area >= min_elongation * np.maximum(width, 1.0) ** 2)
-    slit[0] = False
     # Wider than a slit only: a narrow sealed piece is a bar `join_components` drew between two parts.
     wide = (width > max_width) & (area <= max_share * filled.sum())
-    hemmed = _hemmed_in(lab, stats, ink, candidates=wide) >= min_hemmed
+    wide[0] = False
+    hemmed = _hemmed_in(lab, stats, ink, enclosed, candidates=wide) >= min_hemmed
     gone = slit | hemmed
-    gone[0] = False
+    gone[0] = False                                 # label 0: not sealed
     if not gone[1:].any():
         return filled
     return filled & ~gone[lab]
 
 
-def _hemmed_in(lab: np.ndarray, stats: np.ndarray, ink: np.ndarray, candidates: np.ndarray) -> np.ndarray:
+def _hemmed_in(lab: np.ndarray, stats: np.ndarray, ink: np.ndarray, enclosed: np.ndarray,
+               candidates: np.ndarray) -> np.ndarray:
     """(n,) for each candidate component of ``lab``: the share of a ring one stroke's width
-    beyond its edge that is ink or paper the raw strokes enclose (0 for the others).
+    beyond its edge that lies in ``enclosed`` (`fill_exterior` of the ink: the strokes and the
+    paper they enclose by themselves); 0 for the others.
 
     The stroke width is 4 × the mean distance of ink pixels to the paper (a stroke w wide has
     distances spread evenly over [0, w/2])."""
@@ -324,19 +327,16 @@ def _hemmed_in(lab: np.ndarray, stats: np.ndarray, ink: np.ndarray, candidates: 
     if not candidates[1:].any() or not ink.any():
         return out
     stroke = 4.0 * float(cv2.distanceTransform(np.pad(ink, 1).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1][ink].mean())
-    figure = ink | (fill_exterior(ink) & ~ink)          # ink, or paper the strokes enclose alone
     inner_r, outer_r = stroke + 1.0, stroke + 4.0
     pad = int(np.ceil(outer_r)) + 1
     h, w = lab.shape
     for k in np.nonzero(candidates)[0]:
-        if k == 0:
-            continue
         x, y, bw, bh = (int(v) for v in stats[k, :4])
         x0, y0, x1, y1 = max(0, x - pad), max(0, y - pad), min(w, x + bw + pad), min(h, y + bh + pad)
         comp = (lab[y0:y1, x0:x1] == k).astype(np.uint8)
         ring = cv2.dilate(comp, _disk(outer_r)).astype(bool) & ~cv2.dilate(comp, _disk(inner_r)).astype(bool)
         if ring.any():
-            out[k] = float(figure[y0:y1, x0:x1][ring].mean())
+            out[k] = float(enclosed[y0:y1, x0:x1][ring].mean())
     return out
 
 
