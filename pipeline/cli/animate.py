@@ -183,12 +183,19 @@ def command(input_path: Path | None, prompt: str | None, clip_args: tuple[str, .
         click.echo(f"error [{exc.code}]: {exc.message}", err=True)
         sys.exit(2)
     report = json.loads((out_dir / "report.json").read_text())
-    click.echo(f"{report['morphology']} ({report['morphology_confidence']:.2f}) · "
-               f"{report['action']} ({report['confidence']:.2f}) · {report['frames']} frames at "
-               f"{report['fps']} fps · {time.perf_counter() - t0:.1f} s")
+    click.echo(f"{summary_line(report)} · {time.perf_counter() - t0:.1f} s")
     if len(report["clips"]) > 1:
         for clip in report["clips"]:
             click.echo(f"  clip {clip['name']}: {clip['action']} · {clip['frames']} frames · "
                        f"{clip['root_motion']}")
     for name in ("animation.glb", "preview.mp4", "report.html"):
         click.echo(f"  {out_dir / name}")
+
+
+def summary_line(report: dict) -> str:
+    """The job in one line: body, what plays (the interpretation, e.g. "kick (right leg) (0.7 s),
+    then hop (left leg) (1.3 s)"; the prompt's single-action class when there is none: that class
+    can name another verb than the one performed), confidence, frames."""
+    plays = (report.get("interpretation") or {}).get("text") or report["action"]
+    return (f"{report['morphology']} ({report['morphology_confidence']:.2f}) · {plays} "
+            f"({report['confidence']:.2f}) · {report['frames']} frames at {report['fps']} fps")
