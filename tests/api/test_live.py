@@ -55,6 +55,9 @@ def running_service(settings, log_dir: Path, token: str, **env_overrides: str):
            "S2M_BROKER_URL": settings.broker_url, "S2M_ARTIFACT_ROOT": str(settings.artifact_root),
            "S2M_QUEUE_PREFIX": f"live{secrets.token_hex(3)}.", "S2M_MAX_ACTIVE_JOBS": "20",
            "S2M_EVENTS_POLL_S": "0.05", "HF_HUB_OFFLINE": "1", "TRANSFORMERS_OFFLINE": "1",
+           # A stream that backed off (up to 2 s) while its job was queued behind another must
+           # still see every stage of a job that now runs in a few seconds.
+           "S2M_EVENTS_POLL_MAX_S": "0.2",
            **env_overrides}
     server = subprocess.Popen([*CLI, "serve", "--host", "127.0.0.1", "--port", str(port),
                                "--log-level", "warning"], cwd=REPO, env=env,
